@@ -1,0 +1,150 @@
+"""Input validation and the error types.
+
+Every error dampstab raises for bad input derives from :class:`ValueError`
+(through :class:`DampstabError`), and its message names the offending argument
+and, where there is one, the allowed range. The CLI turns these into one line
+on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "DampstabError",
+    "InvalidParameterError",
+    "SceneError",
+    "UnknownMethodError",
+    "as_finite_array",
+    "as_finite_float",
+    "check_positive",
+    "check_in_range",
+    "check_choice",
+]
+
+
+class DampstabError(ValueError):
+    """Base class of the errors dampstab raises for bad input."""
+
+
+class InvalidParameterError(DampstabError):
+    """A numeric argument is not finite, has the wrong shape, or is out of range."""
+
+
+class UnknownMethodError(DampstabError):
+    """A name (integrator, kernel, force type, ...) is not in its registry."""
+
+
+class SceneError(DampstabError):
+    """A scene file or scene description is invalid; the message names the key and the file."""
+
+
+def _first_bad_index(mask: NDArray[np.bool_]) -> str:
+    idx = np.argwhere(mask)[0]
+    return "" if idx.size == 0 else f" at index {tuple(int(i) for i in idx)}"
+
+
+def as_finite_array(value: ArrayLike, name: str, *, dtype: Any = float) -> NDArray[Any]:
+    """Convert ``value`` to a float array and require every entry to be finite.
+
+    Parameters
+    ----------
+    value : array_like
+        The input.
+    name : str
+        The argument name used in the error message.
+    dtype : dtype, optional
+        Target dtype, float64 by default.
+
+    Returns
+    -------
+    ndarray
+        ``value`` as an array of ``dtype``.
+
+    Raises
+    ------
+    InvalidParameterError
+        If ``value`` is not numeric, or has a NaN or infinite entry.
+
+    Examples
+    --------
+    >>> as_finite_array([1, 2], "a_x")
+    array([1., 2.])
+    >>> as_finite_array(float("nan"), "a_x")
+    Traceback (most recent call last):
+    ...
+    dampstab._validation.InvalidParameterError: a_x must be finite, got nan
+    """
+    if isinstance(value, (str, bytes)):
+        raise InvalidParameterError(f"{name} must be a number, got {value!r}")
+    try:
+        arr = np.asarray(value, dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(f"{name} must be numeric, got {value!r}") from exc
+    if np.issubdtype(arr.dtype, np.inexact):
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            where = _first_bad_index(bad) if arr.ndim else ""
+            example = arr[bad].flat[0] if arr.ndim else arr[()]
+            raise InvalidParameterError(f"{name} must be finite, got {example}{where}")
+    return arr
+
+
+def as_finite_float(value: Any, name: str) -> float:
+    """Convert a scalar to a finite Python float, or raise naming ``name``."""
+    if isinstance(value, bool) or isinstance(value, (str, bytes)):
+        raise InvalidParameterError(f"{name} must be a number, got {value!r}")
+    try:
+        out = float(value)
+    except (TypeError, ValueError) as exc:
+        raise InvalidParameterError(f"{name} must be a number, got {value!r}") from exc
+    if not math.isfinite(out):
+        raise InvalidParameterError(f"{name} must be finite, got {out}")
+    return out
+
+
+def check_positive(value: ArrayLike, name: str, *, allow_zero: bool = False) -> NDArray[Any]:
+    """Require a finite array with every entry > 0 (or ≥ 0 with ``allow_zero``)."""
+    arr = as_finite_array(value, name)
+    bad = arr < 0 if allow_zero else arr <= 0
+    if np.any(bad):
+        example = arr[bad].flat[0] if arr.ndim else arr[()]
+        relation = ">= 0" if allow_zero else "> 0"
+        where = _first_bad_index(bad) if arr.ndim else ""
+        raise InvalidParameterError(f"{name} must be {relation}, got {example}{where}")
+    return arr
+
+
+def check_in_range(
+    value: Any,
+    name: str,
+    low: float = -math.inf,
+    high: float = math.inf,
+    *,
+    low_open: bool = False,
+    high_open: bool = False,
+) -> float:
+    """Require a finite scalar in the interval given by ``low``, ``high`` and openness."""
+    x = as_finite_float(value, name)
+    too_low = x <= low if low_open else x < low
+    too_high = x >= high if high_open else x > high
+    if too_low or too_high:
+        lb = "(" if low_open else "["
+        hb = ")" if high_open else "]"
+        raise InvalidParameterError(f"{name} must be in {lb}{low:g}, {high:g}{hb}, got {x:g}")
+    return x
+
+
+def check_choice(value: str, name: str, choices: Iterable[str]) -> str:
+    """Require ``value`` to be one of ``choices``; the error lists them."""
+    options = list(choices)
+    if value not in options:
+        raise UnknownMethodError(
+            f"unknown {name} {value!r}; choose one of: {', '.join(sorted(options))}"
+        )
+    return value
