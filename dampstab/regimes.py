@@ -550,7 +550,11 @@ def to_statespace(a_x: float, a_v: float, *, output: str = "position") -> Any:
     av = as_finite_array(a_v, "a_v")
     if ax.ndim or av.ndim:
         raise InvalidParameterError("to_statespace takes scalar a_x and a_v (one system)")
-    outputs = {"position": [[1.0, 0.0]], "velocity": [[0.0, 1.0]], "state": [[1.0, 0.0], [0.0, 1.0]]}
+    outputs = {
+        "position": [[1.0, 0.0]],
+        "velocity": [[0.0, 1.0]],
+        "state": [[1.0, 0.0], [0.0, 1.0]],
+    }
     if output not in outputs:
         raise InvalidParameterError(f"output must be one of {sorted(outputs)}, got {output!r}")
     import control

@@ -34,9 +34,7 @@ _ORDER = ("classify", "stepsize", "compare", "scene", "simulate", "tradeoff", "r
 
 def _command_modules() -> list[ModuleType]:
     names = [
-        m.name[len("cmd_") :]
-        for m in pkgutil.iter_modules(__path__)
-        if m.name.startswith("cmd_")
+        m.name[len("cmd_") :] for m in pkgutil.iter_modules(__path__) if m.name.startswith("cmd_")
     ]
     names.sort(key=lambda n: (_ORDER.index(n) if n in _ORDER else len(_ORDER), n))
     return [importlib.import_module(f"{__name__}.cmd_{n}") for n in names]
@@ -51,7 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Stability analysis of damped oscillators and particle simulations.",
     )
     parser.add_argument("--version", action="version", version=f"dampstab {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineArgumentParser)
+    sub = parser.add_subparsers(
+        dest="command", metavar="COMMAND", parser_class=OneLineArgumentParser
+    )
     sub.required = True
     for module in _command_modules():
         p = sub.add_parser(module.NAME, help=module.HELP, description=module.HELP)

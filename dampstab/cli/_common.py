@@ -42,8 +42,8 @@ def finite_float(name: str):
     def convert(text: str) -> float:
         try:
             return parse_number(text, name)
-        except InvalidParameterError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
+        except InvalidParameterError:
+            raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}") from None
 
     convert.__name__ = name
     return convert
@@ -67,9 +67,13 @@ def parse_assignments(items: Sequence[str] | None, option: str = "--param") -> d
     return out
 
 
-def parse_numeric_assignments(items: Sequence[str] | None, option: str = "--param") -> dict[str, float]:
+def parse_numeric_assignments(
+    items: Sequence[str] | None, option: str = "--param"
+) -> dict[str, float]:
     """Like :func:`parse_assignments` but each value must be a finite number."""
-    return {k: parse_number(v, f"{option} {k}") for k, v in parse_assignments(items, option).items()}
+    return {
+        k: parse_number(v, f"{option} {k}") for k, v in parse_assignments(items, option).items()
+    }
 
 
 def split_list(text: str | None) -> list[str] | None:
@@ -129,12 +133,16 @@ def format_table(headers: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
     """Left-aligned plain-text table."""
     text_rows = [[h for h in headers]] + [[str(c) for c in row] for row in rows]
     widths = [max(len(r[i]) for r in text_rows) for i in range(len(headers))]
-    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in text_rows]
+    lines = [
+        "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in text_rows
+    ]
     lines.insert(1, "  ".join("-" * w for w in widths))
     return "\n".join(lines)
 
 
-def progress(iterable: Iterable[Any], *, total: int | None = None, desc: str = "", quiet: bool = False):
+def progress(
+    iterable: Iterable[Any], *, total: int | None = None, desc: str = "", quiet: bool = False
+):
     """Wrap ``iterable`` in a tqdm bar on a terminal (stderr); plain iteration otherwise."""
     if quiet or not sys.stderr.isatty():
         return iterable

@@ -1,0 +1,238 @@
+"""``dampstab classify``: the regime, eigenvalues, ζ and ω_n of one system or a CSV batch."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import sys
+from typing import Any
+
+import numpy as np
+
+from dampstab.cli._common import (
+    CLIError,
+    dumps,
+    finite_float,
+    format_float,
+    parse_number,
+    parse_numeric_assignments,
+)
+
+NAME = "classify"
+HELP = "classify the regime of x'' = a_x x + a_v v (from a_x/a_v, m/k/c, a force law or a CSV)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    src = p.add_argument_group("the system (choose one way)")
+    src.add_argument("--ax", type=finite_float("--ax"), help="a_x = F_x/m")
+    src.add_argument("--av", type=finite_float("--av"), help="a_v = F_v/m")
+    src.add_argument("--m", type=finite_float("--m"), help="mass (> 0)")
+    src.add_argument("--k", type=finite_float("--k"), help="stiffness")
+    src.add_argument("--c", type=finite_float("--c"), help="viscous damping coefficient")
+    src.add_argument("--force", help='force law F(x, v), e.g. "-k*sin(x) - c*v"')
+    src.add_argument(
+        "--mass", type=finite_float("--mass"), default=None, help="mass for --force (default 1)"
+    )
+    src.add_argument(
+        "--param", action="append", metavar="NAME=VALUE", help="a parameter of --force (repeatable)"
+    )
+    src.add_argument(
+        "--at", metavar="x=X,v=V", help="operating point for --force (default x=0,v=0)"
+    )
+    src.add_argument(
+        "--csv", metavar="FILE", help="CSV with columns ax,av or m,k,c ('-' for stdin)"
+    )
+    p.add_argument(
+        "--rtol",
+        type=finite_float("--rtol"),
+        default=None,
+        help="relative tolerance for critical damping (|ζ-1| ≲ rtol; default 1e-12)",
+    )
+    p.add_argument(
+        "--json", action="store_true", help="machine-readable output (JSON / JSON lines)"
+    )
+
+
+def _record(a_x: float, a_v: float, rtol: float) -> dict[str, Any]:
+    from dampstab import regimes
+
+    lam = regimes.eigenvalues(a_x, a_v)
+    return {
+        "regime": regimes.classify(a_x, a_v, rtol=rtol).label,
+        "a_x": a_x,
+        "a_v": a_v,
+        "eigenvalues": [[float(z.real), float(z.imag)] for z in lam],
+        "damping_ratio": regimes.damping_ratio(a_x, a_v),
+        "natural_frequency": regimes.natural_frequency(a_x, a_v),
+    }
+
+
+def _summary(rec: dict[str, Any]) -> str:
+    def cplx(pair: list[float]) -> str:
+        re, im = pair
+        if im == 0:
+            return format_float(re, 10)
+        sign = "+" if im > 0 else "-"
+        return f"{format_float(re, 10)} {sign} {format_float(abs(im), 10)}i"
+
+    lines = [
+        f"regime             {rec['regime']}",
+        f"a_x, a_v           {format_float(rec['a_x'], 10)}, {format_float(rec['a_v'], 10)}",
+        f"eigenvalues        {cplx(rec['eigenvalues'][0])},  {cplx(rec['eigenvalues'][1])}",
+        f"damping ratio ζ    {format_float(rec['damping_ratio'], 10)}",
+        f"natural freq ω_n   {format_float(rec['natural_frequency'], 10)} rad/s",
+    ]
+    return "\n".join(lines)
+
+
+def _single_system(args: argparse.Namespace) -> tuple[float, float]:
+    from dampstab import regimes
+
+    given = {
+        "--ax/--av": args.ax is not None or args.av is not None,
+        "--m/--k/--c": any(v is not None for v in (args.m, args.k, args.c)),
+        "--force": args.force is not None,
+    }
+    chosen = [name for name, on in given.items() if on]
+    if len(chosen) > 1:
+        raise CLIError(
+            f"give one of --ax/--av, --m/--k/--c, --force or --csv, not {' and '.join(chosen)}"
+        )
+    if not chosen:
+        raise CLIError(
+            "no system given: use --ax A --av B, --m M --k K --c C, --force F or --csv FILE"
+        )
+    if args.force is None and (args.param or args.at or args.mass is not None):
+        raise CLIError("--param, --at and --mass go with --force")
+    if chosen[0] == "--ax/--av":
+        if args.ax is None or args.av is None:
+            raise CLIError("--ax and --av must be given together")
+        return args.ax, args.av
+    if chosen[0] == "--m/--k/--c":
+        missing = [f"--{n}" for n in "mkc" if getattr(args, n) is None]
+        if missing:
+            raise CLIError(f"missing {', '.join(missing)} (--m, --k and --c go together)")
+        return regimes.from_mkc(args.m, args.k, args.c)
+    from dampstab.symbolic import linearize_numeric
+
+    params = parse_numeric_assignments(args.param, "--param")
+    at = parse_numeric_assignments([args.at] if args.at else None, "--at")
+    mass = 1.0 if args.mass is None else args.mass
+    return linearize_numeric(args.force, mass=mass, params=params, at=at)
+
+
+_COLUMN_SETS = (("ax", "av"), ("m", "k", "c"))
+_OUT_FIELDS = (
+    "regime",
+    "lambda1_re",
+    "lambda1_im",
+    "lambda2_re",
+    "lambda2_im",
+    "damping_ratio",
+    "natural_frequency",
+)
+
+
+def _read_csv(path: str) -> tuple[list[str], list[tuple[int, dict[str, str]]]]:
+    if path == "-":
+        text = sys.stdin.read()
+        name = "<stdin>"
+    else:
+        with open(path, encoding="utf-8", newline="") as fh:
+            text = fh.read()
+        name = path
+    reader = csv.DictReader(io.StringIO(text, newline=""), skipinitialspace=True)
+    if reader.fieldnames is None:
+        raise CLIError(f"{name}: empty CSV (expected a header with columns ax,av or m,k,c)")
+    fields = [f.strip() for f in reader.fieldnames]
+    reader.fieldnames = fields
+    rows = [(reader.line_num, row) for row in reader]
+    return fields, rows
+
+
+def _batch(args: argparse.Namespace, rtol: float) -> int:
+    from dampstab import regimes
+
+    fields, rows = _read_csv(args.csv)
+    source = "<stdin>" if args.csv == "-" else args.csv
+    columns = next((cols for cols in _COLUMN_SETS if set(cols) <= set(fields)), None)
+    if columns is None:
+        raise CLIError(f"{source}: missing columns: need ax,av or m,k,c, got {','.join(fields)}")
+    good_lines: list[int] = []
+    good_rows: list[dict[str, str]] = []
+    values: list[list[float]] = []
+    bad = 0
+    for line, row in rows:
+        try:
+            if None in row or any(row.get(c) in (None, "") for c in columns):
+                raise CLIError(f"expected {len(fields)} fields with {','.join(columns)} filled in")
+            nums = [parse_number(row[c].strip(), c) for c in columns]
+            if columns == ("m", "k", "c"):
+                nums = list(regimes.from_mkc(*nums))
+        except (ValueError, CLIError) as exc:
+            bad += 1
+            print(f"dampstab classify: {source}: line {line}: {exc}", file=sys.stderr)
+            continue
+        good_lines.append(line)
+        good_rows.append(row)
+        values.append(nums)
+
+    arr = np.array(values, dtype=float).reshape(-1, 2)
+    a_x, a_v = arr[:, 0], arr[:, 1]
+    # one vectorized pass over all valid rows
+    reg = regimes.classify(a_x, a_v, rtol=rtol)
+    lam = regimes.eigenvalues(a_x, a_v)
+    zeta = regimes.damping_ratio(a_x, a_v)
+    omega = regimes.natural_frequency(a_x, a_v)
+    labels = [r.label for r in regimes.Regime]
+
+    out = sys.stdout
+    if args.json:
+        for i, line in enumerate(good_lines):
+            rec = {
+                "line": line,
+                "regime": labels[int(reg[i])],
+                "a_x": a_x[i],
+                "a_v": a_v[i],
+                "eigenvalues": [[lam[i, 0].real, lam[i, 0].imag], [lam[i, 1].real, lam[i, 1].imag]],
+                "damping_ratio": zeta[i],
+                "natural_frequency": omega[i],
+            }
+            out.write(dumps(rec) + "\n")
+    else:
+        writer = csv.writer(out, lineterminator="\n")
+        writer.writerow(list(fields) + list(_OUT_FIELDS))
+        for i, row in enumerate(good_rows):
+            extra = [
+                labels[int(reg[i])],
+                repr(float(lam[i, 0].real)),
+                repr(float(lam[i, 0].imag)),
+                repr(float(lam[i, 1].real)),
+                repr(float(lam[i, 1].imag)),
+                "" if np.isnan(zeta[i]) else repr(float(zeta[i])),
+                "" if np.isnan(omega[i]) else repr(float(omega[i])),
+            ]
+            writer.writerow([row.get(f, "") for f in fields] + extra)
+    out.flush()
+    return 2 if bad else 0
+
+
+def run(args: argparse.Namespace) -> int:
+    from dampstab.regimes import DEFAULT_CRITICAL_RTOL
+
+    rtol = DEFAULT_CRITICAL_RTOL if args.rtol is None else args.rtol
+    if rtol < 0:
+        raise CLIError(f"--rtol must be >= 0, got {rtol:g}")
+    if args.csv is not None:
+        others = [args.ax, args.av, args.m, args.k, args.c, args.force]
+        if any(v is not None for v in others):
+            raise CLIError("--csv cannot be combined with a single system")
+        return _batch(args, rtol)
+    a_x, a_v = _single_system(args)
+    rec = _record(a_x, a_v, rtol)
+    if args.json:
+        print(dumps(rec))
+    else:
+        print(_summary(rec))
+    return 0
