@@ -368,7 +368,7 @@ def damping_ratio(a_x: ArrayLike, a_v: ArrayLike) -> NDArray[np.float64] | float
     """
     ax, av = _pair(a_x, a_v)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        zeta = (-0.5 * av) / np.sqrt(np.abs(ax))
+        zeta = (-0.5 * av) / np.sqrt(np.abs(ax)) + 0.0  # + 0.0 turns −0 into 0 (a_v = 0)
         zeta = np.where(ax > 0, np.nan, zeta)
         zeta = np.where((ax == 0) & (av < 0), np.inf, zeta)
         zeta = np.where((ax == 0) & (av >= 0), np.nan, zeta)

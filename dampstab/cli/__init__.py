@@ -60,6 +60,44 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _value_options(parser: argparse.ArgumentParser) -> set[str]:
+    """Long options (of the parser and every sub-parser) that take a value."""
+    out: set[str] = set()
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                out |= _value_options(sub)
+        elif action.option_strings and action.nargs != 0:
+            out.update(o for o in action.option_strings if o.startswith("--"))
+    return out
+
+
+def _glue_dash_values(argv: Sequence[str], value_options: set[str]) -> list[str]:
+    """Rewrite ``--opt -value`` as ``--opt=-value``.
+
+    argparse reads a value that starts with ``-`` as an option unless it looks
+    like a plain negative number, so ``--ax -1e300`` or ``--force "-k*x"`` would
+    fail; every dampstab option that takes a value accepts such values.
+    """
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        token = argv[i]
+        if (
+            token in value_options
+            and i + 1 < len(argv)
+            and argv[i + 1].startswith("-")
+            and argv[i + 1] != "-"
+            and not argv[i + 1].startswith("--")
+        ):
+            out.append(f"{token}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(token)
+        i += 1
+    return out
+
+
 def _on_sigterm(signum: int, frame: object) -> None:
     # Turn SIGTERM into KeyboardInterrupt so atomic writers clean up their temporary files.
     raise KeyboardInterrupt
@@ -68,8 +106,9 @@ def _on_sigterm(signum: int, frame: object) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; return the exit status (0 ok, 2 bad input, 3 diverged, 130 interrupted)."""
     parser = build_parser()
+    raw = list(sys.argv[1:] if argv is None else argv)
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(_glue_dash_values(raw, _value_options(parser)))
     except SystemExit as exc:  # argparse: --help/--version (0) or a usage error (2)
         return int(exc.code or 0)
     prog = getattr(args, "_prog", "dampstab")
