@@ -1,0 +1,76 @@
+"""Particle scenes: masses moved by composable forces with analytic Jacobians.
+
+A :class:`Scene` holds particles (masses, positions, velocities, pins) and a
+tuple of force terms (:mod:`~dampstab.particles.forces`). Its Jacobians give the
+modes, their regimes and each integrator's largest stable step
+(:mod:`~dampstab.particles.analysis`), and :func:`simulate` steps it with the
+same integrator objects (:mod:`~dampstab.particles.simulate`).
+
+>>> import dampstab.particles as particles
+>>> scene = particles.chain(4, k=1.0, c=0.0, mass=1.0)
+>>> scene.free_dofs.size
+4
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from dampstab.particles.forces import (
+    FORCE_TYPES,
+    AnchorSprings,
+    Force,
+    Gravity,
+    LinearDrag,
+    Springs,
+)
+from dampstab.particles.generators import chain, grid, random_block
+from dampstab.particles.scene import (
+    IntegratorSettings,
+    Scene,
+    SceneProblem,
+    load_scene,
+    scene_from_dict,
+)
+from dampstab.particles.simulate import SimulationDiverged, simulate
+
+__all__ = [
+    "FORCE_TYPES",
+    "AnchorSprings",
+    "Force",
+    "Gravity",
+    "IntegratorSettings",
+    "LinearDrag",
+    "Scene",
+    "SceneAnalysis",
+    "SceneProblem",
+    "SimulationDiverged",
+    "Springs",
+    "analyze_scene",
+    "chain",
+    "grid",
+    "load_scene",
+    "random_block",
+    "scene_from_dict",
+    "simulate",
+]
+
+# the analysis (scipy.linalg's eigen-solvers) loads on first use
+_LAZY = {
+    "SceneAnalysis": "dampstab.particles.analysis",
+    "analyze_scene": "dampstab.particles.analysis",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'dampstab.particles' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

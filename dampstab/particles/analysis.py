@@ -1,0 +1,943 @@
+"""Scene stability analysis: modes, regimes, stable steps and the limiting force.
+
+The linearization of ``M x'' = F(x, v)`` about a state, over the free
+coordinates, is
+
+    M q'' = F_x q + F_v q',
+
+with the force Jacobians ``F_x``, ``F_v`` of the scene. The analysis turns it
+into one pair ``(a_x, a_v)`` per mode, and the same vectorized 2×2 functions
+that describe a single oscillator (:func:`dampstab.classify`,
+:func:`dampstab.max_stable_step`) answer for the scene.
+
+Modal damping
+-------------
+With ``K̃ = M^{-1/2} (−F_x) M^{-1/2}`` and ``C̃ = M^{-1/2} (−F_v) M^{-1/2}``, the
+damping is *modal* (classical) iff both are symmetric and they commute,
+``K̃ C̃ = C̃ K̃`` (Caughey and O'Kelly [1]_): then one orthonormal basis
+diagonalizes both, and each mode is the oscillator
+``(a_x, a_v) = (−ω_j², −c_j)`` with ``ω_j² = φ_jᵀ K̃ φ_j``, ``c_j = φ_jᵀ C̃ φ_j``
+(Rayleigh damping ``C = αM + βK`` is the best-known case). The test used is
+
+    ‖K̃ C̃ − C̃ K̃‖_F ≤ modal_rtol · ‖K̃‖_F ‖C̃‖_F,   ‖K̃ − K̃ᵀ‖_F ≤ modal_rtol · ‖K̃‖_F
+
+(and the same for C̃), with ``modal_rtol = 1e-9`` by default: round-off in
+assembling a modal scene gives ≈ 1e-16 · n, a genuinely non-modal one ≥ 1e-3
+typically. Each mode then has its regime, damping ratio ζ and natural frequency.
+
+Non-modal damping
+-----------------
+Otherwise the modes are the eigenvalues of the quadratic eigenvalue problem
+``(λ² I + λ C̃ + K̃) ψ = 0``, computed from its companion linearization
+``[[0, I], [−K̃, −C̃]]`` (:func:`scipy.linalg.eig`). Each eigenvalue gets a
+regime (complex: under-damped or undamped; real negative: over-damped; zero:
+free; positive real part: ill-posed). To count modes, a complex-conjugate pair
+is one mode with ``(a_x, a_v) = (−|λ|², 2 Re λ)``; real eigenvalues are paired
+by the similarity of their eigenvectors into ``(a_x, a_v) = (−λ₁λ₂, λ₁ + λ₂)``.
+The 2×2 system of each pair has exactly that pair's eigenvalues, so the stable
+step over the pairs is exact for methods whose stability depends only on the
+first-order matrix's eigenvalues (Runge-Kutta type), whatever the pairing;
+for the second-order methods (Newmark family) it is the decoupled estimate.
+
+Zero eigenvalues
+----------------
+Rigid-body modes (a free body's translations and rotations) have ``ω² = 0`` up
+to round-off, which can come out as ``±1e-13 · ω_max²`` -- and read as ill-posed
+or over-damped. Values with ``|ω²| ≤ zero_rtol · max|ω²|`` (and damping with
+``|c| ≤ zero_rtol · max|c|``) are therefore set to exactly zero,
+``zero_rtol = 1e-10`` by default, so those modes read "free". In the quadratic
+eigenproblem a rigid mode is a defective double root at zero, which LAPACK
+splits by ``√eps`` (far above any fixed tolerance); those modes are deflated
+before the eigen-solve (the common null space of ``K̃`` and ``C̃``, from an SVD
+with the same relative tolerance). Every dense computation is done in a unit of
+time ``τ = 2^e`` (exact) that makes ``‖K̃‖τ²`` or ``‖C̃‖τ`` of order one, so the
+verdicts are the same for stiffnesses from 1e-300 to 1e300.
+
+Large scenes
+------------
+Above ``dense_limit`` free coordinates (1500 by default; ``qep_limit`` = 600
+for non-modal damping, whose dense eigenproblem is twice the size and
+non-symmetric) no dense matrix is formed. The highest natural frequency comes from Lanczos
+(:func:`scipy.sparse.linalg.eigsh`) on the symmetric part of ``K̃``, the lowest
+(to detect ill-posed, buckling modes) from Lanczos on ``λ_max I − K̃`` -- resolved
+only to ``LANCZOS_LOW_RTOL · ω_max²`` (1e-4), so smaller negative eigenvalues
+read as free; the search is skipped when every force term certifies its stiffness
+positive semidefinite (``Force.stiffness_is_semidefinite``, e.g. springs none of
+which is compressed) -- and the
+largest damping rate from ``C̃``. The stable step is the minimum of
+:func:`max_stable_step` over the candidate modes ``(−ω_max², −ψᵀC̃ψ)`` (the
+stiffest mode ψ with its Rayleigh damping) and ``(−φᵀK̃φ, −c_max)`` (the most
+damped one). With ``bound="gershgorin"`` the Lanczos values are replaced by
+Gershgorin upper bounds (``max_i Σ_j |K̃_ij|``), guaranteed ≥ the true
+``ω_max²`` and ``c_max``, and the candidates become the corners of the box
+``[−ω_G², 0] × [−c_G, 0]``: a conservative step for methods whose limit
+decreases with stiffness and damping.
+
+Limiting force
+--------------
+For the limiting mode ``φ`` (physical coordinates), each force term's share of
+its stiffness is ``φᴴ(−F_x^term)φ / φᴴ(−F_x)φ``; ``limited_by`` is the term
+with the largest share. When the damping dominates the mode
+(``a_v² > 4|a_x|``, over-damped: its fast root is ≈ ``a_v``, e.g. strong drag),
+the shares of its damping ``φᴴ(−F_v^term)φ / φᴴ(−F_v)φ`` are used instead.
+
+References
+----------
+.. [1] T. K. Caughey and M. E. J. O'Kelly, "Classical normal modes in damped
+   linear dynamic systems", J. Appl. Mech. 32(3), 583-588, 1965.
+.. [2] F. Tisseur and K. Meerbergen, "The quadratic eigenvalue problem",
+   SIAM Review 43(2), 235-286, 2001.
+.. [3] C. Lanczos, "An iteration method for the solution of the eigenvalue
+   problem of linear differential and integral operators", J. Res. Nat. Bur.
+   Standards 45, 255-282, 1950.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import scipy.linalg as la
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from numpy.typing import ArrayLike, NDArray
+
+from dampstab._validation import InvalidParameterError, check_choice
+
+if TYPE_CHECKING:
+    from dampstab.particles.scene import Scene
+
+__all__ = [
+    "DENSE_LIMIT",
+    "QEP_LIMIT",
+    "MODAL_RTOL",
+    "ZERO_RTOL",
+    "SceneAnalysis",
+    "analyze_scene",
+    "static_equilibrium",
+]
+
+#: Free coordinates above which no dense matrix is formed (sparse Lanczos estimates instead).
+#: The dense modal analysis is a symmetric eigenproblem of this size (seconds).
+DENSE_LIMIT: int = 1500
+#: Free coordinates above which a non-modal scene is not solved as a dense quadratic
+#: eigenproblem (its companion matrix has twice the size, and a non-symmetric eigensolver
+#: with eigenvectors costs ~ 20x the symmetric one) but estimated like a large scene.
+QEP_LIMIT: int = 600
+#: Relative tolerance of the modal-damping (commutation and symmetry) test.
+MODAL_RTOL: float = 1e-9
+#: Eigenvalues below this fraction of the spectrum's scale are exact zeros (rigid modes).
+ZERO_RTOL: float = 1e-10
+#: Relative accuracy of the sparse (Lanczos) estimate of the largest eigenvalue.
+LANCZOS_RTOL: float = 1e-10
+#: Sparse path: accuracy of the lowest eigenvalue, relative to the largest; negative
+#: eigenvalues smaller than twice this read as zero (free), larger ones as ill-posed.
+LANCZOS_LOW_RTOL: float = 1e-4
+
+FloatArray = NDArray[np.float64]
+
+#: Default reference method for ``limited_by`` when the scene names none: the workhorse
+#: explicit methods of particle codes, in this order, if conditionally stable.
+_REFERENCE_PREFERENCE = ("symplectic_euler", "verlet", "central_difference", "rk4")
+
+
+@dataclass(frozen=True, eq=False)
+class SceneAnalysis:
+    """The linearized modes of a scene and what they imply for time stepping.
+
+    Attributes
+    ----------
+    n_free : int
+        Number of free coordinates (modes, when ``complete``).
+    complete : bool
+        True if every mode was computed (dense analysis); False for the
+        sparse estimate of large scenes, where the arrays hold only the
+        candidate limiting modes.
+    modal : bool or None
+        Whether the damping is modal (None when not determined: sparse path).
+    a_x, a_v : ndarray, shape (m,)
+        The modes' 2×2 coefficients, sorted by increasing ``ω² = −a_x``.
+    regimes : ndarray of int8, shape (m,)
+        :class:`~dampstab.regimes.Regime` of each mode.
+    natural_frequency, damping_ratio : ndarray, shape (m,)
+        ``ω_n`` and ζ of each mode (NaN where undefined, e.g. ill-posed modes).
+    eigenvalues : ndarray of complex, shape (2m,) or (0,)
+        Quadratic eigenvalues (non-modal dense analysis), sorted by real part.
+    eigenvalue_regimes : ndarray of int8, shape (2m,) or (0,)
+        Regime of each quadratic eigenvalue.
+    omega_max : float
+        Highest undamped natural frequency, ``√(λ_max(K̃))`` (0 if none is positive).
+    omega_max_bound : float or None
+        Gershgorin upper bound of ``omega_max`` when ``bound="gershgorin"``.
+    stable_step : mapping of str to float
+        Largest stable step per method over the constraining modes: ``inf``
+        when unconditionally stable (or no mode constrains the step), ``0``
+        when no step is stable (e.g. forward Euler on an undamped mode).
+        Ill-posed and free (rigid) modes are left out: the first grow and the
+        second drift whatever the step.
+    limiting_mode : mapping of str to int or None
+        Index into ``a_x``/``a_v`` of the mode that sets each method's step.
+    reference_method : str or None
+        The method whose limiting mode ``limited_by`` describes.
+    limited_by : str or None
+        Name of the force term dominating the reference method's limiting mode.
+    force_shares : mapping of str to float
+        Each force term's share of that mode's stiffness (or damping).
+    limiting_shape : ndarray, shape (n_free,)
+        The limiting mode's shape in the free coordinates (physical, unit norm).
+    ill_posed : int
+        Number of ill-posed (growing) modes; they are excluded from the stable
+        step, since no step size can make a growing solution bounded.
+    method : str
+        "dense-modal", "dense-qep", "lanczos" or "gershgorin".
+    """
+
+    n_free: int
+    complete: bool
+    modal: bool | None
+    a_x: FloatArray
+    a_v: FloatArray
+    regimes: NDArray[np.int8]
+    natural_frequency: FloatArray
+    damping_ratio: FloatArray
+    eigenvalues: NDArray[np.complex128]
+    eigenvalue_regimes: NDArray[np.int8]
+    omega_max: float
+    omega_max_bound: float | None
+    stable_step: Mapping[str, float]
+    limiting_mode: Mapping[str, int | None]
+    reference_method: str | None
+    limited_by: str | None
+    force_shares: Mapping[str, float]
+    limiting_shape: FloatArray
+    ill_posed: int
+    method: str
+
+    @property
+    def regime_counts(self) -> dict[str, int]:
+        """Number of modes per regime label (all six labels, zeros included)."""
+        from dampstab.regimes import Regime
+
+        counts = np.bincount(np.asarray(self.regimes, dtype=np.intp), minlength=len(Regime))
+        return {regime.label: int(counts[regime]) for regime in Regime}
+
+    def modes(self) -> list[dict[str, Any]]:
+        """The modes as a list of ``{"a_x", "a_v", "regime"}`` (regime as its label)."""
+        from dampstab.regimes import Regime
+
+        return [
+            {"a_x": float(ax), "a_v": float(av), "regime": Regime(int(r)).label}
+            for ax, av, r in zip(self.a_x, self.a_v, self.regimes, strict=True)
+        ]
+
+
+# --------------------------------------------------------------------------------------------
+# entry point
+# --------------------------------------------------------------------------------------------
+
+
+def analyze_scene(
+    scene: Scene,
+    x: ArrayLike | None = None,
+    v: ArrayLike | None = None,
+    *,
+    about: str = "state",
+    methods: Mapping[str, Mapping[str, Any]] | list[str] | None = None,
+    reference_method: str | None = None,
+    dense_limit: int = DENSE_LIMIT,
+    qep_limit: int = QEP_LIMIT,
+    bound: str = "lanczos",
+    modal_rtol: float = MODAL_RTOL,
+    zero_rtol: float = ZERO_RTOL,
+) -> SceneAnalysis:
+    """Linearize a scene and analyze its modes, regimes and stable steps.
+
+    Parameters
+    ----------
+    scene : Scene
+    x, v : array_like, shape (n, d), optional
+        The state to linearize about (the scene's initial state by default).
+    about : {"state", "rest"}, optional
+        "state" linearizes about ``(x, v)``; "rest" about the static
+        equilibrium ``F(x*, 0) = 0`` found by Newton from ``x``
+        (:func:`static_equilibrium`).
+    methods : list of str or mapping of str to dict, optional
+        Integrators to compute stable steps for, with their parameters
+        (``{"newmark": {"beta": 0.25}}``). Default: every registry method
+        with its default parameters.
+    reference_method : str, optional
+        The method whose limiting mode ``limited_by`` describes. Default: the
+        scene's ``[integrator] method`` if given, else the first of
+        symplectic Euler, Verlet, central difference and RK4 that is analyzed
+        and conditionally stable, else the method with the smallest positive
+        finite step.
+    dense_limit : int, optional
+        Free coordinates up to which the full dense modal analysis is done.
+    qep_limit : int, optional
+        Free coordinates up to which a non-modal scene is solved as a dense
+        quadratic eigenproblem; larger non-modal scenes get the sparse estimate.
+    bound : {"lanczos", "gershgorin"}, optional
+        "lanczos" (default): every mode up to ``dense_limit``, Lanczos estimates
+        above. "gershgorin": at any size, the guaranteed Gershgorin bounds of the
+        candidate modes (module docstring) instead of every mode.
+    modal_rtol, zero_rtol : float, optional
+        Tolerances of the modal-damping test and of zero eigenvalues (module docstring).
+
+    Returns
+    -------
+    SceneAnalysis
+
+    Examples
+    --------
+    >>> from dampstab.particles import chain
+    >>> result = analyze_scene(chain(3, k=2.0, mass=0.5), methods=[])
+    >>> round(result.omega_max, 12) == round(2 * 2.0 * math.sin(3 * math.pi / 8), 12)
+    True
+    >>> result.regime_counts["undamped"]
+    3
+    """
+    check_choice(about, "about", ("state", "rest"))
+    check_choice(bound, "bound", ("lanczos", "gershgorin"))
+    for limit, limit_name in ((dense_limit, "dense_limit"), (qep_limit, "qep_limit")):
+        if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or limit < 0:
+            raise InvalidParameterError(f"{limit_name} must be an integer >= 0, got {limit!r}")
+    for value, name in ((modal_rtol, "modal_rtol"), (zero_rtol, "zero_rtol")):
+        if not (isinstance(value, (int, float)) and 0 <= value < 1):
+            raise InvalidParameterError(f"{name} must be in [0, 1), got {value!r}")
+    method_params = _method_parameters(methods)
+    xs, vs = scene._state(x, v)
+    if about == "rest":
+        xs = static_equilibrium(scene, xs)
+        vs = np.zeros_like(xs)
+
+    problem = scene.problem()
+    term_jacobians = {
+        name: (problem.restrict(jx), problem.restrict(jv))
+        for name, (jx, jv) in scene.force_jacobians(xs, vs).items()
+    }
+    size = problem.size
+    f_x = _sum_sparse((jx for jx, _ in term_jacobians.values()), size)
+    f_v = _sum_sparse((jv for _, jv in term_jacobians.values()), size)
+    inv_sqrt_mass = 1.0 / np.sqrt(problem.mass)
+    scale = sp.diags(inv_sqrt_mass)
+    stiffness = sp.csr_matrix(scale @ (-f_x) @ scale)
+    damping = sp.csr_matrix(scale @ (-f_v) @ scale)
+
+    modes: _Modes | None = None
+    if size == 0:
+        modes = _Modes.empty()
+    elif size <= dense_limit and bound == "lanczos":
+        # measure time in units τ = 2^e (exact) so that ‖K̃‖τ² and ‖C̃‖τ are O(1): products
+        # and the eigen-solvers can neither overflow nor underflow (k from 1e-300 to 1e300)
+        tau = _time_unit(stiffness, damping)
+        dense_k, dense_c = stiffness.toarray() * (tau * tau), damping.toarray() * tau
+        if _is_modal(dense_k, dense_c, modal_rtol):
+            modes = _dense_modal_modes(dense_k, dense_c, zero_rtol).rescaled(tau)
+        elif size <= min(qep_limit, dense_limit):
+            modes = _dense_quadratic_modes(dense_k, dense_c, zero_rtol).rescaled(tau)
+    if modes is None:
+        certified = all(
+            term.stiffness_is_semidefinite(xs, vs, scene.masses) for term in scene.force_terms
+        )
+        modes = _sparse_modes(stiffness, damping, bound, zero_rtol, semidefinite=certified)
+
+    # physical mode shapes x = M^{-1/2} ψ
+    shapes = modes.shapes * inv_sqrt_mass[:, None] if modes.shapes.size else modes.shapes
+    return _finish(scene, modes, shapes, term_jacobians, f_x, f_v, method_params, reference_method)
+
+
+# --------------------------------------------------------------------------------------------
+# modes
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class _Modes:
+    a_x: FloatArray
+    a_v: FloatArray
+    shapes: NDArray[Any]  # (n_free, m) mass-normalized coordinates, possibly complex
+    modal: bool | None
+    eigenvalues: NDArray[np.complex128]
+    omega_max: float
+    omega_max_bound: float | None
+    complete: bool
+    method: str
+
+    def rescaled(self, tau: float) -> _Modes:
+        """The modes in seconds, from modes computed in time units of ``tau`` (a power of 2)."""
+        return replace(
+            self,
+            a_x=self.a_x / (tau * tau),
+            a_v=self.a_v / tau,
+            eigenvalues=self.eigenvalues / tau,
+            omega_max=self.omega_max / tau,
+        )
+
+    @classmethod
+    def empty(cls) -> _Modes:
+        return cls(
+            np.zeros(0),
+            np.zeros(0),
+            np.zeros((0, 0)),
+            True,
+            np.zeros(0, complex),
+            0.0,
+            None,
+            True,
+            "dense-modal",
+        )
+
+
+def _time_unit(stiffness: sp.csr_matrix, damping: sp.csr_matrix) -> float:
+    """A power of two ``τ`` with ``max|K̃|·τ² ≈ 1`` or ``max|C̃|·τ ≈ 1``, whichever rate is larger."""
+    k_max = float(abs(stiffness).max()) if stiffness.nnz else 0.0
+    c_max = float(abs(damping).max()) if damping.nnz else 0.0
+    rate = max(math.sqrt(k_max), c_max)
+    if rate == 0.0:
+        return 1.0
+    return math.ldexp(1.0, -math.frexp(rate)[1])
+
+
+def _relative_norm(a: FloatArray, b: FloatArray, scale: float) -> float:
+    return float(np.linalg.norm(a - b)) / scale if scale > 0 else 0.0
+
+
+def _snap(values: FloatArray, rtol: float) -> FloatArray:
+    scale = float(np.max(np.abs(values))) if values.size else 0.0
+    out = values.copy()
+    out[np.abs(out) <= rtol * scale] = 0.0
+    return out
+
+
+def _is_modal(stiffness: FloatArray, damping: FloatArray, rtol: float) -> bool:
+    k_norm = float(np.linalg.norm(stiffness))
+    c_norm = float(np.linalg.norm(damping))
+    if (
+        _relative_norm(stiffness, stiffness.T, k_norm) > rtol
+        or _relative_norm(damping, damping.T, c_norm) > rtol
+    ):
+        return False
+    if k_norm == 0 or c_norm == 0:
+        return True
+    commutator = stiffness @ damping - damping @ stiffness
+    return float(np.linalg.norm(commutator)) <= rtol * k_norm * c_norm
+
+
+def _omega_max(sym_k: FloatArray, zero_rtol: float) -> float:
+    omega2_all = la.eigvalsh(sym_k)
+    omega2_scale = float(np.max(np.abs(omega2_all))) if omega2_all.size else 0.0
+    top = float(omega2_all[-1]) if omega2_all.size else 0.0
+    return math.sqrt(top) if top > zero_rtol * omega2_scale else 0.0
+
+
+def _dense_modal_modes(stiffness: FloatArray, damping: FloatArray, zero_rtol: float) -> _Modes:
+    sym_k = 0.5 * (stiffness + stiffness.T)
+    omega_max = _omega_max(sym_k, zero_rtol)
+    shapes = _simultaneous_basis(sym_k, 0.5 * (damping + damping.T))
+    omega2 = np.einsum("ij,ij->j", shapes, sym_k @ shapes)
+    rates = np.einsum("ij,ij->j", shapes, damping @ shapes)
+    omega2 = _snap(omega2, zero_rtol)
+    rates = _snap(rates, zero_rtol)
+    order = np.argsort(omega2, kind="stable")
+    return _Modes(
+        0.0 - omega2[order],
+        0.0 - rates[order],
+        shapes[:, order],
+        True,
+        np.zeros(0, complex),
+        omega_max,
+        None,
+        True,
+        "dense-modal",
+    )
+
+
+def _dense_quadratic_modes(stiffness: FloatArray, damping: FloatArray, zero_rtol: float) -> _Modes:
+    """Modes of a non-modal scene from the quadratic eigenvalue problem.
+
+    Rigid-body motions are in the null space of both ``K̃`` and ``C̃``; there the
+    QEP has defective double roots at zero that LAPACK returns split by
+    ``√eps·‖A‖`` -- large enough to read as ill-posed or over-damped. They are
+    deflated first: the right singular vectors of ``[K̃/‖K̃‖; C̃/‖C̃‖]`` with
+    singular values ``≤ zero_rtol`` span the common null space ``Z`` (free
+    modes), and the QEP is solved on its orthogonal complement ``Q``. In the
+    basis ``[Q, Z]`` both matrices are block lower-triangular, so the
+    eigenvalues are exactly those of the ``Q`` block and the zeros of ``Z``.
+    """
+    omega_max = _omega_max(0.5 * (stiffness + stiffness.T), zero_rtol)
+    size = stiffness.shape[0]
+    k_norm = float(np.linalg.norm(stiffness)) or 1.0
+    c_norm = float(np.linalg.norm(damping)) or 1.0
+    _, sigma, vt = la.svd(np.vstack([stiffness / k_norm, damping / c_norm]))
+    rank = int(np.count_nonzero(sigma > zero_rtol * sigma[0])) if sigma.size and sigma[0] > 0 else 0
+    basis, null = vt[:rank].T, vt[rank:].T
+    reduced_k = basis.T @ stiffness @ basis
+    reduced_c = basis.T @ damping @ basis
+    companion = np.block([[np.zeros((rank, rank)), np.eye(rank)], [-reduced_k, -reduced_c]])
+    lam, vectors = la.eig(companion)
+    lam_scale = float(np.max(np.abs(lam))) if lam.size else 0.0
+    # simple zero roots (zero stiffness, non-zero damping) come back as ±eps·scale
+    lam = np.where(np.abs(lam) <= zero_rtol * lam_scale, 0.0, lam)
+    a_x, a_v, shapes = _pair_eigenvalues(lam, basis @ vectors[:rank], lam_scale)
+    a_x = np.where(np.abs(a_x) <= zero_rtol * lam_scale**2, 0.0, a_x)
+    a_v = np.where(np.abs(a_v) <= zero_rtol * lam_scale, 0.0, a_v)
+    free = size - rank
+    a_x = np.concatenate([a_x, np.zeros(free)])
+    a_v = np.concatenate([a_v, np.zeros(free)])
+    shapes = np.concatenate([shapes, null.astype(complex)], axis=1)
+    lam = np.concatenate([lam, np.zeros(2 * free, dtype=complex)])
+    order = np.argsort(-a_x, kind="stable")
+    sort_lam = np.lexsort((lam.imag, lam.real))
+    return _Modes(
+        a_x[order],
+        a_v[order],
+        shapes[:, order],
+        False,
+        lam[sort_lam],
+        omega_max,
+        None,
+        True,
+        "dense-qep",
+    )
+
+
+def _simultaneous_basis(stiffness: FloatArray, damping: FloatArray) -> FloatArray:
+    """An orthonormal basis diagonalizing two commuting symmetric matrices.
+
+    The eigenvectors of ``K̃`` diagonalize ``C̃`` unless ``K̃`` has repeated
+    eigenvalues; then those of ``K̃ + α C̃`` for an irrational-looking ``α``
+    (scaled to the norms) separate the degenerate subspaces.
+    """
+    _, basis = la.eigh(stiffness)
+    c_norm = float(np.linalg.norm(damping))
+    if c_norm == 0:
+        return basis
+    projected = basis.T @ damping @ basis
+    off = projected - np.diag(np.diag(projected))
+    if float(np.linalg.norm(off)) <= 1e-10 * c_norm:
+        return basis
+    k_norm = float(np.linalg.norm(stiffness)) or 1.0
+    alpha = 0.6180339887498949 * k_norm / c_norm
+    _, basis = la.eigh(stiffness + alpha * damping)
+    return basis
+
+
+def _pair_eigenvalues(
+    lam: NDArray[np.complex128], vectors: NDArray[np.complex128], scale: float
+) -> tuple[FloatArray, FloatArray, NDArray[Any]]:
+    """Group quadratic eigenvalues into modes: conjugate pairs, and real roots by eigenvector."""
+    imag_tol = 1e-7 * scale  # LAPACK splits a double real root by about √eps
+    is_complex = np.abs(lam.imag) > imag_tol
+    upper = np.flatnonzero(is_complex & (lam.imag > 0))
+    a_x_c = -(np.abs(lam[upper]) ** 2)
+    a_v_c = 2.0 * lam[upper].real
+    shapes_c = vectors[:, upper]
+
+    real_idx = np.flatnonzero(~is_complex)
+    real = lam[real_idx].real
+    vec = vectors[:, real_idx]
+    norms = np.linalg.norm(vec, axis=0)
+    vec = vec / np.where(norms > 0, norms, 1.0)
+    similarity = np.abs(vec.conj().T @ vec)
+    np.fill_diagonal(similarity, -1.0)
+    # Match roots whose eigenvectors are most alike, in rounds: every pair of mutual best
+    # matches is taken at once (the most similar remaining pair always is one), so a few
+    # vectorized rounds pair thousands of roots.
+    paired_a: list[NDArray[np.intp]] = []
+    paired_b: list[NDArray[np.intp]] = []
+    available = np.ones(real_idx.size, dtype=bool)
+    while available.sum() >= 2:
+        masked = np.where(available[:, None] & available[None, :], similarity, -2.0)
+        best = np.argmax(masked, axis=1)
+        rows = np.flatnonzero(available)
+        mutual = rows[(best[best[rows]] == rows) & (rows < best[rows])]
+        if mutual.size == 0:  # only exact ties can hide every mutual pair: take the global best
+            a, b = np.unravel_index(int(np.argmax(masked)), masked.shape)
+            best[a] = b
+            mutual = np.array([a], dtype=np.intp)
+        paired_a.append(mutual)
+        paired_b.append(best[mutual])
+        available[mutual] = False
+        available[best[mutual]] = False
+    pa = np.concatenate(paired_a) if paired_a else np.zeros(0, dtype=np.intp)
+    pb = np.concatenate(paired_b) if paired_b else np.zeros(0, dtype=np.intp)
+    a_x_r = -real[pa] * real[pb]
+    a_v_r = real[pa] + real[pb]
+    shapes_r = vec[:, pa] if pa.size else np.zeros((vectors.shape[0], 0))
+    a_x = np.concatenate([a_x_c, a_x_r])
+    a_v = np.concatenate([a_v_c, a_v_r])
+    shapes = np.concatenate([shapes_c, shapes_r.astype(complex)], axis=1)
+    return a_x, a_v, shapes
+
+
+def _gershgorin(matrix: sp.csr_matrix) -> float:
+    """Gershgorin upper bound of a symmetric matrix's largest eigenvalue.
+
+    ``max_i (a_ii + Σ_{j≠i} |a_ij|)``.
+    """
+    if matrix.shape[0] == 0:
+        return 0.0
+    diagonal = matrix.diagonal()
+    row_abs = np.asarray(abs(matrix).sum(axis=1)).ravel()
+    return float(np.max(diagonal + (row_abs - np.abs(diagonal))))
+
+
+def _extreme_eigenpair(matrix: sp.csr_matrix, *, largest: bool) -> tuple[float, FloatArray]:
+    """Largest (or smallest) eigenvalue of a sparse symmetric matrix and its eigenvector (Lanczos).
+
+    The largest is resolved to ``LANCZOS_RTOL`` relative accuracy. The smallest
+    is the largest of ``λ_top I − A`` (no shift-invert factorization, which
+    would not scale to 10⁶ springs), resolved to ``LANCZOS_LOW_RTOL · λ_top``:
+    the bottom of a large network's spectrum is a dense cluster near zero, and
+    resolving it further costs minutes for no change in any verdict.
+    """
+    size = matrix.shape[0]
+    if size <= 3:
+        w, vecs = la.eigh(matrix.toarray())
+        i = -1 if largest else 0
+        return float(w[i]), vecs[:, i]
+    start = np.random.default_rng(12345).standard_normal(size)
+    # a larger Krylov space pays off only at the clustered bottom of the spectrum
+    ncv = min(size - 1, 20 if largest else 64)
+    if largest:
+        operator, shift, tol = matrix, 0.0, LANCZOS_RTOL
+    else:
+        top, _ = _extreme_eigenpair(matrix, largest=True)
+        shift = abs(top) * (1.0 + 1e-3) or 1.0
+        operator = sp.csr_matrix(shift * sp.identity(size, format="csr") - matrix)
+        tol = LANCZOS_LOW_RTOL
+    try:
+        w, vecs = spla.eigsh(
+            operator, k=1, which="LA", v0=start, tol=tol, ncv=ncv, maxiter=max(1000, size)
+        )
+    except spla.ArpackNoConvergence as exc:  # pragma: no cover - pathological spectra
+        if exc.eigenvalues.size == 0:
+            raise InvalidParameterError(
+                "Lanczos did not converge for the scene's stiffness"
+            ) from exc
+        w, vecs = exc.eigenvalues, exc.eigenvectors
+    value = float(w[0]) if largest else float(shift - w[0])
+    return value, vecs[:, 0]
+
+
+def _sparse_modes(
+    stiffness: sp.csr_matrix,
+    damping: sp.csr_matrix,
+    bound: str,
+    zero_rtol: float,
+    *,
+    semidefinite: bool,
+) -> _Modes:
+    sym_k = sp.csr_matrix(0.5 * (stiffness + stiffness.T))
+    sym_c = sp.csr_matrix(0.5 * (damping + damping.T))
+    has_damping = damping.nnz > 0 and float(abs(damping).max()) > 0
+    top_k, shape_k = _extreme_eigenpair(sym_k, largest=True)
+    if semidefinite:  # every force term certified −F_x ⪰ 0: no ill-posed stiffness to look for
+        low_k, shape_low = 0.0, np.zeros(sym_k.shape[0])
+    else:
+        low_k, shape_low = _extreme_eigenpair(sym_k, largest=False)
+    scale = max(abs(top_k), abs(low_k))
+    # the lowest eigenvalue is only resolved to LANCZOS_LOW_RTOL (see _extreme_eigenpair)
+    low_k = 0.0 if abs(low_k) <= 2.0 * LANCZOS_LOW_RTOL * scale else low_k
+    top_k = 0.0 if abs(top_k) <= zero_rtol * scale else top_k
+    if has_damping:
+        top_c, shape_c = _extreme_eigenpair(sym_c, largest=True)
+    else:
+        top_c, shape_c = 0.0, shape_k
+    omega_max = math.sqrt(top_k) if top_k > 0 else 0.0
+    rate_of_k = float(shape_k @ (sym_c @ shape_k))
+    stiffness_of_c = float(shape_c @ (sym_k @ shape_c))
+    rate_of_low = float(shape_low @ (sym_c @ shape_low))
+    if bound == "gershgorin":
+        k_bound = max(_gershgorin(sym_k), top_k)
+        c_bound = max(_gershgorin(sym_c), top_c) if has_damping else 0.0
+        omega2 = np.array([k_bound, k_bound, 0.0, low_k])
+        rates = np.array([0.0, c_bound, c_bound, rate_of_low])
+        shapes = np.column_stack([shape_k, shape_k, shape_c, shape_low])
+        omega_bound = math.sqrt(k_bound) if k_bound > 0 else 0.0
+        label = "gershgorin"
+    else:
+        omega2 = np.array([top_k, stiffness_of_c, low_k])
+        rates = np.array([rate_of_k, top_c, rate_of_low])
+        shapes = np.column_stack([shape_k, shape_c, shape_low])
+        omega_bound = None
+        label = "lanczos"
+    rates = np.where(np.abs(rates) <= zero_rtol * max(abs(top_c), 1e-300), 0.0, rates)
+    omega2 = np.where(np.abs(omega2) <= zero_rtol * max(scale, 1e-300), 0.0, omega2)
+    # the lowest mode is a candidate only to report an ill-posed (buckling) direction
+    keep = np.ones(omega2.size, dtype=bool)
+    keep[-1] = omega2[-1] < 0
+    omega2, rates, shapes = omega2[keep], rates[keep], shapes[:, keep]
+    order = np.argsort(omega2, kind="stable")
+    return _Modes(
+        0.0 - omega2[order],
+        0.0 - rates[order],
+        shapes[:, order],
+        None,
+        np.zeros(0, complex),
+        omega_max,
+        omega_bound,
+        False,
+        label,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# stable steps and the limiting force
+# --------------------------------------------------------------------------------------------
+
+
+def _method_parameters(
+    methods: Mapping[str, Mapping[str, Any]] | list[str] | tuple[str, ...] | None,
+) -> dict[str, dict[str, Any]]:
+    from dampstab.integrators import METHODS
+
+    if methods is None:
+        return {name: {} for name in METHODS}
+    if isinstance(methods, Mapping):
+        items = {str(k): dict(v or {}) for k, v in methods.items()}
+    else:
+        items = {str(k): {} for k in methods}
+    for name in items:
+        check_choice(name, "method", METHODS)
+    return items
+
+
+def _eigenvalue_regimes(lam: NDArray[np.complex128], scale: float) -> NDArray[np.int8]:
+    from dampstab.regimes import Regime
+
+    tol = 1e-7 * scale
+    out = np.full(lam.shape, int(Regime.OVERDAMPED), dtype=np.int8)
+    is_complex = np.abs(lam.imag) > tol
+    out[is_complex & (lam.real < -tol)] = Regime.UNDERDAMPED
+    out[is_complex & (np.abs(lam.real) <= tol)] = Regime.UNDAMPED
+    out[lam == 0] = Regime.FREE
+    out[lam.real > tol] = Regime.ILL_POSED
+    return out
+
+
+def _finish(
+    scene: Scene,
+    modes: _Modes,
+    shapes: NDArray[Any],
+    term_jacobians: dict[str, tuple[sp.csr_matrix, sp.csr_matrix]],
+    f_x: sp.csr_matrix,
+    f_v: sp.csr_matrix,
+    method_params: dict[str, dict[str, Any]],
+    reference_method: str | None,
+) -> SceneAnalysis:
+    from dampstab.accuracy import max_stable_step
+    from dampstab.regimes import Regime, classify, damping_ratio, natural_frequency
+
+    a_x, a_v = modes.a_x, modes.a_v
+    regimes = np.asarray(classify(a_x, a_v), dtype=np.int8).reshape(a_x.shape)
+    ill = regimes == Regime.ILL_POSED
+    # Ill-posed modes grow whatever the step, and free (rigid) modes drift exactly as the
+    # scene does (max_stable_step reports 0 for both): neither constrains the step.
+    constraining = ~ill & (regimes != Regime.FREE)
+    omega_n = np.where(
+        ill, np.nan, np.asarray(natural_frequency(a_x), dtype=float).reshape(a_x.shape)
+    )
+    zeta = np.where(
+        ill, np.nan, np.asarray(damping_ratio(a_x, a_v), dtype=float).reshape(a_x.shape)
+    )
+
+    stable: dict[str, float] = {}
+    limiting: dict[str, int | None] = {}
+    for name, params in method_params.items():
+        if not constraining.any():
+            stable[name], limiting[name] = math.inf, None
+            continue
+        steps = np.asarray(
+            max_stable_step(name, a_x[constraining], a_v[constraining], **params), dtype=float
+        ).reshape(-1)
+        best = int(np.argmin(steps))
+        stable[name] = float(steps[best])
+        limiting[name] = (
+            int(np.flatnonzero(constraining)[best]) if math.isfinite(steps[best]) else None
+        )
+
+    if reference_method is None:
+        configured = scene.integrator.method if scene.integrator is not None else None
+        preferred = [configured, *_REFERENCE_PREFERENCE]
+        usable = [m for m in preferred if m in stable and 0 < stable[m] < math.inf]
+        if configured in stable:
+            reference_method = configured
+        elif usable:
+            reference_method = usable[0]
+        else:
+            finite = {k: s for k, s in stable.items() if 0 < s < math.inf}
+            reference_method = min(finite, key=finite.__getitem__) if finite else None
+    elif reference_method not in stable:
+        raise InvalidParameterError(
+            f"reference_method {reference_method!r} is not among the analyzed methods"
+        )
+
+    mode_index = limiting.get(reference_method) if reference_method is not None else None
+    if mode_index is None and a_x.size and constraining.any():
+        # unconditionally stable (or no method asked): describe the stiffest constraining mode
+        candidates = np.flatnonzero(constraining)
+        mode_index = int(candidates[np.argmin(a_x[candidates] + a_v[candidates])])
+    shares: dict[str, float] = {}
+    limited_by = None
+    limiting_shape = np.zeros(shapes.shape[0])
+    if mode_index is not None and shapes.size:
+        phi = shapes[:, mode_index]
+        norm = float(np.linalg.norm(phi))
+        phi = phi / norm if norm > 0 else phi
+        shares = _force_shares(
+            phi, term_jacobians, f_x, f_v, float(a_x[mode_index]), float(a_v[mode_index])
+        )
+        if shares:
+            limited_by = max(shares, key=shares.__getitem__)
+        limiting_shape = np.real(phi) if np.iscomplexobj(phi) else phi
+
+    eigen_regimes = (
+        _eigenvalue_regimes(modes.eigenvalues, float(np.max(np.abs(modes.eigenvalues))))
+        if modes.eigenvalues.size
+        else np.zeros(0, dtype=np.int8)
+    )
+    return SceneAnalysis(
+        n_free=int(shapes.shape[0]) if shapes.ndim == 2 else 0,
+        complete=modes.complete,
+        modal=modes.modal,
+        a_x=_readonly(a_x),
+        a_v=_readonly(a_v),
+        regimes=_readonly(regimes),
+        natural_frequency=_readonly(omega_n),
+        damping_ratio=_readonly(zeta),
+        eigenvalues=_readonly(modes.eigenvalues),
+        eigenvalue_regimes=_readonly(eigen_regimes),
+        omega_max=modes.omega_max,
+        omega_max_bound=modes.omega_max_bound,
+        stable_step=MappingProxyType(stable),
+        limiting_mode=MappingProxyType(limiting),
+        reference_method=reference_method,
+        limited_by=limited_by,
+        force_shares=MappingProxyType(shares),
+        limiting_shape=_readonly(limiting_shape),
+        ill_posed=int(ill.sum()),
+        method=modes.method,
+    )
+
+
+def _force_shares(
+    phi: NDArray[Any],
+    term_jacobians: dict[str, tuple[sp.csr_matrix, sp.csr_matrix]],
+    f_x: sp.csr_matrix,
+    f_v: sp.csr_matrix,
+    a_x: float,
+    a_v: float,
+) -> dict[str, float]:
+    """Each term's share of the limiting mode's stiffness -- or of its damping, when the
+    damping dominates the mode (``a_v² > 4|a_x|``: over-damped, its fast root is ≈ a_v)."""
+
+    def quadratic(matrix: sp.csr_matrix) -> float:
+        return float(np.real(np.vdot(phi, -(matrix @ phi))))
+
+    use_damping = a_v * a_v > 4.0 * abs(a_x)
+    total = quadratic(f_v if use_damping else f_x)
+    if total == 0:
+        return {name: 0.0 for name in term_jacobians}
+    return {
+        name: quadratic(jv if use_damping else jx) / total
+        for name, (jx, jv) in term_jacobians.items()
+    }
+
+
+def _sum_sparse(matrices: Any, size: int) -> sp.csr_matrix:
+    total = sp.csr_matrix((size, size))
+    for matrix in matrices:
+        total = total + matrix
+    return sp.csr_matrix(total)
+
+
+def _readonly(arr: NDArray[Any]) -> NDArray[Any]:
+    out = np.array(arr, copy=True)
+    out.flags.writeable = False
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# static equilibrium
+# --------------------------------------------------------------------------------------------
+
+
+def static_equilibrium(
+    scene: Scene, x: ArrayLike | None = None, *, rtol: float = 1e-10, max_iterations: int = 200
+) -> FloatArray:
+    """Positions where the scene is at rest: ``F(x*, 0) = 0`` on the free coordinates.
+
+    Levenberg-Marquardt iterations ``(K + μ M) δ = F`` with the exact stiffness
+    ``K = −F_x``: Newton's method as ``μ → 0``, and still defined where ``K``
+    is singular or indefinite -- e.g. a straight chain under gravity, whose
+    transverse stiffness is zero until it sags. ``μ`` shrinks tenfold after a
+    step that reduces ``|F|`` and grows tenfold otherwise.
+
+    Parameters
+    ----------
+    scene : Scene
+    x : array_like, shape (n, d), optional
+        Starting positions (the initial ones by default).
+    rtol : float, optional
+        Converged when ``|F| ≤ rtol · Σ_terms |F_term|`` (the forces balance
+        to that fraction of their size), or ``|F| = 0``.
+    max_iterations : int, optional
+
+    Returns
+    -------
+    ndarray, shape (n, d)
+
+    Raises
+    ------
+    InvalidParameterError
+        If no equilibrium is found (e.g. a free body under gravity).
+    """
+    problem = scene.problem()
+    xs, _ = scene._state(x, None)
+    q = problem.to_free(xs)
+    u = np.zeros(problem.size)
+    if problem.size == 0:
+        return xs.copy()
+    mass = sp.diags(problem.mass)
+
+    def residual(q_: FloatArray) -> tuple[FloatArray, float]:
+        full = problem.positions(q_)
+        zero = np.zeros_like(full)
+        parts = [
+            term.evaluate(full, zero, scene.masses).reshape(-1)[problem.free_dofs]
+            for term in scene.force_terms
+        ]
+        total = np.sum(parts, axis=0) if parts else np.zeros(problem.size)
+        return total, float(sum(np.linalg.norm(p) for p in parts))
+
+    force, magnitude = residual(q)
+    norm = float(np.linalg.norm(force))
+    f_x, _ = problem.jacobians(q, u, exact=True)
+    mu = 1e-3 * float(abs(f_x).max() / problem.mass.max()) if f_x.nnz else 1.0
+    mu = mu or 1.0
+    for _ in range(max_iterations):
+        if norm <= rtol * magnitude or norm == 0:
+            return problem.positions(q)
+        try:
+            step = spla.splu(sp.csc_matrix(-f_x + mu * mass)).solve(force)
+        except RuntimeError:
+            mu *= 10.0
+            continue
+        trial = q + step
+        trial_force, trial_magnitude = residual(trial)
+        trial_norm = float(np.linalg.norm(trial_force))
+        if np.isfinite(trial_norm) and trial_norm < norm:
+            q, force, magnitude, norm = trial, trial_force, trial_magnitude, trial_norm
+            f_x, _ = problem.jacobians(q, u, exact=True)
+            mu *= 0.1
+        else:
+            mu *= 10.0
+    raise InvalidParameterError(
+        f"no static equilibrium found in {max_iterations} iterations (|F| = {norm:.3g}): "
+        "the scene may have none, e.g. a free body under gravity"
+    )

@@ -1,0 +1,790 @@
+"""Scenes: particles (masses, positions, velocities, pins), their forces, and the TOML loader.
+
+A :class:`Scene` is immutable. Its force and Jacobians are the sums of its
+force terms' (:mod:`dampstab.particles.forces`), evaluated at the initial state
+unless a state is given. Pinned particles are excluded from the dynamics: the
+free degrees of freedom are :attr:`Scene.free_dofs`, and :meth:`Scene.problem`
+returns the :class:`SceneProblem` adapter that the integrators step
+(acceleration and the implicit solve over the free dofs, as flat vectors).
+
+Scene file schema (TOML, read with :mod:`tomllib`)::
+
+    dimension = 2                      # 1, 2 or 3
+
+    [particles]
+    mass = 1.0                         # a scalar, or a list of n masses (> 0)
+    positions = [[0, 0], [1, 0]]       # n × dimension (in 1-D also a flat list)
+    velocities = [[0, 0], [0, 1]]      # optional, n × dimension (zero by default)
+    fixed = [0]                        # optional: indices of pinned particles
+
+    [[forces]]                         # one table per force term
+    type = "springs"                   # gravity | drag | springs | anchor | sph
+    name = "chain"                     # optional, unique; default: the type
+    pairs = [[0, 1]]
+    k = 100.0
+    c = 0.5                            # optional (0)
+    rest_length = 1.0                  # optional: scalar or per spring (initial distance)
+    clamp_compression = false          # optional
+
+    [integrator]                       # optional
+    method = "symplectic_euler"
+    dt = 1e-3
+    duration = 1.0
+
+Force keys: ``gravity``: ``g``; ``drag``: ``k``; ``springs``: ``pairs``, ``k``,
+``c``, ``rest_length``, ``clamp_compression``; ``anchor``: ``particles``,
+``point``, ``k``, ``c``. Every error (unknown or missing key, wrong type or
+shape, index out of range, non-positive mass, NaN/inf, duplicate spring, zero
+length spring, moving pinned particle, duplicate names) is a
+:class:`~dampstab._validation.SceneError` naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from numpy.typing import ArrayLike, NDArray
+
+from dampstab._validation import DampstabError, InvalidParameterError, SceneError
+from dampstab.particles.forces import ConfigTable, Force, SceneInfo, force_type
+
+if TYPE_CHECKING:
+    from dampstab.particles.analysis import SceneAnalysis
+
+__all__ = ["IntegratorSettings", "Scene", "SceneProblem", "load_scene", "scene_from_dict"]
+
+FloatArray = NDArray[np.float64]
+
+
+def _readonly(arr: NDArray[Any]) -> NDArray[Any]:
+    out = np.array(arr, copy=True)
+    out.flags.writeable = False
+    return out
+
+
+@dataclass(frozen=True)
+class IntegratorSettings:
+    """A scene's suggested time stepping (the ``[integrator]`` table); any field may be None.
+
+    Attributes
+    ----------
+    method : str or None
+        An integrator registry name.
+    dt : float or None
+        Time step (> 0).
+    duration : float or None
+        Simulated time (> 0).
+    """
+
+    method: str | None = None
+    dt: float | None = None
+    duration: float | None = None
+
+    def __post_init__(self) -> None:
+        for key in ("dt", "duration"):
+            value = getattr(self, key)
+            if value is not None and (not np.isfinite(value) or value <= 0):
+                raise InvalidParameterError(
+                    f"integrator {key} must be finite and > 0, got {value!r}"
+                )
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """Particles and the forces acting on them.
+
+    Parameters
+    ----------
+    positions : array_like, shape (n, d)
+        Initial positions, d = 1, 2 or 3.
+    masses : float or array_like, shape (n,)
+        Masses (> 0).
+    force_terms : sequence of Force
+        The force entries (names must be unique).
+    velocities : array_like, shape (n, d), optional
+        Initial velocities (zero by default; zero on pinned particles).
+    fixed : array_like, optional
+        Pinned particles: a boolean mask of shape (n,) or a list of indices.
+    integrator : IntegratorSettings, optional
+    source : str or Path, optional
+        Where the scene came from (a file), for messages.
+
+    Attributes
+    ----------
+    positions, velocities : ndarray, shape (n, d)
+    masses : ndarray, shape (n,)
+    fixed : ndarray of bool, shape (n,)
+    force_terms : tuple of Force
+
+    Notes
+    -----
+    The equations of motion over the free degrees of freedom are
+    ``M x'' = F(x, v)``, with ``M = diag(m ⊗ 1_d)``; the pinned coordinates keep
+    their initial positions and zero velocity.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from dampstab.particles.forces import Springs
+    >>> x = np.array([[0.0], [1.0], [2.0]])
+    >>> scene = Scene(x, 1.0, [Springs.at_rest(x, [[0, 1], [1, 2]], k=4.0)], fixed=[0, 2])
+    >>> scene.free_dofs
+    array([1])
+    >>> scene.jacobians()[0].toarray()[1]
+    array([ 4., -8.,  4.])
+    """
+
+    positions: FloatArray
+    masses: FloatArray
+    force_terms: tuple[Force, ...] = ()
+    velocities: FloatArray | None = None
+    fixed: NDArray[np.bool_] | None = None
+    integrator: IntegratorSettings | None = None
+    source: str | None = None
+    _free_dofs: NDArray[np.intp] = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        x = np.asarray(self.positions, dtype=float)
+        if x.ndim != 2 or x.shape[1] not in (1, 2, 3) or x.shape[0] == 0:
+            raise InvalidParameterError(
+                f"positions must have shape (n, d) with n >= 1 and d in 1..3, got {x.shape}"
+            )
+        if not np.all(np.isfinite(x)):
+            raise InvalidParameterError("positions must be finite")
+        n, d = x.shape
+        m = np.asarray(self.masses, dtype=float)
+        if m.ndim == 0:
+            m = np.full(n, float(m))
+        if m.shape != (n,):
+            raise InvalidParameterError(
+                f"masses must be a scalar or have shape ({n},), got {m.shape}"
+            )
+        if not np.all(np.isfinite(m)) or np.any(m <= 0):
+            bad = int(np.flatnonzero(~(np.isfinite(m) & (m > 0)))[0])
+            raise InvalidParameterError(
+                f"masses must be finite and > 0, got {m[bad]} at index {bad}"
+            )
+        if self.velocities is None:
+            v = np.zeros_like(x)
+        else:
+            v = np.asarray(self.velocities, dtype=float)
+            if v.shape != x.shape or not np.all(np.isfinite(v)):
+                raise InvalidParameterError(
+                    f"velocities must be finite with shape {x.shape}, got {v.shape}"
+                )
+        fixed = _fixed_mask(self.fixed, n)
+        if np.any(v[fixed] != 0):
+            i = int(np.flatnonzero(np.any(v != 0, axis=1) & fixed)[0])
+            raise InvalidParameterError(f"pinned particle {i} has a non-zero velocity")
+        terms = tuple(self.force_terms)
+        names: set[str] = set()
+        for term in terms:
+            if not isinstance(term, Force):
+                raise InvalidParameterError(
+                    f"force_terms must be Force objects, got {type(term).__name__}"
+                )
+            if term.name in names:
+                raise InvalidParameterError(f"two force terms are named {term.name!r}")
+            names.add(term.name)
+        object.__setattr__(self, "positions", _readonly(x))
+        object.__setattr__(self, "masses", _readonly(m))
+        object.__setattr__(self, "velocities", _readonly(v))
+        object.__setattr__(self, "fixed", _readonly(fixed))
+        object.__setattr__(self, "force_terms", terms)
+        if self.source is not None:
+            object.__setattr__(self, "source", str(self.source))
+        free_particles = ~fixed
+        dofs = (np.flatnonzero(free_particles)[:, None] * d + np.arange(d)[None, :]).ravel()
+        object.__setattr__(self, "_free_dofs", _readonly(dofs.astype(np.intp)))
+        # catch indices out of range and dimension mismatches now, not mid-run
+        for term in terms:
+            term.check_compatible(n, d)
+
+    # -- sizes and bookkeeping -------------------------------------------------------------
+
+    @property
+    def n_particles(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def dimension(self) -> int:
+        return int(self.positions.shape[1])
+
+    @property
+    def free_dofs(self) -> NDArray[np.intp]:
+        """Indices of the free (unpinned) coordinates in the flat (n·d,) vector, ascending."""
+        return self._free_dofs
+
+    @property
+    def mass_vector(self) -> FloatArray:
+        """Masses per coordinate, shape (n·d,): ``m_i`` repeated ``d`` times."""
+        return np.repeat(self.masses, self.dimension)
+
+    @property
+    def linear(self) -> bool:
+        """True if every force term is affine in (x, v): one Newton iteration is exact."""
+        return all(term.linear for term in self.force_terms)
+
+    def force_term(self, name: str) -> Force:
+        """The force entry called ``name``."""
+        for term in self.force_terms:
+            if term.name == name:
+                return term
+        raise KeyError(
+            f"no force term named {name!r}; terms: {', '.join(t.name for t in self.force_terms)}"
+        )
+
+    def replace(self, **changes: Any) -> Scene:
+        """A copy with some fields replaced (e.g. ``positions=``, ``force_terms=``)."""
+        return replace(self, **changes)
+
+    def _state(self, x: ArrayLike | None, v: ArrayLike | None) -> tuple[FloatArray, FloatArray]:
+        shape = self.positions.shape
+        xs = self.positions if x is None else np.asarray(x, dtype=float)
+        vs = self.velocities if v is None else np.asarray(v, dtype=float)
+        if xs.shape != shape:
+            raise InvalidParameterError(f"x must have shape {shape}, got {xs.shape}")
+        if vs.shape != shape:
+            raise InvalidParameterError(f"v must have shape {shape}, got {vs.shape}")
+        return xs, vs
+
+    # -- forces and Jacobians ---------------------------------------------------------------
+
+    def forces(self, x: ArrayLike | None = None, v: ArrayLike | None = None) -> FloatArray:
+        """Total force on every particle (pinned ones included), shape (n, d).
+
+        Parameters
+        ----------
+        x, v : array_like, shape (n, d), optional
+            State; the scene's initial state by default.
+        """
+        xs, vs = self._state(x, v)
+        total = np.zeros(self.positions.shape)
+        for term in self.force_terms:
+            total += term.evaluate(xs, vs, self.masses)
+        return total
+
+    def jacobians(
+        self, x: ArrayLike | None = None, v: ArrayLike | None = None
+    ) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """Exact ``(F_x, F_v) = (∂F/∂x, ∂F/∂v)``, CSR of shape (n·d, n·d), summed over terms."""
+        xs, vs = self._state(x, v)
+        return _sum_jacobians(
+            (term.jacobians(xs, vs, self.masses) for term in self.force_terms), self.positions.size
+        )
+
+    def solver_jacobians(
+        self, x: ArrayLike | None = None, v: ArrayLike | None = None
+    ) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """The Jacobians implicit solvers use (clamped springs' approximation included)."""
+        xs, vs = self._state(x, v)
+        return _sum_jacobians(
+            (term.solver_jacobians(xs, vs, self.masses) for term in self.force_terms),
+            self.positions.size,
+        )
+
+    def force_jacobians(
+        self, x: ArrayLike | None = None, v: ArrayLike | None = None
+    ) -> dict[str, tuple[sp.csr_matrix, sp.csr_matrix]]:
+        """Exact ``(F_x, F_v)`` of each force term, keyed by the term's name (in scene order)."""
+        xs, vs = self._state(x, v)
+        return {
+            term.name: tuple(sp.csr_matrix(a) for a in term.jacobians(xs, vs, self.masses))  # type: ignore[misc]
+            for term in self.force_terms
+        }
+
+    # -- energy and momentum ----------------------------------------------------------------
+
+    def kinetic_energy(self, v: ArrayLike | None = None) -> float:
+        _, vs = self._state(None, v)
+        return float(0.5 * np.sum(self.masses[:, None] * vs * vs))
+
+    def potential_energy(self, x: ArrayLike | None = None) -> float:
+        """Sum of the force terms' potential energies (NaN if a term has none)."""
+        xs, _ = self._state(x, None)
+        return float(sum(term.potential_energy(xs, self.masses) for term in self.force_terms))
+
+    def energy(self, x: ArrayLike | None = None, v: ArrayLike | None = None) -> float:
+        """Kinetic plus potential energy."""
+        return self.kinetic_energy(v) + self.potential_energy(x)
+
+    def momentum(self, v: ArrayLike | None = None) -> FloatArray:
+        """Total linear momentum ``Σ m_i v_i``, shape (d,)."""
+        _, vs = self._state(None, v)
+        return self.masses @ vs
+
+    # -- saving -----------------------------------------------------------------------------
+
+    def to_toml(self) -> str:
+        """The scene as a scene file (TOML text) that :func:`load_scene` reads back exactly.
+
+        Raises
+        ------
+        NotImplementedError
+            If a force term cannot be written (:meth:`Force.to_config`).
+        """
+        lines = [f"dimension = {self.dimension}", "", "[particles]"]
+        lines.append(f"mass = {_toml_value(_compact_masses(self.masses))}")
+        lines.append(f"positions = {_toml_value(self.positions.tolist())}")
+        if np.any(self.velocities != 0):
+            lines.append(f"velocities = {_toml_value(self.velocities.tolist())}")
+        if self.fixed.any():
+            lines.append(f"fixed = {_toml_value(np.flatnonzero(self.fixed).tolist())}")
+        for term in self.force_terms:
+            lines += ["", "[[forces]]"]
+            lines += [f"{key} = {_toml_value(value)}" for key, value in term.to_config().items()]
+        if self.integrator is not None:
+            settings = {k: getattr(self.integrator, k) for k in ("method", "dt", "duration")}
+            if any(value is not None for value in settings.values()):
+                lines += ["", "[integrator]"]
+                lines += [f"{k} = {_toml_value(v)}" for k, v in settings.items() if v is not None]
+        return "\n".join(lines) + "\n"
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """Write :meth:`to_toml` to ``path`` (atomically)."""
+        from dampstab._io import atomic_write_text
+
+        atomic_write_text(path, self.to_toml())
+
+    # -- analysis and simulation ------------------------------------------------------------
+
+    def problem(self) -> SceneProblem:
+        """The integrator problem over the free dofs (see :class:`SceneProblem`)."""
+        return SceneProblem(self)
+
+    def analyze(
+        self, x: ArrayLike | None = None, v: ArrayLike | None = None, **options: Any
+    ) -> SceneAnalysis:
+        """Modes, regimes, stable steps and the limiting force; see
+        :func:`dampstab.particles.analysis.analyze_scene` for the options."""
+        from dampstab.particles.analysis import analyze_scene
+
+        return analyze_scene(self, x, v, **options)
+
+    def stable_step(
+        self, method: str, x: ArrayLike | None = None, v: ArrayLike | None = None, **params: Any
+    ) -> float:
+        """Largest stable step of ``method`` (``inf`` if unconditionally stable).
+
+        ``params`` are the integrator's parameters (e.g. Newmark's ``beta``).
+        """
+        from dampstab.particles.analysis import analyze_scene
+
+        return analyze_scene(self, x, v, methods={method: params}).stable_step[method]
+
+
+def _compact_masses(masses: FloatArray) -> Any:
+    return float(masses[0]) if np.all(masses == masses[0]) else masses.tolist()
+
+
+def _toml_value(value: Any) -> str:
+    """TOML text of a scalar, string or (nested) list; floats round-trip exactly (repr)."""
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        text = repr(float(value))
+        if not np.isfinite(value):
+            raise InvalidParameterError(f"cannot write the non-finite value {text} to TOML")
+        return text
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise InvalidParameterError(f"cannot write {type(value).__name__} to TOML")
+
+
+def _sum_jacobians(
+    pairs: Iterable[tuple[Any, Any]], size: int
+) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    f_x = sp.csr_matrix((size, size))
+    f_v = sp.csr_matrix((size, size))
+    for jx, jv in pairs:
+        f_x = f_x + jx
+        f_v = f_v + jv
+    return sp.csr_matrix(f_x), sp.csr_matrix(f_v)
+
+
+def _fixed_mask(fixed: ArrayLike | None, n: int) -> NDArray[np.bool_]:
+    if fixed is None:
+        return np.zeros(n, dtype=bool)
+    arr = np.asarray(fixed)
+    if arr.dtype == bool:
+        if arr.shape != (n,):
+            raise InvalidParameterError(f"fixed as a mask must have shape ({n},), got {arr.shape}")
+        return arr.copy()
+    arr = arr.reshape(-1)
+    if arr.size and not np.issubdtype(arr.dtype, np.integer):
+        raise InvalidParameterError("fixed must be a boolean mask or a list of particle indices")
+    if arr.size and (arr.min() < 0 or arr.max() >= n):
+        raise InvalidParameterError(f"fixed indices must be in 0..{n - 1}")
+    if np.unique(arr).size != arr.size:
+        raise InvalidParameterError("fixed lists a particle more than once")
+    mask = np.zeros(n, dtype=bool)
+    mask[arr.astype(np.intp)] = True
+    return mask
+
+
+# --------------------------------------------------------------------------------------------
+# the integrator problem over the free dofs
+# --------------------------------------------------------------------------------------------
+
+
+class SceneProblem:
+    """The second-order problem ``M q'' = F(q, u)`` over a scene's free degrees of freedom.
+
+    Implements the integrators' problem protocol with flat vectors ``q``, ``u``
+    of shape (n_free,): the pinned coordinates are held at their initial
+    positions with zero velocity.
+
+    Parameters
+    ----------
+    scene : Scene
+
+    Attributes
+    ----------
+    linear : bool
+        True if every force is affine: the Jacobians are constant, one Newton
+        iteration is exact, and factorizations are reused between solves.
+    size : int
+        Number of free coordinates.
+    mass : ndarray, shape (size,)
+        Mass of each free coordinate.
+
+    Notes
+    -----
+    ``acceleration(q, u) = M⁻¹ F`` restricted to the free coordinates, and
+    ``solve(q, u, cx, cv, rhs)`` returns ``y`` with
+    ``(I − cx A_x − cv A_v) y = rhs`` for ``A_x = M⁻¹ F_x``, ``A_v = M⁻¹ F_v``,
+    computed as the sparse solve ``(M − cx F_x − cv F_v) y = M rhs`` (LU by
+    :func:`scipy.sparse.linalg.splu`). The matrices are the scene's
+    :meth:`Scene.solver_jacobians`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from dampstab.particles.forces import Springs
+    >>> x = np.array([[0.0], [1.0], [2.0]])
+    >>> p = Scene(x, 2.0, [Springs.at_rest(x, [[0, 1], [1, 2]], k=4.0)], fixed=[0, 2]).problem()
+    >>> q0, u0 = p.initial_state()
+    >>> p.acceleration(q0 + 0.1, u0)
+    array([-0.4])
+    >>> p.solve(q0, u0, 0.25, 0.0, np.array([1.0]))  # (1 + 0.25·8/2) y = 1
+    array([0.5])
+    """
+
+    def __init__(self, scene: Scene) -> None:
+        self.scene = scene
+        self.free_dofs = scene.free_dofs
+        self.mass = scene.mass_vector[self.free_dofs]
+        self.size = int(self.free_dofs.size)
+        self.linear = scene.linear
+        self._all_free = self.size == scene.positions.size
+        self._x_full = scene.positions.ravel().copy()
+        self._v_full = scene.velocities.ravel().copy()
+        self._factor_cache: dict[tuple[float, float], Any] = {}
+        self._jacobian_cache: tuple[sp.csr_matrix, sp.csr_matrix] | None = None
+
+    # -- conversions --------------------------------------------------------------------
+
+    def initial_state(self) -> tuple[FloatArray, FloatArray]:
+        """The scene's initial ``(q, u)``, each of shape (size,)."""
+        return self.to_free(self.scene.positions), self.to_free(self.scene.velocities)
+
+    def to_free(self, full: ArrayLike) -> FloatArray:
+        """Free coordinates of an (n, d) array (or of a flat (n·d,) one)."""
+        return np.asarray(full, dtype=float).reshape(-1)[self.free_dofs].copy()
+
+    def positions(self, q: ArrayLike) -> FloatArray:
+        """Full (n, d) positions: ``q`` in the free coordinates, pinned ones at rest."""
+        out = self._x_full.copy()
+        out[self.free_dofs] = q
+        return out.reshape(self.scene.positions.shape)
+
+    def velocities(self, u: ArrayLike) -> FloatArray:
+        """Full (n, d) velocities: ``u`` in the free coordinates, zero on pinned ones."""
+        out = np.zeros_like(self._v_full)
+        out[self.free_dofs] = u
+        return out.reshape(self.scene.positions.shape)
+
+    # -- the protocol -------------------------------------------------------------------
+
+    def forces(self, q: ArrayLike, u: ArrayLike) -> FloatArray:
+        """Forces on the free coordinates, shape (size,)."""
+        return self.scene.forces(self.positions(q), self.velocities(u)).reshape(-1)[self.free_dofs]
+
+    def acceleration(self, q: ArrayLike, u: ArrayLike) -> FloatArray:
+        """``M⁻¹ F(q, u)`` over the free coordinates, shape (size,)."""
+        return self.forces(q, u) / self.mass
+
+    def restrict(self, matrix: sp.spmatrix) -> sp.csr_matrix:
+        """The free-free block of an (n·d, n·d) matrix."""
+        matrix = sp.csr_matrix(matrix)
+        if self._all_free:
+            return matrix
+        return sp.csr_matrix(matrix[self.free_dofs][:, self.free_dofs])
+
+    def jacobians(
+        self, q: ArrayLike, u: ArrayLike, *, exact: bool = False
+    ) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """``(F_x, F_v)`` over the free coordinates (the solver's unless ``exact``)."""
+        if self.linear and not exact and self._jacobian_cache is not None:
+            return self._jacobian_cache
+        x, v = self.positions(q), self.velocities(u)
+        f_x, f_v = self.scene.jacobians(x, v) if exact else self.scene.solver_jacobians(x, v)
+        result = (self.restrict(f_x), self.restrict(f_v))
+        if self.linear and not exact:
+            self._jacobian_cache = result
+        return result
+
+    def system_matrix(self, q: ArrayLike, u: ArrayLike, cx: float, cv: float) -> sp.csc_matrix:
+        """``M − cx F_x − cv F_v`` over the free coordinates (CSC)."""
+        f_x, f_v = self.jacobians(q, u)
+        return sp.csc_matrix(sp.diags(self.mass) - float(cx) * f_x - float(cv) * f_v)
+
+    def solve(self, q: ArrayLike, u: ArrayLike, cx: float, cv: float, rhs: ArrayLike) -> FloatArray:
+        """``y`` with ``(I − cx M⁻¹F_x − cv M⁻¹F_v) y = rhs``.
+
+        ``rhs`` has shape (size,) or (size, k).
+
+        Raises
+        ------
+        InvalidParameterError
+            If the matrix is singular (e.g. a free body with ``cx = cv = 0`` is
+            not singular, but a step that exactly hits an eigenvalue is).
+        """
+        rhs = np.asarray(rhs, dtype=float)
+        if rhs.shape[0] != self.size:
+            raise InvalidParameterError(f"rhs must have {self.size} rows, got shape {rhs.shape}")
+        if self.size == 0:
+            return rhs.copy()
+        cx_f, cv_f = float(np.asarray(cx)), float(np.asarray(cv))
+        key = (cx_f, cv_f)
+        factor = self._factor_cache.get(key) if self.linear else None
+        if factor is None:
+            matrix = self.system_matrix(q, u, cx_f, cv_f)
+            try:
+                factor = spla.splu(matrix)
+            except RuntimeError as exc:  # "Factor is exactly singular"
+                raise InvalidParameterError(
+                    f"the implicit system matrix M - {cx_f:g} F_x - {cv_f:g} F_v is singular"
+                ) from exc
+            if self.linear:
+                if len(self._factor_cache) >= 4:
+                    self._factor_cache.pop(next(iter(self._factor_cache)))
+                self._factor_cache[key] = factor
+        scaled = rhs * (self.mass if rhs.ndim == 1 else self.mass[:, None])
+        return factor.solve(scaled)
+
+
+# --------------------------------------------------------------------------------------------
+# the TOML loader
+# --------------------------------------------------------------------------------------------
+
+_TOP_LEVEL_KEYS = ("dimension", "particles", "forces", "integrator")
+
+
+def load_scene(path: str | os.PathLike[str]) -> Scene:
+    """Read a scene file (TOML).
+
+    Parameters
+    ----------
+    path : path-like
+        The scene file; see the module docstring for its keys.
+
+    Returns
+    -------
+    Scene
+
+    Raises
+    ------
+    SceneError
+        For invalid TOML or any bad key; the message names the file and the key.
+    OSError
+        If the file cannot be read.
+    """
+    path = Path(path)
+    with open(path, "rb") as fh:
+        raw = fh.read()
+    label = str(path)
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"{label}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{label}: invalid TOML: {exc}") from None
+    return scene_from_dict(data, source=label, path=path)
+
+
+def scene_from_dict(
+    data: Mapping[str, Any], *, source: str = "<scene>", path: Path | None = None
+) -> Scene:
+    """Build a scene from the parsed contents of a scene file (same schema and errors).
+
+    Examples
+    --------
+    >>> scene = scene_from_dict({
+    ...     "dimension": 1,
+    ...     "particles": {"mass": 1.0, "positions": [0.0, 1.0], "fixed": [0]},
+    ...     "forces": [{"type": "springs", "pairs": [[0, 1]], "k": 9.0}],
+    ... })
+    >>> scene.stable_step("symplectic_euler")  # doctest: +SKIP
+    0.666...
+    >>> scene_from_dict({"dimension": 4})
+    Traceback (most recent call last):
+    ...
+    dampstab._validation.SceneError: <scene>: dimension must be 1, 2 or 3, got 4
+    """
+    top = ConfigTable(data, source)
+    dim = top.take_raw("dimension")
+    if isinstance(dim, bool) or not isinstance(dim, int):
+        raise SceneError(f"{source}: dimension must be an integer 1, 2 or 3, got {dim!r}")
+    if dim not in (1, 2, 3):
+        raise SceneError(f"{source}: dimension must be 1, 2 or 3, got {dim}")
+    particles_table = top.take_raw("particles")
+    forces_list = top.take_raw("forces", [])
+    integrator_table = top.take_raw("integrator", None)
+    top.finish()
+
+    positions, masses, velocities, fixed = _read_particles(
+        particles_table, dim, f"{source}: particles"
+    )
+    n = positions.shape[0]
+    ro_positions, ro_masses = _readonly(positions), _readonly(masses)
+
+    if not isinstance(forces_list, list) or not all(isinstance(t, Mapping) for t in forces_list):
+        raise SceneError(f"{source}: forces must be an array of tables ([[forces]] entries)")
+    types: list[str] = []
+    for i, table in enumerate(forces_list):
+        entry = table.get("type")
+        if "type" not in table:
+            raise SceneError(f"{source}: forces[{i}]: missing required key 'type'")
+        if not isinstance(entry, str):
+            raise SceneError(f"{source}: forces[{i}].type must be a string, got {entry!r}")
+        types.append(entry)
+    terms: list[Force] = []
+    names: dict[str, int] = {}
+    for i, (table, type_name) in enumerate(zip(forces_list, types, strict=True)):
+        where = f"{source}: forces[{i}]"
+        try:
+            cls = force_type(type_name)
+        except DampstabError as exc:
+            raise SceneError(f"{where}.type: {exc}") from None
+        body = {k: v for k, v in table.items() if k != "type"}
+        if "name" in body:
+            name = body["name"]
+            if not isinstance(name, str) or not name.strip():
+                raise SceneError(f"{where}.name must be a non-empty string, got {name!r}")
+        else:
+            name = type_name if types.count(type_name) == 1 else f"{type_name}[{i}]"
+            body["name"] = name
+        if name in names:
+            raise SceneError(f"{where}.name {name!r} is already used by forces[{names[name]}]")
+        names[name] = i
+        info = SceneInfo(
+            n=n, dim=dim, positions=ro_positions, masses=ro_masses, where=where, path=path
+        )
+        try:
+            term = cls.from_config(body, scene_info=info)
+        except SceneError:
+            raise
+        except DampstabError as exc:
+            raise SceneError(f"{where}: {exc}") from None
+        terms.append(term)
+
+    integrator = _read_integrator(integrator_table, f"{source}: integrator")
+    try:
+        return Scene(
+            positions,
+            masses,
+            tuple(terms),
+            velocities=velocities,
+            fixed=fixed,
+            integrator=integrator,
+            source=source,
+        )
+    except SceneError:
+        raise
+    except DampstabError as exc:
+        raise SceneError(f"{source}: {exc}") from None
+
+
+def _read_particles(
+    table: Any, dim: int, where: str
+) -> tuple[FloatArray, FloatArray, FloatArray | None, NDArray[np.intp] | None]:
+    if not isinstance(table, Mapping):
+        raise SceneError(f"{where} must be a table ([particles]), got {type(table).__name__}")
+    cfg = ConfigTable(table, where)
+    raw_positions = cfg.take_raw("positions")
+    if (
+        dim == 1
+        and isinstance(raw_positions, list)
+        and raw_positions
+        and not isinstance(raw_positions[0], list)
+    ):
+        raw_positions = [[p] for p in raw_positions]
+    positions = cfg.check_array("positions", raw_positions, (None, dim))
+    n = positions.shape[0]
+    if n == 0:
+        raise cfg.key_error("positions", "must list at least one particle")
+    masses = cfg.take_per_item("mass", n, positive=True)
+    raw_velocities = cfg.take_raw("velocities", None)
+    velocities = None
+    if raw_velocities is not None:
+        if (
+            dim == 1
+            and isinstance(raw_velocities, list)
+            and raw_velocities
+            and not isinstance(raw_velocities[0], list)
+        ):
+            raw_velocities = [[p] for p in raw_velocities]
+        velocities = cfg.check_array("velocities", raw_velocities, (n, dim))
+    fixed = cfg.take_indices("fixed", n, (None,), None)
+    cfg.finish()
+    if fixed is not None:
+        uniq, counts = np.unique(fixed, return_counts=True)
+        if np.any(counts > 1):
+            raise cfg.key_error(
+                "fixed", f"lists particle {int(uniq[counts > 1][0])} more than once"
+            )
+        if velocities is not None:
+            moving = np.any(velocities[fixed] != 0, axis=1)
+            if moving.any():
+                raise cfg.key_error(
+                    "velocities", f"pinned particle {int(fixed[moving][0])} must have zero velocity"
+                )
+    return positions, masses, velocities, fixed
+
+
+def _read_integrator(table: Any, where: str) -> IntegratorSettings | None:
+    if table is None:
+        return None
+    if not isinstance(table, Mapping):
+        raise SceneError(f"{where} must be a table ([integrator]), got {type(table).__name__}")
+    cfg = ConfigTable(table, where)
+    method = cfg.take_str("method", None)
+    if method is not None:
+        choices = _method_names()
+        if method not in choices:
+            raise cfg.key_error(
+                "method", f"must be one of {', '.join(sorted(choices))}; got {method!r}"
+            )
+    dt = cfg.take_float("dt", None, positive=True)
+    duration = cfg.take_float("duration", None, positive=True)
+    cfg.finish()
+    return IntegratorSettings(method=method, dt=dt, duration=duration)
+
+
+def _method_names() -> Sequence[str]:
+    from dampstab.integrators import METHODS
+
+    return list(METHODS)

@@ -1,0 +1,375 @@
+"""Tests of dampstab.particles.analysis against closed forms and independent eigen-solvers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from dampstab import integrators
+from dampstab._validation import InvalidParameterError, UnknownMethodError
+from dampstab.accuracy import max_stable_step
+from dampstab.particles import (
+    AnchorSprings,
+    Gravity,
+    LinearDrag,
+    Scene,
+    Springs,
+    chain,
+    grid,
+    random_block,
+)
+from dampstab.particles.analysis import analyze_scene, static_equilibrium
+from dampstab.regimes import Regime, eigenvalues
+
+METHODS = sorted(integrators.METHODS)
+
+
+def chain_frequencies(n: int, k: float, m: float) -> np.ndarray:
+    """ω_j = 2√(k/m) sin(jπ/(2(n+1))) of the fixed-fixed chain.
+
+    (The eigenvalues of the second-difference matrix, e.g. Strang, Linear Algebra, §8.1.)
+    """
+    j = np.arange(1, n + 1)
+    return 2.0 * math.sqrt(k / m) * np.sin(j * math.pi / (2 * (n + 1)))
+
+
+@pytest.mark.parametrize(
+    "n, k, m",
+    [
+        (1, 1.0, 1.0),
+        (5, 2.0, 0.5),
+        (40, 1e4, 3e-3),
+        (7, 1e-150, 1e150),
+        (5, 1e300, 1.0),
+        (5, 1e-300, 1.0),
+    ],
+)
+def test_fixed_fixed_chain_frequencies_and_symplectic_euler_step(n, k, m):
+    result = analyze_scene(chain(n, k=k, mass=m), methods=["symplectic_euler"])
+    expected = chain_frequencies(n, k, m)
+    assert result.modal and result.complete and result.method == "dense-modal"
+    np.testing.assert_allclose(np.sqrt(-result.a_x), expected, rtol=1e-12)
+    np.testing.assert_array_equal(result.a_v, 0.0)
+    np.testing.assert_allclose(result.natural_frequency, expected, rtol=1e-12)
+    assert result.regime_counts["undamped"] == n
+    assert result.omega_max == pytest.approx(expected[-1], rel=1e-13)
+    # symplectic Euler on an undamped oscillator is stable iff ωh < 2 (its stability polynomial)
+    assert result.stable_step["symplectic_euler"] == pytest.approx(2.0 / expected[-1], rel=1e-10)
+    assert result.limited_by == "springs"
+    assert result.force_shares == pytest.approx({"springs": 1.0})
+
+
+def test_chain_modes_are_the_sine_modes():
+    n = 6
+    result = analyze_scene(chain(n, k=1.0), methods=[])
+    j = n  # the limiting (highest) mode: sin(i j π/(n+1))
+    shape = np.sin(np.arange(1, n + 1) * j * math.pi / (n + 1))
+    shape /= np.linalg.norm(shape)
+    limiting = np.asarray(result.limiting_shape)
+    assert abs(abs(limiting @ shape) - 1.0) < 1e-12
+
+
+def test_spring_damped_chain_is_modal_with_the_rayleigh_damping_ratios():
+    # damping along the springs at rest: C = (c/k) K, Rayleigh damping, ζ_j = c ω_j / (2k)
+    n, k, c, m = 6, 4.0, 0.3, 0.5
+    result = analyze_scene(chain(n, k=k, c=c, mass=m), methods=METHODS)
+    omega = chain_frequencies(n, k, m)
+    assert result.modal
+    np.testing.assert_allclose(result.natural_frequency, omega, rtol=1e-12)
+    np.testing.assert_allclose(result.damping_ratio, c * omega / (2 * k), rtol=1e-11)
+    np.testing.assert_allclose(result.a_v, -(c / k) * omega**2, rtol=1e-11)
+    for method in METHODS:
+        expected = np.min(max_stable_step(method, result.a_x, result.a_v))
+        assert result.stable_step[method] == pytest.approx(expected, rel=1e-12) or (
+            math.isinf(expected) and math.isinf(result.stable_step[method])
+        )
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.3, 1.0, 4.0])
+def test_anchored_particle_is_the_textbook_oscillator(zeta):
+    k, m = 9.0, 0.25
+    c = 2 * zeta * math.sqrt(k * m)
+    scene = Scene(np.array([[0.3, -0.2, 0.1]]), m, (AnchorSprings([0], [0.0, 0.0, 0.0], k=k, c=c),))
+    result = analyze_scene(scene, methods=[])
+    assert result.modal and scene.linear
+    np.testing.assert_allclose(result.natural_frequency, math.sqrt(k / m), rtol=1e-14)
+    np.testing.assert_allclose(result.damping_ratio, zeta, rtol=1e-13, atol=1e-15)
+    label = {0.0: "undamped", 0.3: "under-damped", 1.0: "critically-damped", 4.0: "over-damped"}[
+        zeta
+    ]
+    assert result.regime_counts[label] == 3
+
+
+def test_non_modal_damping_reports_the_quadratic_eigenvalues():
+    # unequal masses + drag per unit velocity (not per mass) + spring damping: K̃C̃ ≠ C̃K̃
+    base = chain(5, k=3.0, c=0.4, mass=1.0)
+    masses = np.array([1.0, 0.3, 2.0, 0.7, 1.5, 0.9, 1.0])
+    scene = base.replace(masses=masses, force_terms=(*base.force_terms, LinearDrag(0.6)))
+    result = analyze_scene(scene, methods=METHODS)
+    assert result.modal is False and result.method == "dense-qep"
+    # independent reference: the generalized eigenproblem in physical coordinates
+    problem = scene.problem()
+    f_x, f_v = (problem.restrict(j).toarray() for j in scene.jacobians())
+    size = problem.size
+    mass = np.diag(problem.mass)
+    a = np.block([[np.zeros((size, size)), np.eye(size)], [f_x, f_v]])
+    b = np.block([[np.eye(size), np.zeros((size, size))], [np.zeros((size, size)), mass]])
+    reference = scipy.linalg.eigvals(a, b)
+    ours = result.eigenvalues
+    assert ours.size == 2 * size
+    key = lambda z: np.lexsort((np.round(z.imag, 9), np.round(z.real, 9)))  # noqa: E731
+    np.testing.assert_allclose(ours[key(ours)], reference[key(reference)], rtol=1e-9, atol=1e-12)
+    # each mode's (a_x, a_v) reproduces a pair of those eigenvalues
+    from_pairs = eigenvalues(result.a_x, result.a_v).ravel()
+    np.testing.assert_allclose(
+        from_pairs[key(from_pairs)], reference[key(reference)], rtol=1e-8, atol=1e-10
+    )
+    assert result.regime_counts["under-damped"] == size
+    assert np.all(result.eigenvalue_regimes == Regime.UNDERDAMPED)
+    # the reported stable step is the minimum over the modes' 2×2 systems
+    for method in METHODS:
+        expected = float(np.min(max_stable_step(method, result.a_x, result.a_v)))
+        got = result.stable_step[method]
+        assert got == pytest.approx(expected, rel=1e-12) or (
+            math.isinf(got) and math.isinf(expected)
+        )
+
+
+@pytest.mark.parametrize("scale", [1e-150, 1e150])
+def test_non_modal_analysis_is_invariant_under_a_change_of_time_unit(scale):
+    # k → s²k, c → s c is time measured in units of 1/s: eigenvalues scale by s, steps by 1/s
+    def scene_at(s: float) -> Scene:
+        base = chain(5, k=3.0 * s * s, c=0.4 * s, mass=1.0)
+        masses = np.array([1.0, 0.3, 2.0, 0.7, 1.5, 0.9, 1.0])
+        return base.replace(masses=masses, force_terms=(*base.force_terms, LinearDrag(0.6 * s)))
+
+    reference = analyze_scene(scene_at(1.0), methods=["rk4", "symplectic_euler"])
+    scaled = analyze_scene(scene_at(scale), methods=["rk4", "symplectic_euler"])
+    assert scaled.modal is False and scaled.regime_counts == reference.regime_counts
+    np.testing.assert_allclose(scaled.eigenvalues / scale, reference.eigenvalues, rtol=1e-12)
+    for method in ("rk4", "symplectic_euler"):
+        assert scaled.stable_step[method] * scale == pytest.approx(
+            reference.stable_step[method], rel=1e-12
+        )
+
+
+def test_non_modal_scenes_above_the_qep_limit_get_the_sparse_estimate():
+    base = chain(5, k=3.0, c=0.4, mass=1.0)
+    masses = np.array([1.0, 0.3, 2.0, 0.7, 1.5, 0.9, 1.0])
+    scene = base.replace(masses=masses, force_terms=(*base.force_terms, LinearDrag(0.6)))
+    dense = analyze_scene(scene, methods=["symplectic_euler"])
+    estimate = analyze_scene(scene, methods=["symplectic_euler"], qep_limit=2)
+    assert dense.complete and not estimate.complete and estimate.method == "lanczos"
+    assert estimate.omega_max == pytest.approx(dense.omega_max, rel=1e-10)
+
+
+def test_overdamped_non_modal_modes_pair_their_real_roots():
+    base = chain(4, k=1.0, c=0.0, mass=1.0)
+    scene = base.replace(
+        masses=np.array([1.0, 0.5, 2.0, 0.25, 1.5, 1.0]),
+        force_terms=(*base.force_terms, LinearDrag(40.0)),
+    )
+    result = analyze_scene(scene, methods=[])
+    assert result.modal is False
+    assert result.regime_counts["over-damped"] == 4
+    assert np.all(np.isreal(result.eigenvalues)) and np.all(result.eigenvalues.real < 0)
+    np.testing.assert_allclose(
+        np.sort(eigenvalues(result.a_x, result.a_v).real.ravel()),
+        np.sort(result.eigenvalues.real),
+        rtol=1e-9,
+    )
+
+
+@pytest.mark.parametrize("scale", [1e-150, 1.0, 1e150])
+@pytest.mark.parametrize("dimension, rigid", [(2, 3), (3, 6)])
+def test_rigid_body_modes_read_free_at_every_scale(scale, dimension, rigid):
+    # a free 3-D body has 3 translations + 3 rotations; a free 2-D body 2 + 1
+    block = random_block(
+        12, k=scale, c=0.0, mass=1.0, dimension=dimension, neighbours=6, seed=5, mass_spread=0.5
+    )
+    result = analyze_scene(block, methods=[])
+    counts = result.regime_counts
+    assert counts["free"] == rigid
+    assert counts["ill-posed"] == 0 and counts["over-damped"] == 0
+    assert counts["undamped"] == block.free_dofs.size - rigid
+
+
+@pytest.mark.parametrize("scale", [1e-150, 1.0, 1e150])
+@pytest.mark.parametrize("dimension, rigid", [(2, 3), (3, 6)])
+def test_rigid_body_modes_of_non_modal_scenes_read_free(scale, dimension, rigid):
+    # per-spring damping unrelated to the stiffness: C̃ does not commute with K̃, and the
+    # rigid motions are defective double roots at 0 of the quadratic eigenproblem
+    block = random_block(
+        12, k=scale**2, mass=1.0, dimension=dimension, neighbours=6, seed=2, mass_spread=0.5
+    )
+    springs = block.force_terms[0]
+    c = scale * np.random.default_rng(0).uniform(0.01, 1.0, len(springs.pairs))
+    scene = block.replace(
+        force_terms=(Springs(springs.pairs, springs.k, springs.rest_length, c=c),)
+    )
+    result = analyze_scene(scene, methods=["rk4"])
+    assert result.modal is False
+    counts = result.regime_counts
+    assert counts["free"] == rigid and counts["ill-posed"] == 0
+    assert (
+        counts["under-damped"] + counts["over-damped"] + counts["critically-damped"]
+        == scene.free_dofs.size - rigid
+    )
+    assert np.count_nonzero(result.eigenvalues == 0) == 2 * rigid
+    assert 0 < result.stable_step["rk4"] < math.inf
+
+
+def test_rigid_modes_with_damping_along_springs_stay_free():
+    block = random_block(
+        10, k=2.0, c=0.5, mass=1.0, dimension=2, neighbours=5, seed=1, mass_spread=0.3
+    )
+    counts = analyze_scene(block, methods=[]).regime_counts
+    assert counts["free"] == 3 and counts["ill-posed"] == 0
+
+
+@pytest.mark.parametrize("n", [1, 3, 6])
+def test_compressed_chain_has_the_predicted_ill_posed_transverse_modes(n):
+    k, m, prestrain = 2.0, 0.5, 0.25
+    scene = chain(n, k=k, mass=m, dimension=2, prestrain=prestrain)
+    result = analyze_scene(scene, methods=["symplectic_euler"])
+    # transverse stiffness k(1 − L/ℓ) = −k·prestrain along the chain, so
+    # a_x = (k·prestrain/m)·4 sin²(jπ/(2(n+1)))
+    j = np.arange(1, n + 1)
+    growth = (k * prestrain / m) * 4 * np.sin(j * math.pi / (2 * (n + 1))) ** 2
+    assert result.ill_posed == n and result.regime_counts["ill-posed"] == n
+    ill = result.regimes == Regime.ILL_POSED
+    np.testing.assert_allclose(np.sort(result.a_x[ill]), np.sort(growth), rtol=1e-12)
+    # the axial modes are unaffected, and set the stable step
+    np.testing.assert_allclose(
+        np.sort(np.sqrt(-result.a_x[~ill])), chain_frequencies(n, k, m), rtol=1e-12
+    )
+    assert result.stable_step["symplectic_euler"] == pytest.approx(
+        2 / chain_frequencies(n, k, m)[-1], rel=1e-10
+    )
+
+
+def test_compressed_network_is_ill_posed_and_clamping_does_not_hide_it():
+    net = random_block(30, k=5.0, c=0.0, seed=3, prestrain=0.1, fixed="boundary")
+    result = analyze_scene(net, methods=[])
+    assert result.ill_posed > 0
+    stretched = random_block(30, k=5.0, c=0.0, seed=3, prestrain=-0.1, fixed="boundary")
+    assert analyze_scene(stretched, methods=[]).ill_posed == 0
+    springs = net.force_terms[0]
+    clamped = net.replace(
+        force_terms=(
+            Springs(springs.pairs, springs.k, springs.rest_length, clamp_compression=True),
+        )
+    )
+    assert analyze_scene(clamped, methods=[]).ill_posed == result.ill_posed  # exact Jacobians
+
+
+def test_limiting_force_is_the_stiff_tether():
+    base = chain(4, k=1.0, mass=1.0, dimension=2, fixed_ends=False)
+    scene = base.replace(
+        force_terms=(*base.force_terms, AnchorSprings([3], [3.0, 0.0], k=1e4, name="tether")),
+        fixed=[0],
+    )
+    result = analyze_scene(scene, methods=["symplectic_euler"])
+    assert result.limited_by == "tether"
+    assert result.force_shares["tether"] > 0.99
+    assert sum(result.force_shares.values()) == pytest.approx(1.0, rel=1e-12)
+
+
+def test_strong_drag_limits_an_explicit_step_through_the_damping_shares():
+    base = chain(3, k=1e-6, mass=1.0)
+    scene = base.replace(force_terms=(*base.force_terms, LinearDrag(1e3)))
+    result = analyze_scene(scene, methods=["forward_euler"], reference_method="forward_euler")
+    assert result.limited_by == "drag"
+    assert result.stable_step["forward_euler"] < 0.01
+
+
+def test_stable_step_matches_the_2x2_analysis_for_every_method():
+    scene = grid(3, 3, k=30.0, c=0.1, mass=0.2, dimension=2, drag=0.05)
+    result = scene.analyze(methods=METHODS)
+    for method in METHODS:
+        direct = float(np.min(max_stable_step(method, result.a_x, result.a_v)))
+        assert scene.stable_step(method) == result.stable_step[method]
+        assert result.stable_step[method] == direct or math.isinf(direct)
+
+
+def test_stable_step_with_parameters():
+    scene = chain(5, k=1.0)
+    average = scene.stable_step("newmark", beta=0.25, gamma=0.5)
+    linear = scene.stable_step("newmark", beta=1 / 6, gamma=0.5)
+    assert math.isinf(average)
+    assert linear == pytest.approx(math.sqrt(12) / chain_frequencies(5, 1.0, 1.0)[-1], rel=1e-8)
+
+
+def test_sparse_estimate_agrees_with_the_dense_analysis():
+    block = random_block(300, k=4.0, c=0.05, seed=8, mass_spread=0.5, fixed="boundary")
+    dense = analyze_scene(block, methods=["symplectic_euler", "rk4"])
+    sparse = analyze_scene(block, methods=["symplectic_euler", "rk4"], dense_limit=0)
+    bound = analyze_scene(block, methods=["symplectic_euler", "rk4"], bound="gershgorin")
+    assert not sparse.complete and sparse.method == "lanczos" and sparse.modal is None
+    assert sparse.omega_max == pytest.approx(dense.omega_max, rel=1e-9)
+    assert bound.omega_max_bound >= dense.omega_max
+    for method in ("symplectic_euler", "rk4"):
+        assert sparse.stable_step[method] == pytest.approx(dense.stable_step[method], rel=1e-6)
+        assert bound.stable_step[method] <= dense.stable_step[method] * (1 + 1e-12)
+    assert sparse.limited_by == dense.limited_by == "springs"
+
+
+def test_sparse_estimate_detects_buckling():
+    net = random_block(400, k=5.0, c=0.0, seed=3, prestrain=0.1, fixed="boundary")
+    assert analyze_scene(net, methods=[], dense_limit=0).ill_posed == 1
+    assert analyze_scene(net.replace(fixed=None), methods=[], dense_limit=0).ill_posed == 1
+
+
+@pytest.mark.slow
+def test_large_sparse_scene_is_analyzed_without_dense_matrices():
+    # ≈ 10^5 springs; a dense 60 000² matrix would need 29 GB
+    block = random_block(30_000, k=1.0, c=0.1, seed=3, mass_spread=0.5, fixed="boundary")
+    assert len(block.force_terms[0].pairs) > 100_000
+    result = analyze_scene(block, methods=["symplectic_euler"])
+    bound = analyze_scene(block, methods=["symplectic_euler"], bound="gershgorin")
+    assert result.method == "lanczos" and not result.complete
+    assert 0 < result.omega_max <= bound.omega_max_bound
+    assert 0 < bound.stable_step["symplectic_euler"] <= result.stable_step["symplectic_euler"]
+    assert result.ill_posed == 0 and result.limited_by == "springs"
+
+
+def test_analysis_about_the_rest_state_of_a_hanging_chain():
+    base = chain(4, k=50.0, mass=0.1, dimension=2, gravity=[0.0, -9.81])
+    rest = static_equilibrium(base)
+    np.testing.assert_allclose(base.forces(rest)[~base.fixed], 0.0, atol=1e-9)
+    assert np.all(rest[1:-1, 1] < 0)  # it sags
+    about_rest = analyze_scene(base, about="rest", methods=[])
+    about_start = analyze_scene(base, methods=[])
+    # at the start the unstretched chain has zero transverse stiffness (free); sagged, it is taut
+    assert about_start.regime_counts["free"] == 4
+    assert about_rest.regime_counts["undamped"] == 8 and about_rest.regime_counts["free"] == 0
+
+
+def test_rest_state_of_a_free_body_is_an_error():
+    base = chain(3, k=1.0, fixed_ends=False, dimension=2)
+    with pytest.raises(InvalidParameterError, match="no static equilibrium"):
+        static_equilibrium(base.replace(force_terms=(*base.force_terms, Gravity([0.0, -1.0]))))
+
+
+def test_analysis_results_are_frozen_and_options_validated():
+    result = analyze_scene(chain(2, k=1.0), methods=[])
+    with pytest.raises(AttributeError):
+        result.omega_max = 3.0  # type: ignore[misc]
+    with pytest.raises(ValueError):
+        result.a_x[0] = 1.0
+    with pytest.raises(UnknownMethodError):
+        analyze_scene(chain(2, k=1.0), methods=["leapfrog9"])
+    with pytest.raises(UnknownMethodError):
+        analyze_scene(chain(2, k=1.0), bound="exact")
+    with pytest.raises(InvalidParameterError):
+        analyze_scene(chain(2, k=1.0), dense_limit=-1)
+
+
+def test_fully_pinned_scene_has_no_modes():
+    result = analyze_scene(Scene(np.zeros((2, 2)), 1.0, fixed=[0, 1]), methods=["rk4"])
+    assert (
+        result.a_x.size == 0 and math.isinf(result.stable_step["rk4"]) and result.limited_by is None
+    )
