@@ -1,0 +1,155 @@
+"""``dampstab simulate``: step a scene file in time and summarize (or save) the trajectory."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from dampstab.cli._common import (
+    CLIError,
+    dumps,
+    finite_float,
+    format_float,
+    parse_numeric_assignments,
+    progress,
+)
+
+if TYPE_CHECKING:
+    from dampstab.particles.simulate import Trajectory
+
+NAME = "simulate"
+HELP = "simulate a scene file with an integrator; exit 3 if the run diverges"
+
+#: exit status of a run that diverged (the summary is still printed)
+EXIT_DIVERGED = 3
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", metavar="FILE", help="scene file (TOML)")
+    p.add_argument("--method", help="integrator (default: the scene's [integrator] method)")
+    p.add_argument("--dt", type=finite_float("--dt"), help="time step (default: [integrator] dt)")
+    p.add_argument(
+        "--duration",
+        type=finite_float("--duration"),
+        help="simulated time (default: [integrator] duration)",
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        metavar="NAME=VALUE",
+        help="an integrator parameter (repeatable)",
+    )
+    p.add_argument(
+        "--record-every",
+        type=_positive_int,
+        default=1,
+        metavar="N",
+        help="keep every N-th state in --out (default 1)",
+    )
+    p.add_argument(
+        "--out",
+        metavar="FILE.npz",
+        help="write the trajectory: arrays t (frames,), x and v (frames, n, d), energy (frames,)",
+    )
+    p.add_argument("--json", action="store_true", help="machine-readable summary")
+
+
+def _check_output_path(path: str) -> Path:
+    # Fail before a long run, not after it.
+    out = Path(path)
+    directory = out.parent if str(out.parent) else Path(".")
+    if not directory.is_dir():
+        raise CLIError(f"--out: directory {str(directory)!r} does not exist")
+    if out.is_dir():
+        raise CLIError(f"--out: {path!r} is a directory")
+    if not os.access(directory, os.W_OK):
+        raise CLIError(f"--out: directory {str(directory)!r} is not writable")
+    return out
+
+
+def _write_npz(path: Path, trajectory: Trajectory) -> None:
+    import numpy as np
+
+    from dampstab._io import atomic_write
+
+    with atomic_write(path, "wb") as fh:
+        np.savez(fh, t=trajectory.t, x=trajectory.x, v=trajectory.v, energy=trajectory.energy)
+
+
+def _summary_record(trajectory: Trajectory, out: Path | None) -> dict[str, Any]:
+    return {
+        "steps": trajectory.steps,
+        "final_energy": trajectory.final_energy,
+        "momentum_drift": trajectory.momentum_drift,
+        "diverged": trajectory.diverged,
+        "method": trajectory.method,
+        "dt": trajectory.dt,
+        "final_time": trajectory.duration,
+        "initial_energy": float(trajectory.energy[0]),
+        "message": trajectory.divergence,
+        "out": None if out is None else str(out),
+    }
+
+
+def _summary_text(rec: dict[str, Any]) -> str:
+    lines = [
+        f"method            {rec['method']}",
+        f"dt                {format_float(rec['dt'], 10)}",
+        f"steps             {rec['steps']}",
+        f"final time        {format_float(rec['final_time'], 10)}",
+        f"initial energy    {format_float(rec['initial_energy'], 10)}",
+        f"final energy      {format_float(rec['final_energy'], 10)}",
+        f"momentum drift    {format_float(rec['momentum_drift'], 3)}",
+        f"diverged          {'yes' if rec['diverged'] else 'no'}",
+    ]
+    if rec["message"]:
+        lines.append(rec["message"])
+    if rec["out"]:
+        lines.append(f"trajectory        {rec['out']}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from dampstab.particles import load_scene, simulate
+
+    out = None if args.out is None else _check_output_path(args.out)
+    params = parse_numeric_assignments(args.param, "--param")
+    scene = load_scene(args.file)
+    settings = scene.integrator
+    for option in ("method", "dt", "duration"):
+        if getattr(args, option) is None and getattr(settings, option, None) is None:
+            raise CLIError(
+                f"{args.file}: no {option}: pass --{option} or set [integrator] {option}"
+            )
+
+    def bar(step_indices: Any) -> Any:
+        return progress(step_indices, total=len(step_indices), desc="simulate", quiet=args.json)
+
+    trajectory = simulate(
+        scene,
+        args.method,
+        args.dt,
+        args.duration,
+        params=params,
+        record_every=args.record_every,
+        raise_on_divergence=False,
+        progress=bar,
+    )
+    if out is not None:
+        # a diverged run still writes its (finite) partial trajectory: it shows the blow-up
+        _write_npz(out, trajectory)
+    rec = _summary_record(trajectory, out)
+    print(dumps(rec) if args.json else _summary_text(rec))
+    return EXIT_DIVERGED if trajectory.diverged else 0
