@@ -1,0 +1,113 @@
+"""``dampstab report``: write the stability report (figures, index.md, index.html)."""
+
+from __future__ import annotations
+
+import argparse
+
+from dampstab.cli._common import CLIError, finite_float, print_json, split_list
+
+NAME = "report"
+HELP = "write a stability report: figures plus index.md and a self-contained index.html"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--out",
+        default="reports",
+        metavar="DIR",
+        help="output directory (default: reports); other files in it are kept",
+    )
+    scene = parser.add_mutually_exclusive_group()
+    scene.add_argument(
+        "--scene",
+        metavar="FILE",
+        help="report on a TOML scene: mode spectrum, stable step per method, limiting force "
+        "(default: the built-in demo cloth when no system is given)",
+    )
+    scene.add_argument("--no-scene", action="store_true", help="leave out the scene part")
+    system = parser.add_argument_group(
+        "system", "one system to report on; default: one system per regime"
+    )
+    system.add_argument("--ax", type=finite_float("--ax"), metavar="A", help="a_x = F_x/m (1/s²)")
+    system.add_argument("--av", type=finite_float("--av"), metavar="B", help="a_v = F_v/m (1/s)")
+    system.add_argument("--m", type=finite_float("--m"), metavar="M", help="mass (kg), > 0")
+    system.add_argument("--k", type=finite_float("--k"), metavar="K", help="stiffness (N/m)")
+    system.add_argument("--c", type=finite_float("--c"), metavar="C", help="damping (N s/m)")
+    parser.add_argument(
+        "--methods",
+        metavar="LIST",
+        help="comma-separated integrators (default: ten representative ones, "
+        "dampstab.report.DEFAULT_METHODS)",
+    )
+    parser.add_argument(
+        "--h",
+        type=finite_float("--h"),
+        metavar="H",
+        help="step of the trajectory figure and one-step table (s); default 0.5/ω",
+    )
+    parser.add_argument("--format", choices=("png", "svg"), default="png", help="image format")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="coarser grids and lower resolution (same table numbers)",
+    )
+    parser.add_argument(
+        "--no-workprecision",
+        action="store_true",
+        help="leave out the work-precision figure (it times real runs)",
+    )
+    parser.add_argument("--json", action="store_true", help="print the written files as JSON")
+
+
+def _systems(args: argparse.Namespace):
+    from dampstab.regimes import from_mkc
+    from dampstab.report import System
+
+    pair = (args.ax, args.av)
+    mkc = (args.m, args.k, args.c)
+    has_pair = any(v is not None for v in pair)
+    has_mkc = any(v is not None for v in mkc)
+    if has_pair and has_mkc:
+        raise CLIError("give either --ax/--av or --m/--k/--c, not both")
+    if has_pair:
+        if None in pair:
+            raise CLIError("--ax and --av must be given together")
+        return (System("system", args.ax, args.av),)
+    if has_mkc:
+        if None in mkc:
+            raise CLIError("--m, --k and --c must be given together")
+        a_x, a_v = from_mkc(args.m, args.k, args.c)
+        return (System("system", float(a_x), float(a_v)),)
+    return None
+
+
+def run(args: argparse.Namespace) -> int:
+    from dampstab.report import build_report
+
+    systems = _systems(args)
+    methods = split_list(args.methods)
+    report = build_report(
+        args.out,
+        systems=systems,
+        methods=methods,
+        scene=False if args.no_scene else args.scene,
+        h=args.h,
+        fmt=args.format,
+        quick=args.quick,
+        workprecision=False if args.no_workprecision else None,
+    )
+    files = [str(p) for p in report.files]
+    if args.json:
+        print_json(
+            {
+                "directory": str(report.directory),
+                "figures": [str(report.directory / f.filename) for f in report.figures],
+                "index_md": str(report.directory / "index.md"),
+                "index_html": str(report.directory / "index.html"),
+            }
+        )
+    else:
+        print(f"wrote {len(files)} files to {report.directory}:")
+        for path in files:
+            print(f"  {path}")
+    return 0

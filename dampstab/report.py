@@ -1,0 +1,1134 @@
+"""The stability report: figures, tables of key numbers, ``index.md`` and ``index.html``.
+
+:func:`build_report` computes every number with the library, draws every
+figure with :mod:`dampstab.plots` (this module never imports matplotlib), and
+writes into a directory:
+
+* one image per figure (``.png`` or ``.svg``);
+* ``index.md``: key numbers, the figures as relative links, their captions and
+  the tables;
+* ``index.html``: the same page, standalone: figures are embedded inline as
+  base64 ``data:`` URIs, so the one file can be mailed or opened anywhere.
+
+The default report covers :data:`DEFAULT_SYSTEMS` (one system per regime) with
+:data:`DEFAULT_METHODS`, the built-in demo scene (:func:`default_scene`) and,
+when :func:`dampstab.tradeoff` is available, a work-precision sweep. It is the
+report committed under ``reports/``; regenerate it with
+``dampstab report --out reports``.
+
+Writing is atomic and staged: every file is first written to a temporary file
+in the target directory and only when all of them are complete are they renamed
+into place, figures first and the indexes last. An interruption leaves no
+temporary file; files in the directory that the report does not create are
+never touched.
+
+Every number in a table is a library result formatted by :func:`format_number`
+(six significant digits), so a reader — or a test — can parse it back with
+:func:`parse_number` and recompute it.
+
+Examples
+--------
+>>> format_number(0.1 + 0.2), parse_number("inf")
+('0.3', inf)
+>>> report = build_report("my_report", systems=[System("s", -4.0, -0.4)],
+...                       methods=["rk4"], quick=True)  # doctest: +SKIP
+>>> [p.name for p in report.files][-2:]  # doctest: +SKIP
+['index.md', 'index.html']
+"""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import dataclasses
+import errno
+import html
+import math
+import os
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dampstab._io import atomic_write
+from dampstab._validation import InvalidParameterError, as_finite_float, check_choice
+from dampstab.regimes import Regime, classify, damping_ratio, eigenvalues, natural_frequency
+
+__all__ = [
+    "DEFAULT_METHODS",
+    "DEFAULT_SYSTEMS",
+    "FigureEntry",
+    "Report",
+    "System",
+    "Table",
+    "build_report",
+    "compose_report",
+    "default_scene",
+    "scene_figures",
+    "format_number",
+    "parse_number",
+    "write_report",
+]
+
+
+@dataclass(frozen=True)
+class System:
+    """A named linear system ``x'' = a_x x + a_v v`` to report on."""
+
+    name: str
+    a_x: float
+    a_v: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "a_x", as_finite_float(self.a_x, "a_x"))
+        object.__setattr__(self, "a_v", as_finite_float(self.a_v, "a_v"))
+        if not self.name or "|" in self.name:
+            raise InvalidParameterError(
+                f"system name must be non-empty without '|', got {self.name!r}"
+            )
+
+    @property
+    def regime(self) -> Regime:
+        return classify(self.a_x, self.a_v)
+
+
+#: One system per regime, all with ω_n = 2 rad/s where it is defined (under-damped:
+#: ζ = 0.1, a common structural damping case); the
+#: over-damped one is the [[0, 1], [−4, −10]] of the core's docs (ζ = 2.5).
+DEFAULT_SYSTEMS: tuple[System, ...] = (
+    System("undamped", -4.0, 0.0),
+    System("under-damped", -4.0, -0.4),
+    System("critically-damped", -4.0, -4.0),
+    System("over-damped", -4.0, -10.0),
+    System("free", 0.0, 0.0),
+    System("ill-posed", 4.0, -1.0),
+)
+
+#: The integrators reported by default: explicit, symplectic, Newmark family,
+#: dissipative implicit and multistep, one of each kind.
+DEFAULT_METHODS: tuple[str, ...] = (
+    "forward_euler",
+    "symplectic_euler",
+    "central_difference",
+    "rk4",
+    "trapezoidal",
+    "newmark_linear",
+    "hht",
+    "generalized_alpha",
+    "backward_euler",
+    "bdf2",
+)
+
+
+@dataclass(frozen=True)
+class Table:
+    """A table of the report: cell text, as written to both indexes."""
+
+    title: str
+    headers: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class FigureEntry:
+    """One figure: its file name, title, caption and the image bytes."""
+
+    filename: str
+    title: str
+    caption: str
+    data: bytes = field(repr=False)
+    tables: tuple[Table, ...] = ()
+
+
+@dataclass(frozen=True)
+class Report:
+    """A composed (and, after :func:`write_report`, written) report."""
+
+    title: str
+    figures: tuple[FigureEntry, ...]
+    tables: tuple[Table, ...]
+    markdown: str
+    html: str
+    directory: Path | None = None
+    summary: tuple[str, ...] = ()
+
+    @property
+    def files(self) -> tuple[Path, ...]:
+        """The files the report writes, relative to its directory (absolute once written)."""
+        names = [f.filename for f in self.figures] + ["index.md", "index.html"]
+        base = self.directory if self.directory is not None else Path()
+        return tuple(base / n for n in names)
+
+
+# --------------------------------------------------------------------------- numbers
+
+
+def format_number(value: Any, digits: int = 6) -> str:
+    """Cell text of a number: ``digits`` significant digits; ``inf``; ``n/a`` for NaN.
+
+    Complex values are written as Python complex literals (``-0.4+1.96j``) so
+    :func:`parse_number` (and ``complex()``) read them back.
+
+    Examples
+    --------
+    >>> format_number(2.0 / 3.0), format_number(float("inf")), format_number(float("nan"))
+    ('0.666667', 'inf', 'n/a')
+    >>> format_number(complex(-0.4, 1.959591794))
+    '-0.4+1.95959j'
+    """
+    if isinstance(value, (bool, np.bool_)):
+        return "yes" if value else "no"
+    if isinstance(value, (complex, np.complexfloating)):
+        # + 0.0 turns -0.0 into 0.0: a sign of zero only confuses a reader
+        return f"{value.real + 0.0:.{digits}g}{value.imag + 0.0:+.{digits}g}j"
+    v = float(value) + 0.0
+    if math.isnan(v):
+        return "n/a"
+    if math.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    return f"{v:.{digits}g}"
+
+
+def parse_number(text: str) -> float | complex | bool:
+    """Inverse of :func:`format_number` (to its precision).
+
+    Examples
+    --------
+    >>> parse_number("n/a"), parse_number("yes"), parse_number("-0.4+1.95959j")
+    (nan, True, (-0.4+1.95959j))
+    """
+    text = text.strip()
+    if text == "n/a":
+        return math.nan
+    if text in ("yes", "no"):
+        return text == "yes"
+    if text.endswith("j"):
+        return complex(text)
+    return float(text)
+
+
+def _first(value: Any) -> Any:
+    """The scalar of a scalar analysis; the '+' (first) root of a per-root field."""
+    arr = np.asarray(value)
+    return arr.flat[0] if arr.ndim else arr[()]
+
+
+def _regime_label(value: Any) -> str:
+    """Label of a ``numerical_regime`` (a Regime code, or "step-ringing" for no real system)."""
+    from dampstab.accuracy import regime_label
+
+    if isinstance(value, str):
+        return value
+    return regime_label(int(_first(value)))
+
+
+# --------------------------------------------------------------------------- tables
+
+
+def systems_table(systems: Sequence[System]) -> Table:
+    """Regime, eigenvalues, ζ and ω_n of every system (all from :mod:`dampstab.regimes`)."""
+    rows = []
+    for s in systems:
+        lam = eigenvalues(s.a_x, s.a_v)
+        rows.append(
+            (
+                s.name,
+                format_number(s.a_x),
+                format_number(s.a_v),
+                s.regime.label,
+                format_number(complex(lam[0])),
+                format_number(complex(lam[1])),
+                format_number(damping_ratio(s.a_x, s.a_v)),
+                format_number(natural_frequency(s.a_x)),
+            )
+        )
+    return Table(
+        "Systems",
+        ("system", "a_x (1/s²)", "a_v (1/s)", "regime", "λ1 (1/s)", "λ2 (1/s)", "ζ", "ω_n (rad/s)"),
+        tuple(rows),
+        note="λ1 is the '+' root; ζ and ω_n are n/a where undefined (a_x ≥ 0).",
+    )
+
+
+def max_stable_step_table(systems: Sequence[System], methods: Sequence[str]) -> Table:
+    """``max_stable_step`` of every method (rows) for every system (columns), in seconds."""
+    from dampstab.accuracy import max_stable_step
+
+    a_x = np.asarray([s.a_x for s in systems])
+    a_v = np.asarray([s.a_v for s in systems])
+    rows = []
+    for name in methods:
+        steps = np.atleast_1d(np.asarray(max_stable_step(name, a_x, a_v), dtype=float))
+        rows.append((name, *(format_number(h) for h in steps)))
+    return Table(
+        "Largest stable step h_max (s)",
+        ("method", *(s.name for s in systems)),
+        tuple(rows),
+        note="inf: unconditionally stable; "
+        "0: no step is stable (the exact solution itself does not decay).",
+    )
+
+
+def step_analysis_table(system: System, h: float, methods: Sequence[str]) -> Table:
+    """``analyze_step`` of every method for one system at step ``h``."""
+    from dampstab.accuracy import analyze_step
+
+    rows = []
+    for name in methods:
+        res = analyze_step(name, h, system.a_x, system.a_v)
+        rows.append(
+            (
+                name,
+                system.name,
+                format_number(h),
+                format_number(bool(_first(res.stable))),
+                format_number(float(_first(res.spectral_radius))),
+                format_number(float(_first(res.amplitude_error))),
+                format_number(float(_first(res.phase_error))),
+                format_number(float(_first(res.numerical_damping_ratio))),
+                format_number(float(_first(res.period_error))),
+                _regime_label(res.numerical_regime),
+                format_number(bool(_first(res.regime_preserved))),
+            )
+        )
+    return Table(
+        f"One step h = {format_number(h)} s on the {system.name} system",
+        (
+            "method",
+            "system",
+            "h (s)",
+            "stable",
+            "ρ",
+            "amplitude error",
+            "phase error (rad)",
+            "ζ̄",
+            "period error",
+            "numerical regime",
+            "regime preserved",
+        ),
+        tuple(rows),
+        note="Per-root quantities are those of the '+' principal root; "
+        "see dampstab.accuracy.StepAnalysis.",
+    )
+
+
+def decay_table(omega_n: float, zetas: Sequence[float]) -> Table:
+    """Slowest decay rate ``σ = −max Re λ`` of the free-response systems."""
+    rows = []
+    for z in zetas:
+        a_x, a_v = -(omega_n**2), -2.0 * z * omega_n
+        lam = eigenvalues(a_x, a_v)
+        rows.append(
+            (
+                format_number(z),
+                format_number(a_x),
+                format_number(a_v),
+                classify(a_x, a_v).label,
+                format_number(-float(np.max(lam.real))),
+            )
+        )
+    return Table(
+        "Decay of the free responses",
+        ("ζ", "a_x (1/s²)", "a_v (1/s)", "regime", "σ = −max Re λ (1/s)"),
+        tuple(rows),
+        note="σ is largest, ω_n, at critical damping.",
+    )
+
+
+# --------------------------------------------------------------------------- composition
+
+
+@dataclass(frozen=True)
+class _Settings:
+    fmt: str
+    dpi: float
+    quick: bool
+
+
+def _render(
+    draw: Callable[[Any], None], figsize: tuple[float, float], settings: _Settings
+) -> bytes:
+    from dampstab import plots
+
+    fig = plots.new_figure(figsize)
+    draw(fig)
+    return plots.figure_bytes(fig, settings.fmt, dpi=settings.dpi)
+
+
+def _one_axes(draw: Callable[[Any], Any]) -> Callable[[Any], None]:
+    return lambda fig: draw(fig.add_subplot())
+
+
+def _reference_frequency(system: System) -> float:
+    """ω_n when defined; else the largest |λ|; else 1 rad/s (free system)."""
+    w = float(natural_frequency(system.a_x))
+    if math.isfinite(w) and w > 0:
+        return w
+    scale = float(np.max(np.abs(eigenvalues(system.a_x, system.a_v))))
+    return scale if scale > 0 else 1.0
+
+
+def _primary(systems: Sequence[System]) -> System:
+    """The system of the per-step figures: the first under-damped, else the first well-posed one."""
+    for regime in (Regime.UNDERDAMPED, Regime.UNDAMPED, Regime.CRITICAL, Regime.OVERDAMPED):
+        for s in systems:
+            if s.regime == regime:
+                return s
+    return systems[0]
+
+
+def _free_response_zetas(systems: Sequence[System]) -> tuple[float, float, float]:
+    """ζ of the first under- and over-damped reported systems (0.25 and 4 if none), and 1."""
+    under, over = 0.25, 4.0
+    for s in systems:
+        if s.regime == Regime.UNDERDAMPED:
+            under = float(damping_ratio(s.a_x, s.a_v))
+            break
+    for s in systems:
+        if s.regime == Regime.OVERDAMPED and math.isfinite(float(damping_ratio(s.a_x, s.a_v))):
+            over = float(damping_ratio(s.a_x, s.a_v))
+            break
+    return under, 1.0, over
+
+
+def compose_report(
+    *,
+    systems: Sequence[System] | None = None,
+    methods: Sequence[str] | None = None,
+    scene: str | os.PathLike[str] | Any | None = None,
+    h: float | None = None,
+    fmt: str = "png",
+    quick: bool = False,
+    workprecision: bool | None = None,
+) -> Report:
+    """Compute the numbers and draw the figures of a report, in memory.
+
+    Parameters
+    ----------
+    systems : sequence of System, optional
+        Systems to report on; default :data:`DEFAULT_SYSTEMS` (one per regime).
+    methods : sequence of str, optional
+        Integrator names; default :data:`DEFAULT_METHODS`.
+    scene : path-like, Scene or False, optional
+        A TOML scene file (or a :class:`~dampstab.particles.Scene`): adds its
+        mode spectrum and its stable step per method with the limiting force.
+        Default: :func:`default_scene` when ``systems`` is also None (the
+        default report), no scene otherwise; ``False``: no scene.
+    h : float, optional
+        The step of the trajectory figure and of the one-step table (s); default
+        ``0.5/ω``, with ω the primary system's natural frequency (or largest |λ|).
+        The primary system is the first under-damped one (else undamped,
+        critical, over-damped, else the first).
+    fmt : {"png", "svg"}, optional
+    quick : bool, optional
+        Coarser grids and lower resolution (for tests); the numbers in the
+        tables are the same.
+    workprecision : bool, optional
+        Include the work-precision figure (needs :func:`dampstab.tradeoff`);
+        default: when it is available.
+
+    Returns
+    -------
+    Report
+        With ``directory=None``; pass it to :func:`write_report`.
+
+    Raises
+    ------
+    UnknownMethodError
+        For a method not in the registry, or an unknown ``fmt``.
+    InvalidParameterError
+        For bad numbers (non-finite, ``h ≤ 0``) or empty ``systems``/``methods``.
+    SceneError, OSError
+        For a bad or unreadable scene file.
+    """
+    from dampstab.integrators import METHODS
+
+    # Validate everything before the (slow) drawing, so bad input fails fast.
+    systems_given = systems is not None
+    systems = tuple(DEFAULT_SYSTEMS if systems is None else systems)
+    if not systems:
+        raise InvalidParameterError("systems must not be empty")
+    methods = tuple(DEFAULT_METHODS if methods is None else methods)
+    if not methods:
+        raise InvalidParameterError("methods must not be empty")
+    for name in methods:
+        check_choice(name, "method", METHODS)
+    check_choice(fmt, "format", ("png", "svg"))
+    settings = _Settings(fmt=fmt, dpi=70.0 if quick else 110.0, quick=quick)
+    primary = _primary(systems)
+    if h is None:
+        h = 0.5 / _reference_frequency(primary)
+    h = as_finite_float(h, "h")
+    if h <= 0:
+        raise InvalidParameterError(f"h must be > 0, got {h:g}")
+    scene_obj, source = _resolve_scene(scene, default=not systems_given)
+
+    figures = [
+        _regime_map_entry(systems, settings),
+        _loci_entry(primary, settings),
+        _free_response_entry(systems, primary, settings),
+        _accuracy_entry(primary, methods, settings),
+        _stability_entry(systems, methods, settings),
+        _trajectory_entry(primary, h, methods, settings),
+    ]
+    if scene_obj is not None:
+        figures += _scene_figures(scene_obj, source, methods, settings)
+    if workprecision is None:
+        workprecision = _tradeoff_available()
+    if workprecision:
+        figures += _workprecision_figures(primary, methods, settings)
+
+    title = "dampstab stability report"
+    draft = Report(title, tuple(figures), (), "", "", summary=_key_numbers(figures))
+    return dataclasses.replace(draft, markdown=_markdown(draft), html=_html(draft))
+
+
+def _resolve_scene(scene: Any, *, default: bool) -> tuple[Any, str]:
+    """The Scene to report on (or None) and how to name it."""
+    if scene is None and default:
+        scene = default_scene()
+    if scene is None or scene is False:
+        return None, ""
+    from dampstab.particles import Scene, load_scene
+
+    if isinstance(scene, Scene):
+        return scene, str(scene.source or "scene")
+    return load_scene(scene), str(scene)
+
+
+def _seconds(cell: str) -> str:
+    return {"inf": "∞ (unconditionally stable)", "0": "0 (never stable)"}.get(cell, f"{cell} s")
+
+
+def _key_numbers(figures: Sequence[FigureEntry]) -> tuple[str, ...]:
+    """One line per headline number, read back from the figures' tables."""
+    tables = {t.title: t for f in figures for t in f.tables}
+    lines = []
+    systems = tables["Systems"]
+    lines.append(
+        "Systems: "
+        + "; ".join(f"{r[0]} (a_x = {r[1]}, a_v = {r[2]}) is {r[3]}" for r in systems.rows)
+        + "."
+    )
+    (step_title,) = [t for t in tables if t.startswith("One step h =")]
+    step = tables[step_title]
+    unstable = [r[0] for r in step.rows if r[3] == "no"]
+    changed = [r[0] for r in step.rows if r[3] == "yes" and r[10] == "no"]
+    lines.append(
+        f"{step_title}: unstable: {', '.join(unstable) or 'none'}; "
+        f"stable but changing the regime: {', '.join(changed) or 'none'}."
+    )
+    (mss_title,) = [t for t in tables if t.startswith("Largest stable step")]
+    mss = tables[mss_title]
+    column = mss.headers.index(step.rows[0][1]) if step.rows[0][1] in mss.headers else 1
+    lines.append(
+        f"Largest stable step on the {mss.headers[column]} system: "
+        + ", ".join(f"{r[0]} {_seconds(r[column])}" for r in mss.rows)
+        + "."
+    )
+    if "Scene stable step per method (s)" in tables:
+        scene_steps = tables["Scene stable step per method (s)"]
+        lines.append(
+            "Scene: stable step "
+            + ", ".join(f"{r[0]} {_seconds(r[1])}" for r in scene_steps.rows)
+            + f"; {scene_steps.note}"
+        )
+    wp = [t for t in tables if t.startswith("Work-precision")]
+    if wp:
+        lines.append("Work-precision: " + tables[wp[0]].note.split(". ")[0] + ".")
+    return tuple(lines)
+
+
+def _regime_map_entry(systems: Sequence[System], settings: _Settings) -> FigureEntry:
+    from dampstab import plots
+
+    def draw(ax: Any) -> None:
+        plots.regime_map(
+            [s.a_x for s in systems],
+            [s.a_v for s in systems],
+            labels=[s.name for s in systems],
+            ax=ax,
+        )
+
+    return FigureEntry(
+        f"regime_map.{settings.fmt}",
+        "Regime map",
+        "The (a_x, a_v) plane: under-damped left of the critical parabola a_v² + 4a_x = 0, "
+        "over-damped between it and a_x = 0, undamped on a_v = 0, ill-posed where a_x > 0 or "
+        "a_v > 0 (hatched). Markers: the reported systems, filled with their regime's colour.",
+        _render(_one_axes(draw), (8.4, 5.2), settings),
+        (systems_table(systems),),
+    )
+
+
+def _loci_frequency(primary: System) -> float:
+    omega_n = float(natural_frequency(primary.a_x))
+    return omega_n if math.isfinite(omega_n) and omega_n > 0 else 1.0
+
+
+def _loci_entry(primary: System, settings: _Settings) -> FigureEntry:
+    from dampstab import plots
+
+    omega_n = _loci_frequency(primary)
+    critical = complex(eigenvalues(-(omega_n**2), -2.0 * omega_n)[0])
+    n_gains = 201 if settings.quick else 801
+    return FigureEntry(
+        f"eigenvalue_loci.{settings.fmt}",
+        "Eigenvalue loci",
+        f"Roots of s² + 2ζω_n s + ω_n² as ζ grows from 0 to 2 (ω_n = {format_number(omega_n)} "
+        "rad/s): python-control's root locus in the damping gain c = 2ζω_n; open circles are "
+        "dampstab's eigenvalues at marked ζ. The pair meets at the critical double root "
+        f"λ = {format_number(critical.real)} 1/s and splits along the real axis.",
+        _render(
+            _one_axes(lambda ax: plots.eigenvalue_loci(omega_n, n_gains=n_gains, ax=ax)),
+            (8.0, 5.0),
+            settings,
+        ),
+    )
+
+
+def _free_response_entry(
+    systems: Sequence[System], primary: System, settings: _Settings
+) -> FigureEntry:
+    from dampstab import plots
+
+    omega_n = _loci_frequency(primary)
+    zetas = _free_response_zetas(systems)
+
+    def draw(fig: Any) -> None:
+        axes = fig.subplots(1, 3)
+        plots.free_responses(omega_n, zetas, ax=axes[0])
+        plots.free_responses(omega_n, zetas, log=True, legend=False, ax=axes[1])
+        plots.decay_rate(max(4.0, 1.1 * max(zetas)), zetas=zetas, ax=axes[2])
+
+    return FigureEntry(
+        f"free_responses.{settings.fmt}",
+        "Free responses",
+        f"x(t) from x0 = 1 m, v0 = 0 by the exact propagator e^(At), ω_n = "
+        f"{format_number(omega_n)} rad/s, for the ζ of the reported under- and over-damped "
+        "systems and ζ = 1. Left: the responses; middle: |x(t)| on a log scale with the "
+        "asymptotic rates e^(−σt); right: the decay rate σ/ω_n of the slowest mode against ζ. "
+        "Critical damping has the largest σ (= ω_n): it decays fastest. A lightly under-damped "
+        "response can cross zero sooner but keeps ringing under the envelope e^(−ζω_n t).",
+        _render(draw, (17.0, 5.0), settings),
+        (decay_table(omega_n, zetas),),
+    )
+
+
+def _accuracy_entry(primary: System, methods: Sequence[str], settings: _Settings) -> FigureEntry:
+    from dampstab import plots
+
+    zeta = float(damping_ratio(primary.a_x, primary.a_v))
+    damped = zeta if math.isfinite(zeta) and zeta > 0 else 0.1
+    omega_h = np.geomspace(1e-2, 1e2, 120 if settings.quick else 400)
+    return FigureEntry(
+        f"accuracy.{settings.fmt}",
+        "Integrator accuracy",
+        "Spectral radius ρ (spurious roots included), numerical damping ratio ζ̄ and relative "
+        f"period error against ω_n h, for ζ = 0 and ζ = {format_number(damped)}; dotted black: "
+        "exact. Faint parts: unstable steps. Dashed lines: implicit methods.",
+        _render(
+            lambda fig: plots.accuracy_figure(methods, (0.0, damped), omega_h=omega_h, fig=fig),
+            (12.0, 11.0),
+            settings,
+        ),
+    )
+
+
+def _stability_entry(
+    systems: Sequence[System], methods: Sequence[str], settings: _Settings
+) -> FigureEntry:
+    from dampstab import plots
+
+    zeta = np.concatenate([[0.0], np.geomspace(1e-3, 1e2, 60 if settings.quick else 300)])
+    system_zetas = (float(damping_ratio(s.a_x, s.a_v)) for s in systems)
+    marks = sorted({z for z in system_zetas if math.isfinite(z)})
+    return FigureEntry(
+        f"stability_regions.{settings.fmt}",
+        "Stability regions",
+        "Every step left of a method's curve is stable: ω_n h_max(ζ) from max_stable_step with "
+        "ω_n = 1. Dots (and the legend) give the undamped limit; unconditionally stable methods "
+        "have no curve. Dash-dotted guides: the ζ of the reported systems.",
+        _render(
+            _one_axes(
+                lambda ax: plots.stability_regions(methods, zeta=zeta, mark_zetas=marks, ax=ax)
+            ),
+            (11.0, 6.0),
+            settings,
+        ),
+        (max_stable_step_table(systems, methods),),
+    )
+
+
+def _trajectory_entry(
+    primary: System, h: float, methods: Sequence[str], settings: _Settings
+) -> FigureEntry:
+    from dampstab import plots
+
+    def draw(fig: Any) -> None:
+        top, bottom = fig.subplots(2, 1, sharex=True)
+        plots.trajectories(methods, h, primary.a_x, primary.a_v, ax=top)
+        plots.trajectory_errors(methods, h, primary.a_x, primary.a_v, legend=False, ax=bottom)
+        top.set_xlabel("")
+
+    omega_h = _reference_frequency(primary) * h
+    return FigureEntry(
+        f"trajectories.{settings.fmt}",
+        "Exact against numerical trajectories",
+        f"The {primary.name} system (a_x = {format_number(primary.a_x)}, a_v = "
+        f"{format_number(primary.a_v)}) from x0 = 1 m, v0 = 0 at h = {format_number(h)} s "
+        f"(ω h = {format_number(omega_h)}): the exact propagator against each integrator's own "
+        "steps (top), and the position error (bottom). Amplitude drift shows as a steady climb "
+        "of the error, phase drift as the error growing to the size of the solution.",
+        _render(draw, (11.0, 9.0), settings),
+        (step_analysis_table(primary, h, methods),),
+    )
+
+
+def _tradeoff_available() -> bool:
+    try:
+        from dampstab.workprecision import tradeoff  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def scene_tables(analysis: Any, methods: Sequence[str]) -> tuple[Table, ...]:
+    """Regime counts, stable step per method and force shares of a scene analysis."""
+    counts = Table(
+        "Scene modes by regime",
+        ("regime", "modes"),
+        tuple((label, str(n)) for label, n in analysis.regime_counts.items()),
+        note=(
+            "all modes" if analysis.complete else "candidate limiting modes only (sparse estimate)"
+        )
+        + f"; analysis: {analysis.method}; ω_max = {format_number(analysis.omega_max)} rad/s.",
+    )
+    steps = Table(
+        "Scene stable step per method (s)",
+        ("method", "stable step (s)"),
+        tuple((name, format_number(analysis.stable_step[name])) for name in methods),
+        note=(
+            f"limited by force '{analysis.limited_by}' "
+            f"(reference method {analysis.reference_method})."
+            if analysis.limited_by
+            else "no force limits the step."
+        ),
+    )
+    shares = Table(
+        "Force shares of the limiting mode",
+        ("force", "share"),
+        tuple((name, format_number(share)) for name, share in analysis.force_shares.items()),
+        note="each force entry's share of the limiting mode's stiffness (or damping).",
+    )
+    return counts, steps, shares
+
+
+def default_scene() -> Any:
+    """The built-in demo scene of the default report: a damped 2-D cloth.
+
+    A 6 × 5 mass-spring grid (structural and shear springs, k = 40 N/m,
+    c = 2.5 N s/m, 0.1 kg per particle) hanging from its pinned top row, with
+    gravity and a light drag (0.02 N s/m). Spring damping along the springs is
+    stiffness-proportional and drag mass-proportional, so the damping is modal
+    (Rayleigh) and ζ_j = drag/(2mω_j) + (c/k)ω_j/2: low modes under-damped, high
+    modes over-damped — both regimes in one spectrum. Configured step:
+    symplectic Euler at dt = 0.008 s.
+    """
+    from dampstab.particles import IntegratorSettings, grid
+
+    cloth = grid(
+        6,
+        5,
+        k=40.0,
+        c=2.5,
+        mass=0.1,
+        dimension=2,
+        pinned="top-row",
+        gravity=(0.0, -9.81),
+        drag=0.02,
+    )
+    return cloth.replace(
+        integrator=IntegratorSettings(method="symplectic_euler", dt=0.008, duration=2.0),
+        source="built-in demo cloth (6×5 grid)",
+    )
+
+
+def scene_figures(
+    scene: Any,
+    methods: Sequence[str] = DEFAULT_METHODS,
+    *,
+    source: str | None = None,
+    fmt: str = "png",
+    quick: bool = False,
+) -> list[FigureEntry]:
+    """The scene part of a report: mode spectrum and stable step per method, with tables.
+
+    Parameters
+    ----------
+    scene : Scene
+    methods : sequence of str, optional
+    source : str, optional
+        How the scene is named in titles; default its ``source``.
+    fmt : {"png", "svg"}, optional
+    quick : bool, optional
+
+    Returns
+    -------
+    list of FigureEntry
+    """
+    check_choice(fmt, "format", ("png", "svg"))
+    settings = _Settings(fmt=fmt, dpi=70.0 if quick else 110.0, quick=quick)
+    return _scene_figures(scene, source or str(scene.source or "scene"), methods, settings)
+
+
+def _scene_figures(
+    scene: Any, source: str, methods: Sequence[str], settings: _Settings
+) -> list[FigureEntry]:
+    from dampstab import plots
+    from dampstab.particles.analysis import analyze_scene
+
+    analysis = analyze_scene(scene, methods=list(methods))
+    counts, steps, shares = scene_tables(analysis, methods)
+    modal = {
+        True: "modal damping",
+        False: "non-modal damping (pairs of quadratic eigenvalues)",
+        None: "damping structure not determined (sparse estimate)",
+    }[analysis.modal]
+    present = ", ".join(f"{n} {label}" for label, n in analysis.regime_counts.items() if n)
+    dt = scene.integrator.dt if scene.integrator is not None else None
+    name = Path(source).name if source.endswith(".toml") else source
+    modes_caption = (
+        f"Every mode's (a_x, a_v) of {name} on the regime map (symmetric-log axes), linearized "
+        f"about its initial state over {analysis.n_free} free coordinates; {modal}. "
+        f"Modes: {present or 'none'}. ω_max = {format_number(analysis.omega_max)} rad/s."
+    )
+    if not analysis.complete:
+        modes_caption += " Large scene: only the candidate limiting modes are shown."
+    if analysis.ill_posed:
+        modes_caption += (
+            f" {analysis.ill_posed} ill-posed (growing) modes: no step keeps them bounded, so "
+            "they are left out of the stable steps."
+        )
+    figures = [
+        FigureEntry(
+            "scene_modes." + settings.fmt,
+            f"Scene {name}: mode spectrum",
+            modes_caption,
+            _render(
+                _one_axes(
+                    lambda ax: plots.mode_spectrum(
+                        analysis.a_x, analysis.a_v, title=f"Mode spectrum of {name}", ax=ax
+                    )
+                ),
+                (8.4, 5.2),
+                settings,
+            ),
+            (counts,),
+        ),
+        FigureEntry(
+            "scene_stable_steps." + settings.fmt,
+            f"Scene {name}: stable step per method",
+            "The largest stable step of each integrator for the scene, from its modes "
+            f"(max_stable_step over (a_x, a_v)); limited by force '{analysis.limited_by}'"
+            + (f"; dashed: the scene's configured dt = {format_number(dt)} s." if dt else "."),
+            _render(
+                _one_axes(
+                    lambda ax: plots.stable_steps(
+                        {m: analysis.stable_step[m] for m in methods},
+                        limited_by=analysis.limited_by,
+                        dt=dt,
+                        ax=ax,
+                    )
+                ),
+                (8.0, 0.42 * len(methods) + 2.0),
+                settings,
+            ),
+            (steps, shares),
+        ),
+    ]
+    return figures
+
+
+#: Tolerance of the report's work-precision figure (relative position error).
+WORKPRECISION_TOL: float = 1e-3
+
+
+def workprecision_table(result: Any, system_name: str = "") -> Table:
+    """The Pareto front (error against cost) of a :func:`dampstab.tradeoff` result, by cost."""
+    rows = []
+    for c in sorted(result.pareto, key=lambda c: c.seconds_per_simulated_second):
+        rows.append(
+            (
+                c.method,
+                format_number(c.dt),
+                format_number(bool(c.stable)),
+                format_number(c.predicted_error),
+                format_number(c.measured_error),
+                format_number(c.force_evaluations / c.dt),
+                format_number(c.seconds_per_simulated_second, 3),
+            )
+        )
+    rec = result.recommended
+    note = (
+        f"recommended: {rec.method} at dt = {format_number(rec.dt)} s"
+        if rec is not None
+        else f"no recommendation: {result.reason}"
+    )
+    return Table(
+        "Work-precision Pareto front" + (f" of the {system_name} system" if system_name else ""),
+        (
+            "method",
+            "dt (s)",
+            "stable",
+            "predicted error",
+            "measured error",
+            "force evaluations per s",
+            "wall time (s/s)",
+        ),
+        tuple(rows),
+        note=note + f". {len(result.candidates)} candidates in the sweep; shown: the Pareto front. "
+        "Cost is measured wall time per simulated second (it varies run to run).",
+    )
+
+
+def _workprecision_figures(
+    system: System, methods: Sequence[str], settings: _Settings
+) -> list[FigureEntry]:
+    from dampstab import plots
+    from dampstab.workprecision import tradeoff
+
+    result = tradeoff(
+        (system.a_x, system.a_v),
+        methods=list(methods),
+        tol=WORKPRECISION_TOL,
+        **({"repeats": 1} if settings.quick else {}),
+    )
+    rec = result.recommended
+
+    def draw(fig: Any) -> None:
+        left, right = fig.subplots(1, 2, sharey=True)
+        plots.work_precision(
+            result.candidates,
+            result.tol,
+            recommended=rec,
+            cost="force_evaluations_per_simulated_second",
+            legend=False,
+            ax=left,
+        )
+        plots.work_precision(result.candidates, result.tol, recommended=rec, ax=right)
+        right.set_ylabel("")
+
+    summary = (
+        f"Recommended: {rec.method} at dt = {format_number(rec.dt)} s "
+        f"(measured error {format_number(rec.measured_error)})."
+        if rec is not None
+        else f"No recommendation: {result.reason}."
+    )
+    return [
+        FigureEntry(
+            "work_precision." + settings.fmt,
+            "Work-precision",
+            f"dampstab.tradeoff on the {system.name} system (a_x = {format_number(system.a_x)}, "
+            f"a_v = {format_number(system.a_v)}) over {format_number(result.duration)} s: "
+            "measured error "
+            "(max position error relative to the largest exact displacement) against work (force "
+            "evaluations per simulated second, left; machine-independent) and measured wall time "
+            "per "
+            "simulated second (right; varies run to run), one line per method; dashed: the "
+            f"tolerance {format_number(WORKPRECISION_TOL)}. " + summary,
+            _render(draw, (15.0, 6.0), settings),
+            (workprecision_table(result, system.name),),
+        )
+    ]
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+_REGENERATE = "dampstab report --out reports"
+
+
+def _md_table(table: Table) -> str:
+    def esc(text: str) -> str:
+        return text.replace("|", "\\|")
+
+    lines = [f"**Table: {table.title}**", ""]
+    lines.append("| " + " | ".join(esc(h) for h in table.headers) + " |")
+    lines.append("|" + "|".join(" --- " for _ in table.headers) + "|")
+    for row in table.rows:
+        lines.append("| " + " | ".join(esc(c) for c in row) + " |")
+    if table.note:
+        lines += ["", f"*{table.note}*"]
+    return "\n".join(lines)
+
+
+def _markdown(report: Report) -> str:
+    parts = [
+        f"# {report.title}",
+        "",
+        f"Generated by `{_REGENERATE}` (see `dampstab report --help`). "
+        "Figures are the files beside this page; `index.html` is the same report as one "
+        "self-contained page.",
+        "",
+    ]
+    if report.summary:
+        parts += ["## Key numbers", ""] + [f"- {line}" for line in report.summary] + [""]
+    parts += ["## Contents", ""]
+    parts += [f"{i}. [{f.title}](#{_anchor(f.title)})" for i, f in enumerate(report.figures, 1)]
+    parts.append("")
+    for f in report.figures:
+        parts += [f"## {f.title}", "", f"![{f.title}]({f.filename})", "", f.caption, ""]
+        for t in f.tables:
+            parts += [_md_table(t), ""]
+    for t in report.tables:
+        parts += [_md_table(t), ""]
+    return "\n".join(parts).rstrip() + "\n"
+
+
+def _anchor(title: str) -> str:
+    return "-".join("".join(c for c in title.lower() if c.isalnum() or c in " -").split())
+
+
+_MIME = {"png": "image/png", "svg": "image/svg+xml"}
+
+_CSS = """
+body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; max-width: 1200px;
+       margin: 2em auto; padding: 0 1em; color: #222; line-height: 1.45; }
+figure { margin: 1.5em 0; }
+figure img { max-width: 100%; height: auto; border: 1px solid #ddd; }
+figcaption { font-size: 0.95em; color: #444; margin-top: 0.4em; }
+table { border-collapse: collapse; margin: 0.8em 0 0.3em; font-size: 0.88em; }
+th, td { border: 1px solid #ccc; padding: 0.25em 0.55em; text-align: right; }
+th { background: #f3f3f3; }
+td:first-child, th:first-child { text-align: left; }
+caption { caption-side: top; text-align: left; font-weight: 600; padding-bottom: 0.3em; }
+p.note { font-size: 0.85em; color: #555; margin-top: 0; }
+code { background: #f5f5f5; padding: 0 0.2em; }
+"""
+
+
+def _html_table(table: Table) -> str:
+    e = html.escape
+    head = "".join(f"<th>{e(h)}</th>" for h in table.headers)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in table.rows
+    )
+    note = f'<p class="note">{e(table.note)}</p>' if table.note else ""
+    return (
+        f"<table><caption>{e(table.title)}</caption><thead><tr>{head}</tr></thead>"
+        f"<tbody>{body}</tbody></table>{note}"
+    )
+
+
+def _html(report: Report) -> str:
+    e = html.escape
+    parts = [
+        "<!DOCTYPE html>",
+        '<html lang="en">',
+        "<head>",
+        '<meta charset="utf-8">',
+        f"<title>{e(report.title)}</title>",
+        f"<style>{_CSS}</style>",
+        "</head>",
+        "<body>",
+        f"<h1>{e(report.title)}</h1>",
+        f"<p>Generated by <code>{e(_REGENERATE)}</code>. This page is self-contained: "
+        "the figures are embedded inline (base64 data URIs); the same images are also "
+        "files beside it.</p>",
+    ]
+    if report.summary:
+        parts += ["<h2>Key numbers</h2>", "<ul>"]
+        parts += [f"<li>{e(line)}</li>" for line in report.summary]
+        parts.append("</ul>")
+    parts.append("<h2>Contents</h2><nav><ol>")
+    parts += [f'<li><a href="#{_anchor(f.title)}">{e(f.title)}</a></li>' for f in report.figures]
+    parts.append("</ol></nav>")
+    for f in report.figures:
+        ext = f.filename.rsplit(".", 1)[-1]
+        data = base64.b64encode(f.data).decode("ascii")
+        parts += [
+            f'<section id="{_anchor(f.title)}">',
+            f"<h2>{e(f.title)}</h2>",
+            f'<figure><img src="data:{_MIME[ext]};base64,{data}" alt="{e(f.title)}">',
+            f"<figcaption>{e(f.caption)}</figcaption></figure>",
+        ]
+        parts += [_html_table(t) for t in f.tables]
+        parts.append("</section>")
+    parts += [_html_table(t) for t in report.tables]
+    parts += ["</body>", "</html>"]
+    return "\n".join(parts) + "\n"
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def _default_file_mode() -> int:
+    """``0o666`` masked by the process umask (what ``open()`` would create)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+def write_report(report: Report, directory: str | os.PathLike[str]) -> Report:
+    """Write a composed report into ``directory``, atomically and staged.
+
+    Every file is written to a temporary file inside ``directory``; only when
+    all are complete are they renamed into place, figures first and the two
+    indexes last, so an index never links a missing figure. On any error or
+    interruption every temporary file is removed and nothing already in
+    ``directory`` is changed. Files the report does not create are kept.
+
+    Parameters
+    ----------
+    report : Report
+    directory : path-like
+        Created (with parents) if missing.
+
+    Returns
+    -------
+    Report
+        ``report`` with ``directory`` set.
+    """
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    payload: list[tuple[str, bytes]] = [(f.filename, f.data) for f in report.figures]
+    payload += [
+        ("index.md", report.markdown.encode("utf-8")),
+        ("index.html", report.html.encode("utf-8")),
+    ]
+    mode = _default_file_mode()
+    # ExitStack exits last-in first-out: enter the indexes first so they are renamed last.
+    with contextlib.ExitStack() as stack:
+        for name, data in reversed(payload):
+            fh = stack.enter_context(atomic_write(out / name, "wb"))
+            fh.write(data)
+            # mkstemp makes 0600 files; a report is for reading, so use the umask's default.
+            with contextlib.suppress(AttributeError, OSError):
+                os.fchmod(fh.fileno(), mode)
+    return dataclasses.replace(report, directory=out)
+
+
+def build_report(
+    directory: str | os.PathLike[str] = "reports",
+    **options: Any,
+) -> Report:
+    """Compose a report (:func:`compose_report` options) and write it to ``directory``.
+
+    Returns
+    -------
+    Report
+        The written report; ``report.files`` lists the paths.
+    """
+    out = Path(directory)
+    if out.exists() and not out.is_dir():  # fail before the (slow) composition
+        raise NotADirectoryError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(out))
+    return write_report(compose_report(**options), out)
+
+
+def systems_from_pairs(pairs: Iterable[tuple[str, float, float]]) -> tuple[System, ...]:
+    """Systems from ``(name, a_x, a_v)`` triples (a convenience for the CLI and scripts)."""
+    return tuple(System(n, a_x, a_v) for n, a_x, a_v in pairs)
