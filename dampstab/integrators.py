@@ -1,0 +1,1491 @@
+"""Time integrators of ``x'' = a(x, v)``, written once and used twice.
+
+Each integrator is a small frozen dataclass that steps the second-order problem
+through a tiny problem interface (:class:`SecondOrderProblem`): the acceleration
+``a(x, v)`` and a linear solve with ``I − c_x ∂a/∂x − c_v ∂a/∂v``. The same
+``step`` code
+
+* advances a particle scene (the scene implements the interface with sparse
+  Jacobians, see :mod:`dampstab.particles`), and
+* defines the amplification matrix :func:`amplification_matrix` of the linear
+  oscillator ``x'' = a_x x + a_v v``: the step applied to the unit states of
+  :class:`LinearOscillator`, vectorized over any broadcastable ``h``, ``a_x``,
+  ``a_v``.
+
+So the analysis (:mod:`dampstab.accuracy`) and the simulation cannot disagree,
+and adding an integrator is one class plus one registry entry (see
+:class:`Integrator`). :data:`METHODS` is the single registry used by the
+dispatcher :func:`get`, the CLI choices and the documentation.
+
+The step code is plain arithmetic on what the problem returns (no ``np.asarray``
+on the linear path), so a :class:`LinearOscillator` with sympy entries and a
+sympy ``h`` can be stepped symbolically (:mod:`dampstab.symbolic` does this).
+
+Examples
+--------
+>>> from dampstab.integrators import get, amplification_matrix
+>>> get("newmark", beta=0.25, gamma=0.5)
+Newmark(beta=0.25, gamma=0.5)
+>>> amplification_matrix("symplectic_euler", 0.1, -1.0, 0.0)
+array([[ 0.99,  0.1 ],
+       [-0.1 ,  1.  ]])
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from dampstab._validation import (
+    InvalidParameterError,
+    UnknownMethodError,
+    as_finite_array,
+    check_in_range,
+    check_positive,
+)
+
+__all__ = [
+    "METHODS",
+    "BDF2",
+    "BackwardEuler",
+    "CentralDifference",
+    "ExplicitRungeKutta",
+    "ForwardEuler",
+    "GeneralizedAlpha",
+    "HHT",
+    "Heun",
+    "ImplicitMidpoint",
+    "Integrator",
+    "LinearOscillator",
+    "Midpoint",
+    "Newmark",
+    "NewmarkLinear",
+    "NewtonConvergenceError",
+    "RK4",
+    "SecondOrderProblem",
+    "SymplecticEuler",
+    "SymplecticEulerImplicitDamping",
+    "SymplecticEulerX",
+    "Trapezoidal",
+    "Verlet",
+    "amplification_matrix",
+    "dimensionless_step",
+    "get",
+    "numeric",
+    "register",
+    "solve_stage",
+]
+
+State = tuple[Any, ...]
+
+
+# ---------------------------------------------------------------- the problem interface
+
+
+@runtime_checkable
+class SecondOrderProblem(Protocol):
+    """What an integrator needs from ``x'' = a(x, v)``.
+
+    Attributes
+    ----------
+    linear : bool
+        True when ``a`` is affine in ``(x, v)``: the step equations are linear and
+        one Newton iteration solves them exactly.
+
+    Methods
+    -------
+    acceleration(x, v)
+        ``a(x, v)``, the same shape as ``x``.
+    solve(x, v, cx, cv, rhs)
+        ``y`` solving ``(I − cx·A_x(x, v) − cv·A_v(x, v)) y = rhs`` with
+        ``A_x = ∂a/∂x``, ``A_v = ∂a/∂v``; ``cx``, ``cv`` scalars (or broadcastable).
+    """
+
+    linear: bool
+
+    def acceleration(self, x: Any, v: Any) -> Any: ...
+
+    def solve(self, x: Any, v: Any, cx: Any, cv: Any, rhs: Any) -> Any: ...
+
+
+@dataclass(frozen=True, eq=False)
+class LinearOscillator:
+    """The linear oscillator ``x'' = a_x x + a_v v`` as a :class:`SecondOrderProblem`.
+
+    ``x``, ``v`` and the coefficients broadcast elementwise, so one call steps
+    any number of independent oscillators; the "Jacobians" are ``a_x`` and
+    ``a_v`` and the solve is a division. The entries may be floats, arrays,
+    mpmath numbers or sympy expressions: only arithmetic is used.
+
+    Parameters
+    ----------
+    a_x, a_v : array_like or scalar, shape (...)
+        Stiffness and damping per unit mass (``F_x/m``, ``F_v/m``).
+
+    Examples
+    --------
+    >>> osc = LinearOscillator(-4.0, -0.5)
+    >>> osc.acceleration(1.0, 2.0)
+    -5.0
+    >>> osc.solve(0.0, 0.0, 0.25, 0.0, 2.0)   # (1 + 0.25·4) y = 2
+    1.0
+    """
+
+    a_x: Any
+    a_v: Any
+    linear: ClassVar[bool] = True
+
+    def acceleration(self, x: Any, v: Any) -> Any:
+        return self.a_x * x + self.a_v * v
+
+    def solve(self, x: Any, v: Any, cx: Any, cv: Any, rhs: Any) -> Any:
+        return rhs / (1 - cx * self.a_x - cv * self.a_v)
+
+
+class NewtonConvergenceError(RuntimeError):
+    """Newton's method on an implicit step did not converge (non-linear problem).
+
+    Not a :class:`ValueError`: the input is valid, the step is too large (or the
+    force law too stiff) for the iteration. Reduce the step.
+    """
+
+
+def _is_zero(c: Any) -> bool:
+    return isinstance(c, (int, float)) and c == 0
+
+
+def _max_abs(a: Any) -> float:
+    return float(np.max(np.abs(a))) if np.size(a) else 0.0
+
+
+def solve_stage(
+    problem: SecondOrderProblem,
+    x_pred: Any,
+    v_pred: Any,
+    cx: Any,
+    cv: Any,
+    *,
+    guess: Any = None,
+    rtol: float = 1e-12,
+    max_iterations: int = 50,
+) -> Any:
+    """Solve the implicit stage ``y = a(x_pred + cx·y, v_pred + cv·y)``.
+
+    Every implicit method here reduces to this one equation for an acceleration-
+    like unknown ``y`` (see each integrator's Notes for ``cx`` and ``cv``).
+
+    Parameters
+    ----------
+    problem : SecondOrderProblem
+    x_pred, v_pred : array_like, shape (n,) or (...)
+        The explicit parts of the new position and velocity.
+    cx, cv : scalar
+        How ``y`` enters them (``cx`` has units of time², ``cv`` of time).
+    guess : array_like, optional
+        Starting value for non-linear problems (default: ``a(x_pred, v_pred)``).
+    rtol : float, optional
+        Non-linear problems: stop when the Newton update ``dy`` is below ``rtol``
+        times ``|y|``, or no longer moves the new state: ``|cx dy| ≤ rtol |x|``
+        and ``|cv dy| ≤ rtol·V`` (max norms; ``V = max(|v|, |x| cv/cx)``).
+    max_iterations : int, optional
+
+    Returns
+    -------
+    y : same type as ``x_pred``
+
+    Raises
+    ------
+    NewtonConvergenceError
+        If a non-linear iteration does not converge or produces non-finite values.
+
+    Notes
+    -----
+    Newton's method on ``R(y) = a(x_pred + cx y, v_pred + cv y) − y`` has the
+    iteration matrix ``I − cx A_x − cv A_v``, which is exactly ``problem.solve``.
+    For a linear problem one iteration from ``y₀ = 0`` is exact,
+    ``y = (I − cx A_x − cv A_v)⁻¹ a(x_pred, v_pred)``: one force evaluation and
+    one solve, and plain arithmetic (so symbolic problems can be stepped).
+    With ``cx = cv = 0`` the stage is explicit and no solve is made.
+    """
+    if _is_zero(cx) and _is_zero(cv):
+        return problem.acceleration(x_pred, v_pred)
+    if problem.linear:
+        return problem.solve(x_pred, v_pred, cx, cv, problem.acceleration(x_pred, v_pred))
+    y = problem.acceleration(x_pred, v_pred) if guess is None else guess
+    # Stop when the update no longer moves the new state: |cx·dy| below rtol of the
+    # position scale and |cv·dy| below rtol of the velocity scale. A test on y alone
+    # fails at equilibrium, where y is round-off next to the balancing forces.
+    abs_cx, abs_cv = _max_abs(cx), _max_abs(cv)
+    x_scale = _max_abs(x_pred)
+    v_scale = max(_max_abs(v_pred), x_scale * abs_cv / abs_cx if abs_cx else 0.0)
+    size = math.inf
+    for iteration in range(1, max_iterations + 1):
+        x = x_pred + cx * y
+        v = v_pred + cv * y
+        residual = problem.acceleration(x, v) - y
+        dy = problem.solve(x, v, cx, cv, residual)
+        y = y + dy
+        size = _max_abs(dy)
+        if not math.isfinite(size):
+            raise NewtonConvergenceError(
+                f"Newton iteration of the implicit step diverged (non-finite update at "
+                f"iteration {iteration}); reduce the time step"
+            )
+        moves_x = abs_cx * size > rtol * x_scale
+        moves_v = abs_cv * size > rtol * v_scale
+        if size <= rtol * _max_abs(y) or not (moves_x or moves_v):
+            return y
+    relative = size / max(_max_abs(y), 1e-300)
+    raise NewtonConvergenceError(
+        f"Newton iteration of the implicit step did not converge in {max_iterations} "
+        f"iterations (last relative update {relative:.3g}, tolerance {rtol:g}); "
+        "reduce the time step"
+    )
+
+
+# ---------------------------------------------------------------- the base class
+
+
+def _keep_number(value: Any, name: str, low: float, high: float) -> Any:
+    """Validate a scalar parameter in [low, high]; keep sympy numbers exact, else float."""
+    x = check_in_range(value, name, low, high)
+    return value if type(value).__module__.startswith("sympy") else x
+
+
+@dataclass(frozen=True)
+class Integrator:
+    """Base class of the integrators of ``x'' = a(x, v)``.
+
+    An integrator is an immutable object whose dataclass fields are its
+    (validated) parameters and whose class variables are its metadata.
+
+    To add an integrator:
+
+    1. Subclass :class:`Integrator` as a ``@dataclass(frozen=True)``; declare the
+       parameters as fields and validate them in ``__post_init__`` (raise
+       :class:`~dampstab._validation.InvalidParameterError` naming the parameter
+       and its range).
+    2. Set the class variables ``name`` (the registry key), ``description``,
+       ``order``, ``implicit``, ``symplectic``, ``state_size`` (``k``),
+       ``state_time_powers``, ``force_evaluations`` and ``linear_solves``.
+    3. Implement ``step(problem, state, h)`` with arithmetic on
+       ``problem.acceleration`` and, for implicit stages, :func:`solve_stage`
+       (never ``np.asarray`` on the state: symbolic problems are stepped too).
+       Override ``start`` and ``unpack`` if the state is not ``(x, v)``.
+    4. If a closed-form stability limit is known, override
+       :meth:`closed_form_max_stable_step` (with a reference in its docstring);
+       otherwise :func:`dampstab.max_stable_step` searches numerically.
+       Optional analysis hooks make the analysis exact where the matrix entries
+       cannot: :meth:`stability_function` (``G = R(hA)``), :meth:`multistep_roots`
+       (G decouples by eigenvalue), :meth:`unit_step_determinant` (k = 2), and
+       :meth:`unit_step_matrix` in closed form when stepping unit states cancels
+       (each is held against :meth:`step` by a test).
+    5. Decorate the class with ``@register``. It then appears in :data:`METHODS`,
+       the CLI and the generic tests (which are parametrized over the registry),
+       including the test against an independent derivation of G, which needs
+       one more reference in ``tests/test_integrators.py``.
+
+    Attributes
+    ----------
+    name : str
+        Registry key.
+    description : str
+        One line for tables and ``--help``.
+    order : int
+        Order of accuracy (global error ``O(h^order)``).
+    implicit : bool
+        Whether the new position depends implicitly on itself, so the step needs
+        the stiffness Jacobian ``∂a/∂x``. (Central difference solves with
+        ``I − h/2 ∂a/∂v`` only when the force depends on velocity; it counts as
+        explicit, with ``linear_solves = 1``.)
+    symplectic : bool
+        Whether the map is symplectic for ``a = a(x)`` (canonical form).
+    state_size : int
+        ``k``: the number of arrays in a state, and the size of the amplification
+        matrix.
+    state_time_powers : tuple of int
+        The power of time in each state component's units relative to position
+        (``x``: 0, ``v``: 1, ``a``: 2); used to scale the amplification matrix to
+        the dimensionless form that depends on ``(h² a_x, h a_v)`` only.
+    force_evaluations : int
+        Calls of ``a(x, v)`` per step on a linear problem.
+    linear_solves : int
+        Calls of ``solve`` per step on a linear problem (Newton: one per
+        iteration on a non-linear one).
+    """
+
+    name: ClassVar[str] = ""
+    description: ClassVar[str] = ""
+    order: ClassVar[int] = 0
+    implicit: ClassVar[bool] = False
+    symplectic: ClassVar[bool] = False
+    state_size: ClassVar[int] = 2
+    state_time_powers: ClassVar[tuple[int, ...]] = (0, 1)
+    force_evaluations: ClassVar[int] = 1
+    linear_solves: ClassVar[int] = 0
+
+    # ---- the time-stepping face
+    def start(self, problem: SecondOrderProblem, x0: Any, v0: Any, h: Any) -> State:
+        """The state at ``t = 0`` from the initial position and velocity."""
+        return (x0, v0)
+
+    def step(self, problem: SecondOrderProblem, state: State, h: Any) -> State:
+        """One step of size ``h``; returns the new state."""
+        raise NotImplementedError
+
+    def unpack(self, state: State) -> tuple[Any, Any]:
+        """The current ``(x, v)`` of a state."""
+        return state[0], state[1]
+
+    # ---- the analysis face
+    def closed_form_max_stable_step(
+        self, a_x: NDArray[np.float64], a_v: NDArray[np.float64]
+    ) -> NDArray[np.float64] | None:
+        """Closed-form largest stable step for well-posed systems, or None.
+
+        Called by :func:`dampstab.max_stable_step` with broadcast arrays of
+        systems that are neither ill-posed nor free. Entries that are NaN (or a
+        None result) are found by the numeric boundary search instead.
+        """
+        return None
+
+    def stability_function(self, z: NDArray[np.complex128]) -> NDArray[np.complex128] | None:
+        """``R(z)`` if ``G = R(hA)`` on linear problems (Runge–Kutta type), else None.
+
+        Then the roots of G are exactly ``R(λ h)`` and :mod:`dampstab.accuracy`
+        evaluates them at the accurately known eigenvalues instead of
+        diagonalizing G (robust at stiff steps). A test checks ``eig G = R(λh)``.
+        """
+        return None
+
+    def unit_step_determinant(
+        self, p: NDArray[np.float64], q: NDArray[np.float64]
+    ) -> NDArray[np.float64] | None:
+        """``det G̃(p, q)`` in closed form (k = 2), or None.
+
+        The product of the roots; from the entries it cancels to nothing when
+        one root is tiny (stiff over-damped systems), so methods that know it
+        provide it and :mod:`dampstab.accuracy` takes the small root from it.
+        """
+        return None
+
+    def multistep_roots(self, z: NDArray[np.complex128]) -> Any:
+        """``(principal, spurious)`` roots per eigenvalue ``z = λh`` for linear
+        multistep methods whose G decouples by eigenvalue (BDF2), else None."""
+        return None
+
+    def unit_step_matrix(
+        self, p: NDArray[np.float64], q: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """The dimensionless amplification matrix for ``p = h² a_x``, ``q = h a_v``.
+
+        The step with ``h = 1`` of :class:`LinearOscillator` ``(p, q)`` applied to
+        the unit states, vectorized: shape ``(..., k, k)``. The state is scaled
+        by ``h^state_time_powers`` so the result depends on ``(p, q)`` only.
+        """
+        k = self.state_size
+        problem = LinearOscillator(p[..., None], q[..., None])
+        eye = np.eye(k)
+        columns = self.step(problem, tuple(eye[i] for i in range(k)), 1.0)
+        shape = np.broadcast_shapes(p.shape, q.shape) + (k,)
+        return np.stack([np.broadcast_to(c, shape) for c in columns], axis=-2)
+
+    # ---- conveniences
+    @property
+    def params(self) -> dict[str, Any]:
+        """The parameters (the ``init`` dataclass fields) as a dict."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.init}
+
+    @property
+    def cost(self) -> str:
+        """``"<force evaluations> f + <solves> solve"`` per step, for tables."""
+        return f"{self.force_evaluations} f + {self.linear_solves} solve"
+
+
+#: name -> integrator class: the single registry (dispatcher, CLI choices, docs, tests).
+METHODS: dict[str, type[Integrator]] = {}
+
+
+def register(cls: type[Integrator]) -> type[Integrator]:
+    """Class decorator: add an integrator class to :data:`METHODS` under ``cls.name``."""
+    if not cls.name or cls.name in METHODS:
+        raise ValueError(f"integrator name {cls.name!r} is empty or already registered")
+    METHODS[cls.name] = cls
+    return cls
+
+
+def get(name: str | Integrator, **params: Any) -> Integrator:
+    """The integrator registered as ``name``, with parameters ``params``.
+
+    Parameters
+    ----------
+    name : str or Integrator
+        A key of :data:`METHODS` (an :class:`Integrator` instance is returned
+        as is, and then ``params`` must be empty).
+    **params
+        The integrator's parameters (e.g. ``beta``, ``gamma`` for ``newmark``).
+
+    Raises
+    ------
+    UnknownMethodError
+        If ``name`` is not registered (the message lists the choices).
+    InvalidParameterError
+        If a parameter is unknown or out of range.
+
+    Examples
+    --------
+    >>> get("hht", alpha=-0.1).gamma
+    0.6
+    >>> get("rk5")
+    Traceback (most recent call last):
+    ...
+    dampstab._validation.UnknownMethodError: unknown method 'rk5'; choose one of: ...
+    """
+    if isinstance(name, Integrator):
+        if params:
+            raise InvalidParameterError(
+                f"parameters {sorted(params)} given with an integrator instance {name!r}"
+            )
+        return name
+    if not isinstance(name, str) or name not in METHODS:
+        raise UnknownMethodError(
+            f"unknown method {name!r}; choose one of: {', '.join(sorted(METHODS))}"
+        )
+    cls = METHODS[name]
+    allowed = [f.name for f in fields(cls) if f.init]
+    unknown = sorted(set(params) - set(allowed))
+    if unknown:
+        accepted = ", ".join(allowed) if allowed else "none"
+        raise InvalidParameterError(
+            f"unknown parameter{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} for "
+            f"method {name!r}; accepted: {accepted}"
+        )
+    return cls(**params)
+
+
+# ---------------------------------------------------------------- helpers for closed forms
+
+
+def _magnitudes(a_x: NDArray[np.float64], a_v: NDArray[np.float64]):
+    """|a_x| and |a_v| for the closed forms below (which assume a_x ≤ 0, a_v ≤ 0)."""
+    return -a_x, -a_v
+
+
+def _first_root_of_quadratic(b: NDArray[np.float64], c: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Smallest h > 0 with ``2 + b h + c h² = 0``; inf if the quadratic stays positive.
+
+    With ``u = 1/h`` the first zero in h is at the largest root of
+    ``2u² + b u + c``, ``u = (−b + s)/4``, ``s = √(b² − 8c)``; written without
+    cancellation and without overflowing ``b²``.
+    """
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        bb, cc = np.broadcast_arrays(np.asarray(b, float), np.asarray(c, float))
+        r = np.sqrt(8.0 * np.abs(cc))
+        s_neg_c = np.hypot(bb, r)  # c ≤ 0: s = √(b² + 8|c|)
+        s_pos_c = np.sqrt(np.clip(np.abs(bb) - r, 0.0, None)) * np.sqrt(np.abs(bb) + r)
+        real = (cc <= 0) | (np.abs(bb) >= r)
+        s = np.where(cc <= 0, s_neg_c, s_pos_c)
+        out = np.full(bb.shape, np.inf)
+        # b ≤ 0: h = 4/(s − b), no cancellation.
+        neg = real & (bb <= 0) & ((s - bb) > 0)
+        out = np.where(neg, 4.0 / np.where(neg, s - bb, 1.0), out)
+        # b > 0: a positive root needs c < 0; h = (s + b)/(−2c).
+        pos = real & (bb > 0) & (cc < 0)
+        out = np.where(pos, (s + bb) / np.where(pos, -2.0 * cc, 1.0), out)
+    return out
+
+
+# ---------------------------------------------------------------- one-step explicit/implicit Euler
+
+
+@register
+@dataclass(frozen=True)
+class ForwardEuler(Integrator):
+    """Forward (explicit) Euler on the first-order system.
+
+    ``x₁ = x₀ + h v₀``, ``v₁ = v₀ + h a(x₀, v₀)``.
+
+    Notes
+    -----
+    On the linear oscillator ``G = I + hA``, with roots ``1 + λh``.
+    """
+
+    name: ClassVar[str] = "forward_euler"
+    description: ClassVar[str] = "forward Euler (explicit, order 1)"
+    order: ClassVar[int] = 1
+
+    def step(self, problem, state, h):
+        x, v = state
+        return (x + h * v, v + h * problem.acceleration(x, v))
+
+    def stability_function(self, z):
+        """``R(z) = 1 + z``."""
+        return 1 + z
+
+    def closed_form_max_stable_step(self, a_x, a_v):
+        """``h_max = min over eigenvalues λ ≠ 0 of −2 Re λ / |λ|²``.
+
+        ``|1 + hλ| ≤ 1`` along the ray ``hλ``: ``h ≤ −2 Re λ/|λ|²``. For a
+        complex pair (``Re λ = a_v/2``, ``|λ|² = −a_x``) this is
+        ``h = |a_v|/|a_x|``, i.e. ``ωh ≤ 2ζ`` (never stable undamped); for real
+        roots ``h = 2/|λ_min| = 4/(|a_v| + √(a_v² + 4a_x))``. See Hairer &
+        Wanner, *Solving ODEs II*, §IV.2.
+        """
+        from dampstab.regimes import discriminant
+
+        kx, kv = _magnitudes(a_x, a_v)
+        d = np.asarray(discriminant(a_x, a_v))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            complex_pair = kv / kx
+            real_roots = 4.0 / (kv + np.sqrt(np.clip(d, 0.0, None)))
+        return np.where(d < 0, complex_pair, real_roots) + 0.0  # + 0.0: no −0
+
+
+@register
+@dataclass(frozen=True)
+class BackwardEuler(Integrator):
+    """Backward (implicit) Euler on the first-order system.
+
+    ``v₁ = v₀ + h a(x₁, v₁)``, ``x₁ = x₀ + h v₁``.
+
+    Notes
+    -----
+    With ``y = a(x₁, v₁)``: ``v₁ = v₀ + h y``, ``x₁ = x₀ + h v₀ + h² y``, so the
+    stage is ``cx = h²``, ``cv = h``. ``G = (I − hA)⁻¹``: L-stable.
+    """
+
+    name: ClassVar[str] = "backward_euler"
+    description: ClassVar[str] = "backward Euler (implicit, L-stable, order 1)"
+    order: ClassVar[int] = 1
+    implicit: ClassVar[bool] = True
+    linear_solves: ClassVar[int] = 1
+
+    def step(self, problem, state, h):
+        x, v = state
+        x_pred = x + h * v
+        y = solve_stage(problem, x_pred, v, h * h, h)
+        v1 = v + h * y
+        return (x + h * v1, v1)
+
+    def stability_function(self, z):
+        """``R(z) = 1/(1 − z)``."""
+        return 1 / (1 - z)
+
+    def closed_form_max_stable_step(self, a_x, a_v):
+        """Unconditionally stable (A-stable; Hairer & Wanner II, §IV.3): inf."""
+        return np.full(np.broadcast_shapes(np.shape(a_x), np.shape(a_v)), np.inf)
+
+
+@register
+@dataclass(frozen=True)
+class SymplecticEuler(Integrator):
+    """Symplectic Euler, velocity first.
+
+    ``v₁ = v₀ + h a(x₀, v₀)``, then ``x₁ = x₀ + h v₁``.
+    """
+
+    name: ClassVar[str] = "symplectic_euler"
+    description: ClassVar[str] = "symplectic Euler, velocity first (explicit, order 1)"
+    order: ClassVar[int] = 1
+    symplectic: ClassVar[bool] = True
+
+    def step(self, problem, state, h):
+        x, v = state
+        v1 = v + h * problem.acceleration(x, v)
+        return (x + h * v1, v1)
+
+    def unit_step_determinant(self, p, q):
+        """``det G = 1 + h a_v`` (the position update has unit Jacobian)."""
+        return 1.0 + q * np.ones_like(p)
+
+    def closed_form_max_stable_step(self, a_x, a_v):
+        """``h_max = 4 / (|a_v| + √(a_v² + 4|a_x|))``, i.e. ``ωh < 2(√(1+ζ²) − ζ)``.
+
+        Derived from the Jury conditions on ``g² − T g + D`` with
+        ``T = 2 + h²a_x + h a_v``, ``D = 1 + h a_v``: ``p(1) = −h²a_x ≥ 0``,
+        ``|D| ≤ 1`` and ``p(−1) = 4 + h²a_x + 2h a_v ≥ 0`` (the binding one);
+        undamped this is the classic ``ωh < 2`` (Hairer, Lubich & Wanner,
+        *Geometric Numerical Integration*, §I.1).
+        """
+        kx, kv = _magnitudes(a_x, a_v)
+        with np.errstate(divide="ignore"):
+            return 4.0 / (kv + np.hypot(kv, 2.0 * np.sqrt(kx)))
+
+
+@register
+@dataclass(frozen=True)
+class SymplecticEulerX(SymplecticEuler):
+    """Symplectic Euler, position first.
+
+    ``x₁ = x₀ + h v₀``, then ``v₁ = v₀ + h a(x₁, v₀)``. Its characteristic
+    polynomial equals that of :class:`SymplecticEuler`, so is its stability limit.
+    """
+
+    name: ClassVar[str] = "symplectic_euler_x"
+    description: ClassVar[str] = "symplectic Euler, position first (explicit, order 1)"
+
+    def step(self, problem, state, h):
+        x, v = state
+        x1 = x + h * v
+        return (x1, v + h * problem.acceleration(x1, v))
+
+
+@register
+@dataclass(frozen=True)
+class SymplecticEulerImplicitDamping(Integrator):
+    """Symplectic Euler with the velocity treated implicitly.
+
+    ``v₁ = v₀ + h a(x₀, v₁)``, then ``x₁ = x₀ + h v₁``: explicit in position,
+    implicit in velocity (a solve with ``I − h ∂a/∂v``; the stage has ``cx = 0``,
+    ``cv = h``).
+    """
+
+    name: ClassVar[str] = "symplectic_euler_implicit_damping"
+    description: ClassVar[str] = "symplectic Euler, damping implicit (order 1)"
+    order: ClassVar[int] = 1
+    symplectic: ClassVar[bool] = True
+    linear_solves: ClassVar[int] = 1
+
+    def step(self, problem, state, h):
+        x, v = state
+        y = solve_stage(problem, x, v, 0, h)
+        v1 = v + h * y
+        return (x + h * v1, v1)
+
+    def unit_step_matrix(self, p, q):
+        """Closed form of the step's G, ``[[1 + p/(1−q), 1/(1−q)], [p/(1−q), 1/(1−q)]]``.
+
+        ``v₁ = v + h y`` cancels for strong damping (``1 + q/(1−q)``); the
+        collected form does not. Tested against :meth:`step`.
+        """
+        m = 1.0 - q
+        g = np.empty(np.broadcast_shapes(p.shape, q.shape) + (2, 2))
+        g[..., 0, 0] = 1.0 + p / m
+        g[..., 0, 1] = 1.0 / m
+        g[..., 1, 0] = p / m
+        g[..., 1, 1] = 1.0 / m
+        return g
+
+    def unit_step_determinant(self, p, q):
+        """``det G = 1/(1 − h a_v)``."""
+        return np.ones_like(p) / (1.0 - q)
+
+    def closed_form_max_stable_step(self, a_x, a_v):
+        """``h_max = (|a_v| + √(a_v² + 4|a_x|)) / |a_x|``, i.e. ``ωh < 2(ζ + √(1+ζ²))``.
+
+        Jury conditions on ``g² − T g + D`` with ``D = 1/(1 − h a_v)`` (≤ 1),
+        ``p(1) ∝ −h²a_x ≥ 0`` and ``p(−1) ∝ 4 − 2h a_v + h²a_x ≥ 0`` (binding):
+        damping raises the limit; unbounded when ``a_x = 0``.
+        """
+        kx, kv = _magnitudes(a_x, a_v)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(kx == 0, np.inf, (kv + np.hypot(kv, 2.0 * np.sqrt(kx))) / kx)
+
+
+# ---------------------------------------------------------------- the Newmark / α family
+
+
+class _ByParameters:
+    """Metadata that depends on the parameters: computed on an instance; on the
+    class (registry, docs, CLI) the value for the default parameters."""
+
+    def __init__(self, compute: Any, *, default: Any) -> None:
+        self.compute, self.default = compute, default
+
+    def __get__(self, instance: Any, owner: Any = None) -> Any:
+        return self.default if instance is None else self.compute(instance)
+
+
+def _alpha_core(
+    problem: SecondOrderProblem,
+    x: Any,
+    v: Any,
+    a: Any,
+    h: Any,
+    beta: Any,
+    gamma: Any,
+    alpha_m: Any,
+    alpha_f: Any,
+) -> tuple[Any, Any, Any]:
+    """One step of the generalized-α family from ``(x, v, a)``; returns ``(x₁, v₁, a₁)``.
+
+    Newmark's update ``x₁ = x̂ + βh² a₁``, ``v₁ = v̂ + γh a₁`` with
+    ``x̂ = x + h v + h²(½ − β) a``, ``v̂ = v + h(1 − γ) a``, and the balance
+    ``(1 − α_m) a₁ + α_m a = a((1 − α_f) x₁ + α_f x, (1 − α_f) v₁ + α_f v)``.
+    The unknown ``z = (1 − α_m) a₁ + α_m a`` satisfies the stage equation
+    ``z = a(x̃ + cx z, ṽ + cv z)`` with ``cx = κβh²``, ``cv = κγh``,
+    ``κ = (1 − α_f)/(1 − α_m)``.
+    """
+    h2 = h * h
+    x_hat = x + h * v + (h2 * (1 - 2 * beta) / 2) * a
+    v_hat = v + (h * (1 - gamma)) * a
+    if _is_zero(alpha_m) and _is_zero(alpha_f):  # Newmark: z = a₁
+        a1 = solve_stage(problem, x_hat, v_hat, beta * h2, gamma * h, guess=a)
+    else:
+        kappa = (1 - alpha_f) / (1 - alpha_m)
+        shift = alpha_m / (1 - alpha_m)
+        x_tilde = (1 - alpha_f) * (x_hat - (beta * h2 * shift) * a) + alpha_f * x
+        v_tilde = (1 - alpha_f) * (v_hat - (gamma * h * shift) * a) + alpha_f * v
+        z = solve_stage(problem, x_tilde, v_tilde, kappa * beta * h2, kappa * gamma * h, guess=a)
+        a1 = (z - alpha_m * a) / (1 - alpha_m)
+    return (x_hat + (beta * h2) * a1, v_hat + (gamma * h) * a1, a1)
+
+
+@register
+@dataclass(frozen=True)
+class Newmark(Integrator):
+    """Newmark's method with consistent acceleration (state ``(x, v)``).
+
+    Each step evaluates ``a_n = a(x_n, v_n)``, then solves
+    ``a₁ = a(x̂ + βh² a₁, v̂ + γh a₁)`` (the stage with ``cx = βh²``, ``cv = γh``)
+    and sets ``x₁ = x̂ + βh² a₁``, ``v₁ = v̂ + γh a₁``.
+
+    Parameters
+    ----------
+    beta : float, in [0, 1]
+        Default ¼ (average acceleration, the trapezoidal rule).
+    gamma : float, in [0, 1]
+        Default ½. Second order iff ``γ = ½``; ``γ > ½`` adds numerical damping,
+        ``γ < ½`` negative damping.
+
+    Notes
+    -----
+    ``β = 0`` is explicit in position (central difference). Stability on the
+    undamped oscillator: unconditional for ``2β ≥ γ ≥ ½``, otherwise
+    ``ωh < Ω_crit = 1/√(γ/2 − β)`` (Hughes [1]_, Table 9.1.1); the damped limit
+    is :meth:`closed_form_max_stable_step`.
+
+    The state is ``(x, v)``, so ``a_n`` is re-evaluated every step: two force
+    evaluations per step on a linear problem (carrying ``a₁`` forward, as HHT
+    does in its ``(x, v, a)`` state, would save one). In floating point the
+    predictor–corrector form loses ``|h²a_x|·eps`` absolutely at very stiff
+    steps; :meth:`unit_step_matrix` evaluates the same map in closed form.
+
+    References
+    ----------
+    .. [1] T. J. R. Hughes, *The Finite Element Method: Linear Static and Dynamic
+       Finite Element Analysis*, Dover, 2000, §9.1.
+    .. [2] N. M. Newmark, "A method of computation for structural dynamics",
+       J. Eng. Mech. Div. ASCE 85 (1959) 67-94.
+    """
+
+    beta: float = 0.25
+    gamma: float = 0.5
+
+    name: ClassVar[str] = "newmark"
+    description: ClassVar[str] = "Newmark (beta, gamma); default average acceleration"
+    force_evaluations: ClassVar[int] = 2
+    linear_solves: ClassVar[int] = 1
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "beta", _keep_number(self.beta, "beta", 0.0, 1.0))
+        object.__setattr__(self, "gamma", _keep_number(self.gamma, "gamma", 0.0, 1.0))
+
+    #: 2 if γ = ½, else 1
+    order = _ByParameters(lambda self: 2 if self.gamma == 0.5 else 1, default=2)
+    #: β > 0 (β = 0 is explicit in position)
+    implicit = _ByParameters(lambda self: self.beta != 0, default=True)
+    #: β = 0, γ = ½ only (central difference; Simo, Tarnow & Wong 1992)
+    symplectic = _ByParameters(lambda self: self.beta == 0 and self.gamma == 0.5, default=False)
+
+    def step(self, problem, state, h):
+        x, v = state
+        a = problem.acceleration(x, v)
+        x1, v1, _ = _alpha_core(problem, x, v, a, h, self.beta, self.gamma, 0, 0)
+        return (x1, v1)
+
+    def unit_step_matrix(self, p, q):
+        """Dimensionless G of the step, in closed form (the same map as :meth:`step`).
+
+        Stepping the unit states through the predictor–corrector form builds
+        ``x̂ = 1 + (½ − β)p`` and cancels it against ``βh²a₁``, losing
+        ``|p|·eps`` absolutely (every digit at ``ωh = 1e8``). The step's own
+        algebra, collected (with sympy) over ``m = 1 − βp − γq``, has no such
+        cancellation::
+
+            m G_xx = 1 − γq + (½ − β)p + (β − γ/2)pq
+            m G_xv = 1 + (½ − γ)q + (β − γ/2)q²
+            m G_vx = p + (γ/2 − β)p²
+            m G_vv = 1 + (1 − γ)q + (γ − β)p + (γ/2 − β)pq
+
+        A test holds this against :meth:`step` on the unit states (in floating
+        point at moderate ``ωh`` and in 50-digit mpmath at ``ωh = 1e8``).
+        """
+        beta, gamma = float(self.beta), float(self.gamma)
+        split = beta - gamma / 2
+        m = 1.0 - beta * p - gamma * q
+        g = np.empty(np.broadcast_shapes(p.shape, q.shape) + (2, 2))
+        g[..., 0, 0] = (1.0 - gamma * q + (0.5 - beta) * p + split * p * q) / m
+        g[..., 0, 1] = (1.0 + (0.5 - gamma) * q + split * q * q) / m
+        g[..., 1, 0] = (p - split * p * p) / m
+        g[..., 1, 1] = (1.0 + (1.0 - gamma) * q + (gamma - beta) * p - split * p * q) / m
+        return g
+
+    def unit_step_determinant(self, p, q):
+        """``det G = (1 + (1 − γ)q + (γ − β − ½)p)/m`` (sympy; tested against the entries)."""
+        beta, gamma = float(self.beta), float(self.gamma)
+        return (1.0 + (1.0 - gamma) * q + (gamma - beta - 0.5) * p) / (1.0 - beta * p - gamma * q)
+
+    def closed_form_max_stable_step(self, a_x, a_v):
+        """Exact limit for every β, γ and damping, from the Jury conditions.
+
+        With ``p = h²a_x``, ``q = h a_v`` and ``m = 1 − βp − γq`` the
+        characteristic polynomial ``g² − T g + D`` of G has
+        ``p(1) = −p/m ≥ 0``,
+        ``1 − D = −((2γ − 1)p + 2q)/(2m)`` and
+        ``p(−1) = (2 + (1 − 2γ)q + (γ − 2β)p)·2/m``.
+        Stability needs ``D ≤ 1`` (for ``γ < ½``: ``h ≤ 2|a_v|/((1 − 2γ)|a_x|)``)
+        and ``p(−1) ≥ 0``: the first positive root of
+        ``2 + (1 − 2γ)a_v h + (γ − 2β)a_x h²``. Undamped this is
+        ``Ω_crit = 1/√(γ/2 − β)``; damped it is Hughes' (9.1.36)
+        ``Ω_crit = (ζ(γ − ½) + √(γ/2 − β + ζ²(γ − ½)²))/(γ/2 − β)``
+        (Hughes 2000, §9.1). Derived with sympy; tested against the numeric search.
+        """
+        beta, gamma = float(self.beta), float(self.gamma)
+        kx, kv = _magnitudes(a_x, a_v)
+        limit = _first_root_of_quadratic((1.0 - 2.0 * gamma) * a_v, (gamma - 2.0 * beta) * a_x)
+        if gamma < 0.5:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                d_limit = np.where(kx == 0, np.inf, 2.0 * kv / ((1.0 - 2.0 * gamma) * kx))
+            limit = np.minimum(limit, d_limit)
+        return limit
+
+
+@register
+@dataclass(frozen=True)
+class NewmarkLinear(Newmark):
+    """Newmark's linear-acceleration method, ``β = 1/6``, ``γ = ½``.
+
+    Conditionally stable: ``ωh < 2√3`` undamped (Hughes 2000, Table 9.1.1).
+    """
+
+    beta: float = field(default=1.0 / 6.0, init=False)
+    gamma: float = field(default=0.5, init=False)
+
+    name: ClassVar[str] = "newmark_linear"
+    description: ClassVar[str] = "Newmark linear acceleration (beta=1/6, gamma=1/2)"
+
+
+@register
+@dataclass(frozen=True)
+class CentralDifference(Newmark):
+    """Central difference: Newmark with ``β = 0``, ``γ = ½``.
+
+    ``x₁ = x₀ + h v₀ + h²/2 a₀``, ``v₁ = v₀ + h/2 (a₀ + a₁)``: explicit in
+    position; with a velocity-dependent force ``a₁`` needs one solve with
+    ``I − h/2 ∂a/∂v`` (stage ``cx = 0``, ``cv = h/2``). Equivalent to velocity
+    Verlet. Stable for ``ω_n h < 2`` at any damping (the damping is implicit);
+    at ``ωh = 2`` the double root −1 is defective.
+
+    References
+    ----------
+    .. [1] T. J. R. Hughes, *The Finite Element Method*, Dover, 2000, §9.1.
+    """
+
+    beta: float = field(default=0.0, init=False)
+    gamma: float = field(default=0.5, init=False)
+
+    name: ClassVar[str] = "central_difference"
+    description: ClassVar[str] = "central difference (Newmark beta=0, gamma=1/2)"
+    implicit: ClassVar[bool] = False
+    symplectic: ClassVar[bool] = True
+
+
+@register
+@dataclass(frozen=True)
+class Verlet(CentralDifference):
+    """Velocity Verlet: the same map as :class:`CentralDifference`."""
+
+    name: ClassVar[str] = "verlet"
+    description: ClassVar[str] = "velocity Verlet (same map as central_difference)"
+
+
+@register
+@dataclass(frozen=True)
+class Trapezoidal(Newmark):
+    """The trapezoidal rule (Crank–Nicolson) on the first-order system.
+
+    ``x₁ = x₀ + h/2 (v₀ + v₁)``, ``v₁ = v₀ + h/2 (a₀ + a₁)``, which is exactly
+    Newmark's average acceleration ``β = ¼``, ``γ = ½`` with consistent
+    acceleration (also for non-linear ``a``). A-stable, not dissipative.
+    """
+
+    beta: float = field(default=0.25, init=False)
+    gamma: float = field(default=0.5, init=False)
+
+    name: ClassVar[str] = "trapezoidal"
+    description: ClassVar[str] = "trapezoidal rule / Crank-Nicolson (A-stable, order 2)"
+
+    def stability_function(self, z):
+        """``R(z) = (2 + z)/(2 − z)`` (the Cayley transform)."""
+        return (2 + z) / (2 - z)
+
+    def closed_form_max_stable_step(self, a_x, a_v):
+        """Unconditionally stable (A-stable; Hairer & Wanner II, §IV.3): inf."""
+        return np.full(np.broadcast_shapes(np.shape(a_x), np.shape(a_v)), np.inf)
+
+
+@register
+@dataclass(frozen=True)
+class ImplicitMidpoint(Integrator):
+    """The implicit midpoint rule.
+
+    ``x₁ = x₀ + h v_m``, ``v₁ = v₀ + h a(x_m, v_m)`` with midpoint values
+    ``x_m = (x₀ + x₁)/2``, ``v_m = (v₀ + v₁)/2``.
+
+    Notes
+    -----
+    With ``y = a(x_m, v_m)``: ``v_m = v₀ + h/2 y``, ``x_m = x₀ + h/2 v₀ + h²/4 y``
+    (stage ``cx = h²/4``, ``cv = h/2``), then ``v₁ = v₀ + h y``,
+    ``x₁ = x₀ + h v₀ + h²/2 y``. Symplectic, A-stable; on linear problems the
+    same G as the trapezoidal rule.
+    """
+
+    name: ClassVar[str] = "implicit_midpoint"
+    description: ClassVar[str] = "implicit midpoint (symplectic, A-stable, order 2)"
+    order: ClassVar[int] = 2
+    implicit: ClassVar[bool] = True
+    symplectic: ClassVar[bool] = True
+    linear_solves: ClassVar[int] = 1
+
+    def step(self, problem, state, h):
+        x, v = state
+        y = solve_stage(problem, x + (h / 2) * v, v, h * h / 4, h / 2)
+        return (x + h * v + (h * h / 2) * y, v + h * y)
+
+    def stability_function(self, z):
+        """``R(z) = (2 + z)/(2 − z)`` (the Cayley transform)."""
+        return (2 + z) / (2 - z)
+
+    def closed_form_max_stable_step(self, a_x, a_v):
+        """Unconditionally stable (A-stable; Hairer & Wanner II, §IV.3): inf."""
+        return np.full(np.broadcast_shapes(np.shape(a_x), np.shape(a_v)), np.inf)
+
+
+# ---------------------------------------------------------------- explicit Runge–Kutta
+
+
+@dataclass(frozen=True)
+class ExplicitRungeKutta(Integrator):
+    """An explicit Runge–Kutta method given by its Butcher tableau.
+
+    Applied to the first-order system ``(x, v)' = (v, a(x, v))``: stage ``i``
+    has ``X_i = x + h Σ_j A_ij V_j``, ``V_i = v + h Σ_j A_ij K_j``,
+    ``K_i = a(X_i, V_i)``; then ``x₁ = x + h Σ b_i V_i``, ``v₁ = v + h Σ b_i K_i``.
+
+    On the linear oscillator ``G = R(hA)`` with the stability polynomial
+    ``R(z) = Σ_j r_j z^j``, ``r_j = bᵀ A^{j−1} 1`` (:meth:`stability_polynomial`).
+    The stability limit is found exactly per eigenvalue as the first positive
+    root of ``(|R(τ e^{iθ})|² − 1)/τ`` (see :meth:`closed_form_max_stable_step`).
+
+    Subclasses set the class variables ``tableau_a`` (tuple of rows) and
+    ``tableau_b``.
+    """
+
+    tableau_a: ClassVar[tuple[tuple[float, ...], ...]] = ()
+    tableau_b: ClassVar[tuple[float, ...]] = ()
+
+    def step(self, problem, state, h):
+        x, v = state
+        xs: list[Any] = []
+        vs: list[Any] = []
+        ks: list[Any] = []
+        for row in self.tableau_a:
+            xi, vi = x, v
+            for coefficient, vj, kj in zip(row, vs, ks, strict=False):
+                if coefficient != 0:
+                    xi = xi + (coefficient * h) * vj
+                    vi = vi + (coefficient * h) * kj
+            xs.append(xi)
+            vs.append(vi)
+            ks.append(problem.acceleration(xi, vi))
+        x1, v1 = x, v
+        for weight, vi, ki in zip(self.tableau_b, vs, ks, strict=True):
+            if weight != 0:
+                x1 = x1 + (weight * h) * vi
+                v1 = v1 + (weight * h) * ki
+        return (x1, v1)
+
+    def stability_function(self, z):
+        """``R(z) = Σ r_j z^j`` (Horner)."""
+        value = 0 * z
+        for r in self.stability_polynomial()[::-1]:
+            value = value * z + r
+        return value
+
+    @classmethod
+    def stability_polynomial(cls) -> NDArray[np.float64]:
+        """Coefficients ``r_0, …, r_s`` of ``R(z) = Σ r_j z^j`` (``r_j = bᵀA^{j−1}1``)."""
+        a = np.array([list(row) + [0.0] * (len(cls.tableau_b) - len(row)) for row in cls.tableau_a])
+        b = np.array(cls.tableau_b)
+        coefficients = [1.0]
+        power = np.ones(len(b))
+        for _ in range(len(b)):
+            coefficients.append(float(b @ power))
+            power = a @ power
+        return np.array(coefficients)
+
+    def closed_form_max_stable_step(self, a_x, a_v):
+        """Exact per-eigenvalue limit ``h = τ*(θ)/|λ|``, minimized over both roots.
+
+        ``G = R(hA)`` has the roots ``R(hλ)``. Along the ray ``z = τ e^{iθ}``
+        (``θ = arg λ``), ``|R(z)|² − 1 = Σ_{n≥1} c_n(cos θ) τ^n`` with
+        ``c_n = Σ_{j+k=n} r_j r_k T_{|j−k|}(cos θ)`` (``T_m`` Chebyshev), so
+        ``P(τ) = Σ c_n τ^{n−1}`` carries no cancellation at small τ; its first
+        positive sign change is ``τ*``. For ``n ≤ order`` the coefficients equal
+        those of ``e^{2τ cos θ}`` exactly, so undamped limits (``cos θ = 0``)
+        see exact zeros: RK4 ``ωh < 2√2``, Heun and midpoint never stable
+        (Hairer & Wanner, *Solving ODEs II*, §IV.2).
+        """
+        from dampstab.regimes import eigenvalues
+
+        lam = eigenvalues(a_x, a_v)
+        modulus = np.abs(lam)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cos_theta = np.where(modulus > 0, lam.real / np.where(modulus > 0, modulus, 1.0), -1.0)
+        # τ* depends on cos θ only (−ζ for a complex pair, −1 for real roots): solve once per value
+        unique, inverse = np.unique(cos_theta, return_inverse=True)
+        tau = _first_sign_change(self._ray_polynomial(unique))[inverse].reshape(cos_theta.shape)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            per_root = np.where(modulus > 0, tau / modulus, np.inf)
+        return np.min(per_root, axis=-1)
+
+    def _ray_polynomial(self, cos_theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Coefficients (ascending, shape (..., 2s)) of ``P(τ) = (|R(τe^{iθ})|² − 1)/τ``."""
+        r = self.stability_polynomial()
+        s = len(r) - 1
+        c = np.asarray(cos_theta, dtype=float)
+        cheb = [np.ones_like(c), c]
+        for _ in range(2, s + 1):
+            cheb.append(2.0 * c * cheb[-1] - cheb[-2])
+        coefficients = []
+        for n in range(1, 2 * s + 1):
+            if n <= self.order:
+                coefficients.append((2.0 * c) ** n / math.factorial(n))
+                continue
+            total = np.zeros_like(c)
+            for j in range(max(0, n - s), min(n, s) + 1):
+                total = total + r[j] * r[n - j] * cheb[abs(2 * j - n)]
+            coefficients.append(total)
+        return np.stack(coefficients, axis=-1)
+
+
+def _first_sign_change(
+    poly: NDArray[np.float64], *, points_per_decade: int = 24
+) -> NDArray[np.float64]:
+    """First τ > 0 where ``P(τ) = Σ poly[..., i] τ^i`` becomes positive (inf if never).
+
+    ``P`` is evaluated by Horner's rule on a log grid from a lower bound of its
+    smallest positive root (Cauchy: ``|τ| ≥ |a_0|/(|a_0| + max|a_i|)`` after
+    removing zero low-order coefficients) up to an upper bound of its largest
+    root, then the first sign change is bisected to full precision.
+    """
+    poly = np.asarray(poly, dtype=float)
+    shape = poly.shape[:-1]
+    flat = poly.reshape(-1, poly.shape[-1])
+    n = flat.shape[0]
+    degree = flat.shape[1] - 1
+    nonzero = flat != 0
+    has_any = nonzero.any(axis=1)
+    low = np.where(has_any, np.argmax(nonzero, axis=1), 0)
+    high = np.where(has_any, degree - np.argmax(nonzero[:, ::-1], axis=1), 0)
+    rows = np.arange(n)
+    a_low = np.abs(flat[rows, low])
+    a_high = np.abs(flat[rows, high])
+    a_max = np.max(np.abs(flat), axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tau_lo = np.where(has_any, 0.5 * a_low / (a_low + a_max), 1.0)
+        tau_hi = np.where(has_any & (high > low), 2.0 * (1.0 + a_max / a_high), 1.0)
+    tau_lo = np.clip(tau_lo, 1e-300, None)
+
+    def evaluate(tau: NDArray[np.float64], idx: NDArray[np.intp]) -> NDArray[np.float64]:
+        value = np.zeros_like(tau)
+        for i in range(degree, -1, -1):
+            value = value * tau + flat[idx, i]
+        return value
+
+    out = np.full(n, np.inf)
+    positive_at_zero = flat[rows, low] > 0
+    out[has_any & positive_at_zero] = 0.0
+    active = np.flatnonzero(has_any & ~positive_at_zero & (high > low))
+    if active.size:
+        decades = np.log10(tau_hi[active] / tau_lo[active])
+        m = int(np.ceil(points_per_decade * float(np.max(decades)))) + 2
+        lo_log = np.log(tau_lo[active])
+        span = np.log(tau_hi[active]) - lo_log
+        previous = np.exp(lo_log)
+        found = np.zeros(active.size, dtype=bool)
+        lower = np.zeros(active.size)
+        upper = np.zeros(active.size)
+        with np.errstate(over="ignore", invalid="ignore"):
+            for j in range(1, m):
+                tau = np.exp(lo_log + span * (j / (m - 1)))
+                crossed = ~found & (evaluate(tau, active) > 0)
+                lower[crossed] = previous[crossed]
+                upper[crossed] = tau[crossed]
+                found |= crossed
+                previous = tau
+            sel = np.flatnonzero(found)
+            lo_b, hi_b, idx = lower[sel], upper[sel], active[sel]
+            for _ in range(200):
+                mid = 0.5 * (lo_b + hi_b)
+                if not np.any((mid > lo_b) & (mid < hi_b)):
+                    break
+                pos = evaluate(mid, idx) > 0
+                hi_b = np.where(pos, mid, hi_b)
+                lo_b = np.where(pos, lo_b, mid)
+        out[idx] = hi_b
+    return out.reshape(shape)
+
+
+@register
+@dataclass(frozen=True)
+class Heun(ExplicitRungeKutta):
+    """Heun's explicit second-order Runge–Kutta method (explicit trapezoidal)."""
+
+    name: ClassVar[str] = "heun"
+    description: ClassVar[str] = "Heun's RK2 (explicit, order 2)"
+    order: ClassVar[int] = 2
+    force_evaluations: ClassVar[int] = 2
+    tableau_a: ClassVar[tuple[tuple[float, ...], ...]] = ((), (1.0,))
+    tableau_b: ClassVar[tuple[float, ...]] = (0.5, 0.5)
+
+
+@register
+@dataclass(frozen=True)
+class Midpoint(ExplicitRungeKutta):
+    """The explicit midpoint method (RK2)."""
+
+    name: ClassVar[str] = "midpoint"
+    description: ClassVar[str] = "explicit midpoint RK2 (order 2)"
+    order: ClassVar[int] = 2
+    force_evaluations: ClassVar[int] = 2
+    tableau_a: ClassVar[tuple[tuple[float, ...], ...]] = ((), (0.5,))
+    tableau_b: ClassVar[tuple[float, ...]] = (0.0, 1.0)
+
+
+@register
+@dataclass(frozen=True)
+class RK4(ExplicitRungeKutta):
+    """The classic fourth-order Runge–Kutta method."""
+
+    name: ClassVar[str] = "rk4"
+    description: ClassVar[str] = "classic Runge-Kutta (explicit, order 4)"
+    order: ClassVar[int] = 4
+    force_evaluations: ClassVar[int] = 4
+    tableau_a: ClassVar[tuple[tuple[float, ...], ...]] = ((), (0.5,), (0.0, 0.5), (0.0, 0.0, 1.0))
+    tableau_b: ClassVar[tuple[float, ...]] = (1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0)
+
+
+# ---------------------------------------------------------------- HHT and generalized-α (k = 3)
+
+
+@dataclass(frozen=True)
+class _AlphaFamily(Integrator):
+    """Common step of HHT-α and generalized-α on the state ``(x, v, a)``.
+
+    ``a`` is the algorithmic acceleration (not ``a(x, v)``); ``start`` sets it to
+    the consistent ``a(x₀, v₀)``. Subclasses define ``alpha_m``, ``alpha_f``,
+    ``beta`` and ``gamma``.
+    """
+
+    implicit: ClassVar[bool] = True
+    order: ClassVar[int] = 2
+    state_size: ClassVar[int] = 3
+    state_time_powers: ClassVar[tuple[int, ...]] = (0, 1, 2)
+    linear_solves: ClassVar[int] = 1
+
+    alpha_m: ClassVar[Any]
+    alpha_f: ClassVar[Any]
+
+    def start(self, problem, x0, v0, h):
+        return (x0, v0, problem.acceleration(x0, v0))
+
+    def step(self, problem, state, h):
+        x, v, a = state
+        return _alpha_core(problem, x, v, a, h, self.beta, self.gamma, self.alpha_m, self.alpha_f)
+
+    def closed_form_max_stable_step(self, a_x, a_v):
+        """Undamped: unconditionally stable (inf); damped: numeric search (NaN here)."""
+        shape = np.broadcast_shapes(np.shape(a_x), np.shape(a_v))
+        return np.where(np.broadcast_to(a_v, shape) == 0, np.inf, np.nan)
+
+
+@register
+@dataclass(frozen=True)
+class HHT(_AlphaFamily):
+    """The Hilber–Hughes–Taylor α method (Hughes' sign convention).
+
+    ``a₁ = (1 + α) a(x₁, v₁) − α a(x₀, v₀)`` in the linear case, here written as
+    ``a₁ = a((1 + α)x₁ − αx₀, (1 + α)v₁ − αv₀)``, with Newmark's update and
+    ``γ = (1 − 2α)/2``, ``β = (1 − α)²/4``. It is generalized-α with
+    ``α_m = 0``, ``α_f = −α``; the stage has ``cx = (1 + α)βh²``,
+    ``cv = (1 + α)γh``.
+
+    Parameters
+    ----------
+    alpha : float, in [−1/3, 0]
+        0 is the trapezoidal rule; −1/3 the most high-frequency dissipation.
+
+    Notes
+    -----
+    Unconditionally stable and second order for α ∈ [−1/3, 0] on the undamped
+    oscillator [1]_.
+
+    References
+    ----------
+    .. [1] H. M. Hilber, T. J. R. Hughes, R. L. Taylor, "Improved numerical
+       dissipation for time integration algorithms in structural dynamics",
+       Earthquake Eng. Struct. Dyn. 5 (1977) 283-292.
+    """
+
+    alpha: float = -0.1
+
+    name: ClassVar[str] = "hht"
+    description: ClassVar[str] = "Hilber-Hughes-Taylor alpha (alpha in [-1/3, 0])"
+    alpha_m: ClassVar[Any] = 0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "alpha", _keep_number(self.alpha, "alpha", -1.0 / 3.0, 0.0))
+
+    @property
+    def alpha_f(self) -> Any:  # type: ignore[override]
+        return -self.alpha
+
+    @property
+    def gamma(self) -> Any:
+        """``(1 − 2α)/2``."""
+        return (1 - 2 * self.alpha) / 2
+
+    @property
+    def beta(self) -> Any:
+        """``(1 − α)²/4``."""
+        return (1 - self.alpha) ** 2 / 4
+
+
+@register
+@dataclass(frozen=True)
+class GeneralizedAlpha(_AlphaFamily):
+    """The generalized-α method of Chung & Hulbert (1993).
+
+    ``(1 − α_m) a₁ + α_m a₀ = a((1 − α_f) x₁ + α_f x₀, (1 − α_f) v₁ + α_f v₀)``
+    with Newmark's update and, from the spectral radius at infinity ``ρ∞``,
+    ``α_m = (2ρ∞ − 1)/(ρ∞ + 1)``, ``α_f = ρ∞/(ρ∞ + 1)``,
+    ``γ = ½ − α_m + α_f``, ``β = ¼(1 − α_m + α_f)²``.
+
+    Parameters
+    ----------
+    rho_inf : float, in [0, 1]
+        1: no numerical dissipation (the trapezoidal rule's roots);
+        0: asymptotic annihilation of the highest frequencies.
+
+    References
+    ----------
+    .. [1] J. Chung, G. M. Hulbert, "A time integration algorithm for structural
+       dynamics with improved numerical dissipation: the generalized-α method",
+       J. Appl. Mech. 60 (1993) 371-375.
+    """
+
+    rho_inf: float = 0.8
+
+    name: ClassVar[str] = "generalized_alpha"
+    description: ClassVar[str] = "generalized-alpha, Chung-Hulbert (rho_inf in [0, 1])"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "rho_inf", _keep_number(self.rho_inf, "rho_inf", 0.0, 1.0))
+
+    @property
+    def alpha_m(self) -> Any:  # type: ignore[override]
+        return (2 * self.rho_inf - 1) / (self.rho_inf + 1)
+
+    @property
+    def alpha_f(self) -> Any:  # type: ignore[override]
+        return self.rho_inf / (self.rho_inf + 1)
+
+    @property
+    def gamma(self) -> Any:
+        """``½ − α_m + α_f``."""
+        return (1 - 2 * self.alpha_m + 2 * self.alpha_f) / 2
+
+    @property
+    def beta(self) -> Any:
+        """``¼(1 − α_m + α_f)²``."""
+        return (1 - self.alpha_m + self.alpha_f) ** 2 / 4
+
+
+# ---------------------------------------------------------------- BDF2 (k = 4)
+
+
+@register
+@dataclass(frozen=True)
+class BDF2(Integrator):
+    """The two-step backward differentiation formula.
+
+    ``y₁ − 4/3 y₀ + 1/3 y₋₁ = 2/3 h f(y₁)`` on ``y = (x, v)``; the state is
+    ``(x_n, v_n, x_{n−1}, v_{n−1})`` and G the 4×4 companion matrix.
+
+    Notes
+    -----
+    With ``c = 2h/3`` and ``y = a(x₁, v₁)``:
+    ``v₁ = (4v₀ − v₋₁)/3 + c y``, ``x₁ = (4x₀ − x₋₁)/3 + c(4v₀ − v₋₁)/3 + c² y``:
+    the stage has ``cx = 4h²/9``, ``cv = 2h/3``.
+
+    **Starter.** ``start`` takes one backward-Euler step ``(x₁ᴮᴱ, v₁ᴮᴱ, a₁ᴮᴱ)``
+    and stores the ghost history ``x₋₁ = x₀ − h v₁ᴮᴱ``, ``v₋₁ = v₀ − h a₁ᴮᴱ``,
+    for which the BDF2 formula's first step reproduces that backward-Euler step
+    exactly (the equations have it as their solution). So the state returned is
+    the state at ``t = 0`` and the first step is L-stable with local error
+    ``O(h²)``, which keeps the global order 2. The step size must then stay fixed.
+
+    References
+    ----------
+    .. [1] E. Hairer, G. Wanner, *Solving Ordinary Differential Equations II*,
+       Springer, 1996, §V.1 (BDF2 is A-stable).
+    """
+
+    name: ClassVar[str] = "bdf2"
+    description: ClassVar[str] = "two-step BDF (A-stable, order 2; backward-Euler starter)"
+    order: ClassVar[int] = 2
+    implicit: ClassVar[bool] = True
+    state_size: ClassVar[int] = 4
+    state_time_powers: ClassVar[tuple[int, ...]] = (0, 1, 0, 1)
+    linear_solves: ClassVar[int] = 1
+
+    def start(self, problem, x0, v0, h):
+        y = solve_stage(problem, x0 + h * v0, v0, h * h, h)
+        v1 = v0 + h * y
+        return (x0, v0, x0 - h * v1, v0 - h * y)
+
+    def step(self, problem, state, h):
+        x, v, x_old, v_old = state
+        c = 2 * h / 3
+        x_hist = (4 * x - x_old) / 3
+        v_hist = (4 * v - v_old) / 3
+        x_pred = x_hist + c * v_hist
+        y = solve_stage(problem, x_pred, v_hist, c * c, c)
+        return (x_pred + (c * c) * y, v_hist + c * y, x, v)
+
+    def multistep_roots(
+        self, z: NDArray[np.complex128]
+    ) -> tuple[NDArray[np.complex128], NDArray[np.complex128]]:
+        """Principal and spurious roots of ``(3 − 2z)ζ² − 4ζ + 1 = 0`` for ``z = λh``.
+
+        G's four eigenvalues are these two roots for each eigenvalue λ of A.
+        The principal root ``(2 + √(1 + 2z))/(3 − 2z)`` (principal square root)
+        continues ``e^{z}`` from ``z = 0`` along every ray except the negative
+        real axis beyond ``z = −½``, where the two roots are a complex-conjugate
+        pair and the one with positive imaginary part is called principal. The
+        spurious root is ``1/((3 − 2z)·principal)`` (product of the roots).
+        """
+        z = np.asarray(z, dtype=complex)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            root = np.sqrt(1 + 2 * z)
+            root = np.where((root.real == 0) & (root.imag < 0), -root, root)
+            principal = (2 + root) / (3 - 2 * z)
+            spurious = 1 / ((3 - 2 * z) * principal)
+        return principal, spurious
+
+    def closed_form_max_stable_step(self, a_x, a_v):
+        """Unconditionally stable (A-stable, Dahlquist; Hairer & Wanner II, §V.1): inf."""
+        return np.full(np.broadcast_shapes(np.shape(a_x), np.shape(a_v)), np.inf)
+
+
+# ---------------------------------------------------------------- the amplification matrix
+
+
+def numeric(integrator: Integrator) -> Integrator:
+    """The integrator with float parameters (sympy-valued parameters are converted).
+
+    The numeric analysis always runs in float64; symbolic parameters are for
+    stepping symbolic problems only.
+    """
+    exact = {k: v for k, v in integrator.params.items() if not isinstance(v, float)}
+    return (
+        dataclasses.replace(integrator, **{k: float(v) for k, v in exact.items()})
+        if exact
+        else integrator
+    )
+
+
+def dimensionless_step(
+    h: ArrayLike, a_x: ArrayLike, a_v: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Validate and broadcast ``h, a_x, a_v``; return ``(h, p, q)``, ``p = h²a_x``, ``q = h a_v``.
+
+    ``p`` is formed as ``(h a_x) h``, which over/underflows only if ``h² a_x``
+    does (``|a_x|`` is finite).
+    """
+    h_arr = check_positive(h, "h")
+    ax = as_finite_array(a_x, "a_x")
+    av = as_finite_array(a_v, "a_v")
+    h_arr, ax, av = np.broadcast_arrays(h_arr, ax, av)
+    with np.errstate(over="ignore", under="ignore"):
+        p = (h_arr * ax) * h_arr
+        q = h_arr * av
+    return h_arr, p, q
+
+
+def _scale_matrix(
+    g: NDArray[np.float64], h: NDArray[np.float64], powers: tuple[int, ...]
+) -> NDArray[np.float64]:
+    """``G_ij = G̃_ij h^(powers_j − powers_i)`` (undo the dimensionless state scaling)."""
+    pw = np.asarray(powers)
+    exponent = pw[None, :] - pw[:, None]
+    if not np.any(exponent):
+        return g
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        return g * np.power(h[..., None, None], exponent)
+
+
+def amplification_matrix(
+    method: str | Integrator, h: ArrayLike, a_x: ArrayLike, a_v: ArrayLike, **params: Any
+) -> NDArray[np.float64]:
+    """The amplification matrix of an integrator on ``x'' = a_x x + a_v v``.
+
+    Parameters
+    ----------
+    method : str or Integrator
+        A key of :data:`METHODS` or an integrator object.
+    h : array_like, shape (...)
+        Step sizes, > 0.
+    a_x, a_v : array_like, shape (...)
+        The systems; ``h``, ``a_x`` and ``a_v`` broadcast.
+    **params
+        The integrator's parameters.
+
+    Returns
+    -------
+    G : ndarray, shape (..., k, k)
+        ``state_{n+1} = G state_n`` on the method's state: ``(x, v)`` (k = 2),
+        ``(x, v, a)`` for HHT and generalized-α (k = 3), ``(x_n, v_n, x_{n−1},
+        v_{n−1})`` for BDF2 (k = 4).
+
+    Notes
+    -----
+    G is the integrator's own ``step`` applied to the unit states of
+    :class:`LinearOscillator`, vectorized. It is computed in the dimensionless
+    form ``G̃(p, q)``, ``p = h²a_x``, ``q = h a_v`` (step ``h = 1`` on the state
+    scaled by ``h^state_time_powers``) and scaled back, so extreme ``h`` and
+    coefficients (1e-300 … 1e300) do not over/underflow in intermediate steps.
+    Where an implicit step is singular (``1 − c_x a_x − c_v a_v = 0``, only for
+    ill-posed systems) the entries are ±inf or nan, without warnings.
+
+    Examples
+    --------
+    >>> G = amplification_matrix("backward_euler", [0.1, 1.0], -1.0, -0.2)
+    >>> G.shape
+    (2, 2, 2)
+    >>> import numpy as np
+    >>> bool(np.allclose(G[1], np.linalg.inv(np.eye(2) - np.array([[0, 1], [-1, -0.2]]))))
+    True
+    """
+    integrator = numeric(get(method, **params))
+    h_arr, p, q = dimensionless_step(h, a_x, a_v)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
+        g = integrator.unit_step_matrix(p, q)
+    return _scale_matrix(g, h_arr, integrator.state_time_powers)

@@ -1,0 +1,460 @@
+"""Tests of dampstab.integrators: the registry, the two faces of each integrator, references."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import FrozenInstanceError
+
+import mpmath
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from dampstab._validation import InvalidParameterError, UnknownMethodError
+from dampstab.integrators import (
+    METHODS,
+    LinearOscillator,
+    NewtonConvergenceError,
+    amplification_matrix,
+    get,
+    solve_stage,
+)
+from dampstab.regimes import eigenvalues, propagator
+
+NAMES = sorted(METHODS)
+RK_NODEPY = {"heun": "Heun22", "midpoint": "Mid22", "rk4": "RK44"}
+
+
+def _system_matrix(a_x: float, a_v: float) -> np.ndarray:
+    return np.array([[0.0, 1.0], [a_x, a_v]])
+
+
+# ---------------------------------------------------------------- registry
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_registry_metadata(name):
+    cls = METHODS[name]
+    integrator = get(name)
+    assert cls.name == name == integrator.name
+    assert isinstance(integrator.order, int) and integrator.order >= 1
+    assert isinstance(cls.implicit, bool) and isinstance(cls.symplectic, bool)
+    assert integrator.state_size == len(integrator.state_time_powers) in (2, 3, 4)
+    assert integrator.force_evaluations >= 1 and integrator.linear_solves >= 0
+    assert integrator.description
+    with pytest.raises(FrozenInstanceError):
+        integrator.extra = 1  # type: ignore[attr-defined]
+
+
+def test_get_errors():
+    with pytest.raises(UnknownMethodError, match="choose one of: .*rk4"):
+        get("rk5")
+    with pytest.raises(InvalidParameterError, match="unknown parameter gamma .*'hht'.*alpha"):
+        get("hht", gamma=0.5)
+    with pytest.raises(InvalidParameterError, match="accepted: none"):
+        get("rk4", beta=0.1)
+
+
+@pytest.mark.parametrize(
+    ("name", "params", "match"),
+    [
+        ("newmark", {"beta": -0.1}, r"beta must be in \[0, 1\]"),
+        ("newmark", {"gamma": 1.5}, r"gamma must be in \[0, 1\]"),
+        ("newmark", {"beta": float("nan")}, "beta must be finite"),
+        ("newmark", {"beta": "x"}, "beta must be a number"),
+        ("hht", {"alpha": 0.1}, r"alpha must be in \[-0.333333, 0\]"),
+        ("hht", {"alpha": -0.34}, r"alpha must be in"),
+        ("generalized_alpha", {"rho_inf": 1.01}, r"rho_inf must be in \[0, 1\]"),
+    ],
+)
+def test_parameter_validation(name, params, match):
+    with pytest.raises(InvalidParameterError, match=match):
+        get(name, **params)
+
+
+def test_derived_parameters():
+    hht = get("hht", alpha=-0.3)
+    assert hht.gamma == pytest.approx(0.8) and hht.beta == pytest.approx(1.69 / 4)
+    for rho in (0.0, 0.5, 1.0):
+        ga = get("generalized_alpha", rho_inf=rho)
+        am, af = (2 * rho - 1) / (rho + 1), rho / (rho + 1)
+        assert (ga.alpha_m, ga.alpha_f) == pytest.approx((am, af))
+        assert ga.gamma == pytest.approx(0.5 - am + af)
+        assert ga.beta == pytest.approx(0.25 * (1 - am + af) ** 2)
+    assert get("newmark", gamma=0.6).order == 1 and get("newmark").order == 2
+
+
+# ---------------------------------------------------------------- independent references for G
+
+
+def _newmark_reference(beta, gamma, h, a_x, a_v):
+    """Solve Newmark's three equations for (x1, v1, a1) with numpy.linalg.solve."""
+    lhs = np.array([[1.0, 0.0, -beta * h * h], [0.0, 1.0, -gamma * h], [-a_x, -a_v, 1.0]])
+    cols = []
+    for x, v in ((1.0, 0.0), (0.0, 1.0)):
+        a0 = a_x * x + a_v * v
+        rhs = [x + h * v + h * h * (0.5 - beta) * a0, v + h * (1 - gamma) * a0, 0.0]
+        cols.append(np.linalg.solve(lhs, rhs)[:2])
+    return np.array(cols).T
+
+
+def _alpha_reference(integrator, h, a_x, a_v):
+    """Solve the generalized-α equations for (x1, v1, a1) from each unit (x0, v0, a0)."""
+    beta, gamma, am, af = integrator.beta, integrator.gamma, integrator.alpha_m, integrator.alpha_f
+    lhs = np.array(
+        [
+            [1.0, 0.0, -beta * h * h],
+            [0.0, 1.0, -gamma * h],
+            [-(1 - af) * a_x, -(1 - af) * a_v, 1 - am],
+        ]
+    )
+    cols = []
+    for x, v, a in np.eye(3):
+        rhs = [
+            x + h * v + h * h * (0.5 - beta) * a,
+            v + h * (1 - gamma) * a,
+            -am * a + af * (a_x * x + a_v * v),
+        ]
+        cols.append(np.linalg.solve(lhs, rhs))
+    return np.array(cols).T
+
+
+def _reference(name, h, a_x, a_v):
+    a = _system_matrix(a_x, a_v)
+    eye = np.eye(2)
+    it = get(name)
+    if name == "forward_euler":
+        return eye + h * a
+    if name == "backward_euler":
+        return np.linalg.inv(eye - h * a)
+    if name in ("trapezoidal", "implicit_midpoint"):
+        return np.linalg.solve(eye - h * a / 2, eye + h * a / 2)
+    if name in RK_NODEPY:
+        import nodepy.runge_kutta_method as rkm
+
+        return rkm.loadRKM(RK_NODEPY[name]).__num__().propagation_matrix(a, h)
+    if name == "symplectic_euler":
+        return np.array([[1 + h * h * a_x, h * (1 + h * a_v)], [h * a_x, 1 + h * a_v]])
+    if name == "symplectic_euler_x":
+        return np.array([[1.0, h], [h * a_x, 1 + h * h * a_x + h * a_v]])
+    if name == "symplectic_euler_implicit_damping":
+        m = 1 - h * a_v
+        return np.array([[1 + h * h * a_x / m, h / m], [h * a_x / m, 1 / m]])
+    if name in ("newmark", "newmark_linear", "central_difference", "verlet"):
+        return _newmark_reference(float(it.beta), float(it.gamma), h, a_x, a_v)
+    if name in ("hht", "generalized_alpha"):
+        return _alpha_reference(it, h, a_x, a_v)
+    if name == "bdf2":
+        m_inv = np.linalg.inv(eye - (2 * h / 3) * a)
+        return np.block([[m_inv * 4 / 3, -m_inv / 3], [eye, np.zeros((2, 2))]])
+    raise AssertionError(f"no independent reference for {name}: add one")
+
+
+SYSTEMS = [(-4.0, -0.4), (-1.0, 0.0), (-1.0, -3.0), (-4.0, -4.0), (0.0, -2.0), (2.0, 0.3)]
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize(("a_x", "a_v"), SYSTEMS)
+def test_amplification_matrix_matches_independent_derivation(name, a_x, a_v):
+    for h in (0.05, 0.7):
+        expected = _reference(name, h, a_x, a_v)
+        got = amplification_matrix(name, h, a_x, a_v)
+        np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-13 * np.abs(expected).max())
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_amplification_matrix_vectorized_and_scale_free(name):
+    h = np.array([0.1, 0.5, 1.3])[:, None]
+    a_x = np.array([-1.0, -9.0, -0.25, 0.0])
+    a_v = np.array([-0.1, -6.0, 0.0, -1.0])
+    g = amplification_matrix(name, h, a_x, a_v)
+    k = get(name).state_size
+    assert g.shape == (3, 4, k, k)
+    for i in range(3):
+        for j in range(4):
+            np.testing.assert_allclose(g[i, j], amplification_matrix(name, h[i, 0], a_x[j], a_v[j]))
+    # time rescaling t → s t leaves the dimensionless matrix unchanged: G(h/s, s² a_x, s a_v)
+    s = 1e150
+    scaled = amplification_matrix(name, 0.5 / s, -9.0 * s * s, -6.0 * s)
+    powers = np.asarray(get(name).state_time_powers)
+    back = scaled * float(s) ** (powers[None, :] - powers[:, None]).astype(float)
+    np.testing.assert_allclose(
+        back, amplification_matrix(name, 0.5, -9.0, -6.0), rtol=1e-13, atol=1e-15
+    )
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize(("a_x", "a_v"), [(-4.0, -0.4), (-1.0, -3.0), (-4.0, -4.0)])
+def test_time_stepping_reproduces_amplification_matrix(name, a_x, a_v):
+    """The simulator's face (start/step on arrays) agrees with G^n on the start state."""
+    it = get(name)
+    h, n = 0.2, 25
+    problem = LinearOscillator(a_x, a_v)
+    state = it.start(problem, np.array([1.0, 0.3]), np.array([-0.5, 2.0]), h)
+    z0 = np.array(state)  # (k, 2): two independent initial conditions
+    for _ in range(n):
+        state = it.step(problem, state, h)
+    expected = np.linalg.matrix_power(amplification_matrix(name, h, a_x, a_v), n) @ z0
+    np.testing.assert_allclose(np.array(state), expected, rtol=1e-11, atol=1e-13)
+    x, v = it.unpack(state)
+    np.testing.assert_allclose(np.array([x, v]), expected[:2], rtol=1e-11, atol=1e-13)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_start_is_the_initial_state(name):
+    it = get(name)
+    state = it.start(LinearOscillator(-2.0, -0.1), np.array([0.7]), np.array([-1.1]), 0.1)
+    assert len(state) == it.state_size
+    x, v = it.unpack(state)
+    assert (x, v) == (0.7, -1.1)
+
+
+# ---------------------------------------------------------------- Runge–Kutta against nodepy
+
+
+@pytest.mark.parametrize("name", sorted(RK_NODEPY))
+def test_runge_kutta_tableau_and_stability_polynomial_match_nodepy(name):
+    import nodepy.runge_kutta_method as rkm
+
+    ref = rkm.loadRKM(RK_NODEPY[name])
+    it = get(name)
+    s = len(it.tableau_b)
+    a = np.zeros((s, s))
+    for i, row in enumerate(it.tableau_a):
+        a[i, : len(row)] = row
+    np.testing.assert_allclose(a, np.array(ref.A, dtype=float), atol=1e-16)
+    np.testing.assert_allclose(it.tableau_b, np.array(ref.b, dtype=float), atol=1e-16)
+    numerator, denominator = ref.stability_function()
+    np.testing.assert_allclose(
+        it.stability_polynomial(), np.array(numerator.coeffs[::-1], dtype=float), rtol=1e-14
+    )
+    assert np.allclose(np.array(denominator.coeffs, dtype=float), [1.0])
+    # G = R(hA) for the polynomial, and = nodepy's propagation matrix to 1e-13
+    for h, (a_x, a_v) in [(0.3, (-4.0, -0.4)), (1.1, (-1.0, -3.0)), (0.01, (-100.0, 0.0))]:
+        a_mat = h * _system_matrix(a_x, a_v)
+        poly = sum(
+            c * np.linalg.matrix_power(a_mat, j) for j, c in enumerate(it.stability_polynomial())
+        )
+        g = amplification_matrix(name, h, a_x, a_v)
+        np.testing.assert_allclose(g, poly, rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(
+            g,
+            ref.__num__().propagation_matrix(_system_matrix(a_x, a_v), h),
+            rtol=1e-13,
+            atol=1e-14,
+        )
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_root_functions_are_the_eigenvalues_of_g(name):
+    """stability_function(λh) / multistep_roots(λh), where given, are eig(G)."""
+    it = get(name)
+    for h, a_x, a_v in [(0.3, -4.0, -0.4), (0.9, -1.0, -3.0), (0.2, -2.0, 0.0)]:
+        z = eigenvalues(a_x, a_v) * h
+        eig = np.sort_complex(np.linalg.eigvals(amplification_matrix(name, h, a_x, a_v)))
+        r = it.stability_function(z)
+        roots = it.multistep_roots(z)
+        if r is not None:
+            _assert_same_roots(r, eig)
+        elif roots is not None:
+            _assert_same_roots(np.concatenate(roots), eig)
+
+
+def _assert_same_roots(got, expected):
+    remaining = list(expected)
+    for g in got:
+        j = int(np.argmin([abs(g - e) for e in remaining]))
+        assert abs(g - remaining[j]) <= 1e-12 * max(1.0, abs(g)), (got, expected)
+        remaining.pop(j)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_unit_step_determinant_is_det_g(name):
+    it = get(name)
+    p = np.array([-0.09, -4.0, -1e-4, 0.0, -30.0])
+    q = np.array([-0.03, -0.5, 0.0, -1.0, -20.0])
+    det = it.unit_step_determinant(p, q)
+    if det is None:
+        pytest.skip("no closed-form determinant")
+    np.testing.assert_allclose(
+        det, np.linalg.det(it.unit_step_matrix(p, q)), rtol=1e-12, atol=1e-15
+    )
+
+
+def test_bdf2_principal_root_continues_the_exponential():
+    it = get("bdf2")
+    z = np.array([-1e-4 + 1e-3j, -0.1, -0.05 + 0.1j])
+    principal, spurious = it.multistep_roots(z)
+    np.testing.assert_allclose(principal, np.exp(z), rtol=0.01)
+    assert np.all(np.abs(spurious - 1 / 3) < 0.2)
+
+
+# ---------------------------------------------------------------- order of accuracy
+
+
+def _global_error(it, h, a_x, a_v, t_end=2.0):
+    n = int(round(t_end / h))
+    problem = LinearOscillator(a_x, a_v)
+    state = it.start(problem, np.array([1.0]), np.array([0.0]), h)
+    for _ in range(n):
+        state = it.step(problem, state, h)
+    x, v = it.unpack(state)
+    exact = propagator(a_x, a_v, n * h) @ np.array([1.0, 0.0])
+    return float(np.hypot(x[0] - exact[0], v[0] - exact[1]))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_observed_order_matches_declared(name):
+    it = get(name)
+    a_x, a_v = -4.0, -0.6
+    # local error of the principal roots: |g − e^{λh}| = O(h^{p+1})
+    from dampstab.accuracy import analyze_step
+
+    errors = []
+    for h in (0.02, 0.01):
+        r = analyze_step(it, h, a_x, a_v)
+        errors.append(np.max(np.abs(r.principal - r.exact)))
+    local_order = math.log2(errors[0] / errors[1]) - 1
+    assert local_order == pytest.approx(it.order, abs=0.15)
+    # global error of the time stepping (starters included): O(h^p)
+    e1, e2 = _global_error(it, 0.02, a_x, a_v), _global_error(it, 0.01, a_x, a_v)
+    assert math.log2(e1 / e2) == pytest.approx(it.order, abs=0.2)
+
+
+def test_newmark_with_gamma_above_half_is_first_order():
+    it = get("newmark", beta=0.3025, gamma=0.6)
+    e1, e2 = _global_error(it, 0.02, -4.0, -0.6), _global_error(it, 0.01, -4.0, -0.6)
+    assert math.log2(e1 / e2) == pytest.approx(1.0, abs=0.15)
+
+
+# ---------------------------------------------------------------- precision at stiff steps
+
+
+def _mp_unit_step_matrix(it, p, q):
+    """G̃ from the integrator's own step run in 50-digit mpmath (h = 1)."""
+    with mpmath.workdps(50):
+        problem = LinearOscillator(mpmath.mpf(p), mpmath.mpf(q))
+        k = it.state_size
+        cols = []
+        for j in range(k):
+            unit = tuple(mpmath.mpf(int(i == j)) for i in range(k))
+            cols.append([float(c) for c in it.step(problem, unit, mpmath.mpf(1))])
+    return np.array(cols).T
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize(("omega_h", "zeta"), [(1e8, 0.0), (1e8, 1.0), (1e4, 1e6), (3.0, 0.2)])
+def test_amplification_matrix_accurate_at_stiff_steps(name, omega_h, zeta):
+    it = get(name)
+    p, q = -(omega_h**2), -2.0 * zeta * omega_h
+    expected = _mp_unit_step_matrix(it, p, q)
+    got = it.unit_step_matrix(np.array(p), np.array(q))
+    scale = np.abs(expected).max()
+    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12 * scale)
+
+
+# ---------------------------------------------------------------- symbolic stepping
+
+
+def test_step_is_plain_arithmetic_for_sympy():
+    import sympy as sp
+
+    h, ax, av = sp.symbols("h a_x a_v")
+    for name, params in [
+        ("trapezoidal", {}),
+        ("hht", {"alpha": sp.Rational(-1, 10)}),
+        ("bdf2", {}),
+        ("rk4", {}),
+        ("symplectic_euler_implicit_damping", {}),
+    ]:
+        it = get(name, **params)
+        k = it.state_size
+        problem = LinearOscillator(ax, av)
+        cols = [
+            it.step(problem, tuple(sp.Integer(int(i == j)) for i in range(k)), h) for j in range(k)
+        ]
+        g = sp.Matrix([[cols[j][i] for j in range(k)] for i in range(k)])
+        values = {h: sp.Rational(3, 10), ax: -4, av: sp.Rational(-2, 5)}
+        numeric = np.array(g.subs(values).evalf(), dtype=float)
+        np.testing.assert_allclose(
+            numeric, amplification_matrix(name, 0.3, -4.0, -0.4, **params), rtol=1e-12, atol=1e-14
+        )
+
+
+# ---------------------------------------------------------------- non-linear problems
+
+
+class Pendulum:
+    """x'' = −sin x − c v with exact Jacobians (dense, tiny)."""
+
+    linear = False
+
+    def __init__(self, c=0.1, jacobian_sign=1.0):
+        self.c, self.sign = c, jacobian_sign
+
+    def acceleration(self, x, v):
+        return -np.sin(x) - self.c * v
+
+    def solve(self, x, v, cx, cv, rhs):
+        return rhs / (1 + self.sign * (cx * np.cos(x) + cv * self.c))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_nonlinear_problem_converges_to_reference(name):
+    from scipy.integrate import solve_ivp
+
+    it = get(name)
+    problem = Pendulum()
+    h, n = 0.01, 100
+    state = it.start(problem, np.array([1.0]), np.array([0.0]), h)
+    for _ in range(n):
+        state = it.step(problem, state, h)
+    x, v = it.unpack(state)
+    ref = solve_ivp(
+        lambda t, y: [y[1], -math.sin(y[0]) - 0.1 * y[1]],
+        (0, n * h),
+        [1.0, 0.0],
+        rtol=1e-12,
+        atol=1e-12,
+    ).y[:, -1]
+    tol = 1e-2 if it.order == 1 else 1e-4
+    assert abs(x[0] - ref[0]) < tol and abs(v[0] - ref[1]) < tol
+
+
+def test_newton_iterates_to_tolerance_and_reports_failure():
+    problem = Pendulum()
+    y = solve_stage(problem, np.array([1.0]), np.array([0.0]), 0.25, 0.5)
+    x1 = 1.0 + 0.25 * y
+    assert abs(y[0] - (-math.sin(x1[0]) - 0.1 * 0.5 * y[0])) < 1e-12
+    with pytest.raises(NewtonConvergenceError, match="reduce the time step"):
+        solve_stage(Pendulum(jacobian_sign=-1.0), np.array([1.0]), np.array([0.0]), 4.0, 2.0)
+    assert issubclass(NewtonConvergenceError, RuntimeError)
+    assert not issubclass(NewtonConvergenceError, ValueError)
+
+
+def test_linear_stage_is_one_solve():
+    calls = {"acceleration": 0, "solve": 0}
+
+    class Counting(LinearOscillator):
+        def acceleration(self, x, v):
+            calls["acceleration"] += 1
+            return super().acceleration(x, v)
+
+        def solve(self, *args):
+            calls["solve"] += 1
+            return super().solve(*args)
+
+    for name in NAMES:
+        it = get(name)
+        problem = Counting(-1.0, -0.1)
+        state = it.start(problem, np.array([1.0]), np.array([0.0]), 0.1)
+        calls.update(acceleration=0, solve=0)
+        it.step(problem, state, 0.1)
+        assert calls == {"acceleration": it.force_evaluations, "solve": it.linear_solves}, name
+
+
+def test_exact_propagator_reference_is_expm():
+    # guards the reference used above
+    np.testing.assert_allclose(
+        propagator(-4.0, -0.4, 0.3), expm(0.3 * _system_matrix(-4.0, -0.4)), rtol=1e-13
+    )
