@@ -1,0 +1,569 @@
+"""The weakly compressible SPH force for particle scenes (``type = "sph"``).
+
+Pressure from an equation of state plus a Monaghan viscosity, both written in
+pair-antisymmetric form so that linear and angular momentum are conserved
+exactly, with analytic sparse Jacobians (checked against central differences in
+``tests/test_sph.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from .._validation import InvalidParameterError, SceneError, check_choice
+from ..particles.forces import ConfigTable, Force, SceneInfo, assemble_pair_blocks
+from .kernels import KERNELS, Kernel
+from .kernels import kernel as get_kernel
+
+__all__ = ["SPHForce", "EQUATIONS_OF_STATE", "VISCOSITY_MODELS"]
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
+
+#: equation of state name -> description
+EQUATIONS_OF_STATE = {
+    "tait": "p = B((ρ/ρ0)^γ - 1), c² = γB/ρ0 (Monaghan 1994; Becker & Teschner 2007)",
+    "linear": "p = B(ρ/ρ0 - 1) = c²(ρ - ρ0), c² = B/ρ0",
+}
+#: viscosity model name -> description
+VISCOSITY_MODELS = {
+    "laminar": "Monaghan's Π_ij on every pair: a kinematic viscosity ν = αhc/(2(d+2))",
+    "artificial": "Monaghan (1992) Π_ij on approaching pairs only (v_ij·x_ij < 0), with β μ²",
+}
+
+
+@dataclass(frozen=True)
+class _PairState:
+    """Everything evaluate() and jacobians() share, on the SPH particles (local indices)."""
+
+    index: IntArray  # global index of each SPH particle
+    first: IntArray  # local indices of the unordered pairs, first < second
+    second: IntArray
+    masses: FloatArray
+    displacement: FloatArray  # x_first - x_second, (p, d)
+    distance: FloatArray
+    w_second: FloatArray  # W''(r)
+    w_over_r: FloatArray  # W'(r)/r
+    grad: FloatArray  # ∇_first W(x_first - x_second), (p, d)
+    density: FloatArray
+    pressure_term: FloatArray  # P = p/ρ²
+    pressure_term_derivative: FloatArray  # dP/dρ
+    pi: FloatArray  # Π_ij
+    dpi_dmu: FloatArray  # ∂Π/∂μ (0 where inactive)
+    relative_velocity: FloatArray  # v_first - v_second
+    vx: FloatArray  # v_ij · x_ij
+    denom: FloatArray  # r² + ε h²
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class SPHForce(Force):
+    r"""Weakly compressible SPH: EOS pressure and Monaghan viscosity.
+
+    Parameters
+    ----------
+    h : float
+        Smoothing length (support radius ``2h``, see :mod:`dampstab.sph.kernels`).
+    rest_density : float
+        ``ρ0``, where the pressure vanishes.
+    stiffness : float
+        ``B`` in the equation of state (Pa); see :meth:`with_sound_speed` to
+        give the sound speed instead.
+    kernel : str, optional
+        Kernel name, default ``"cubic_spline"``.
+    eos : {"tait", "linear"}, optional
+        Equation of state, default ``"tait"``.
+    exponent : float, optional
+        Tait exponent ``γ`` (default 7, as for water); ignored (γ = 1) with ``"linear"``.
+    viscosity : float, optional
+        Monaghan's dimensionless ``α`` (default 0: no viscosity).
+    viscosity_model : {"laminar", "artificial"}, optional
+        ``"laminar"`` (default) applies ``Π_ij`` to every pair, which is smooth in
+        ``(x, v)`` and equivalent to a kinematic viscosity ``ν = αhc/(2(d+2))``
+        [3]_; ``"artificial"`` applies it to approaching pairs only [1]_, which
+        has a kink at ``v_ij·x_ij = 0`` (a particle at rest sits on it; the
+        Jacobians then take the inactive, undamped side).
+    viscosity_beta : float, optional
+        Monaghan's quadratic ``β`` (``"artificial"`` only), default 0.
+    epsilon : float, optional
+        The ``ε`` in ``μ_ij``'s denominator ``r² + εh²``, default 0.01.
+    clamp_negative_pressure : bool, optional
+        Replace ``p`` by ``max(p, 0)`` (no tension; the free-surface fix of
+        several WCSPH codes). The force then has a kink at ``ρ = ρ0``.
+    particles : array_like of int, shape (k,), optional
+        The fluid particles (default: all). Others feel no SPH force.
+    name : str, optional
+
+    Notes
+    -----
+    With the summation density ``ρ_i = Σ_j m_j W_ij`` (self term included),
+    ``P_i = p(ρ_i)/ρ_i²``, ``x_ij = x_i - x_j``, ``v_ij = v_i - v_j`` and
+    ``∇_i W_ij = W'(r_ij) x_ij / r_ij``, the force on particle ``i`` is
+
+    .. math::
+
+        F_i = -\sum_j m_i m_j \left(P_i + P_j + Π_{ij}\right) ∇_i W_{ij},
+        \qquad
+        Π_{ij} = \frac{-α c μ_{ij} + β μ_{ij}^2}{\bar ρ_{ij}},\quad
+        μ_{ij} = \frac{h\, v_{ij}·x_{ij}}{r_{ij}^2 + ε h^2},\quad
+        \bar ρ_{ij} = \tfrac12(ρ_i + ρ_j),
+
+    with ``c`` the sound speed at rest, ``c² = p'(ρ0)`` (constant, as in
+    PySPH's WCSPH). Each pair contributes equal and opposite forces along
+    ``x_ij``, so linear and angular momentum are conserved to round-off. The
+    pressure part is ``-∂E/∂x`` with the internal energy
+    ``E = Σ_i m_i u(ρ_i)``, ``u' = p/ρ²`` (:meth:`potential_energy`), so its
+    position Jacobian is symmetric; the viscosity is dissipative.
+
+    **Jacobians (analytic).** ``∂F/∂x`` has a direct pair part,
+    ``-m_i m_j [S_ij Hess W_ij + ∇_i W_ij ⊗ ∂Π_ij/∂x_ij]`` with
+    ``S_ij = P_i + P_j + Π_ij`` and ``Hess W = W'' e eᵀ + (W'/r)(I - e eᵀ)``,
+    plus the density part ``C · ∂ρ/∂x`` through ``P'(ρ)`` and ``ρ̄``; it couples
+    particles up to two supports (``4h``) apart. ``∂F/∂v`` comes from ``Π`` alone.
+
+    References
+    ----------
+    .. [1] J. J. Monaghan, "Smoothed particle hydrodynamics", Annu. Rev. Astron.
+       Astrophys. 30, 543-574 (1992) (pressure form, artificial viscosity).
+    .. [2] J. J. Monaghan, "Simulating free surface flows with SPH", J. Comput.
+       Phys. 110, 399-406 (1994) (Tait equation, weakly compressible SPH).
+    .. [3] J. J. Monaghan, "Smoothed particle hydrodynamics", Rep. Prog. Phys. 68,
+       1703-1759 (2005), §4 (viscosity ν = αhc/(2(d+2)) when applied to all pairs).
+    .. [4] M. Becker and M. Teschner, "Weakly compressible SPH for free surface
+       flows", Proc. ACM SIGGRAPH/Eurographics SCA, 209-217 (2007).
+    """
+
+    h: float
+    rest_density: float
+    stiffness: float
+    kernel: str = "cubic_spline"
+    eos: str = "tait"
+    exponent: float = 7.0
+    viscosity: float = 0.0
+    viscosity_model: str = "laminar"
+    viscosity_beta: float = 0.0
+    epsilon: float = 0.01
+    clamp_negative_pressure: bool = False
+    particles: IntArray | None = None
+    name: str = "sph"
+    type_name: ClassVar[str] = "sph"
+
+    def __post_init__(self) -> None:
+        for field_name in ("h", "rest_density", "stiffness", "exponent", "epsilon"):
+            object.__setattr__(self, field_name, _number(getattr(self, field_name), field_name))
+        for field_name in ("viscosity", "viscosity_beta"):
+            value = _number(getattr(self, field_name), field_name, allow_zero=True)
+            object.__setattr__(self, field_name, value)
+        check_choice(self.kernel, "kernel", KERNELS)
+        check_choice(self.eos, "eos", EQUATIONS_OF_STATE)
+        check_choice(self.viscosity_model, "viscosity_model", VISCOSITY_MODELS)
+        if self.eos == "linear" and self.exponent != 1.0:
+            object.__setattr__(self, "exponent", 1.0)
+        if self.viscosity_model == "laminar" and self.viscosity_beta != 0.0:
+            raise InvalidParameterError(
+                "viscosity_beta applies only to viscosity_model='artificial'"
+            )
+        object.__setattr__(self, "clamp_negative_pressure", bool(self.clamp_negative_pressure))
+        if self.particles is not None:
+            idx = np.atleast_1d(np.asarray(self.particles))
+            if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer) or np.any(idx < 0):
+                raise InvalidParameterError("particles must be a list of particle indices >= 0")
+            if np.unique(idx).size != idx.size:
+                raise InvalidParameterError("particles lists a particle more than once")
+            idx = np.array(idx, dtype=np.intp)
+            idx.flags.writeable = False
+            object.__setattr__(self, "particles", idx)
+
+    # -- construction ------------------------------------------------------------------
+    @classmethod
+    def with_sound_speed(
+        cls, h: float, rest_density: float, sound_speed: float, **options: Any
+    ) -> SPHForce:
+        """Build the force from the sound speed ``c`` instead of ``B``: ``B = ρ0 c²/γ``.
+
+        Examples
+        --------
+        >>> f = SPHForce.with_sound_speed(0.1, 1000.0, 20.0, eos="linear")
+        >>> f.stiffness, f.sound_speed
+        (400000.0, 20.0)
+        """
+        eos = options.get("eos", "tait")
+        gamma = 1.0 if eos == "linear" else _number(options.get("exponent", 7.0), "exponent")
+        density0 = _number(rest_density, "rest_density")
+        speed = _number(sound_speed, "sound_speed")
+        return cls(h=h, rest_density=density0, stiffness=density0 * speed**2 / gamma, **options)
+
+    @classmethod
+    def from_config(cls, table: Mapping[str, Any], *, scene_info: SceneInfo) -> SPHForce:
+        """Build from a ``[[forces]]`` table with ``type = "sph"``.
+
+        Keys: ``h``, ``rest_density``, exactly one of ``stiffness`` / ``sound_speed``
+        (required); ``kernel``, ``eos``, ``exponent``, ``viscosity``,
+        ``viscosity_model``, ``viscosity_beta``, ``epsilon``,
+        ``clamp_negative_pressure``, ``particles``, ``name`` (optional).
+        """
+        cfg = ConfigTable(table, scene_info.where)
+        name = cfg.take_name(cls.type_name)
+        h = cfg.take_float("h", positive=True)
+        rest_density = cfg.take_float("rest_density", positive=True)
+        kernel_name = cfg.take_str("kernel", "cubic_spline", choices=KERNELS)
+        eos = cfg.take_str("eos", "tait", choices=EQUATIONS_OF_STATE)
+        exponent = cfg.take_float("exponent", None, positive=True)
+        if exponent is not None and eos == "linear" and exponent != 1.0:
+            raise cfg.key_error(
+                "exponent", f"must be 1 (or absent) with eos = 'linear', got {exponent:g}"
+            )
+        gamma = 1.0 if eos == "linear" else (7.0 if exponent is None else exponent)
+        has_stiffness, has_sound_speed = cfg.has("stiffness"), cfg.has("sound_speed")
+        stiffness = cfg.take_float("stiffness", None, positive=True)
+        sound_speed = cfg.take_float("sound_speed", None, positive=True)
+        if has_stiffness and has_sound_speed:
+            raise cfg.key_error(
+                "sound_speed", "conflicts with 'stiffness': give exactly one of them"
+            )
+        if stiffness is None and sound_speed is None:
+            raise SceneError(f"{cfg.where}: missing required key 'stiffness' (or 'sound_speed')")
+        if stiffness is None:
+            stiffness = rest_density * sound_speed**2 / gamma
+        viscosity = cfg.take_float("viscosity", 0.0, nonnegative=True)
+        model = cfg.take_str("viscosity_model", "laminar", choices=VISCOSITY_MODELS)
+        beta = cfg.take_float("viscosity_beta", 0.0, nonnegative=True)
+        if beta and model != "artificial":
+            raise cfg.key_error(
+                "viscosity_beta", "applies only with viscosity_model = 'artificial'"
+            )
+        epsilon = cfg.take_float("epsilon", 0.01, positive=True)
+        clamp = cfg.take_bool("clamp_negative_pressure", False)
+        particles = cfg.take_indices("particles", scene_info.n, (None,), None)
+        if particles is not None:
+            if particles.size == 0:
+                raise cfg.key_error("particles", "must list at least one particle")
+            uniq, counts = np.unique(particles, return_counts=True)
+            if np.any(counts > 1):
+                raise cfg.key_error(
+                    "particles", f"lists particle {int(uniq[counts > 1][0])} more than once"
+                )
+        cfg.finish()
+        return cls(
+            h=h,
+            rest_density=rest_density,
+            stiffness=stiffness,
+            kernel=kernel_name,
+            eos=eos,
+            exponent=gamma,
+            viscosity=viscosity,
+            viscosity_model=model,
+            viscosity_beta=beta,
+            epsilon=epsilon,
+            clamp_negative_pressure=clamp,
+            particles=particles,
+            name=name,
+        )
+
+    # -- derived parameters -----------------------------------------------------------
+    @property
+    def sound_speed(self) -> float:
+        """Sound speed at rest, ``c = sqrt(p'(ρ0)) = sqrt(γB/ρ0)``."""
+        return math.sqrt(self.exponent * self.stiffness / self.rest_density)
+
+    def kinematic_viscosity(self, dim: int) -> float:
+        """``ν = αhc/(2(d+2))``, the kinematic viscosity the ``"laminar"`` model represents.
+
+        Monaghan (2005), §4; used for the viscous step limit ``dt ≲ 0.125 h²/ν``.
+        """
+        if dim not in (1, 2, 3):
+            raise InvalidParameterError(f"dim must be 1, 2 or 3, got {dim!r}")
+        return self.viscosity * self.h * self.sound_speed / (2.0 * (dim + 2))
+
+    @property
+    def conserves_momentum(self) -> bool:
+        return True
+
+    def pressure(self, density: ArrayLike) -> FloatArray:
+        """Pressure from the equation of state, shape of ``density``."""
+        return self._eos(np.asarray(density, dtype=float))[0]
+
+    def densities(self, x: ArrayLike, masses: ArrayLike) -> FloatArray:
+        """Summation densities of the fluid particles, shape (k,)."""
+        x_arr, _, m_arr = self._check(x, np.zeros_like(np.asarray(x, dtype=float)), masses)
+        idx = self._indices(x_arr.shape[0])
+        return self._densities(x_arr[idx], m_arr[idx], get_kernel(self.kernel, x_arr.shape[1]))
+
+    # -- the Force protocol ------------------------------------------------------------
+    def evaluate(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> FloatArray:
+        """Forces on all particles, shape (n, d) (zero on non-fluid particles)."""
+        x, v, masses = self._check(x, v, masses)
+        st = self._pair_state(x, v, masses)
+        pair_force = self._pair_force(st)
+        n, d = x.shape
+        out = np.zeros((n, d))
+        gi, gj = st.index[st.first], st.index[st.second]
+        for k in range(d):
+            out[:, k] = np.bincount(gi, pair_force[:, k], minlength=n) - np.bincount(
+                gj, pair_force[:, k], minlength=n
+            )
+        return out
+
+    def jacobians(
+        self, x: FloatArray, v: FloatArray, masses: FloatArray
+    ) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """Analytic ``(∂F/∂x, ∂F/∂v)``, CSR of shape (n·d, n·d) (see the class Notes)."""
+        x, v, masses = self._check(x, v, masses)
+        st = self._pair_state(x, v, masses)
+        n, d = x.shape
+        gi, gj = st.index[st.first], st.index[st.second]
+        mm = st.masses[st.first] * st.masses[st.second]
+        r = st.distance
+        e = np.divide(
+            st.displacement, r[:, None], out=np.zeros_like(st.displacement), where=r[:, None] > 0
+        )
+        ee = e[:, :, None] * e[:, None, :]
+        eye = np.eye(d)[None, :, :]
+        hess = st.w_second[:, None, None] * ee + st.w_over_r[:, None, None] * (eye - ee)
+        total = st.pressure_term[st.first] + st.pressure_term[st.second] + st.pi
+        h = self.h
+        dpi_dx = (st.dpi_dmu * h)[:, None] * (
+            st.relative_velocity / st.denom[:, None]
+            - (2.0 * st.vx / st.denom**2)[:, None] * st.displacement
+        )
+        dpi_dv = (st.dpi_dmu * h / st.denom)[:, None] * st.displacement
+        # ∂(force on first)/∂x_ij holding the densities fixed
+        direct = -mm[:, None, None] * (
+            total[:, None, None] * hess + st.grad[:, :, None] * dpi_dx[:, None, :]
+        )
+        # assemble_pair_blocks takes B = ∂f/∂(x_second - x_first) = -∂f/∂x_ij
+        f_x = assemble_pair_blocks(gi, gj, -direct, n)
+        if st.dpi_dmu.any():
+            by_velocity = -mm[:, None, None] * (st.grad[:, :, None] * dpi_dv[:, None, :])
+            f_v = assemble_pair_blocks(gi, gj, -by_velocity, n)
+        else:
+            f_v = sp.csr_matrix((n * d, n * d))
+        # density chain: F depends on ρ (through P and ρ̄), ρ depends on x
+        rho_mean = 0.5 * (st.density[st.first] + st.density[st.second])
+        dpi_drho_half = -0.5 * st.pi / rho_mean  # ∂Π/∂ρ_i = ∂Π/∂ρ_j = -Π/(2ρ̄)
+        by_rho_first = (
+            -mm[:, None]
+            * st.grad
+            * (st.pressure_term_derivative[st.first] + dpi_drho_half)[:, None]
+        )
+        by_rho_second = (
+            -mm[:, None]
+            * st.grad
+            * (st.pressure_term_derivative[st.second] + dpi_drho_half)[:, None]
+        )
+        n_fluid = st.index.size
+        comp = np.arange(d)
+        rows_i = (gi[:, None] * d + comp).ravel()
+        rows_j = (gj[:, None] * d + comp).ravel()
+        col_i = np.repeat(st.first, d)
+        col_j = np.repeat(st.second, d)
+        force_by_rho = sp.coo_matrix(
+            (
+                np.concatenate(
+                    [
+                        by_rho_first.ravel(),
+                        by_rho_second.ravel(),
+                        -by_rho_first.ravel(),
+                        -by_rho_second.ravel(),
+                    ]
+                ),
+                (
+                    np.concatenate([rows_i, rows_i, rows_j, rows_j]),
+                    np.concatenate([col_i, col_j, col_i, col_j]),
+                ),
+            ),
+            shape=(n * d, n_fluid),
+        ).tocsr()
+        m_i = st.masses[st.first][:, None] * st.grad
+        m_j = st.masses[st.second][:, None] * st.grad
+        rho_rows_i = np.repeat(st.first, d)
+        rho_rows_j = np.repeat(st.second, d)
+        # ρ_i: +m_j ∇W at x_i, -m_j ∇W at x_j;  ρ_j: +m_i ∇W at x_i, -m_i ∇W at x_j
+        rho_by_x = sp.coo_matrix(
+            (
+                np.concatenate([m_j.ravel(), -m_j.ravel(), m_i.ravel(), -m_i.ravel()]),
+                (
+                    np.concatenate([rho_rows_i, rho_rows_i, rho_rows_j, rho_rows_j]),
+                    np.concatenate([rows_i, rows_j, rows_i, rows_j]),
+                ),
+            ),
+            shape=(n_fluid, n * d),
+        ).tocsr()
+        f_x = (f_x + force_by_rho @ rho_by_x).tocsr()
+        return sp.csr_matrix(f_x), sp.csr_matrix(f_v)
+
+    def potential_energy(self, x: FloatArray, masses: FloatArray) -> float:
+        """Internal energy ``E = Σ_i m_i u(ρ_i)`` with ``u' = p/ρ²``, ``u(ρ0) = 0``.
+
+        Notes
+        -----
+        ``u(ρ) = (B/ρ0)[((ρ/ρ0)^{γ-1} - 1)/(γ-1) + ρ0/ρ - 1]`` (Tait), and
+        ``(B/ρ0)[ln(ρ/ρ0) + ρ0/ρ - 1]`` for ``γ = 1``; with the clamp, ``u = 0``
+        for ``ρ < ρ0``. Evaluated from ``δ = (ρ - ρ0)/ρ0`` with ``log1p``/``expm1``:
+        the absolute error is ``O(ε|δ|) B/ρ0`` where ``u = O(δ²)``. The pressure
+        force is ``-∂E/∂x``.
+        """
+        x, _, masses = self._check(x, np.zeros_like(np.asarray(x, dtype=float)), masses)
+        idx = self._indices(x.shape[0])
+        rho = self._densities(x[idx], masses[idx], get_kernel(self.kernel, x.shape[1]))
+        delta = (rho - self.rest_density) / self.rest_density
+        gamma = self.exponent
+        log_ratio = np.log1p(delta)
+        if gamma == 1.0:
+            compression = log_ratio
+        else:
+            compression = np.expm1((gamma - 1.0) * log_ratio) / (gamma - 1.0)
+        u = (self.stiffness / self.rest_density) * (compression - delta / (1.0 + delta))
+        if self.clamp_negative_pressure:
+            u = np.where(rho < self.rest_density, 0.0, u)
+        return float(np.sum(masses[idx] * u))
+
+    def check_compatible(self, n: int, dim: int) -> None:
+        """Raise if ``particles`` indexes beyond ``n`` (called when a scene is built)."""
+        self._indices(n)
+
+    # -- internals --------------------------------------------------------------------
+    def _check(
+        self, x: ArrayLike, v: ArrayLike, masses: ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        x = np.asarray(x, dtype=float)
+        v = np.asarray(v, dtype=float)
+        masses = np.asarray(masses, dtype=float)
+        if x.ndim != 2 or x.shape[1] not in (1, 2, 3):
+            raise InvalidParameterError(f"x must have shape (n, d) with d in 1..3, got {x.shape}")
+        if v.shape != x.shape:
+            raise InvalidParameterError(f"v must have the shape of x {x.shape}, got {v.shape}")
+        if masses.shape != (x.shape[0],):
+            raise InvalidParameterError(
+                f"masses must have shape ({x.shape[0]},), got {masses.shape}"
+            )
+        idx = self._indices(x.shape[0])
+        if np.any(masses[idx] <= 0):
+            raise InvalidParameterError(
+                f"SPH force {self.name!r}: fluid particle masses must be > 0"
+            )
+        return x, v, masses
+
+    def _indices(self, n: int) -> IntArray:
+        if self.particles is None:
+            return np.arange(n, dtype=np.intp)
+        if self.particles.size and int(self.particles.max()) >= n:
+            raise InvalidParameterError(
+                f"SPH force {self.name!r} references particle {int(self.particles.max())} "
+                f"but there are {n}"
+            )
+        return self.particles
+
+    def _pairs(self, xs: FloatArray, w: Kernel) -> tuple[IntArray, IntArray]:
+        pairs = cKDTree(xs).query_pairs(w.support_factor * self.h, output_type="ndarray")
+        pairs = pairs.astype(np.intp, copy=False)
+        return pairs[:, 0], pairs[:, 1]
+
+    def _densities(self, xs: FloatArray, ms: FloatArray, w: Kernel) -> FloatArray:
+        first, second = self._pairs(xs, w)
+        r = np.linalg.norm(xs[first] - xs[second], axis=1)
+        value = w._evaluate(r, self.h)[0]
+        self_term = ms * w._evaluate(np.zeros(1), self.h)[0]
+        n = xs.shape[0]
+        return (
+            self_term
+            + np.bincount(first, ms[second] * value, minlength=n)
+            + np.bincount(second, ms[first] * value, minlength=n)
+        )
+
+    def _eos(self, rho: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``p(ρ)`` and ``p'(ρ)``."""
+        # δ = ρ/ρ0 - 1 from the exact difference ρ - ρ0: near ρ0, where p is small, (ρ/ρ0)^γ - 1
+        # would lose every digit to cancellation; log1p/expm1 keep p to a few ulps
+        delta = (rho - self.rest_density) / self.rest_density
+        gamma = self.exponent
+        if gamma == 1.0:
+            p = self.stiffness * delta
+            dp = np.full_like(rho, self.stiffness / self.rest_density)
+        else:
+            log_ratio = np.log1p(delta)
+            p = self.stiffness * np.expm1(gamma * log_ratio)
+            dp = (gamma * self.stiffness / self.rest_density) * np.exp((gamma - 1.0) * log_ratio)
+        if self.clamp_negative_pressure:
+            tension = p < 0
+            p = np.where(tension, 0.0, p)
+            dp = np.where(tension, 0.0, dp)
+        return p, dp
+
+    def _pair_state(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> _PairState:
+        n, d = x.shape
+        w = get_kernel(self.kernel, d)
+        idx = self._indices(n)
+        xs, vs, ms = x[idx], v[idx], masses[idx]
+        first, second = self._pairs(xs, w)
+        displacement = xs[first] - xs[second]
+        r = np.sqrt(np.einsum("pk,pk->p", displacement, displacement))
+        value, _, second_derivative, over_r = w._evaluate(r, self.h)
+        self_term = ms * w._evaluate(np.zeros(1), self.h)[0]
+        k = xs.shape[0]
+        rho = (
+            self_term
+            + np.bincount(first, ms[second] * value, minlength=k)
+            + np.bincount(second, ms[first] * value, minlength=k)
+        )
+        p, dp = self._eos(rho)
+        pressure_term = p / rho**2
+        pressure_term_derivative = dp / rho**2 - 2.0 * p / rho**3
+        grad = over_r[:, None] * displacement
+        relative_velocity = vs[first] - vs[second]
+        vx = np.einsum("pk,pk->p", relative_velocity, displacement)
+        denom = r**2 + self.epsilon * self.h**2
+        pi = np.zeros_like(r)
+        dpi_dmu = np.zeros_like(r)
+        if self.viscosity > 0 or self.viscosity_beta > 0:
+            mu = self.h * vx / denom
+            rho_mean = 0.5 * (rho[first] + rho[second])
+            active = (
+                np.ones_like(r) if self.viscosity_model == "laminar" else (vx < 0).astype(float)
+            )
+            c = self.sound_speed
+            pi = active * (-self.viscosity * c * mu + self.viscosity_beta * mu**2) / rho_mean
+            dpi_dmu = active * (-self.viscosity * c + 2.0 * self.viscosity_beta * mu) / rho_mean
+        return _PairState(
+            index=idx,
+            first=first,
+            second=second,
+            masses=ms,
+            displacement=displacement,
+            distance=r,
+            w_second=second_derivative,
+            w_over_r=over_r,
+            grad=grad,
+            density=rho,
+            pressure_term=pressure_term,
+            pressure_term_derivative=pressure_term_derivative,
+            pi=pi,
+            dpi_dmu=dpi_dmu,
+            relative_velocity=relative_velocity,
+            vx=vx,
+            denom=denom,
+        )
+
+    @staticmethod
+    def _pair_force(st: _PairState) -> FloatArray:
+        mm = st.masses[st.first] * st.masses[st.second]
+        total = st.pressure_term[st.first] + st.pressure_term[st.second] + st.pi
+        return -(mm * total)[:, None] * st.grad
+
+
+def _number(value: Any, name: str, *, allow_zero: bool = False) -> float:
+    """A finite real number > 0 (>= 0 with ``allow_zero``) as a float, or raise naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InvalidParameterError(f"{name} must be a number, got {value!r}")
+    out = float(value)
+    if not math.isfinite(out) or out < 0 or (out == 0 and not allow_zero):
+        relation = ">= 0" if allow_zero else "> 0"
+        raise InvalidParameterError(f"{name} must be finite and {relation}, got {value!r}")
+    return out
