@@ -1,0 +1,80 @@
+"""The README's examples run: every ```python block (in order, one namespace) and every
+``$ command`` line of the ```console blocks.
+
+A console line may end with ``# exit N`` to state its expected exit status (default 0).
+Everything runs in a temporary directory where ``examples/`` points at the repository's.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+FENCE = re.compile(r"^```(\w+)\n(.*?)^```", re.S | re.M)
+
+
+def blocks(kind: str) -> list[str]:
+    return [body for lang, body in FENCE.findall(README.read_text()) if lang == kind]
+
+
+def console_commands() -> list[tuple[str, int]]:
+    out = []
+    for body in blocks("console"):
+        for line in body.splitlines():
+            if line.startswith("$ "):
+                cmd = line[2:]
+                expected = 0
+                m = re.search(r"#\s*exit\s+(\d+)\s*$", cmd)
+                if m:
+                    expected = int(m.group(1))
+                    cmd = cmd[: m.start()].rstrip()
+                out.append((cmd, expected))
+    return out
+
+
+@pytest.fixture
+def workdir(tmp_path, monkeypatch):
+    if (ROOT / "examples").exists():
+        (tmp_path / "examples").symlink_to(ROOT / "examples")
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def test_readme_has_the_two_quick_start_commands():
+    text = README.read_text()
+    quick = text.split("## Quick start", 1)[1].split("\n## ", 1)[0]
+    commands = [b.strip() for lang, b in FENCE.findall(quick) if lang == "bash"]
+    assert len(commands) == 2
+    assert commands[1] == 'pip install -e ".[test]" && python -m pytest -q'
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert commands[1] in ci.splitlines()  # CI calls the test command verbatim
+
+
+def test_python_examples_run(workdir):
+    code = "\n\n".join(blocks("python"))
+    assert code.strip(), "the README has python examples"
+    env = {"__name__": "__readme__"}
+    exec(compile(code, str(README), "exec"), env)  # noqa: S102 - our own README
+
+
+@pytest.mark.parametrize(("command", "expected"), console_commands())
+def test_console_examples_run(workdir, command, expected):
+    argv = shlex.split(command, posix=True)
+    if argv[0] == "dampstab":
+        argv = [sys.executable, "-m", "dampstab", *argv[1:]]
+        proc = subprocess.run(argv, capture_output=True, text=True, timeout=600)
+    else:  # a pipeline such as printf ... | dampstab ...
+        shell_cmd = command.replace("dampstab ", f"{shlex.quote(sys.executable)} -m dampstab ")
+        proc = subprocess.run(
+            shell_cmd, shell=True, capture_output=True, text=True, timeout=600, env=os.environ
+        )
+    assert proc.returncode == expected, proc.stderr
+    assert "Traceback" not in proc.stderr
