@@ -37,16 +37,24 @@ _EXPORTS: dict[str, str] = {
     "UnknownMethodError": "_validation",
     # integrators and their analysis
     "amplification_matrix": "integrators",
+    "METHODS": "integrators",
+    "NewtonConvergenceError": "integrators",
     "analyze_step": "accuracy",
     "StepAnalysis": "accuracy",
     "max_stable_step": "accuracy",
+    "STEP_RINGING": "accuracy",
     # particles
     "Scene": "particles",
     "load_scene": "particles",
     "simulate": "particles",
     "SimulationDiverged": "particles",
+    "Trajectory": "particles",
+    "SceneAnalysis": "particles",
     # speed for accuracy
     "tradeoff": "workprecision",
+    "TradeoffResult": "workprecision",
+    "Candidate": "workprecision",
+    "LinearSystem": "workprecision",
 }
 
 _SUBMODULES = {

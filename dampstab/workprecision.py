@@ -1097,11 +1097,10 @@ _WHOLE_STEPS_RTOL = 1e-9
 
 
 def _number_of_steps(duration: float, dt: float) -> int:
-    ratio = duration / dt
-    nearest = round(ratio)
-    if nearest >= 1 and abs(ratio - nearest) <= _WHOLE_STEPS_RTOL * nearest:
-        return int(nearest)
-    return max(1, math.ceil(ratio))
+    # the simulator's own rule, so a scene candidate takes exactly the steps simulate() takes
+    from dampstab.particles.simulate import number_of_steps
+
+    return number_of_steps(duration, dt)
 
 
 def _nearest_ladder_count(count: float) -> int:

@@ -32,7 +32,7 @@ from dampstab.particles.scene import (
     load_scene,
     scene_from_dict,
 )
-from dampstab.particles.simulate import SimulationDiverged, simulate
+from dampstab.particles.simulate import SimulationDiverged, Trajectory, number_of_steps, simulate
 
 __all__ = [
     "FORCE_TYPES",
@@ -46,10 +46,12 @@ __all__ = [
     "SceneProblem",
     "SimulationDiverged",
     "Springs",
+    "Trajectory",
     "analyze_scene",
     "chain",
     "grid",
     "load_scene",
+    "number_of_steps",
     "random_block",
     "scene_from_dict",
     "simulate",
