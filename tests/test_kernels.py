@@ -1,0 +1,263 @@
+"""The fused numba kernels (dampstab._kernels) against the numpy path, bit for bit.
+
+The reference is dampstab.regimes with the kernels switched off
+(``_kernels.AVAILABLE = False``), so these tests hold whether or not regimes
+already dispatches to the kernels. Bits are compared through ``view(np.uint64)``,
+which also tells +0.0 from -0.0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+pytest.importorskip("numba")
+
+from dampstab import _kernels, regimes  # noqa: E402
+from dampstab._validation import InvalidParameterError  # noqa: E402
+
+if not _kernels.AVAILABLE:  # numba importable but switched off by DAMPSTAB_DISABLE_NUMBA
+    pytest.skip("dampstab kernels disabled", allow_module_level=True)
+
+TINY = np.finfo(float).tiny
+HUGE = np.finfo(float).max
+
+
+@pytest.fixture
+def numpy_path(monkeypatch: pytest.MonkeyPatch):
+    """Call a regimes function with the kernels switched off."""
+
+    def call(function, *args):
+        with monkeypatch.context() as m:
+            m.setattr(_kernels, "AVAILABLE", False)
+            return function(*args)
+
+    return call
+
+
+def _bits(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a)
+    return (
+        a.view(np.uint64) if a.dtype.itemsize == 8 else a.view(np.uint64).reshape(a.shape + (-1,))
+    )
+
+
+def _wide_scale(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Signed values with exponents uniform over the whole float range, subnormals included."""
+    mantissa = rng.uniform(0.5, 1.0, n) * rng.choice([-1.0, 1.0], n)
+    return np.ldexp(mantissa, rng.integers(-1074, 1024, n))
+
+
+def _near_critical(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """a_x within a few ulps of -a_v²/4, where the Dekker term decides the regime."""
+    a_v = -np.ldexp(rng.uniform(0.5, 1.0, n), rng.integers(-500, 500, n))
+    a_x = -0.25 * a_v * a_v
+    steps = rng.integers(-4, 5, n)
+    for _ in range(4):
+        a_x = np.where(steps > 0, np.nextafter(a_x, np.inf), a_x)
+        a_x = np.where(steps < 0, np.nextafter(a_x, -np.inf), a_x)
+        steps = steps - np.sign(steps)
+    return a_x, a_v
+
+
+def _adversarial_pairs(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    parts_x: list[np.ndarray] = []
+    parts_v: list[np.ndarray] = []
+
+    def add(x, v):
+        x, v = np.broadcast_arrays(np.asarray(x, float), np.asarray(v, float))
+        parts_x.append(x.ravel())
+        parts_v.append(v.ravel())
+
+    n = 3000
+    add(-rng.lognormal(0, 3, n), -rng.lognormal(0, 3, n))  # ordinary stable systems
+    add(_wide_scale(rng, n), _wide_scale(rng, n))  # every scale and sign
+    add(*_near_critical(rng, n))
+    # exactly critical: a_v = -2^j·m with m small, a_x = -(a_v/2)^2 exact
+    m = rng.integers(1, 2**20, n).astype(float)
+    j = rng.integers(-480, 480, n)
+    add(-np.ldexp(m * m, 2 * j - 2), -np.ldexp(m, j))
+    # the edges of the fast path: |a_v| near 2^-512 and 2^511, |a_x| near 2^-1020 and 2^1022
+    edges_v = np.ldexp(1.0, np.arange(-515, -505))
+    edges_v = np.concatenate([edges_v, np.ldexp(1.0, np.arange(505, 515))])
+    edges_v = np.concatenate([edges_v, np.nextafter(edges_v, 0), np.nextafter(edges_v, np.inf)])
+    with np.errstate(over="ignore", under="ignore"):
+        squares = edges_v * edges_v
+    squares = squares[np.isfinite(squares) & (squares > 0)]
+    edges_x = np.concatenate([squares, np.ldexp(1.0, np.arange(-1026, -1016))])
+    edges_x = np.concatenate([edges_x, np.ldexp(1.0, np.arange(1016, 1024)), [HUGE]])
+    edges_x = np.concatenate([edges_x, np.nextafter(edges_x, 0)])
+    for sx in (-1.0, 1.0):
+        for sv in (-1.0, 1.0):
+            add(sx * edges_x[:, None], sv * edges_v[None, :])
+    specials = np.array([0.0, -0.0, TINY, -TINY, 5e-324, -5e-324, HUGE, -HUGE, 1.0, -1.0, -4.0])
+    add(specials[:, None], specials[None, :])
+    return np.concatenate(parts_x), np.concatenate(parts_v)
+
+
+@pytest.fixture(scope="module")
+def pairs() -> tuple[np.ndarray, np.ndarray]:
+    a_x, a_v = _adversarial_pairs()
+    assert a_x.size >= _kernels.MIN_SIZE
+    return a_x, a_v
+
+
+@pytest.mark.parametrize("rtol", [0.0, regimes.DEFAULT_CRITICAL_RTOL, 1e-6, 0.5])
+def test_classify_is_bitwise_the_numpy_path(pairs, numpy_path, rtol):
+    a_x, a_v = pairs
+    expected = numpy_path(regimes.classify, a_x, a_v, rtol)
+    got = _kernels.classify(a_x, a_v, rtol)
+    assert got.dtype == np.int8
+    np.testing.assert_array_equal(got, expected)
+
+
+def test_the_inputs_reach_every_regime_and_both_loops(pairs, numpy_path):
+    # guards the test data itself: all six regimes and both ordinary and rare lanes occur
+    a_x, a_v = pairs
+    regimes_seen = set(np.unique(numpy_path(regimes.classify, a_x, a_v)).tolist())
+    assert regimes_seen == {int(r) for r in regimes.Regime}
+    out = np.empty(a_x.size, np.int8)
+    n_special = _kernels._compiled()._classify_fast(a_x, a_v, 1e-12, out)
+    assert 0 < n_special < a_x.size
+
+
+def test_eigenvalues_are_bitwise_the_numpy_path(pairs, numpy_path):
+    a_x, a_v = pairs
+    with np.errstate(all="raise"):  # the kernels never touch numpy's error state
+        got = _kernels.eigenvalues(a_x, a_v)
+    expected = numpy_path(regimes.eigenvalues, a_x, a_v)
+    assert got.dtype == np.complex128 and got.shape == expected.shape
+    np.testing.assert_array_equal(_bits(got.view(np.float64)), _bits(expected.view(np.float64)))
+
+
+def test_eigen_parts_are_bitwise_the_numpy_path(pairs, numpy_path):
+    a_x, a_v = pairs
+    got = _kernels.eigen_parts(a_x, a_v)
+    expected = numpy_path(regimes._eigen_parts, a_x, a_v)
+    for g, e in zip(got, expected, strict=True):
+        assert g.dtype == e.dtype and g.shape == e.shape
+        if g.dtype == np.float64:
+            np.testing.assert_array_equal(_bits(g), _bits(e))
+        else:
+            np.testing.assert_array_equal(g, e)
+
+
+def test_an_all_ordinary_input_never_needs_the_second_loop(numpy_path):
+    rng = np.random.default_rng(1)
+    a_x, a_v = -rng.lognormal(0, 2, 5000), -rng.lognormal(0, 2, 5000)
+    out = np.empty(a_x.size, np.int8)
+    assert _kernels._compiled()._classify_fast(a_x, a_v, 1e-12, out) == 0
+    np.testing.assert_array_equal(out, numpy_path(regimes.classify, a_x, a_v))
+
+
+def test_broadcast_and_multidimensional_shapes(numpy_path):
+    rng = np.random.default_rng(2)
+    a_x = -rng.lognormal(0, 2, (70, 80))
+    a_v = -rng.lognormal(0, 2, (80,))
+    c = _kernels.classify(a_x, a_v, 1e-12)
+    assert c.shape == (70, 80)
+    np.testing.assert_array_equal(c, numpy_path(regimes.classify, a_x, a_v))
+    e = _kernels.eigenvalues(a_x, a_v)
+    assert e.shape == (70, 80, 2)
+    np.testing.assert_array_equal(e, numpy_path(regimes.eigenvalues, a_x, a_v))
+    # a transposed (non-contiguous) input
+    c_t = _kernels.classify(a_x.T, a_v[:70], 1e-12)
+    np.testing.assert_array_equal(c_t, numpy_path(regimes.classify, a_x.T, a_v[:70]))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("which", ["a_x", "a_v"])
+@pytest.mark.parametrize(
+    "function",
+    [
+        lambda x, v: _kernels.classify(x, v, 1e-12),
+        _kernels.eigenvalues,
+        _kernels.eigen_parts,
+    ],
+    ids=["classify", "eigenvalues", "eigen_parts"],
+)
+def test_a_non_finite_entry_raises_the_numpy_paths_error(numpy_path, function, which, bad):
+    a_x = -np.ones(5000)
+    a_v = -np.ones(5000)
+    (a_x if which == "a_x" else a_v)[4321] = bad
+    with pytest.raises(InvalidParameterError) as expected:
+        numpy_path(regimes.eigenvalues, a_x, a_v)
+    with pytest.raises(InvalidParameterError) as got:
+        function(a_x, a_v)
+    assert str(got.value) == str(expected.value)
+    assert which in str(got.value) and "4321" in str(got.value)
+
+
+def test_importing_the_kernels_module_does_not_import_numba():
+    # numba's import costs ~1 s: dampstab must not pay it before the first large call
+    import subprocess
+    import sys
+
+    code = "import sys, dampstab._kernels, dampstab.regimes; print('numba' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_try_functions_decline_what_the_numpy_path_should_handle(monkeypatch):
+    big = -np.ones(_kernels.MIN_SIZE)
+    small = -np.ones(_kernels.MIN_SIZE - 1)
+    assert _kernels.try_classify(big, big, 1e-12) is not None
+    assert _kernels.try_eigenvalues(big, -1.0) is None  # a Python float: numpy path
+    assert _kernels.try_classify(small, small, 1e-12) is None
+    assert _kernels.try_eigenvalues(big.tolist(), big.tolist()) is None
+    assert _kernels.try_eigen_parts(big.astype(np.float32), big) is None
+    assert _kernels.try_eigen_parts(big, big) is not None
+    monkeypatch.setattr(_kernels, "AVAILABLE", False)
+    assert _kernels.try_classify(big, big, 1e-12) is None
+    with pytest.raises(RuntimeError, match="numba"):
+        _kernels.classify(big, big, 1e-12)
+
+
+finite_floats = st.floats(allow_nan=False, allow_infinity=False, width=64)
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    a_x=hnp.arrays(np.float64, st.integers(1, 40), elements=finite_floats),
+    a_v=finite_floats,
+    rtol=st.sampled_from([0.0, 1e-12, 1e-3]),
+)
+def test_any_finite_input_matches_bitwise(a_x, a_v, rtol):
+    a_v = np.full_like(a_x, a_v)
+    saved = _kernels.AVAILABLE
+    try:
+        _kernels.AVAILABLE = False
+        expected_class = regimes.classify(a_x, a_v, rtol)
+        expected_eig = regimes.eigenvalues(a_x, a_v)
+    finally:
+        _kernels.AVAILABLE = saved
+    np.testing.assert_array_equal(_kernels.classify(a_x, a_v, rtol), expected_class)
+    got = _kernels.eigenvalues(a_x, a_v)
+    np.testing.assert_array_equal(_bits(got.view(np.float64)), _bits(expected_eig.view(np.float64)))
+
+
+@pytest.mark.skipif(
+    getattr(regimes, "_kernels", None) is None, reason="dampstab.regimes does not dispatch yet"
+)
+def test_regimes_dispatches_large_float64_arrays_to_the_kernels(monkeypatch):
+    calls: list[str] = []
+    for name in ("classify", "eigenvalues", "eigen_parts"):
+        original = getattr(_kernels, name)
+
+        def spy(*args, _original=original, _name=name):
+            calls.append(_name)
+            return _original(*args)
+
+        monkeypatch.setattr(_kernels, name, spy)
+    big = -np.ones(_kernels.MIN_SIZE)
+    regimes.classify(big, big)
+    regimes.eigenvalues(big, big)
+    regimes.propagator(big, big, 0.5)
+    assert calls == ["classify", "eigenvalues", "eigen_parts"]
+    calls.clear()
+    regimes.classify(big[:10], big[:10])  # small: numpy path
+    assert calls == []
