@@ -14,7 +14,8 @@ Conventions
   :meth:`dampstab.integrators.BDF2.multistep_roots`); other two-state methods
   have only these two roots; for HHT and generalized-α (k = 3) the roots are
   followed from ``ω h = 1e-3`` up to the step by numerical continuation
-  (geometric steps of 2 %, nearest-root matching). They are ordered like
+  (geometric steps of 2 %, each root matched to its secant prediction, so
+  that two real roots passing through each other are not swapped). They are ordered like
   :func:`dampstab.regimes.eigenvalues`: positive imaginary part first for a
   complex pair, larger first for a real pair; ``principal[..., i]`` is compared
   with ``exact[..., i] = e^{λ_i h}``.
@@ -214,6 +215,42 @@ def _order_pair(g: NDArray[np.complex128]) -> NDArray[np.complex128]:
     return np.where(swap[..., None], g[..., ::-1], g)
 
 
+#: ``|λ| h`` at which the continuation starts (principal roots = nearest ``e^{t z}``)
+_CONTINUATION_START = 1e-3
+#: geometric growth of the continuation parameter per step
+_CONTINUATION_GROWTH = 1.02
+#: matrices per stacked ``eigvals`` call in the continuation (bounds the memory)
+_EIGVALS_BATCH = 1 << 16
+
+
+def _continuation_steps(t0: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+    """Steps each point needs to reach ``t = 1`` from ``t0``, and the growth factors.
+
+    Point ``i`` visits ``t_j = min(1, t0_i · 1.02^j)`` for ``j = 1 … n_i`` with
+    ``n_i`` the first ``j`` where ``t0_i · 1.02^j ≥ 1`` (0 when ``t0_i = 1``).
+    The factors are the Python floats ``1.02**j`` and ``n_i`` is decided on the
+    same products that are later used, so the last step is exactly ``t = 1``.
+    """
+    if t0.size == 0 or not np.any(t0 < 1):
+        return np.zeros(t0.shape, dtype=np.intp), np.ones(0)
+    log_growth = math.log(_CONTINUATION_GROWTH)
+    n_max = int(math.ceil(math.log(1.0 / float(np.min(t0))) / log_growth)) + 2
+    factors = np.array([_CONTINUATION_GROWTH**j for j in range(1, n_max + 1)])
+    with np.errstate(divide="ignore"):
+        n = np.ceil(np.log(1.0 / t0) / log_growth).astype(np.intp)
+    n = np.clip(n, 1, n_max)
+    # the estimate from logarithms can be off by one against the products themselves
+    for _ in range(4):
+        short = (t0 * factors[n - 1] < 1.0) & (n < n_max)
+        n = n + short
+        long_ = (n > 1) & (t0 * factors[np.maximum(n - 2, 0)] >= 1.0)
+        n = n - long_
+        if not (np.any(short) or np.any(long_)):
+            break
+    n = np.where(t0 < 1.0, n, 0)
+    return n, factors[: int(np.max(n))]
+
+
 def _continued_roots(
     integrator: Integrator,
     p: NDArray[np.float64],
@@ -224,15 +261,35 @@ def _continued_roots(
 
     The step is scaled down to ``t₀ = 1e-3/max|z|`` where the principal roots
     are the two nearest ``e^{t₀ z}``, then followed to ``t = 1`` in geometric
-    steps of at most 2 %, matching roots to their predecessors by the
-    permutation of least total distance (vectorized over systems).
+    steps of at most 2 %, matching the new roots to the secant prediction
+    ``r_j + (r_j − r_{j−1}) Δlog t_{j+1}/Δlog t_j`` by the permutation of
+    least total distance. Matching to the previous roots alone cannot tell two
+    real roots that pass through each other between two steps from two that
+    bounce (both assignments cost the same); that happens where a strongly
+    over-damped system's fast root crosses the spurious root. (HHT with
+    α = 0 and generalized-α with ρ∞ = 1 have the trapezoidal rule's
+    principal roots ``R(λh)``; a test checks them on random over-damped
+    systems.)
+
+    Notes
+    -----
+    Vectorized over the points: a point with ``n_i`` continuation steps costs
+    ``n_i`` eigenvalue solves (it leaves the working set once ``t = 1``), and
+    the solves of many steps are stacked into one ``numpy.linalg.eigvals``
+    call on an ``(M, k, k)`` array. Points are sorted by their number of steps
+    so that the points still moving at step ``j`` are a prefix of the working
+    arrays. Only the permutation matching runs per step, over that prefix; it
+    uses the same roots and costs as a point-by-point continuation, so the
+    result is that of the point-by-point reference (a test holds it to it).
     """
     k = integrator.state_size
+    shape = np.broadcast_shapes(p.shape, q.shape, z.shape[:-1])
+    p, q = np.broadcast_to(p, shape), np.broadcast_to(q, shape)
+    z = np.broadcast_to(z, shape + (2,))
     nu = np.max(np.abs(z), axis=-1)
     with np.errstate(all="ignore"):
         roots_final = _balanced_eigvals(integrator, p, q, nu)
-    t0 = np.minimum(1.0, 1e-3 / np.where(nu > 0, nu, 1.0))
-    n_steps = int(np.ceil(np.log(float(np.max(1.0 / t0))) / np.log(1.02))) if np.any(t0 < 1) else 0
+    t0 = np.minimum(1.0, _CONTINUATION_START / np.where(nu > 0, nu, 1.0))
     with np.errstate(all="ignore"):
         start = _balanced_eigvals(integrator, t0 * t0 * p, t0 * q, t0 * nu)
         target = np.exp(t0[..., None] * z)
@@ -246,18 +303,66 @@ def _continued_roots(
         (order == first[..., None]) | (order == second[..., None]), axis=-1, kind="stable"
     )
     perm = np.concatenate([first[..., None], second[..., None], rest[..., : k - 2]], axis=-1)
-    current = np.take_along_axis(start, perm, axis=-1)
+    current = np.take_along_axis(start, perm, axis=-1).reshape(-1, k)
+
+    n_steps, factors = _continuation_steps(t0.reshape(-1))
+    # most steps first: the points still moving at step j are the prefix [:counts[j-1]]
+    by_steps = np.argsort(-n_steps, kind="stable")
+    n_sorted = n_steps[by_steps]
+    p_s, q_s = p.reshape(-1)[by_steps], q.reshape(-1)[by_steps]
+    nu_s, t0_s = nu.reshape(-1)[by_steps], t0.reshape(-1)[by_steps]
+    # complex throughout: eigvals returns a real array when every root of a batch is real
+    moving = current[by_steps].astype(complex)
+    # the roots one step back, and the log-steps, for the secant predictor
+    previous = moving.copy()
+    log_t, log_t_previous = np.log(t0_s), np.log(t0_s)
+    counts = np.searchsorted(-n_sorted, -np.arange(1, factors.size + 1), side="right")
     perms = np.array(list(itertools.permutations(range(k))))
-    for j in range(1, n_steps + 1):
-        t = np.minimum(1.0, t0 * 1.02**j)
+    rows = np.arange(n_sorted.size)
+
+    j = 1
+    while j <= factors.size:
+        # stack the solves of steps j … j_end − 1 into one eigvals call
+        j_end, size = j, 0
+        while j_end <= factors.size and (size == 0 or size + counts[j_end - 1] <= _EIGVALS_BATCH):
+            size += int(counts[j_end - 1])
+            j_end += 1
+        block_counts = counts[j - 1 : j_end - 1]
+        step_of = np.repeat(np.arange(j, j_end), block_counts)
+        offsets = np.concatenate([[0], np.cumsum(block_counts)])
+        point_of = np.arange(size) - np.repeat(offsets[:-1], block_counts)
         with np.errstate(all="ignore"):
-            new = _balanced_eigvals(integrator, t * t * p, t * q, t * nu)
-        candidates = new[..., perms]  # (..., P, k)
-        cost = np.sum(np.abs(candidates - current[..., None, :]), axis=-1)
-        cost = np.where(np.isfinite(cost), cost, np.inf)
-        best = np.argmin(cost, axis=-1)
-        current = np.take_along_axis(candidates, best[..., None, None], axis=-2)[..., 0, :]
-    return roots_final, _order_pair(current[..., :2])
+            t = np.minimum(1.0, t0_s[point_of] * factors[step_of - 1])
+            new_block = _balanced_eigvals(
+                integrator, t * t * p_s[point_of], t * q_s[point_of], t * nu_s[point_of]
+            )
+        log_t_block = np.log(t)
+        for step in range(j, j_end):
+            c = int(counts[step - 1])
+            begin = int(offsets[step - j])
+            candidates = new_block[begin : begin + c][:, perms]  # (c, P, k)
+            log_t_new = log_t_block[begin : begin + c]
+            with np.errstate(all="ignore"):
+                # secant predictor in log t: two real roots that pass through each other
+                # between two steps are told apart from two that bounce (nearest-root
+                # matching alone cannot: both assignments then cost the same)
+                back = log_t[:c] - log_t_previous[:c]
+                ratio = np.where(back > 0, (log_t_new - log_t[:c]) / np.where(back > 0, back, 1.0),
+                                 0.0)
+                predicted = moving[:c] + (moving[:c] - previous[:c]) * ratio[:, None]
+                predicted = np.where(np.isfinite(predicted), predicted, moving[:c])
+                cost = np.sum(np.abs(candidates - predicted[:, None, :]), axis=-1)
+            cost = np.where(np.isfinite(cost), cost, np.inf)
+            best = np.argmin(cost, axis=-1)
+            previous[:c] = moving[:c]
+            moving[:c] = candidates[rows[:c], best]
+            log_t_previous[:c] = log_t[:c]
+            log_t[:c] = log_t_new
+        j = j_end
+
+    current = np.empty_like(moving)
+    current[by_steps] = moving
+    return roots_final, _order_pair(current.reshape(shape + (k,))[..., :2])
 
 
 def _balanced_eigvals(
@@ -281,9 +386,13 @@ def _balanced_matrix(
     p: NDArray[np.float64],
     q: NDArray[np.float64],
     omega: NDArray[np.float64],
+    g: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
-    """G̃(p, q) after the similarity ``diag(Ω^−power)`` (velocity in units of ω x)."""
-    g = _finite(integrator.unit_step_matrix(p, q))
+    """G̃(p, q) after the similarity ``diag(Ω^−power)`` (velocity in units of ω x).
+
+    ``g``, if given, is ``integrator.unit_step_matrix(p, q)`` already computed.
+    """
+    g = _finite(integrator.unit_step_matrix(p, q) if g is None else g)
     powers = np.asarray(integrator.state_time_powers)
     exponent = (powers[None, :] - powers[:, None]).astype(float)
     w = np.where(omega > 0, omega, 1.0)[..., None, None]
@@ -379,7 +488,8 @@ def _spectrum(
         finite = np.all(np.isfinite(g_matrix), axis=(-2, -1))
         nu = np.max(np.abs(z), axis=-1)
         if integrator.state_size == 3:
-            stable = _jury_cubic_stable(_balanced_matrix(integrator, p, q, nu), 1e-12)
+            # one matrix serves the predicate (the similarity keeps the polynomial)
+            stable = _jury_cubic_stable(_balanced_matrix(integrator, p, q, nu, g_matrix), 1e-12)
         if continuation:
             roots, principal = _continued_roots(integrator, p, q, z)
         elif integrator.state_size == 3:  # the boundary search needs only the predicate
@@ -531,6 +641,36 @@ def analyze_step(
     StepAnalysis
         Arrays of the broadcast shape (per-root fields with a trailing axis 2).
         See the module docstring for every convention.
+
+    Notes
+    -----
+    **Accuracy of the k = 3 roots at very large steps.** HHT and generalized-α
+    take their roots from ``numpy.linalg.eigvals`` of the 3×3 step matrix. As
+    ``ωh → ∞`` the characteristic polynomial of generalized-α tends to
+    ``c(z)·Q(z)`` with ``c(z) = (1 − α_f)(z + ρ∞)`` and
+    ``Q(z) = β(z + ρ∞)²`` -- a *triple* root at ``−ρ∞`` (HHT: a double
+    root at ``−(1 + α)/(1 − α)``). At finite ``ωh`` the roots are
+    ``z = −ρ∞ + w`` with ``w³ ≈ A(−ρ∞)/(p(1 − α_f)β)``,
+    ``A(z) = ((1 − α_m)z + α_m)(z − 1)²``, ``p = −(ωh)²``: they sit only
+    ``|w| ∝ (ωh)^{−2/3}`` apart. A perturbation ``ε`` of the matrix entries
+    (rounding, ``ε ≈ eps``) moves such a cluster by ``ε^{1/3}`` (``ε^{1/2}``
+    for HHT), so the computed roots carry an absolute error of about
+    ``eps^{1/3} ≈ 6e-6`` once ``(ωh)^{−2/3}`` is that small. Measured against
+    the exact roots (mpmath, exact rational parameters), generalized-α with
+    ``ρ∞ = 0.8`` has a relative spectral-radius error of ~1e-12 at
+    ``ωh = 1e4``, ~1e-9 at ``1e6``, 1.2e-6 at ``1e8``
+    (``0.80000460`` against ``0.80000361``) and ~3e-6 at ``1e12``; with
+    ``ρ∞ = 0`` (a cluster at 0) the *absolute* error is ~2e-7 at
+    ``ωh = 1e8``, a few % of ρ. HHT's double root loses ``√eps``: ≲ 1e-7. No
+    algorithm working from the floating-point matrix does better: the entries
+    themselves are rounded, and even the rounding of ``α_m``, ``α_f``, ``β``,
+    ``γ`` to doubles moves the exact radius at ``ωh = 1e8`` by 2.4e-7
+    (relative). An accurate value needs the characteristic polynomial in the
+    shifted variable ``w`` with the structural factor ``(z + ρ∞)³`` kept
+    exact. ``stable`` is not affected (it comes from the Jury conditions on
+    the polynomial's coefficients, and for ``ρ∞ < 1`` the cluster is well
+    inside the unit circle); only the last digits of ``spectral_radius``, the
+    principal roots and the metrics derived from them are.
 
     Examples
     --------

@@ -76,6 +76,7 @@ __all__ = [
     "REFERENCE_FRACTION",
     "SCENE_PREDICTION_DENSE_LIMIT",
     "STABILITY_SAFETY",
+    "TIMING_NOISE_BAND",
     "Candidate",
     "LinearSystem",
     "TradeoffResult",
@@ -97,6 +98,12 @@ DEFAULT_MAX_STEPS: int = 16384
 #: step: at the limit itself a root sits on the unit circle (and a double root
 #: there is defective), so the limit is excluded with a little room.
 STABILITY_SAFETY: float = 0.95
+
+#: Relative wall-time difference below which two candidates count as equally fast
+#: (a tie, broken by force evaluations + linear solves per simulated second). Wall
+#: times of repeated short Python-level runs scatter by 10-30 % on a busy machine;
+#: the band is widened to a candidate's own measured spread when that is larger.
+TIMING_NOISE_BAND: float = 0.2
 
 #: Accuracy target of the automatic step range when no tolerance is given.
 DEFAULT_RANGE_TARGET: float = 1e-6
@@ -193,6 +200,10 @@ class Candidate:
     max_stable_step : float
         The method's largest stable step for this system (``inf`` if
         unconditionally stable, 0 if never stable).
+    timing_spread : float
+        Relative spread ``(max − min)/median`` of the repeated timing samples
+        (0 with one sample): how far ``seconds_per_simulated_second`` can be
+        trusted.
     params : Mapping[str, float]
         The integrator's parameters (its dataclass fields).
     """
@@ -207,12 +218,18 @@ class Candidate:
     stable: bool
     steps: int
     max_stable_step: float
+    timing_spread: float = 0.0
     params: Mapping[str, float] = dataclasses.field(default_factory=dict, compare=False)
 
     @property
     def force_evaluations_per_simulated_second(self) -> float:
         """``force_evaluations · steps / (steps·dt)``: the machine-independent cost."""
         return self.force_evaluations / self.dt
+
+    @property
+    def work_per_simulated_second(self) -> float:
+        """``(force_evaluations + linear_solves)/dt``: the tie-breaking cost."""
+        return (self.force_evaluations + self.linear_solves) / self.dt
 
     def as_dict(self) -> dict[str, Any]:
         """A plain dict of the fields (``params`` as a dict), e.g. for JSON."""
@@ -233,6 +250,9 @@ class TradeoffResult:
     recommended : Candidate or None
         The cheapest stable candidate whose measured error is ≤ ``tol`` (the
         fastest stable one when ``tol`` is None); None if there is none.
+        Wall times within ``TIMING_NOISE_BAND`` of the fastest (or within the
+        measured spread) are ties, broken by force evaluations + linear solves
+        per simulated second (see :func:`tradeoff`, Notes).
     reason : str
         Why ``recommended`` was chosen, or why there is none.
     margin : float or None
@@ -389,6 +409,41 @@ def _coarsest_per_method(candidates: Iterable[Candidate]) -> list[Candidate]:
     return list(best.values())
 
 
+def _cheapest(pool: Sequence[Candidate]) -> tuple[Candidate, str]:
+    """The cheapest of ``pool`` with wall-time ties broken by work; and a note on a tie.
+
+    The fastest candidate ``f`` by median wall time sets the band: ``c`` ties
+    with it if ``t_c ≤ t_f (1 + b)``, ``b = max(TIMING_NOISE_BAND, spread_c,
+    spread_f)``. Among the tied, the least force evaluations + linear solves per
+    simulated second wins (then wall time, then error): a wall-time lead
+    inside the timing noise does not outweigh doing more work.
+    """
+    fastest = min(pool, key=_measured_cost)
+
+    def band(c: Candidate) -> float:
+        return max(TIMING_NOISE_BAND, c.timing_spread, fastest.timing_spread)
+
+    tied = [
+        c
+        for c in pool
+        if c.seconds_per_simulated_second
+        <= fastest.seconds_per_simulated_second * (1.0 + band(c))
+    ]
+    best = min(
+        tied,
+        key=lambda c: (c.work_per_simulated_second, c.seconds_per_simulated_second,
+                       c.measured_error),
+    )
+    if best is fastest:
+        return best, ""
+    return best, (
+        f"; {best.method} is within the {band(best):.0%} timing-noise band of the fastest "
+        f"({fastest.method} at dt = {fastest.dt:.6g}) and does less work: "
+        f"{best.work_per_simulated_second:.3g} vs {fastest.work_per_simulated_second:.3g} "
+        "force evaluations + linear solves per simulated second"
+    )
+
+
 def _recommend(
     candidates: Sequence[Candidate], tol: float | None, notes: Sequence[str] = ()
 ) -> tuple[Candidate | None, str, float | None]:
@@ -406,11 +461,12 @@ def _recommend(
         )
     skipped = f"; {unstable} unstable candidate(s) excluded" if unstable else ""
     if tol is None:
-        best = min(_coarsest_per_method(usable), key=_measured_cost)
+        best, tie = _cheapest(_coarsest_per_method(usable))
         return (
             best,
             "fastest stable candidate (no tolerance given): "
             f"{best.method} at dt = {best.dt:.6g}, measured error {best.measured_error:.3g}"
+            + tie
             + skipped,
             None,
         )
@@ -424,12 +480,14 @@ def _recommend(
             "(give smaller steps or a larger max_steps)" + skipped,
             None,
         )
-    best = min(_coarsest_per_method(meeting), key=_measured_cost)
+    best, tie = _cheapest(_coarsest_per_method(meeting))
     margin = math.inf if best.measured_error == 0 else tol / best.measured_error
     return (
         best,
         f"cheapest stable candidate with measured error {best.measured_error:.3g} <= "
-        f"tol = {tol:.3g} (margin {margin:.3g}x): {best.method} at dt = {best.dt:.6g}" + skipped,
+        f"tol = {tol:.3g} (margin {margin:.3g}x): {best.method} at dt = {best.dt:.6g}"
+        + tie
+        + skipped,
         margin,
     )
 
@@ -648,11 +706,14 @@ class _LinearCase:
         seconds, _ = _march_linear(integrator, self.problem, self.x0, self.v0, dt, steps)
         return seconds / steps
 
-    def measure(self, integrator: Any, dt: float, steps: int, repeats: int) -> tuple[float, float]:
-        seconds, x_numeric = _time_runs(
+    def measure(
+        self, integrator: Any, dt: float, steps: int, repeats: int
+    ) -> tuple[float, float, float]:
+        """Measured error, seconds per simulated second and the timing spread."""
+        seconds, spread, x_numeric = _time_runs(
             lambda: _march_linear(integrator, self.problem, self.x0, self.v0, dt, steps), repeats
         )
-        return self.error(x_numeric, dt, steps), seconds / (steps * dt)
+        return self.error(x_numeric, dt, steps), seconds / (steps * dt), spread
 
 
 #: A timing sample lasts at least this long (short runs are repeated within a sample),
@@ -665,13 +726,14 @@ _MAX_RUNS_PER_SAMPLE = 50
 
 def _time_runs(
     run: Callable[[], tuple[float, FloatArray]], repeats: int
-) -> tuple[float, FloatArray]:
-    """Median wall time of one run and the run's output, timeit-style.
+) -> tuple[float, float, FloatArray]:
+    """Median wall time of one run, the samples' relative spread, and the run's output.
 
     The first run (which also warms caches, e.g. a sparse factorization) gives
     the output and sizes the samples: each of the ``repeats`` samples times
     ``r`` consecutive runs with ``r·t₁ ≥ _MIN_SAMPLE_SECONDS``; the reported time
-    is the median sample divided by ``r``.
+    is the median sample divided by ``r``, the spread ``(max − min)/median`` of
+    the samples (0 for one sample).
     """
     first, output = run()
     runs = 1
@@ -680,7 +742,9 @@ def _time_runs(
     samples = []
     for _ in range(repeats):
         samples.append(sum(run()[0] for _ in range(runs)) / runs)
-    return statistics.median(samples), output
+    median = statistics.median(samples)
+    spread = (max(samples) - min(samples)) / median if median > 0 else 0.0
+    return median, spread, output
 
 
 def _state_vector(state: Sequence[Any]) -> FloatArray:
@@ -1027,11 +1091,14 @@ class _SceneCase:
         seconds, _ = _march_scene(integrator, self.problem, self.q0, self.u0, dt, steps)
         return seconds / steps
 
-    def measure(self, integrator: Any, dt: float, steps: int, repeats: int) -> tuple[float, float]:
-        seconds, q_numeric = _time_runs(
+    def measure(
+        self, integrator: Any, dt: float, steps: int, repeats: int
+    ) -> tuple[float, float, float]:
+        """Measured error, seconds per simulated second and the timing spread."""
+        seconds, spread, q_numeric = _time_runs(
             lambda: _march_scene(integrator, self.problem, self.q0, self.u0, dt, steps), repeats
         )
-        return self.error(q_numeric, dt, steps), seconds / (steps * dt)
+        return self.error(q_numeric, dt, steps), seconds / (steps * dt), spread
 
 
 def _modal_basis(stiffness: FloatArray, damping: FloatArray, notes: list[str]) -> FloatArray:
@@ -1419,6 +1486,13 @@ def tradeoff(
     whose measured error is ≤ ``tol``: for each method its coarsest such step
     (more steps of one method never cost less, whatever the timing noise), and
     of those the cheapest by measured cost, with its margin ``tol / error``.
+    Wall time is noisy, so "cheapest" is decided in two stages: the candidates
+    whose median wall time per simulated second is within
+    ``TIMING_NOISE_BAND`` (20 %) of the fastest -- or within the larger of the
+    two candidates' measured spreads ``(max − min)/median`` -- tie with it, and
+    of the tied the one with the fewest force evaluations + linear solves per
+    simulated second (``Candidate.work_per_simulated_second``) wins. A
+    candidate more than the band faster wins on time alone.
     Without a tolerance, the same over all stable candidates: the fastest.
     Unstable candidates (possible only with explicit ``steps``) are measured and
     listed, never recommended.
@@ -1530,7 +1604,7 @@ def tradeoff(
         for p in plans
     }
     tasks = [(p, i) for p in plans for i in range(len(p.steps))]
-    measured: dict[tuple[str, int], tuple[float, float]] = {}
+    measured: dict[tuple[str, int], tuple[float, float, float]] = {}
     for plan, i in (progress(tasks) if progress is not None else tasks):
         measured[(plan.method, i)] = case.measure(plan.integrator, plan.dts[i], plan.steps[i],
                                                   repeats)
@@ -1540,7 +1614,7 @@ def tradeoff(
         cls = type(plan.integrator)
         for i, (n, dt, predicted) in enumerate(zip(plan.steps, plan.dts, plan.predicted,
                                                    strict=True)):
-            error, cost = measured[(plan.method, i)]
+            error, cost, spread = measured[(plan.method, i)]
             candidates.append(
                 Candidate(
                     method=plan.method,
@@ -1553,6 +1627,7 @@ def tradeoff(
                     stable=bool(stable_flags[plan.method][i]),
                     steps=int(n),
                     max_stable_step=float(plan.max_stable_step),
+                    timing_spread=float(spread),
                     params=plan.params,
                 )
             )

@@ -17,7 +17,14 @@ from dampstab.accuracy import (
     search_max_stable_step,
 )
 from dampstab.integrators import METHODS, get
-from dampstab.regimes import Regime, classify, damping_ratio, natural_frequency, propagator
+from dampstab.regimes import (
+    Regime,
+    classify,
+    damping_ratio,
+    eigenvalues,
+    natural_frequency,
+    propagator,
+)
 
 NAMES = sorted(METHODS)
 
@@ -393,3 +400,214 @@ def test_damped_alpha_methods_search_against_spectral_radius(name):
     # negative damping: no stable step, and the roots grow at small steps
     assert max_stable_step(name, -1.0, 0.1) == 0.0
     assert float(analyze_step(name, 0.1, -1.0, 0.1).spectral_radius) > 1
+
+
+# ---------------------------------------------------------------- continuation of the k = 3 roots
+
+
+def _point_by_point_continuation(integrator, p, q, z):
+    """The principal-root continuation written point by point (reference).
+
+    One 3×3 ``numpy.linalg.eigvals`` per point and continuation step, the
+    steps ``t_j = min(1, t₀ 1.02^j)`` from ``t₀ = 1e-3/max|z|`` until ``t = 1``,
+    matching to the secant prediction (linear in ``log t`` from the last two
+    steps) by brute force over ``itertools.permutations``.
+    """
+    import itertools
+
+    from dampstab.accuracy import _balanced_matrix
+
+    k = integrator.state_size
+    out = np.empty(p.shape + (2,), dtype=complex)
+    for index in np.ndindex(p.shape):
+        pi, qi, zi = float(p[index]), float(q[index]), z[index]
+        nu = float(np.max(np.abs(zi)))
+
+        def roots(t, pi=pi, qi=qi, nu=nu):
+            m = _balanced_matrix(
+                integrator, np.array(t * t * pi), np.array(t * qi), np.array(t * nu)
+            )
+            return np.linalg.eigvals(m)
+
+        t = min(1.0, 1e-3 / nu) if nu > 0 else 1.0
+        start = roots(t)
+        target = np.exp(t * zi)
+        first = int(np.argmin(np.abs(start - target[0])))
+        others = [i for i in range(k) if i != first]
+        second = others[int(np.argmin(np.abs(start[others] - target[1])))]
+        current = start[[first, second] + [i for i in range(k) if i not in (first, second)]]
+        t0, j = t, 0
+        previous, t_previous = current, t
+        while t < 1.0:
+            j += 1
+            t_new = min(1.0, t0 * 1.02**j)
+            new = roots(t_new)
+            # secant prediction in log t from the last two matched steps
+            back = math.log(t) - math.log(t_previous)
+            ratio = (math.log(t_new) - math.log(t)) / back if back > 0 else 0.0
+            predicted = current + (current - previous) * ratio
+            best = min(
+                itertools.permutations(range(k)),
+                key=lambda perm, new=new, predicted=predicted: float(
+                    np.sum(np.abs(new[list(perm)] - predicted))
+                ),
+            )
+            previous, t_previous = current, t
+            current, t = new[list(best)], t_new
+        pair = current[:2]
+        swap = (
+            pair[1].real > pair[0].real
+            if pair[0].imag == 0 and pair[1].imag == 0
+            else pair[1].imag > pair[0].imag
+        )
+        out[index] = pair[::-1] if swap else pair
+    return out
+
+
+@pytest.mark.parametrize(
+    ("name", "params"),
+    [("hht", {"alpha": -0.3}), ("generalized_alpha", {"rho_inf": 0.8}),
+     ("generalized_alpha", {"rho_inf": 0.0})],
+)
+def test_vectorized_continuation_equals_point_by_point_reference(name, params):
+    """The stacked, sorted continuation gives the roots of the simple per-point loop."""
+    from dampstab.accuracy import _continued_roots
+    from dampstab.integrators import numeric
+
+    rng = np.random.default_rng(11)
+    it = numeric(get(name, **params))
+    omega_h = 10 ** rng.uniform(-5, 5, (2, 6))  # some below the 1e-3 start: no step at all
+    zeta = np.where(rng.random((2, 6)) < 0.2, 0.0, 10 ** rng.uniform(-3, 3, (2, 6)))
+    p, q = -(omega_h**2), -2.0 * zeta * omega_h
+    z = eigenvalues(p, q)  # λh of the dimensionless system (h = 1)
+    _, principal = _continued_roots(it, p, q, z)
+    reference = _point_by_point_continuation(it, p, q, z)
+    np.testing.assert_allclose(principal, reference, rtol=1e-13, atol=1e-15)
+    assert principal.shape == p.shape + (2,)
+
+
+def _alpha_family_radius_mp(name, value, omega_h, zeta):
+    """Exact spectral radius of HHT / generalized-α, from the characteristic polynomial.
+
+    With ``z`` the root of ``(x, hv, h²a)₁ = z (x, hv, h²a)₀`` the step equations
+    (Newmark update plus the α-balance) give
+    ``P(z) = ((1 − α_m)z + α_m)(z − 1)² − p c(z)[(1 − γ + γz) + (z − 1)(½ − β + βz)]
+    − q c(z)(z − 1)(1 − γ + γz)``, ``c(z) = (1 − α_f)z + α_f``, ``p = h²a_x``,
+    ``q = h a_v`` -- evaluated with exact rational parameters at 60 digits.
+    """
+    import mpmath as mp
+
+    with mp.workdps(60):
+        v = mp.mpf(value)
+        if name == "hht":
+            am, af = mp.mpf(0), -v
+            gamma, beta = (1 - 2 * v) / 2, (1 - v) ** 2 / 4
+        else:
+            am, af = (2 * v - 1) / (v + 1), v / (v + 1)
+            gamma, beta = mp.mpf(1) / 2 - am + af, (1 - am + af) ** 2 / 4
+        w = mp.mpf(omega_h)
+        p, q = -w * w, -2 * mp.mpf(zeta) * w
+
+        def poly(z):
+            c = (1 - af) * z + af
+            stiffness = (1 - gamma + gamma * z) + (z - 1) * (mp.mpf(1) / 2 - beta + beta * z)
+            return (((1 - am) * z + am) * (z - 1) ** 2
+                    - p * c * stiffness
+                    - q * c * (z - 1) * (1 - gamma + gamma * z))
+
+        nodes = [mp.mpf(i) for i in range(4)]
+        coeffs = mp.lu_solve(mp.matrix([[x**k for k in range(3, -1, -1)] for x in nodes]),
+                             mp.matrix([poly(x) for x in nodes]))
+        roots = mp.polyroots([coeffs[i] for i in range(4)], maxsteps=400, extraprec=400)
+        return float(max(abs(r) for r in roots))
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "params"),
+    [("generalized_alpha", "0.8", {"rho_inf": 0.8}), ("generalized_alpha", "0.5", {"rho_inf": 0.5}),
+     ("generalized_alpha", "0", {"rho_inf": 0.0}), ("hht", "-0.3", {"alpha": -0.3})],
+)
+@pytest.mark.parametrize("zeta", [0.0, 0.05])
+def test_alpha_family_spectral_radius_at_huge_steps_documented_accuracy(name, value, params, zeta):
+    """The eps^(1/3) limit of analyze_step's Notes: the triple root at −ρ∞ (HHT: double).
+
+    Bounds (absolute, ρ ≤ 1): 1e-10 up to ωh = 1e4, 1e-8 at 1e6, 5e-6 at 1e8 and 1e12
+    for generalized-α; HHT's double root loses only √eps: 1e-7 everywhere.
+    """
+    for omega_h, bound in [(1e2, 1e-10), (1e4, 1e-10), (1e6, 1e-8), (1e8, 5e-6), (1e12, 5e-6)]:
+        if name == "hht":
+            bound = max(min(bound, 1e-7), 1e-10)
+        r = analyze_step(name, 1.0, -(omega_h**2), -2 * zeta * omega_h, **params)
+        exact = _alpha_family_radius_mp(name, value, omega_h, zeta)
+        computed = float(r.spectral_radius)
+        assert abs(computed - exact) <= bound, (omega_h, computed, exact)
+        assert bool(r.stable)
+    # the example of the Notes
+    if name == "generalized_alpha" and value == "0.8" and zeta == 0.0:
+        r = analyze_step(name, 1.0, -1e16, 0.0, rho_inf=0.8)
+        exact = _alpha_family_radius_mp(name, value, 1e8, 0.0)
+        assert exact == pytest.approx(0.80000361, abs=5e-9)
+        assert abs(float(r.spectral_radius) / exact - 1) < 5e-6
+
+
+@pytest.mark.parametrize(
+    ("name", "params"),
+    [("generalized_alpha", {"rho_inf": 1.0}), ("generalized_alpha", {"rho_inf": 0.0}),
+     ("hht", {"alpha": 0.0}), ("hht", {"alpha": -1.0 / 3.0})],
+)
+def test_alpha_family_stability_on_the_unit_circle(name, params):
+    """k = 3 at the boundary: simple unit-modulus roots are stable, the free system's
+    defective double root 1 is not; the search's predicate (Jury on one matrix) agrees
+    with analyze_step's, whose roots come from LAPACK."""
+    from dampstab.accuracy import _spectrum
+    from dampstab.integrators import numeric
+
+    it = numeric(get(name, **params))
+    omega_h = np.geomspace(1e-4, 1e8, 25)
+    for zeta in (0.0, 1e-12, 0.5, 1.0, 1e3):
+        r = analyze_step(name, omega_h, -1.0, -2 * zeta, **params)
+        p, q = -(omega_h**2), -2 * zeta * omega_h
+        predicate = _spectrum(it, p, q, eigenvalues(p, q), continuation=False).stable
+        np.testing.assert_array_equal(predicate, r.stable)
+        assert np.all(r.stable)
+        assert max_stable_step(name, -1.0, -2 * zeta, **params) == math.inf
+    if params in ({"rho_inf": 1.0}, {"alpha": 0.0}):
+        # no numerical dissipation: the principal roots are exactly on the unit circle, simple
+        undamped = analyze_step(name, omega_h, -1.0, 0.0, **params)
+        assert np.all(np.abs(np.abs(undamped.principal) - 1) <= 1e-12)
+        assert np.all(undamped.stable)
+        if name == "generalized_alpha":  # the spurious root is −1: every root on the circle
+            np.testing.assert_allclose(undamped.spectral_radius, 1.0, atol=1e-12)
+    # pure damping: the position root is exactly 1, simple
+    drift = analyze_step(name, omega_h, 0.0, -1.0, **params)
+    assert np.all(drift.stable) and np.all(np.abs(drift.spectral_radius - 1) <= 1e-12)
+    # the free system: a defective double root at 1 for every h
+    free = analyze_step(name, omega_h, 0.0, 0.0, **params)
+    assert not np.any(free.stable)
+    assert search_max_stable_step(name, 0.0, 0.0, **params) == 0.0
+    assert max_stable_step(name, [0.0, 0.0], [0.0, -1.0], **params).tolist() == [0.0, math.inf]
+
+
+@pytest.mark.parametrize(("name", "params"), [("hht", {"alpha": 0.0}),
+                                              ("generalized_alpha", {"rho_inf": 1.0})])
+def test_alpha_family_without_dissipation_has_the_trapezoidal_principal_roots(name, params):
+    """HHT with α = 0 and generalized-α with ρ∞ = 1 have the principal roots
+    ``R(λh) = (1 + λh/2)/(1 − λh/2)`` of the trapezoidal rule (their spurious roots 0 and
+    −1 aside). Strongly over-damped, the fast root R(λ₂h) passes *through* the spurious
+    root on the real axis; nearest-root matching alone follows the wrong branch there
+    (it did for ~45 % of these points), the secant predictor follows the right one."""
+    rng = np.random.default_rng(8)
+    omega_h = 10 ** rng.uniform(-4, 8, 300)
+    zeta = np.where(rng.random(300) < 0.1, 0.0, 10 ** rng.uniform(-4, 6, 300))
+    zeta[:20] = 1.0
+    p, q = -(omega_h**2), -2.0 * zeta * omega_h
+    r = analyze_step(name, 1.0, p, q, **params)
+    z = eigenvalues(p, q)
+    with np.errstate(all="ignore"):
+        expected = (1 + z / 2) / (1 - z / 2)
+    swap = (expected[..., 1].real > expected[..., 0].real) & (expected.imag == 0).all(axis=-1)
+    expected = np.where(swap[:, None], expected[:, ::-1], expected)
+    np.testing.assert_allclose(r.principal, expected, rtol=1e-6, atol=1e-9)
+    reference = analyze_step("trapezoidal", 1.0, p, q)
+    # (at ζ = 1 the computed pair is double to ~√eps and its regime a coin toss: skipped)
+    np.testing.assert_array_equal(r.numerical_regime[20:], reference.numerical_regime[20:])

@@ -29,6 +29,7 @@ from dampstab._validation import InvalidParameterError, SceneError, UnknownMetho
 from dampstab.accuracy import analyze_step, max_stable_step
 from dampstab.workprecision import (
     STABILITY_SAFETY,
+    TIMING_NOISE_BAND,
     Candidate,
     LinearSystem,
     TradeoffResult,
@@ -312,13 +313,109 @@ def test_unreachable_tolerance_gives_none_with_the_closest():
     assert result.notes  # the range could not reach the target
 
 
+def _expected_choice(pool):
+    """The documented rule, written out: fastest, then least work within the noise band."""
+    fastest = min(pool, key=lambda c: (c.seconds_per_simulated_second, c.measured_error))
+    tied = [
+        c for c in pool
+        if c.seconds_per_simulated_second <= fastest.seconds_per_simulated_second
+        * (1 + max(TIMING_NOISE_BAND, c.timing_spread, fastest.timing_spread))
+    ]
+    return min(tied, key=lambda c: ((c.force_evaluations + c.linear_solves) / c.dt,
+                                    c.seconds_per_simulated_second, c.measured_error))
+
+
 def test_without_tolerance_the_fastest_stable_is_recommended():
     result = tradeoff((-4.0, -0.4), methods=RECOMMENDATION_METHODS, **FAST)
     usable = [c for c in result.candidates if c.stable and math.isfinite(c.measured_error)]
     coarsest = [min((c for c in usable if c.method == m), key=lambda c: c.steps)
                 for m in {c.method for c in usable}]
-    assert result.recommended is min(coarsest, key=lambda c: c.seconds_per_simulated_second)
+    assert result.recommended is _expected_choice(coarsest)
     assert result.tol is None and result.margin is None
+
+
+def _inject_timings(monkeypatch, seconds_per_simulated_second):
+    """Replace the measured wall time of each run by ``rate · simulated time``.
+
+    ``seconds_per_simulated_second[method]`` is a rate or a list of rates used
+    in turn for the successive runs (to give the timing samples a spread); the
+    runs themselves still step the integrator, so the errors are real.
+    """
+    from dampstab import workprecision
+
+    real_march = workprecision._march_linear
+    turns: dict[str, int] = {}
+
+    def march(integrator, problem, x0, v0, dt, steps):
+        _, xs = real_march(integrator, problem, x0, v0, dt, steps)
+        rates = np.atleast_1d(seconds_per_simulated_second[integrator.name])
+        turn = turns.get(integrator.name, 0)
+        turns[integrator.name] = turn + 1
+        return float(rates[turn % rates.size]) * steps * dt, xs
+
+    monkeypatch.setattr(workprecision, "_march_linear", march)
+
+
+def test_wall_time_ties_are_broken_by_work(monkeypatch):
+    """newmark_linear 10 % faster on the clock but ~6x the work of rk4: a tie, rk4 wins."""
+    methods = ["newmark_linear", "rk4"]
+    _inject_timings(monkeypatch, {"newmark_linear": 1.0, "rk4": 1.1})
+    result = tradeoff((-4.0, -0.4), methods=methods, tol=1e-4, repeats=3, max_steps=4096,
+                      time_budget=None)
+    by_method = {m: min((c for c in result.candidates if c.method == m
+                         and c.measured_error <= 1e-4), key=lambda c: c.steps) for m in methods}
+    newmark, rk4 = by_method["newmark_linear"], by_method["rk4"]
+    assert newmark.seconds_per_simulated_second < rk4.seconds_per_simulated_second
+    assert rk4.work_per_simulated_second < newmark.work_per_simulated_second / 3
+    assert result.recommended is rk4
+    assert "timing-noise band" in result.reason
+    assert rk4.measured_error <= 1e-4 and rk4.stable
+
+
+def test_a_lead_beyond_the_noise_band_wins_on_time(monkeypatch):
+    _inject_timings(monkeypatch, {"newmark_linear": 1.0, "rk4": 1.5})
+    result = tradeoff((-4.0, -0.4), methods=["newmark_linear", "rk4"], tol=1e-4, repeats=3,
+                      max_steps=4096, time_budget=None)
+    assert result.recommended.method == "newmark_linear"
+    assert "timing-noise band" not in result.reason
+
+
+def test_a_large_measured_spread_widens_the_band(monkeypatch):
+    # any three consecutive newmark_linear runs take 0.7, 1.0 and 1.3: median 1.0, spread 0.6
+    _inject_timings(monkeypatch, {"newmark_linear": [0.7, 1.0, 1.3], "rk4": 1.5})
+    result = tradeoff((-4.0, -0.4), methods=["newmark_linear", "rk4"], tol=1e-4, repeats=3,
+                      max_steps=4096, time_budget=None)
+    newmark = [c for c in result.candidates if c.method == "newmark_linear"]
+    assert all(c.timing_spread == pytest.approx(0.6) for c in newmark)
+    assert result.recommended.method == "rk4"
+
+
+def test_the_tie_break_never_picks_an_unstable_or_failing_candidate():
+    """Direct: the least-work candidate is unstable or misses tol -- it is not chosen."""
+    from dampstab.workprecision import _recommend
+
+    def cand(method, dt, error, seconds, *, stable=True, evaluations=1, solves=0, spread=0.0):
+        return Candidate(method=method, dt=dt, predicted_error=error, measured_error=error,
+                         seconds_per_simulated_second=seconds, force_evaluations=evaluations,
+                         linear_solves=solves, stable=stable, steps=round(1 / dt),
+                         max_stable_step=math.inf, timing_spread=spread)
+
+    pool = [
+        cand("newmark_linear", 0.01, 5e-5, 1.00, solves=1),        # fastest, 200 per s
+        cand("rk4", 0.1, 2e-5, 1.15, evaluations=4),               # tie, 40 per s: chosen
+        cand("forward_euler", 0.5, 1e-6, 1.05, stable=False),       # least work, unstable
+        cand("heun", 0.5, 3e-4, 1.01, evaluations=2),               # misses tol
+        cand("trapezoidal", 0.2, 1e-5, 1.30, solves=1),             # outside the band
+    ]
+    best, reason, margin = _recommend(pool, 1e-4)
+    assert best is pool[1] and margin == pytest.approx(5.0)
+    assert "unstable candidate(s) excluded" in reason
+    # with rk4 just outside the band, the fastest wins
+    pool[1] = dataclasses.replace(pool[1], seconds_per_simulated_second=1.21)
+    assert _recommend(pool, 1e-4)[0] is pool[0]
+    # unless its own timing spread says the difference is noise
+    pool[1] = dataclasses.replace(pool[1], timing_spread=0.3)
+    assert _recommend(pool, 1e-4)[0] is pool[1]
 
 
 def test_pareto_front_is_sorted_and_non_dominated():
