@@ -49,9 +49,12 @@ or over-damped. Values with ``|ω²| ≤ zero_rtol · max|ω²|`` (and damping w
 eigenproblem a rigid mode is a defective double root at zero, which LAPACK
 splits by ``√eps`` (far above any fixed tolerance); those modes are deflated
 before the eigen-solve (the common null space of ``K̃`` and ``C̃``, from an SVD
-with the same relative tolerance). Every dense computation is done in a unit of
-time ``τ = 2^e`` (exact) that makes ``‖K̃‖τ²`` or ``‖C̃‖τ`` of order one, so the
-verdicts are the same for stiffnesses from 1e-300 to 1e300.
+with the same relative tolerance). Every computation (dense and Lanczos) is done
+in a unit of time ``τ = 2^e`` (exact) that makes ``‖K̃‖τ²`` or ``‖C̃‖τ`` of order
+one, so the verdicts are the same for stiffnesses from 1e-300 to 1e300. Rates
+``k/m`` (or ``c/m``) beyond the float range are an error, not inf or zero modes;
+a mode more than ~1e300 times slower than the fastest underflows to zero in that
+unit (it reads undamped, or ``a_x = 0``, over-damped).
 
 Large scenes
 ------------
@@ -324,8 +327,11 @@ def analyze_scene(
     f_v = _sum_sparse((jv for _, jv in term_jacobians.values()), size)
     inv_sqrt_mass = 1.0 / np.sqrt(problem.mass)
     scale = sp.diags(inv_sqrt_mass)
-    stiffness = sp.csr_matrix(scale @ (-f_x) @ scale)
-    damping = sp.csr_matrix(scale @ (-f_v) @ scale)
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        stiffness = sp.csr_matrix(scale @ (-f_x) @ scale)
+        damping = sp.csr_matrix(scale @ (-f_v) @ scale)
+    _check_representable(f_x, stiffness, "stiffness per unit mass (omega^2 = k/m)")
+    _check_representable(f_v, damping, "damping per unit mass (c/m)")
 
     modes: _Modes | None = None
     if size == 0:
@@ -334,7 +340,8 @@ def analyze_scene(
         # measure time in units τ = 2^e (exact) so that ‖K̃‖τ² and ‖C̃‖τ are O(1): products
         # and the eigen-solvers can neither overflow nor underflow (k from 1e-300 to 1e300)
         tau = _time_unit(stiffness, damping)
-        dense_k, dense_c = stiffness.toarray() * (tau * tau), damping.toarray() * tau
+        # (K̃·τ)·τ: τ² alone underflows for rates above ~1e154
+        dense_k, dense_c = (stiffness.toarray() * tau) * tau, damping.toarray() * tau
         if _is_modal(dense_k, dense_c, modal_rtol):
             modes = _dense_modal_modes(dense_k, dense_c, zero_rtol).rescaled(tau)
         elif size <= min(qep_limit, dense_limit):
@@ -343,7 +350,16 @@ def analyze_scene(
         certified = all(
             term.stiffness_is_semidefinite(xs, vs, scene.masses) for term in scene.force_terms
         )
-        modes = _sparse_modes(stiffness, damping, bound, zero_rtol, semidefinite=certified)
+        # the same exact time unit as the dense path: ARPACK's convergence test is not
+        # scale-free (at k = 1e-300 it stopped 1e-3 short of ω_max, an unstable "stable" step)
+        tau = _time_unit(stiffness, damping)
+        modes = _sparse_modes(
+            sp.csr_matrix((stiffness * tau) * tau),
+            sp.csr_matrix(damping * tau),
+            bound,
+            zero_rtol,
+            semidefinite=certified,
+        ).rescaled(tau)
 
     # physical mode shapes x = M^{-1/2} ψ
     shapes = modes.shapes * inv_sqrt_mass[:, None] if modes.shapes.size else modes.shapes
@@ -371,10 +387,11 @@ class _Modes:
         """The modes in seconds, from modes computed in time units of ``tau`` (a power of 2)."""
         return replace(
             self,
-            a_x=self.a_x / (tau * tau),
+            a_x=(self.a_x / tau) / tau,  # τ² alone may underflow
             a_v=self.a_v / tau,
             eigenvalues=self.eigenvalues / tau,
             omega_max=self.omega_max / tau,
+            omega_max_bound=None if self.omega_max_bound is None else self.omega_max_bound / tau,
         )
 
     @classmethod
@@ -389,6 +406,27 @@ class _Modes:
             None,
             True,
             "dense-modal",
+        )
+
+
+def _check_representable(raw: sp.csr_matrix, scaled: sp.csr_matrix, what: str) -> None:
+    """Refuse mass-scaled rates beyond the float range instead of analyzing inf or 0.
+
+    ``ω² = k/m`` (or ``c/m``) of 1e600 overflows and of 1e-600 underflows to 0,
+    which would read as NaN modes or as "free" ones: a wrong regime. Individual
+    entries negligible next to the largest may underflow harmlessly.
+    """
+    if not np.all(np.isfinite(scaled.data)):
+        raise InvalidParameterError(
+            f"the scene's {what} overflows the float range: rescale its units "
+            "(e.g. masses in other units) so that k/m stays below ~1e308"
+        )
+    raw_max = float(abs(raw).max()) if raw.nnz else 0.0
+    scaled_max = float(abs(scaled).max()) if scaled.nnz else 0.0
+    if raw_max > 0 and scaled_max < np.finfo(float).tiny:
+        raise InvalidParameterError(
+            f"the scene's {what} underflows the float range (below ~2.2e-308): rescale "
+            "its units so that k/m stays representable"
         )
 
 

@@ -45,6 +45,7 @@ from __future__ import annotations
 import abc
 import importlib
 import math
+import reprlib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -108,6 +109,28 @@ class SceneInfo:
 
 
 _REQUIRED = object()
+
+
+_REPR = reprlib.Repr()  # (keyword arguments need Python 3.12)
+_REPR.maxstring, _REPR.maxlong, _REPR.maxother, _REPR.maxlist, _REPR.maxlevel = 60, 30, 60, 4, 2
+
+
+def _short_repr(value: Any) -> str:
+    """``repr(value)`` cut to a readable length: error messages stay one short line."""
+    return _REPR.repr(value)
+
+
+def _describe_huge(value: int) -> str:
+    """A short description of an integer beyond the float range (not its 400 digits)."""
+    return f"an integer of {len(str(abs(int(value))))} digits"
+
+
+def _fits_float(value: Any) -> bool:
+    try:
+        float(value)
+    except OverflowError:
+        return False
+    return True
 
 
 def _is_number(value: Any) -> bool:
@@ -175,9 +198,11 @@ class ConfigTable:
         if value is default and default is not _REQUIRED:
             return value
         if not isinstance(value, str):
-            raise self.key_error(key, f"must be a string, got {value!r}")
+            raise self.key_error(key, f"must be a string, got {_short_repr(value)}")
         if choices is not None and value not in choices:
-            raise self.key_error(key, f"must be one of {', '.join(sorted(choices))}; got {value!r}")
+            raise self.key_error(
+                key, f"must be one of {', '.join(sorted(choices))}; got {_short_repr(value)}"
+            )
         return value
 
     def take_bool(self, key: str, default: Any = _REQUIRED) -> Any:
@@ -186,7 +211,7 @@ class ConfigTable:
         if value is default and default is not _REQUIRED:
             return value
         if not isinstance(value, bool):
-            raise self.key_error(key, f"must be true or false, got {value!r}")
+            raise self.key_error(key, f"must be true or false, got {_short_repr(value)}")
         return value
 
     def take_float(
@@ -208,8 +233,13 @@ class ConfigTable:
     ) -> float:
         """Validate a scalar already taken (see :meth:`take_float`)."""
         if not _is_number(value):
-            raise self.key_error(key, f"must be a number, got {value!r}")
-        out = float(value)
+            raise self.key_error(key, f"must be a number, got {_short_repr(value)}")
+        try:
+            out = float(value)
+        except OverflowError:  # a TOML integer beyond the float range
+            raise self.key_error(
+                key, f"must be finite, got {_describe_huge(value)} (beyond the float range)"
+            ) from None
         if not math.isfinite(out):
             raise self.key_error(key, f"must be finite, got {out}")
         if positive and out <= 0:
@@ -231,7 +261,9 @@ class ConfigTable:
         """Validate a (nested) list against ``shape`` (None: any length); return an array."""
         described = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
         if not isinstance(value, list):
-            raise self.key_error(key, f"must be a list of shape {described}, got {value!r}")
+            raise self.key_error(
+                key, f"must be a list of shape {described}, got {_short_repr(value)}"
+            )
         try:
             arr = np.array(value, dtype=object)
         except ValueError:
@@ -247,12 +279,23 @@ class ConfigTable:
         if integer:
             bad = [e for e in flat if not isinstance(e, (int, np.integer)) or isinstance(e, bool)]
             if bad:
-                raise self.key_error(key, f"must hold integers, got {bad[0]!r}")
+                raise self.key_error(key, f"must hold integers, got {_short_repr(bad[0])}")
+            # a TOML integer may exceed the index type: report it, not an OverflowError
+            limit = np.iinfo(np.intp)
+            huge = [int(e) for e in flat if not limit.min <= int(e) <= limit.max]
+            if huge:
+                raise self.key_error(key, f"index {_short_repr(huge[0])} is out of range")
             return np.array(flat.tolist(), dtype=np.intp).reshape(arr.shape)
         bad = [e for e in flat if not _is_number(e)]
         if bad:
-            raise self.key_error(key, f"must hold numbers, got {bad[0]!r}")
-        out = np.array(flat.tolist(), dtype=float).reshape(arr.shape)
+            raise self.key_error(key, f"must hold numbers, got {_short_repr(bad[0])}")
+        try:
+            out = np.array(flat.tolist(), dtype=float).reshape(arr.shape)
+        except OverflowError:  # a TOML integer beyond the float range
+            huge = next(e for e in flat if not _fits_float(e))
+            raise self.key_error(
+                key, f"must be finite, got {_describe_huge(huge)} (beyond the float range)"
+            ) from None
         nonfinite = ~np.isfinite(out)
         if nonfinite.any():
             idx = tuple(int(i) for i in np.argwhere(nonfinite)[0])
@@ -475,8 +518,18 @@ def _compact(values: NDArray[Any]) -> Any:
     return values.tolist()
 
 
+def _float_array(value: Any, name: str) -> FloatArray:
+    """``value`` as a float array; a non-numeric value is an error naming ``name``."""
+    if isinstance(value, (str, bytes)):
+        raise InvalidParameterError(f"{name} must be numeric, got {_short_repr(value)}")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise InvalidParameterError(f"{name} must be numeric, got {_short_repr(value)}") from None
+
+
 def _check_state(x: ArrayLike, name: str) -> FloatArray:
-    arr = np.asarray(x, dtype=float)
+    arr = _float_array(x, name)
     if arr.ndim != 2:
         raise InvalidParameterError(f"{name} must have shape (n, d), got {arr.shape}")
     return arr
@@ -545,7 +598,7 @@ def _scatter_pair_forces(first: IntArray, second: IntArray, f: FloatArray, n: in
 
 
 def _per_item(value: ArrayLike, count: int, name: str, *, nonnegative: bool = True) -> FloatArray:
-    arr = np.asarray(value, dtype=float)
+    arr = _float_array(value, name)
     if arr.ndim == 0:
         arr = np.full(count, float(arr))
     if arr.shape != (count,):
@@ -595,9 +648,9 @@ class Gravity(Force):
     type_name: ClassVar[str] = "gravity"
 
     def __post_init__(self) -> None:
-        g = np.atleast_1d(np.asarray(self.g, dtype=float))
+        g = np.atleast_1d(_float_array(self.g, "g"))
         if g.ndim != 1 or not np.all(np.isfinite(g)):
-            raise InvalidParameterError(f"g must be a finite vector, got {self.g!r}")
+            raise InvalidParameterError(f"g must be a finite vector, got {_short_repr(self.g)}")
         object.__setattr__(self, "g", _frozen(g))
 
     def check_compatible(self, n: int, dim: int) -> None:
@@ -665,10 +718,10 @@ class LinearDrag(Force):
     type_name: ClassVar[str] = "drag"
 
     def __post_init__(self) -> None:
-        k = np.asarray(self.k, dtype=float)
+        k = _float_array(self.k, "k")
         if k.ndim > 1 or not np.all(np.isfinite(k)) or np.any(k < 0):
             raise InvalidParameterError(
-                f"k must be finite and >= 0 (scalar or per particle), got {self.k!r}"
+                f"k must be finite and >= 0 (scalar or per particle), got {_short_repr(self.k)}"
             )
         object.__setattr__(self, "k", _frozen(k))
 
@@ -1099,7 +1152,7 @@ class AnchorSprings(Force):
         idx = np.atleast_1d(np.asarray(self.particles))
         if idx.ndim != 1 or (idx.size and not np.issubdtype(idx.dtype, np.integer)):
             raise InvalidParameterError(
-                f"particles must be a list of integer indices, got {self.particles!r}"
+                f"particles must be a list of integer indices, got {_short_repr(self.particles)}"
             )
         idx = idx.astype(np.intp)
         if np.any(idx < 0):
@@ -1107,7 +1160,7 @@ class AnchorSprings(Force):
         if np.unique(idx).size != idx.size:
             raise InvalidParameterError("particles lists a particle more than once")
         count = idx.size
-        point = np.asarray(self.point, dtype=float)
+        point = _float_array(self.point, "point")
         if point.ndim == 1:
             point = np.broadcast_to(point, (count, point.shape[0]))
         if point.ndim != 2 or point.shape[0] != count or not np.all(np.isfinite(point)):

@@ -54,7 +54,7 @@ import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
 
 from dampstab._validation import DampstabError, InvalidParameterError, SceneError
-from dampstab.particles.forces import ConfigTable, Force, SceneInfo, force_type
+from dampstab.particles.forces import ConfigTable, Force, SceneInfo, _short_repr, force_type
 
 if TYPE_CHECKING:
     from dampstab.particles.analysis import SceneAnalysis
@@ -93,7 +93,7 @@ class IntegratorSettings:
             value = getattr(self, key)
             if value is not None and (not np.isfinite(value) or value <= 0):
                 raise InvalidParameterError(
-                    f"integrator {key} must be finite and > 0, got {value!r}"
+                    f"integrator {key} must be finite and > 0, got {_short_repr(value)}"
                 )
 
 
@@ -152,7 +152,7 @@ class Scene:
     _free_dofs: NDArray[np.intp] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        x = np.asarray(self.positions, dtype=float)
+        x = _float_array(self.positions, "positions")
         if x.ndim != 2 or x.shape[1] not in (1, 2, 3) or x.shape[0] == 0:
             raise InvalidParameterError(
                 f"positions must have shape (n, d) with n >= 1 and d in 1..3, got {x.shape}"
@@ -160,7 +160,7 @@ class Scene:
         if not np.all(np.isfinite(x)):
             raise InvalidParameterError("positions must be finite")
         n, d = x.shape
-        m = np.asarray(self.masses, dtype=float)
+        m = _float_array(self.masses, "masses")
         if m.ndim == 0:
             m = np.full(n, float(m))
         if m.shape != (n,):
@@ -175,7 +175,7 @@ class Scene:
         if self.velocities is None:
             v = np.zeros_like(x)
         else:
-            v = np.asarray(self.velocities, dtype=float)
+            v = _float_array(self.velocities, "velocities")
             if v.shape != x.shape or not np.all(np.isfinite(v)):
                 raise InvalidParameterError(
                     f"velocities must be finite with shape {x.shape}, got {v.shape}"
@@ -248,12 +248,13 @@ class Scene:
 
     def _state(self, x: ArrayLike | None, v: ArrayLike | None) -> tuple[FloatArray, FloatArray]:
         shape = self.positions.shape
-        xs = self.positions if x is None else np.asarray(x, dtype=float)
-        vs = self.velocities if v is None else np.asarray(v, dtype=float)
-        if xs.shape != shape:
-            raise InvalidParameterError(f"x must have shape {shape}, got {xs.shape}")
-        if vs.shape != shape:
-            raise InvalidParameterError(f"v must have shape {shape}, got {vs.shape}")
+        xs = self.positions if x is None else _float_array(x, "x")
+        vs = self.velocities if v is None else _float_array(v, "v")
+        for name, value in (("x", xs), ("v", vs)):
+            if value.shape != shape:
+                raise InvalidParameterError(f"{name} must have shape {shape}, got {value.shape}")
+            if not np.all(np.isfinite(value)):
+                raise InvalidParameterError(f"{name} must be finite")
         return xs, vs
 
     # -- forces and Jacobians ---------------------------------------------------------------
@@ -265,20 +266,53 @@ class Scene:
         ----------
         x, v : array_like, shape (n, d), optional
             State; the scene's initial state by default.
+
+        Raises
+        ------
+        InvalidParameterError
+            If ``x`` or ``v`` is not finite or has the wrong shape, or a force
+            overflows the float range at this (finite) state, naming the term.
         """
         xs, vs = self._state(x, v)
+        return self._forces_at(xs, vs)
+
+    def _forces_at(self, xs: FloatArray, vs: FloatArray) -> FloatArray:
+        # Unvalidated state (the integrators' stage states, which may have overflowed: the
+        # caller detects that). From a finite state, an overflow is reported as the error
+        # it is, naming the term -- never as a warning or a silent inf.
+        check = bool(np.all(np.isfinite(xs)) and np.all(np.isfinite(vs)))
         total = np.zeros(self.positions.shape)
-        for term in self.force_terms:
-            total += term.evaluate(xs, vs, self.masses)
-        return total
+        with np.errstate(over="ignore", invalid="ignore"):
+            for term in self.force_terms:
+                contribution = term.evaluate(xs, vs, self.masses)
+                if check:
+                    _require_finite(contribution, f"force {term.name!r}")
+                total += contribution
+        return _require_finite(total, "the total force") if check else total
 
     def jacobians(
         self, x: ArrayLike | None = None, v: ArrayLike | None = None
     ) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-        """Exact ``(F_x, F_v) = (∂F/∂x, ∂F/∂v)``, CSR of shape (n·d, n·d), summed over terms."""
+        """Exact ``(F_x, F_v) = (∂F/∂x, ∂F/∂v)``, CSR of shape (n·d, n·d), summed over terms.
+
+        Raises :class:`InvalidParameterError` for a non-finite state, or where an
+        entry overflows the float range (naming the term), as :meth:`forces` does.
+        """
         xs, vs = self._state(x, v)
+        return self._jacobians_at(xs, vs)
+
+    def _jacobians_at(
+        self, xs: FloatArray, vs: FloatArray, *, solver: bool = False
+    ) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        # unvalidated state, as in _forces_at
+        check = bool(np.all(np.isfinite(xs)) and np.all(np.isfinite(vs)))
         return _sum_jacobians(
-            (term.jacobians(xs, vs, self.masses) for term in self.force_terms), self.positions.size
+            (
+                _term_jacobians(term, xs, vs, self.masses, solver=solver, check=check)
+                for term in self.force_terms
+            ),
+            self.positions.size,
+            check=check,
         )
 
     def solver_jacobians(
@@ -286,10 +320,7 @@ class Scene:
     ) -> tuple[sp.csr_matrix, sp.csr_matrix]:
         """The Jacobians implicit solvers use (clamped springs' approximation included)."""
         xs, vs = self._state(x, v)
-        return _sum_jacobians(
-            (term.solver_jacobians(xs, vs, self.masses) for term in self.force_terms),
-            self.positions.size,
-        )
+        return self._jacobians_at(xs, vs, solver=True)
 
     def force_jacobians(
         self, x: ArrayLike | None = None, v: ArrayLike | None = None
@@ -297,7 +328,7 @@ class Scene:
         """Exact ``(F_x, F_v)`` of each force term, keyed by the term's name (in scene order)."""
         xs, vs = self._state(x, v)
         return {
-            term.name: tuple(sp.csr_matrix(a) for a in term.jacobians(xs, vs, self.masses))  # type: ignore[misc]
+            term.name: tuple(sp.csr_matrix(a) for a in _term_jacobians(term, xs, vs, self.masses))  # type: ignore[misc]
             for term in self.force_terms
         }
 
@@ -305,12 +336,14 @@ class Scene:
 
     def kinetic_energy(self, v: ArrayLike | None = None) -> float:
         _, vs = self._state(None, v)
-        return float(0.5 * np.sum(self.masses[:, None] * vs * vs))
+        with np.errstate(over="ignore"):  # beyond the float range: inf
+            return float(0.5 * np.sum(self.masses[:, None] * vs * vs))
 
     def potential_energy(self, x: ArrayLike | None = None) -> float:
         """Sum of the force terms' potential energies (NaN if a term has none)."""
         xs, _ = self._state(x, None)
-        return float(sum(term.potential_energy(xs, self.masses) for term in self.force_terms))
+        with np.errstate(over="ignore", invalid="ignore"):  # beyond the float range: inf
+            return float(sum(term.potential_energy(xs, self.masses) for term in self.force_terms))
 
     def energy(self, x: ArrayLike | None = None, v: ArrayLike | None = None) -> float:
         """Kinetic plus potential energy."""
@@ -403,14 +436,57 @@ def _toml_value(value: Any) -> str:
     raise InvalidParameterError(f"cannot write {type(value).__name__} to TOML")
 
 
+def _float_array(value: ArrayLike, name: str) -> FloatArray:
+    """``value`` as a float array; a non-numeric value is an error naming ``name``."""
+    if isinstance(value, (str, bytes)):
+        raise InvalidParameterError(f"{name} must be numeric, got {_short_repr(value)}")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise InvalidParameterError(f"{name} must be numeric, got {_short_repr(value)}") from None
+
+
+def _require_finite(values: NDArray[Any], subject: str) -> NDArray[Any]:
+    """``values`` if all finite (from a finite state): else the magnitudes overflowed."""
+    if not np.all(np.isfinite(values)):
+        raise InvalidParameterError(
+            f"{subject} overflows the float range at this state: the scene's magnitudes "
+            "(masses, stiffnesses, lengths, velocities) are too large"
+        )
+    return values
+
+
+def _term_jacobians(
+    term: Force,
+    x: FloatArray,
+    v: FloatArray,
+    masses: FloatArray,
+    *,
+    solver: bool = False,
+    check: bool = True,
+) -> tuple[Any, Any]:
+    """A term's (exact or solver) Jacobians; from a finite state an overflow is an error."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        pair = (term.solver_jacobians if solver else term.jacobians)(x, v, masses)
+    if check:
+        for matrix, which in zip(pair, ("F_x", "F_v"), strict=True):
+            data = matrix.data if sp.issparse(matrix) else np.asarray(matrix)
+            _require_finite(data, f"{which} of force {term.name!r}")
+    return pair
+
+
 def _sum_jacobians(
-    pairs: Iterable[tuple[Any, Any]], size: int
+    pairs: Iterable[tuple[Any, Any]], size: int, *, check: bool = True
 ) -> tuple[sp.csr_matrix, sp.csr_matrix]:
     f_x = sp.csr_matrix((size, size))
     f_v = sp.csr_matrix((size, size))
-    for jx, jv in pairs:
-        f_x = f_x + jx
-        f_v = f_v + jv
+    with np.errstate(over="ignore", invalid="ignore"):
+        for jx, jv in pairs:
+            f_x = f_x + jx
+            f_v = f_v + jv
+    if check:
+        _require_finite(f_x.data, "the total F_x")
+        _require_finite(f_v.data, "the total F_v")
     return sp.csr_matrix(f_x), sp.csr_matrix(f_v)
 
 
@@ -520,7 +596,8 @@ class SceneProblem:
 
     def forces(self, q: ArrayLike, u: ArrayLike) -> FloatArray:
         """Forces on the free coordinates, shape (size,)."""
-        return self.scene.forces(self.positions(q), self.velocities(u)).reshape(-1)[self.free_dofs]
+        full = self.scene._forces_at(self.positions(q), self.velocities(u))
+        return full.reshape(-1)[self.free_dofs]
 
     def acceleration(self, q: ArrayLike, u: ArrayLike) -> FloatArray:
         """``M⁻¹ F(q, u)`` over the free coordinates, shape (size,)."""
@@ -540,7 +617,7 @@ class SceneProblem:
         if self.linear and not exact and self._jacobian_cache is not None:
             return self._jacobian_cache
         x, v = self.positions(q), self.velocities(u)
-        f_x, f_v = self.scene.jacobians(x, v) if exact else self.scene.solver_jacobians(x, v)
+        f_x, f_v = self.scene._jacobians_at(x, v, solver=not exact)
         result = (self.restrict(f_x), self.restrict(f_v))
         if self.linear and not exact:
             self._jacobian_cache = result
@@ -647,9 +724,11 @@ def scene_from_dict(
     top = ConfigTable(data, source)
     dim = top.take_raw("dimension")
     if isinstance(dim, bool) or not isinstance(dim, int):
-        raise SceneError(f"{source}: dimension must be an integer 1, 2 or 3, got {dim!r}")
+        raise SceneError(
+            f"{source}: dimension must be an integer 1, 2 or 3, got {_short_repr(dim)}"
+        )
     if dim not in (1, 2, 3):
-        raise SceneError(f"{source}: dimension must be 1, 2 or 3, got {dim}")
+        raise SceneError(f"{source}: dimension must be 1, 2 or 3, got {_short_repr(dim)}")
     particles_table = top.take_raw("particles")
     forces_list = top.take_raw("forces", [])
     integrator_table = top.take_raw("integrator", None)
@@ -669,7 +748,9 @@ def scene_from_dict(
         if "type" not in table:
             raise SceneError(f"{source}: forces[{i}]: missing required key 'type'")
         if not isinstance(entry, str):
-            raise SceneError(f"{source}: forces[{i}].type must be a string, got {entry!r}")
+            raise SceneError(
+                f"{source}: forces[{i}].type must be a string, got {_short_repr(entry)}"
+            )
         types.append(entry)
     terms: list[Force] = []
     names: dict[str, int] = {}
@@ -683,7 +764,9 @@ def scene_from_dict(
         if "name" in body:
             name = body["name"]
             if not isinstance(name, str) or not name.strip():
-                raise SceneError(f"{where}.name must be a non-empty string, got {name!r}")
+                raise SceneError(
+                    f"{where}.name must be a non-empty string, got {_short_repr(name)}"
+                )
         else:
             name = type_name if types.count(type_name) == 1 else f"{type_name}[{i}]"
             body["name"] = name
@@ -776,7 +859,7 @@ def _read_integrator(table: Any, where: str) -> IntegratorSettings | None:
         choices = _method_names()
         if method not in choices:
             raise cfg.key_error(
-                "method", f"must be one of {', '.join(sorted(choices))}; got {method!r}"
+                "method", f"must be one of {', '.join(sorted(choices))}; got {_short_repr(method)}"
             )
     dt = cfg.take_float("dt", None, positive=True)
     duration = cfg.take_float("duration", None, positive=True)

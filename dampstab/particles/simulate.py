@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import types
 from collections.abc import Callable, Iterable, Mapping
 from typing import TYPE_CHECKING, Any
@@ -258,6 +259,34 @@ def _energy_scale(
     return initial.kinetic + stored + span * force_magnitude
 
 
+def _recording_message(frames: int, n: int, d: int) -> str:
+    size = (2 * n * d + 1) * 8 * frames
+    return (
+        f"recording {frames} frames of {n} particles needs {size / 2**30:.3g} GiB; "
+        "raise record_every to keep fewer frames"
+    )
+
+
+def _check_recording_fits(steps: int, record_every: int, n: int, d: int) -> None:
+    """Refuse a recording larger than physical memory before allocating any of it.
+
+    np.empty rarely fails on an overcommitting OS: the run would instead be killed
+    when the pages are touched, possibly hours later.
+    """
+    frames = steps // record_every + 2
+    memory = _physical_memory()
+    if memory is not None and (2 * n * d + 2) * 8 * frames > memory:
+        raise InvalidParameterError(_recording_message(frames, n, d))
+
+
+def _physical_memory() -> int | None:
+    """Bytes of physical memory, or None where the OS does not say."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
 class _Recorder:
     """Preallocated frame arrays, filled at the planned steps (and on a stop)."""
 
@@ -269,11 +298,7 @@ class _Recorder:
             self.x = np.empty((frames, n, d))
             self.v = np.empty((frames, n, d))
         except MemoryError:
-            size = 2 * frames * n * d * 8
-            raise InvalidParameterError(
-                f"recording {frames} frames of {n} particles needs {size / 2**30:.3g} GiB; "
-                "raise record_every to keep fewer frames"
-            ) from None
+            raise InvalidParameterError(_recording_message(frames, n, d)) from None
         self.kinetic = np.empty(frames)
         self.potential = np.empty(frames)
         self.momentum = np.empty((frames, d))
@@ -506,10 +531,26 @@ def simulate(
     problem = scene.problem()
     q, u = problem.initial_state()
     x0, v0 = problem.positions(q), problem.velocities(u)
-    meter = _EnergyMeter(scene, x0, v0)
-    initial = meter.measure(0, x0, v0)
-    energy_scale = _energy_scale(scene, meter, initial, problem.free_dofs)
+    # Magnitudes beyond the float range are bad input, reported before the first step
+    # (a force naming its term; an energy), not mistaken for a divergence.
+    problem.forces(q, u)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for force in scene.force_terms:
+            if math.isinf(float(force.potential_energy(x0, scene.masses))):
+                raise InvalidParameterError(
+                    f"the potential energy of force {force.name!r} overflows the float range "
+                    "at the initial state: the scene's magnitudes are too large"
+                )
+        meter = _EnergyMeter(scene, x0, v0)
+        initial = meter.measure(0, x0, v0)
+        energy_scale = _energy_scale(scene, meter, initial, problem.free_dofs)
+    if not (math.isfinite(initial.energy) and math.isfinite(energy_scale)):
+        raise InvalidParameterError(
+            "the initial energy of the scene overflows the float range "
+            f"(E0 = {initial.energy:g}, energy scale = {energy_scale:g})"
+        )
     runaway_level = math.inf if max_energy_growth is None else max_energy_growth * energy_scale
+    _check_recording_fits(steps, record_every, *x0.shape)
     recorder = _Recorder(_frame_steps(steps, record_every), *x0.shape)
     recorder.add(initial)
 
