@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from dampstab import _kernels
 from dampstab._validation import InvalidParameterError, as_finite_array, check_positive
 
 __all__ = [
@@ -230,10 +231,15 @@ def classify(
     >>> classify([-1.0, 1.0, 0.0], [-0.1, 0.0, 0.0])
     array([3, 0, 1], dtype=int8)
     """
-    ax, av = _pair(a_x, a_v)
     rtol_arr = as_finite_array(rtol, "rtol")
     if rtol_arr.ndim or rtol_arr < 0:
         raise InvalidParameterError(f"rtol must be a scalar >= 0, got {rtol!r}")
+    # Large float64 arrays with numba installed: one fused pass, validation included,
+    # bit-for-bit this function's numpy path (dampstab._kernels, tests/test_kernels.py).
+    fused = _kernels.try_classify(a_x, a_v, float(rtol_arr))
+    if fused is not None:
+        return fused
+    ax, av = _pair(a_x, a_v)
     ax_s, av_s, _ = _scaled(ax, av)
     d = _scaled_discriminant(ax_s, av_s)
     scale = av_s * av_s + 4.0 * np.abs(ax_s)
@@ -255,6 +261,9 @@ def _eigen_parts(
 
     For real roots (``real``) λ1 ≥ λ2 and im = 0; for complex roots re1 = re2 = a_v/2.
     """
+    fused = _kernels.try_eigen_parts(ax, av)  # see classify
+    if fused is not None:
+        return fused
     ax_s, av_s, k = _scaled(ax, av)
     d = _scaled_discriminant(ax_s, av_s)
     real = d >= 0
@@ -304,6 +313,9 @@ def eigenvalues(a_x: ArrayLike, a_v: ArrayLike) -> NDArray[np.complex128]:
     >>> eigenvalues(-1e300, -1e200)        # a_v² would overflow
     array([-1.e+100+0.j, -1.e+200+0.j])
     """
+    fused = _kernels.try_eigenvalues(a_x, a_v)  # see classify
+    if fused is not None:
+        return fused
     ax, av = _pair(a_x, a_v)
     re1, re2, im, _ = _eigen_parts(ax, av)
     out = np.empty(ax.shape + (2,), dtype=np.complex128)

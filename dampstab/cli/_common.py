@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 from collections.abc import Iterable, Sequence
 from typing import Any, NoReturn
@@ -33,6 +34,9 @@ def parse_number(text: str, name: str) -> float:
         raise InvalidParameterError(f"{name} must be a number, got {text!r}") from None
     if not math.isfinite(value):
         raise InvalidParameterError(f"{name} must be finite, got {text!r}")
+    if value == 0.0 and re.search("[1-9]", re.split("[eE]", text.strip(), maxsplit=1)[0]):
+        # a non-zero number below the float range would silently become 0 (its sign matters)
+        raise InvalidParameterError(f"{name} {text.strip()!r} underflows to 0 (below ~4.9e-324)")
     return value
 
 
@@ -42,8 +46,11 @@ def finite_float(name: str):
     def convert(text: str) -> float:
         try:
             return parse_number(text, name)
-        except InvalidParameterError:
-            raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}") from None
+        except InvalidParameterError as exc:
+            message = str(exc)
+            if "underflows" not in message:
+                message = f"must be a finite number, got {text!r}"
+            raise argparse.ArgumentTypeError(message.removeprefix(f"{name} ")) from None
 
     convert.__name__ = name
     return convert
