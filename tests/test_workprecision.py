@@ -217,8 +217,10 @@ def test_recommendation_meets_its_tolerance_when_rerun_independently(regime, tol
         if c.method not in coarsest or c.steps < coarsest[c.method].steps:
             coarsest[c.method] = c
     assert rec is coarsest[rec.method]
-    assert rec.seconds_per_simulated_second == min(
-        c.seconds_per_simulated_second for c in coarsest.values())
+    # the cheapest up to the documented timing-noise band (ties go to the least work)
+    fastest = min(coarsest.values(), key=lambda c: c.seconds_per_simulated_second)
+    band = max(TIMING_NOISE_BAND, rec.timing_spread, fastest.timing_spread)
+    assert rec.seconds_per_simulated_second <= fastest.seconds_per_simulated_second * (1 + band)
     # nothing coarser of any method would have met tol
     for c in result.candidates:
         if c.method == rec.method and c.steps < rec.steps:
