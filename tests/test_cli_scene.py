@@ -133,6 +133,8 @@ def test_every_example_is_analyzed(path):
 def test_compressed_network_example_reports_ill_posed_modes():
     out = json.loads(run(str(EXAMPLES / "compressed_network.toml"), "--json").stdout)
     assert out["ill_posed"] > 0 and out["regimes"]["ill-posed"] == out["ill_posed"]
+    assert out["warning"].startswith(f"{out['ill_posed']} ill-posed")  # the JSON says so too
+    assert json.loads(run(str(EXAMPLES / "chain.toml"), "--json").stdout)["warning"] is None
     text = run(str(EXAMPLES / "compressed_network.toml")).stdout
     assert "ill-posed" in text and "warning" in text
 

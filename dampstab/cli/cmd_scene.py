@@ -129,6 +129,13 @@ def _json_record(
         "ill_posed": analysis.ill_posed,
         "omega_max": analysis.omega_max,
         "omega_max_bound": analysis.omega_max_bound,
+        # a machine-readable word on what the steps leave out (null when nothing is)
+        "warning": (
+            f"{analysis.ill_posed} ill-posed (growing) mode(s): no step keeps them bounded; "
+            "stable_step covers the other modes only"
+            if analysis.ill_posed
+            else None
+        ),
     }
     if analysis.complete and analysis.n_free <= JSON_MODES_LIMIT:
         record["modes"] = analysis.modes()
