@@ -144,7 +144,12 @@ def test_bad_input_is_one_line_exit_2(args, needles):
 
 @pytest.mark.parametrize(
     ("text", "needle"),
-    [("", "empty"), ("x,y\n1,2\n", "missing columns"), ("m,k\n1,2\n", "missing columns")],
+    [
+        ("", "empty"),
+        ("x,y\n1,2\n", "missing columns"),
+        ("m,k\n1,2\n", "missing columns"),
+        ("ax,av,m,k,c\n-1,-1,1,1,1\n", "ambiguous"),
+    ],
 )
 def test_bad_csv_files(tmp_path, text, needle):
     src = tmp_path / "bad.csv"

@@ -218,9 +218,12 @@ def _batch(args: argparse.Namespace, rtol: float) -> int:
 
     fields, rows = _read_csv(args.csv)
     source = "<stdin>" if args.csv == "-" else args.csv
-    columns = next((cols for cols in _COLUMN_SETS if set(cols) <= set(fields)), None)
-    if columns is None:
+    present = [cols for cols in _COLUMN_SETS if set(cols) <= set(fields)]
+    if not present:
         raise CLIError(f"{source}: missing columns: need ax,av or m,k,c, got {','.join(fields)}")
+    if len(present) > 1:
+        raise CLIError(f"{source}: ambiguous columns: give ax,av or m,k,c, not both")
+    columns = present[0]
     good_lines: list[int] = []
     good_rows: list[dict[str, str]] = []
     values: list[list[float]] = []
