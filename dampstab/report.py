@@ -10,6 +10,11 @@ writes into a directory:
 * ``index.html``: the same page, standalone: figures are embedded inline as
   base64 ``data:`` URIs, so the one file can be mailed or opened anywhere.
 
+A scene with an SPH force (``type = "sph"``) also gets the tables of
+:func:`cfl_tables`: per method, the stable step derived from the Jacobians
+against the WCSPH rule ``dt ≤ C h/c`` and the effective Courant number
+``C = dt c/h``, which is among the key numbers.
+
 The default report covers :data:`DEFAULT_SYSTEMS` (one system per regime) with
 :data:`DEFAULT_METHODS`, the built-in demo scene (:func:`default_scene`) and,
 when :func:`dampstab.tradeoff` is available, a work-precision sweep. It is the
@@ -63,7 +68,10 @@ __all__ = [
     "Report",
     "System",
     "Table",
+    "CFL_TABLE_TITLE",
+    "CFL_UNIT_TABLE_TITLE",
     "build_report",
+    "cfl_tables",
     "compose_report",
     "default_scene",
     "scene_figures",
@@ -141,6 +149,8 @@ class FigureEntry:
     caption: str
     data: bytes = field(repr=False)
     tables: tuple[Table, ...] = ()
+    #: headline lines for the index's "Key numbers", composed from the cells of ``tables``
+    summary: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -414,7 +424,9 @@ def compose_report(
         Integrator names; default :data:`DEFAULT_METHODS`.
     scene : path-like, Scene or False, optional
         A TOML scene file (or a :class:`~dampstab.particles.Scene`): adds its
-        mode spectrum and its stable step per method with the limiting force.
+        mode spectrum and its stable step per method with the limiting force;
+        for a scene with an SPH force also the stable step against the CFL rule
+        ``dt ≤ C h/c`` and the effective Courant number (:func:`cfl_tables`).
         Default: :func:`default_scene` when ``systems`` is also None (the
         default report), no scene otherwise; ``False``: no scene.
     h : float, optional
@@ -536,6 +548,8 @@ def _key_numbers(figures: Sequence[FigureEntry]) -> tuple[str, ...]:
             + ", ".join(f"{r[0]} {_seconds(r[1])}" for r in scene_steps.rows)
             + f"; {scene_steps.note}"
         )
+    for f in figures:
+        lines.extend(f.summary)
     wp = [t for t in tables if t.startswith("Work-precision")]
     if wp:
         lines.append("Work-precision: " + tables[wp[0]].note.split(". ")[0] + ".")
@@ -793,6 +807,9 @@ def _scene_figures(
 
     analysis = analyze_scene(scene, methods=list(methods))
     counts, steps, shares = scene_tables(analysis, methods)
+    cfl, cfl_summary = cfl_tables(
+        scene, methods, analysis=analysis, headline=analysis.reference_method
+    )
     modal = {
         True: "modal damping",
         False: "non-modal damping (pairs of quadratic eigenvalues)",
@@ -834,7 +851,13 @@ def _scene_figures(
             f"Scene {name}: stable step per method",
             "The largest stable step of each integrator for the scene, from its modes "
             f"(max_stable_step over (a_x, a_v)); limited by force '{analysis.limited_by}'"
-            + (f"; dashed: the scene's configured dt = {format_number(dt)} s." if dt else "."),
+            + (f"; dashed: the scene's configured dt = {format_number(dt)} s." if dt else ".")
+            + (
+                " The scene has an SPH force: the tables below compare these steps with the "
+                "acoustic CFL rule dt ≤ C·h/c of WCSPH codes."
+                if cfl
+                else ""
+            ),
             _render(
                 _one_axes(
                     lambda ax: plots.stable_steps(
@@ -847,10 +870,156 @@ def _scene_figures(
                 (8.0, 0.42 * len(methods) + 2.0),
                 settings,
             ),
-            (steps, shares),
+            (steps, shares, *cfl),
+            cfl_summary,
         ),
     ]
     return figures
+
+
+#: Title of the table comparing a scene's stable steps with the CFL rule (one SPH force).
+CFL_TABLE_TITLE = "Stable step against the CFL rule"
+#: Title of the table of the CFL unit ``h/c`` of each SPH force.
+CFL_UNIT_TABLE_TITLE = "CFL unit of the SPH force"
+
+#: Methods whose effective Courant number is the headline, in order of preference
+#: after the scene analysis' reference method: the explicit workhorses of SPH codes.
+_CFL_HEADLINE_METHODS = ("symplectic_euler", "verlet", "central_difference", "rk4")
+
+
+def cfl_tables(
+    scene: Any,
+    methods: Sequence[str],
+    *,
+    analysis: Any | None = None,
+    headline: str | None = None,
+) -> tuple[tuple[Table, ...], tuple[str, ...]]:
+    """Tables comparing a scene's stable steps with the CFL rule ``dt ≤ C h/c``.
+
+    Parameters
+    ----------
+    scene : Scene
+    methods : sequence of str
+        Integrator registry names, one row each.
+    analysis : SceneAnalysis, optional
+        The scene's analysis (:func:`dampstab.particles.analyze_scene`) with stable
+        steps for ``methods``; computed if not given.
+    headline : str, optional
+        The method whose effective Courant number is the key number; default (and
+        when ``headline`` is not among ``methods``) the first of symplectic Euler,
+        Verlet, central difference and RK4 among ``methods``, else the first
+        method with a finite positive step, else the first method.
+
+    Returns
+    -------
+    tables : tuple of Table
+        Empty when the scene has no SPH force (:class:`dampstab.sph.SPHForce`);
+        else the table :data:`CFL_UNIT_TABLE_TITLE` (one row per SPH force) and,
+        per SPH force, the table :data:`CFL_TABLE_TITLE` (suffixed with the
+        force's name when the scene has several).
+    summary : tuple of str
+        The key-number lines, one per SPH force.
+
+    Notes
+    -----
+    The numbers of :func:`dampstab.sph.cfl_comparison`, from one scene analysis
+    for all methods (``cfl_comparison`` analyses the scene once per method): the
+    stable step ``dt`` of the linearization about the initial state, the CFL
+    step ``C h/c`` for the Courant numbers of practice
+    (:data:`dampstab.sph.cfl.REFERENCE_COURANT_NUMBERS`) and the effective
+    Courant number
+
+        C_eff = dt c / h,
+
+    with the SPH force's smoothing length ``h`` and sound speed ``c``. The CFL
+    step is stable for a method iff ``C ≤ C_eff``. ``2c/(h ω_max)`` is
+    ``C_eff`` of the undamped central-difference limit ``dt = 2/ω_max``.
+    """
+    from dampstab.sph import SPHForce
+    from dampstab.sph.cfl import REFERENCE_COURANT_NUMBERS
+
+    forces = [t for t in scene.force_terms if isinstance(t, SPHForce)]
+    if not forces:
+        return (), ()
+    if analysis is None:
+        from dampstab.particles.analysis import analyze_scene
+
+        analysis = analyze_scene(scene, methods=list(methods))
+    steps = {m: float(analysis.stable_step[m]) for m in methods}
+    omega_max = float(analysis.omega_max)
+    # Several sources quote the same C: one column per distinct value, ascending.
+    courants = sorted(set(REFERENCE_COURANT_NUMBERS.values()))
+    sources = "; ".join(
+        f"{src}: C = {format_number(c)}" for src, c in REFERENCE_COURANT_NUMBERS.items()
+    )
+    preferred = [m for m in (headline, *_CFL_HEADLINE_METHODS) if m in steps]
+    finite = [m for m in methods if 0.0 < steps[m] < math.inf]
+    key_method = (preferred or finite or list(methods))[0]
+    non_modal = (
+        " The damping is non-modal (SPH viscosity): the step is exact for Runge-Kutta-type "
+        "methods and a decoupled-mode estimate for the second-order ones "
+        "(dampstab.sph.cfl_comparison(..., exact=True) checks it on the whole system)."
+        if analysis.modal is False
+        else ""
+    )
+    unit_rows, tables, summary = [], [], []
+    for force in forces:
+        cfl_unit = force.h / force.sound_speed
+        # no oscillating mode (ω_max = 0): the central-difference limit is unbounded
+        acoustic = 2.0 / (omega_max * cfl_unit) if omega_max != 0 else math.inf
+        unit_rows.append(
+            (
+                force.name,
+                format_number(force.h),
+                format_number(force.sound_speed),
+                format_number(cfl_unit),
+                format_number(omega_max),
+                format_number(acoustic),
+            )
+        )
+        headers = ["method", "stable step dt (s)", "effective C = dt·c/h"]
+        for c in courants:
+            headers += [f"C·h/c at C = {format_number(c)} (s)", f"stable at C = {format_number(c)}"]
+        rows = []
+        for m in methods:
+            effective = steps[m] / cfl_unit
+            cells = [m, format_number(steps[m]), format_number(effective)]
+            for c in courants:
+                cells += [format_number(c * cfl_unit), format_number(bool(c <= effective))]
+            rows.append(tuple(cells))
+        several = len(forces) > 1
+        tables.append(
+            Table(
+                f"{CFL_TABLE_TITLE} (SPH force '{force.name}')" if several else CFL_TABLE_TITLE,
+                tuple(headers),
+                tuple(rows),
+                note=f"SPH force '{force.name}': h = {format_number(force.h)} m, c = "
+                f"{format_number(force.sound_speed)} m/s, h/c = {format_number(cfl_unit)} s. "
+                "dt: the scene's stable step from the Jacobians of all its forces; the CFL "
+                f"step C·h/c is stable iff C ≤ effective C. Courant numbers of practice: "
+                f"{sources}; they keep a margin for flow speed and nonlinearity, which the "
+                "linearization about the initial state does not see." + non_modal,
+            )
+        )
+        key_effective = steps[key_method] / cfl_unit
+        cfl_steps = ", ".join(
+            f"{format_number(c * cfl_unit)} s at C = {format_number(c)}" for c in courants
+        )
+        summary.append(
+            f"SPH force '{force.name}': effective Courant number C = "
+            f"{format_number(key_effective)} for {key_method} (stable step "
+            f"{_seconds(format_number(steps[key_method]))} against the CFL rule's "
+            f"C·h/c = {cfl_steps})."
+        )
+    unit = Table(
+        CFL_UNIT_TABLE_TITLE,
+        ("SPH force", "h (m)", "c (m/s)", "h/c (s)", "ω_max (rad/s)", "2c/(h·ω_max)"),
+        tuple(unit_rows),
+        note="h: the smoothing length; c: the sound speed of the equation of state at rest; "
+        "ω_max: the scene's highest undamped natural frequency; 2c/(h·ω_max): the effective "
+        "C of the undamped central-difference limit dt = 2/ω_max.",
+    )
+    return (unit, *tables), tuple(summary)
 
 
 #: Tolerance of the report's work-precision figure (relative position error).

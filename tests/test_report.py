@@ -137,7 +137,61 @@ def check_scene_tables(tables: dict[str, list[dict[str, str]]], scene=None) -> i
     for name, cell in shares.items():
         assert close(cell, analysis.force_shares[name])
     assert max(analysis.force_shares, key=analysis.force_shares.get) == analysis.limited_by
-    return len(steps) + len(counts) + len(shares)
+    checked = check_cfl_tables(tables, rep.default_scene() if scene is None else scene)
+    return checked + len(steps) + len(counts) + len(shares)
+
+
+def check_cfl_tables(tables: dict[str, list[dict[str, str]]], scene) -> int:
+    """The CFL tables against ``cfl_comparison`` and the SPH force's own ``h`` and ``c``.
+
+    A scene without an SPH force must have no CFL table. The stable step must also be
+    the very cell of the scene's stable-step table (the scene analysis' number).
+    """
+    from dampstab.sph import SPHForce, cfl_comparison
+
+    forces = {t.name: t for t in scene.force_terms if isinstance(t, SPHForce)}
+    titles = [t for t in tables if t.startswith(rep.CFL_TABLE_TITLE)]
+    if not forces:
+        assert not titles and rep.CFL_UNIT_TABLE_TITLE not in tables
+        return 0
+    assert len(titles) == len(forces)
+    scene_steps = {
+        r["method"]: r["stable step (s)"] for r in tables["Scene stable step per method (s)"]
+    }
+    units = {row["SPH force"]: row for row in tables[rep.CFL_UNIT_TABLE_TITLE]}
+    assert units.keys() == forces.keys()
+    checked = 0
+    for title in titles:
+        if len(forces) == 1:
+            assert title == rep.CFL_TABLE_TITLE
+            (name,) = forces
+        else:
+            name = re.fullmatch(re.escape(rep.CFL_TABLE_TITLE) + r" \(SPH force '(.+)'\)", title)[1]
+        force, unit, rows = forces[name], units[name], tables[title]
+        h, c = force.h, force.sound_speed
+        assert close(unit["h (m)"], h) and close(unit["c (m/s)"], c)
+        assert close(unit["h/c (s)"], h / c)
+        assert [row["method"] for row in rows] == list(scene_steps)
+        columns = {}  # Courant number -> (CFL step header, "stable at" header)
+        for header in rows[0]:
+            if m := re.fullmatch(r"C·h/c at C = (\S+) \(s\)", header):
+                columns[float(m[1])] = (header, f"stable at C = {m[1]}")
+        for row in rows:
+            comparison = cfl_comparison(scene, row["method"], sph=name)
+            assert sorted(columns) == sorted(set(comparison.references.values()))
+            dt = comparison.stable_step
+            assert close(row["stable step dt (s)"], dt), row["method"]
+            assert row["stable step dt (s)"] == scene_steps[row["method"]]
+            assert close(row["effective C = dt·c/h"], dt * c / h), row["method"]
+            for courant, (step_header, stable_header) in columns.items():
+                assert close(row[step_header], courant * h / c)
+                assert rep.parse_number(row[stable_header]) == (courant * h / c <= dt)
+            checked += 2 + 2 * len(columns)
+        omega_max = comparison.max_frequency
+        assert close(unit["ω_max (rad/s)"], omega_max)
+        assert close(unit["2c/(h·ω_max)"], 2.0 * c / (h * omega_max))
+        checked += 5
+    return checked
 
 
 def check_workprecision_table(title: str, rows: list[dict[str, str]], systems: dict) -> int:
@@ -431,6 +485,85 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path, args):
     assert len(lines) == 1 and lines[0].startswith("dampstab report: error:"), proc.stderr
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_cli_report_on_an_sph_scene_compares_with_the_cfl_rule(tmp_path):
+    """examples/sph_column.toml: the CFL table in both indexes, every cell recomputed, and
+    the effective Courant number of the scene's own method among the key numbers."""
+    from dampstab.particles import load_scene
+    from dampstab.sph import cfl_comparison
+
+    scene_file = REPO / "examples" / "sph_column.toml"
+    out = tmp_path / "r"
+    # -W error: any warning (RuntimeWarning or other) would fail the run, not just print
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-W",
+            "error",
+            "-m",
+            "dampstab",
+            "report",
+            "--out",
+            str(out),
+            "--scene",
+            str(scene_file),
+            "--quick",
+            "--no-workprecision",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+    _, tables = check_report_directory(out)
+    scene = load_scene(scene_file)
+    assert rep.CFL_TABLE_TITLE in tables
+    methods = [row["method"] for row in tables[rep.CFL_TABLE_TITLE]]
+    assert methods == list(rep.DEFAULT_METHODS)
+    assert check_tables_against_library(tables, scene) > 100
+
+    md = (out / "index.md").read_text(encoding="utf-8")
+    html = (out / "index.html").read_text(encoding="utf-8")
+    key = re.search(r"^- .*effective Courant number C = (\S+) for (\w+) ", md, flags=re.MULTILINE)
+    assert key is not None, "the key numbers give the effective Courant number"
+    assert key[2] == scene.integrator.method == "symplectic_euler"
+    assert close(key[1], cfl_comparison(scene, "symplectic_euler").courant_number)
+    assert f"effective Courant number C = {key[1]} for symplectic_euler" in html
+
+
+def test_cfl_tables_only_for_sph_scenes():
+    from dampstab.particles import load_scene
+
+    assert rep.cfl_tables(rep.default_scene(), ["rk4"]) == ((), ())
+    tables, summary = rep.cfl_tables(load_scene(REPO / "examples" / "sph_column.toml"), ["rk4"])
+    assert [t.title for t in tables] == [rep.CFL_UNIT_TABLE_TITLE, rep.CFL_TABLE_TITLE]
+    # rk4 is the only method given, so it is the headline
+    assert len(summary) == 1 and "for rk4 " in summary[0]
+
+
+def _as_parsed(table: rep.Table) -> list[dict[str, str]]:
+    return [dict(zip(table.headers, row, strict=True)) for row in table.rows]
+
+
+def test_cfl_tables_name_each_of_several_sph_forces():
+    """Two SPH terms with different h and c: one table each, checked with cfl_comparison(sph=)."""
+    from dampstab.particles import Scene, analyze_scene
+    from dampstab.sph import SPHForce
+
+    x = np.arange(12.0)[:, None] * 0.1
+    water = SPHForce.with_sound_speed(0.13, 1000.0, 10.0, eos="linear", name="water")
+    oil = SPHForce.with_sound_speed(0.11, 900.0, 4.0, eos="linear", viscosity=0.2, name="oil")
+    scene = Scene(x, 100.0, [water, oil], fixed=[0, 11])
+    methods = ["symplectic_euler", "rk4", "backward_euler"]
+    analysis = analyze_scene(scene, methods=methods)
+    tables, summary = rep.cfl_tables(scene, methods, analysis=analysis)
+    parsed = {t.title: _as_parsed(t) for t in (*tables, *rep.scene_tables(analysis, methods))}
+    assert f"{rep.CFL_TABLE_TITLE} (SPH force 'oil')" in parsed
+    assert check_cfl_tables(parsed, scene) > 20
+    assert [line.split("'")[1] for line in summary] == ["water", "oil"]
+    assert all("for symplectic_euler " in line for line in summary)
 
 
 def test_cli_out_is_a_file(tmp_path):

@@ -21,8 +21,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     scene.add_argument(
         "--scene",
         metavar="FILE",
-        help="report on a TOML scene: mode spectrum, stable step per method, limiting force "
-        "(default: the built-in demo cloth when no system is given)",
+        help="report on a TOML scene: mode spectrum, stable step per method, limiting force, "
+        "and for an SPH scene the stable step against the CFL rule dt <= C h/c with the "
+        "effective C (default: the built-in demo cloth when no system is given)",
     )
     scene.add_argument("--no-scene", action="store_true", help="leave out the scene part")
     system = parser.add_argument_group(
