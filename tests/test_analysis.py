@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
+import scipy.sparse
+import scipy.sparse.linalg
 
 from dampstab import integrators
 from dampstab._validation import InvalidParameterError, UnknownMethodError
@@ -373,3 +375,105 @@ def test_fully_pinned_scene_has_no_modes():
     assert (
         result.a_x.size == 0 and math.isinf(result.stable_step["rk4"]) and result.limited_by is None
     )
+
+
+@pytest.mark.parametrize(
+    "c, drag",
+    [(0.0, 0.0), (0.1, 0.0), (3.0, 0.5)],
+    ids=["undamped", "stiffness-proportional", "springs-and-drag"],
+)
+def test_sparse_step_never_exceeds_the_dense_limit_on_a_cloth(c, drag):
+    # a 20 × 20 cloth: 1194 free coordinates, small enough for the dense analysis (every
+    # mode), large enough for a clustered top of the spectrum (Lanczos stops at a residual)
+    cloth = grid(20, 20, k=100.0, c=c, drag=drag)
+    dense = analyze_scene(cloth)
+    sparse = analyze_scene(cloth, dense_limit=0)
+    assert dense.complete and sparse.method == "lanczos"
+    # the independent reference: LAPACK on the dense mass-scaled stiffness
+    f_x, _ = cloth.jacobians()
+    free = cloth.free_dofs
+    mass = np.repeat(cloth.masses, cloth.positions.shape[1])[free]
+    stiffness = -f_x.toarray()[np.ix_(free, free)] / np.sqrt(np.outer(mass, mass))
+    top = scipy.linalg.eigvalsh(stiffness)[-1]
+    assert dense.omega_max == pytest.approx(math.sqrt(top), rel=1e-12)
+    assert sparse.omega_max == pytest.approx(math.sqrt(top), rel=1e-9)
+    # the candidate modes carry an upper value of ω_max², never a lower one
+    assert -sparse.a_x.min() >= top * (1 + 1e-14)
+    for method in METHODS:
+        exact, estimate = dense.stable_step[method], sparse.stable_step[method]
+        if exact == 0 or math.isinf(exact):
+            assert estimate == exact, method
+            continue
+        # never above the true limit (to round-off), and within Lanczos's tolerance of it
+        assert exact * (1 - 2e-6) <= estimate <= exact * (1 + 1e-12), method
+
+
+def test_stiffness_proportional_damping_is_recognized_and_nothing_else():
+    from dampstab.particles.analysis import _proportional_factor
+
+    rng = np.random.default_rng(4)
+    base = scipy.sparse.random(40, 40, density=0.1, random_state=rng)
+    stiffness = scipy.sparse.csr_matrix(base @ base.T)
+    alpha, difference = _proportional_factor(0.37 * stiffness, stiffness)
+    assert alpha == pytest.approx(
+        0.37, rel=1e-15
+    ) and difference <= 1e-14 * scipy.sparse.linalg.norm(stiffness)
+    drag = 0.37 * stiffness + 1e-3 * scipy.sparse.identity(40, format="csr")
+    assert _proportional_factor(drag, stiffness) is None
+    assert _proportional_factor(-0.37 * stiffness, stiffness) is None  # negative damping
+    assert _proportional_factor(stiffness, 0 * stiffness) is None
+
+
+def test_reordered_lanczos_gives_the_same_analysis(monkeypatch):
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    from dampstab.particles import analysis
+
+    block = random_block(300, k=4.0, c=0.05, seed=8, mass_spread=0.5, fixed="boundary")
+    methods = ["symplectic_euler", "rk4"]
+    natural = analyze_scene(block, methods=methods, dense_limit=0)
+    dense = analyze_scene(block, methods=methods)
+    used = []
+
+    def reorder(matrix):
+        used.append(matrix.shape[0])
+        return reverse_cuthill_mckee(scipy.sparse.csr_matrix(matrix), symmetric_mode=True)
+
+    monkeypatch.setattr(analysis, "_bandwidth_reducing_order", reorder)
+    reordered = analyze_scene(block, methods=methods, dense_limit=0)
+    assert used  # the reordered path ran
+    assert reordered.omega_max == pytest.approx(natural.omega_max, rel=1e-10)
+    assert reordered.limited_by == natural.limited_by == "springs"
+    np.testing.assert_allclose(
+        np.abs(reordered.limiting_shape), np.abs(natural.limiting_shape), atol=1e-5
+    )
+    for method in methods:
+        assert reordered.stable_step[method] == pytest.approx(natural.stable_step[method], rel=1e-6)
+        assert reordered.stable_step[method] <= dense.stable_step[method] * (1 + 1e-12)
+
+
+def test_only_scattered_large_matrices_are_reordered(monkeypatch):
+    from dampstab.particles import analysis
+
+    monkeypatch.setattr(analysis, "RCM_MIN_SIZE", 0)
+    banded = chain(5000, k=1.0).jacobians()[0]  # a chain: tridiagonal
+    assert analysis._bandwidth_reducing_order(banded) is None
+    shuffle = np.random.default_rng(2).permutation(banded.shape[0])
+    scattered = scipy.sparse.csr_matrix(banded[shuffle][:, shuffle])
+    order = analysis._bandwidth_reducing_order(scattered)
+    assert order is not None and np.array_equal(np.sort(order), np.arange(banded.shape[0]))
+    reordered = scattered[order][:, order].tocoo()
+    assert np.max(np.abs(reordered.row - reordered.col)) <= 2  # the chain's band, recovered
+    monkeypatch.setattr(analysis, "RCM_MIN_SIZE", banded.shape[0] + 1)
+    assert analysis._bandwidth_reducing_order(scattered) is None  # small: not worth it
+
+
+def test_step_for_matches_a_fresh_analysis():
+    scene = chain(6, k=2.0, c=0.3, mass=0.5)
+    analysis = analyze_scene(scene, methods=[])
+    for params in ({"beta": 1 / 6, "gamma": 0.5}, {"beta": 0.0, "gamma": 0.5}):
+        fresh = analyze_scene(scene, methods={"newmark": params}).stable_step["newmark"]
+        assert analysis.step_for("newmark", **params) == fresh
+    assert analysis.step_for("rk4") == analyze_scene(scene, methods=["rk4"]).stable_step["rk4"]
+    with pytest.raises(UnknownMethodError):
+        analysis.step_for("leapfrog9")

@@ -3,6 +3,7 @@ the TOML loader and its errors, saving, and the generators."""
 
 from __future__ import annotations
 
+import math
 import textwrap
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from dampstab._validation import InvalidParameterError, SceneError
+from dampstab._validation import InvalidParameterError, SceneError, UnknownMethodError
 from dampstab.particles import (
     AnchorSprings,
     Gravity,
@@ -504,3 +505,82 @@ def test_random_block_is_reproducible_and_simple():
 def test_generators_validate(call, message):
     with pytest.raises(InvalidParameterError, match=message):
         call()
+
+
+# -- the analysis cache -----------------------------------------------------------------------
+
+
+def counting_analyses(monkeypatch):
+    """Count the calls of analyze_scene made through Scene.analyze / Scene.stable_step."""
+    from dampstab.particles import analysis
+
+    calls = []
+    original = analysis.analyze_scene
+
+    def counted(*args, **kwargs):
+        calls.append(kwargs)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(analysis, "analyze_scene", counted)
+    return calls
+
+
+def test_stable_step_of_every_method_costs_one_analysis(monkeypatch):
+    from dampstab.integrators import METHODS
+    from dampstab.particles.analysis import analyze_scene
+
+    calls = counting_analyses(monkeypatch)
+    scene = chain(6, k=3.0, c=0.2, mass=0.5)
+    steps = {name: scene.stable_step(name) for name in METHODS}
+    newmark = scene.stable_step("newmark", beta=1 / 6, gamma=0.5)
+    assert len(calls) == 1
+    # the same numbers as a fresh analysis per method (the cache changes no result)
+    for name in METHODS:
+        assert steps[name] == analyze_scene(scene, methods=[name]).stable_step[name], name
+    fresh = analyze_scene(scene, methods={"newmark": {"beta": 1 / 6, "gamma": 0.5}})
+    assert newmark == fresh.stable_step["newmark"] < math.inf
+    with pytest.raises(UnknownMethodError):
+        scene.stable_step("leapfrog9")
+
+
+def test_analysis_cache_is_keyed_by_state_and_options(monkeypatch):
+    calls = counting_analyses(monkeypatch)
+    scene = chain(4, k=2.0, dimension=2)
+    first = scene.analyze()
+    assert scene.analyze() is first
+    assert scene.analyze(scene.positions.copy(), np.zeros_like(scene.positions)) is first
+    assert len(calls) == 1
+    moved = scene.positions + 0.01
+    other_state = scene.analyze(moved)
+    assert other_state is not first and other_state is scene.analyze(moved.copy())
+    assert scene.analyze(methods=["rk4"]) is not first
+    assert scene.analyze(about="rest") is not first
+    assert len(calls) == 4
+    # another scene with equal contents has its own cache entry
+    twin = chain(4, k=2.0, dimension=2)
+    assert twin.analyze() is not first and len(calls) == 5
+    # method parameters are part of the key
+    newmark = scene.analyze(methods={"newmark": {"beta": 0.25}})
+    assert scene.analyze(methods={"newmark": {"beta": 0.25}}) is newmark
+    assert scene.analyze(methods={"newmark": {"beta": 0.3}}) is not newmark
+    # bad options are still errors (and nothing is cached for them)
+    with pytest.raises(InvalidParameterError):
+        scene.analyze(dense_limit=-1)
+
+
+def test_analysis_cache_keeps_a_few_results_and_goes_with_the_scene():
+    import gc
+
+    from dampstab.particles import scene as scene_module
+
+    scene = chain(3, k=1.0)
+    for i in range(scene_module.ANALYSIS_CACHE_SIZE + 3):
+        scene.analyze(scene.positions + 1e-3 * i)
+    assert len(scene_module._ANALYSIS_CACHE[scene]) == scene_module.ANALYSIS_CACHE_SIZE
+    # options the key cannot hold (a set) are analyzed without caching, not refused
+    x = scene.positions
+    assert scene_module._analysis_key(x, x, {"methods": {"rk4", "verlet"}}) is None
+    entries = len(scene_module._ANALYSIS_CACHE)
+    del scene
+    gc.collect()
+    assert len(scene_module._ANALYSIS_CACHE) == entries - 1

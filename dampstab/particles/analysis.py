@@ -67,7 +67,17 @@ only to ``LANCZOS_LOW_RTOL · ω_max²`` (1e-4), so smaller negative eigenvalues
 read as free; the search is skipped when every force term certifies its stiffness
 positive semidefinite (``Force.stiffness_is_semidefinite``, e.g. springs none of
 which is compressed) -- and the
-largest damping rate from ``C̃``. The stable step is the minimum of
+largest damping rate from ``C̃`` (or, when ``C̃ = αK̃`` to round-off, as for
+springs at rest with one ratio c/k, as ``α λ_max(K̃)``). Lanczos stops at a
+residual ``‖K̃ψ − θψ‖ ≤ LANCZOS_RTOL · θ`` (1e-6); ``omega_max`` is the Ritz
+value θ (its error is of order ``‖r‖²/gap``, far smaller), and the step uses
+``θ + ‖r‖``, the upper end of the interval that holds the eigenvalue θ
+approximates [4]_: at most ≈ 5e-7 relative more conservative than the exact
+step. (As always with Lanczos from a random start, θ approximates the largest
+eigenvalue with overwhelming probability, not certainly; use
+``bound="gershgorin"`` for a guarantee.) Above ``RCM_MIN_SIZE`` coordinates a
+scattered numbering is first reordered by reverse Cuthill-McKee [5]_ for
+cache-local mat-vecs. The stable step is the minimum of
 :func:`max_stable_step` over the candidate modes ``(−ω_max², −ψᵀC̃ψ)`` (the
 stiffest mode ψ with its Rayleigh damping) and ``(−φᵀK̃φ, −c_max)`` (the most
 damped one). With ``bound="gershgorin"`` the Lanczos values are replaced by
@@ -93,12 +103,17 @@ References
 .. [3] C. Lanczos, "An iteration method for the solution of the eigenvalue
    problem of linear differential and integral operators", J. Res. Nat. Bur.
    Standards 45, 255-282, 1950.
+.. [4] B. N. Parlett, "The Symmetric Eigenvalue Problem", SIAM, 1998
+   (Thm 4.5.1: a symmetric matrix has an eigenvalue within ``‖Aψ − θψ‖`` of θ).
+.. [5] E. Cuthill and J. McKee, "Reducing the bandwidth of sparse symmetric
+   matrices", Proc. 24th ACM National Conference, 157-172, 1969.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
@@ -135,8 +150,15 @@ QEP_LIMIT: int = 600
 MODAL_RTOL: float = 1e-9
 #: Eigenvalues below this fraction of the spectrum's scale are exact zeros (rigid modes).
 ZERO_RTOL: float = 1e-10
-#: Relative accuracy of the sparse (Lanczos) estimate of the largest eigenvalue.
-LANCZOS_RTOL: float = 1e-10
+#: Lanczos (ARPACK) residual tolerance of the sparse estimate of the largest eigenvalue:
+#: ``‖Aψ − θψ‖ ≤ LANCZOS_RTOL · θ``. The Ritz value θ itself is then far more accurate
+#: (its error is ≈ ‖r‖²/gap), and the stable step is computed from ``θ + ‖r‖``, an upper
+#: value of the eigenvalue θ approximates: a step at most ≈ LANCZOS_RTOL/2 conservative.
+#: 1e-10 cost twice the iterations on a cloth (clustered top of the spectrum) for nothing.
+LANCZOS_RTOL: float = 1e-6
+#: Free coordinates from which the Lanczos runs on a reverse Cuthill-McKee reordering of
+#: the matrix (when its numbering is scattered): the mat-vecs then gather from nearby memory.
+RCM_MIN_SIZE: int = 200_000
 #: Sparse path: accuracy of the lowest eigenvalue, relative to the largest; negative
 #: eigenvalues smaller than twice this read as zero (free), larger ones as ill-posed.
 LANCZOS_LOW_RTOL: float = 1e-4
@@ -227,6 +249,23 @@ class SceneAnalysis:
 
         counts = np.bincount(np.asarray(self.regimes, dtype=np.intp), minlength=len(Regime))
         return {regime.label: int(counts[regime]) for regime in Regime}
+
+    def step_for(self, method: str, **params: Any) -> float:
+        """Largest stable step of ``method`` with ``params`` over these modes.
+
+        The same computation as :attr:`stable_step`, for a method or
+        parameters not analyzed: no new eigen-solve, only
+        :func:`~dampstab.max_stable_step` over the stored (candidate) modes.
+
+        Examples
+        --------
+        >>> from dampstab.particles import chain
+        >>> result = analyze_scene(chain(4, k=1.0), methods=[])
+        >>> result.step_for("symplectic_euler") == 2 / result.omega_max
+        True
+        """
+        ((name, params_checked),) = _method_parameters({method: params}).items()
+        return _method_step(name, params_checked, self.a_x, self.a_v, self.regimes)[0]
 
     def modes(self) -> list[dict[str, Any]]:
         """The modes as a list of ``{"a_x", "a_v", "regime"}`` (regime as its label)."""
@@ -326,10 +365,9 @@ def analyze_scene(
     f_x = _sum_sparse((jx for jx, _ in term_jacobians.values()), size)
     f_v = _sum_sparse((jv for _, jv in term_jacobians.values()), size)
     inv_sqrt_mass = 1.0 / np.sqrt(problem.mass)
-    scale = sp.diags(inv_sqrt_mass)
     with np.errstate(over="ignore", under="ignore", invalid="ignore"):
-        stiffness = sp.csr_matrix(scale @ (-f_x) @ scale)
-        damping = sp.csr_matrix(scale @ (-f_v) @ scale)
+        stiffness = _mass_scaled(f_x, inv_sqrt_mass)
+        damping = _mass_scaled(f_v, inv_sqrt_mass)
     _check_representable(f_x, stiffness, "stiffness per unit mass (omega^2 = k/m)")
     _check_representable(f_v, damping, "damping per unit mass (c/m)")
 
@@ -624,31 +662,63 @@ def _gershgorin(matrix: sp.csr_matrix) -> float:
     return float(np.max(diagonal + (row_abs - np.abs(diagonal))))
 
 
-def _extreme_eigenpair(matrix: sp.csr_matrix, *, largest: bool) -> tuple[float, FloatArray]:
-    """Largest (or smallest) eigenvalue of a sparse symmetric matrix and its eigenvector (Lanczos).
+@contextmanager
+def _single_blas_thread() -> Iterator[None]:
+    """Run ARPACK with one BLAS thread (through threadpoolctl, when installed).
 
-    The largest is resolved to ``LANCZOS_RTOL`` relative accuracy. The smallest
-    is the largest of ``λ_top I − A`` (no shift-invert factorization, which
-    would not scale to 10⁶ springs), resolved to ``LANCZOS_LOW_RTOL · λ_top``:
-    the bottom of a large network's spectrum is a dense cluster near zero, and
-    resolving it further costs minutes for no change in any verdict.
+    ARPACK's own work per Lanczos step is a few skinny ``n × ncv`` BLAS-2
+    products (re-orthogonalization): memory-bound, so extra threads gain
+    nothing, and on a loaded machine OpenBLAS's spinning threads made it 4-5×
+    slower than the sparse mat-vec (measured on a 150 × 150 cloth: 27 of 30 s
+    inside ``dsaupd``).
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional: without it, BLAS keeps its default threads
+        yield
+        return
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
+
+
+def _extreme_eigenpair(
+    matrix: sp.csr_matrix, *, largest: bool, top: float | None = None
+) -> tuple[float, FloatArray, float]:
+    """Largest (or smallest) eigenvalue of a sparse symmetric matrix, its eigenvector and
+    the residual norm (Lanczos).
+
+    Returns ``(θ, ψ, ‖Aψ − θψ‖)`` with ``‖ψ‖ = 1``: some eigenvalue of ``A``
+    lies in ``[θ − ‖r‖, θ + ‖r‖]`` (for symmetric ``A``; Parlett [4]_, Thm 4.5.1),
+    and the Ritz value θ is a lower bound of the largest. The largest is
+    resolved to a residual ``‖r‖ ≤ LANCZOS_RTOL · θ``. The smallest is the
+    largest of ``λ_top I − A`` (no shift-invert factorization, which would not
+    scale to 10⁶ springs), resolved to ``LANCZOS_LOW_RTOL · λ_top``: the
+    bottom of a large network's spectrum is a dense cluster near zero, and
+    resolving it further costs minutes for no change in any verdict. ``top``
+    (for the smallest) is the largest eigenvalue or an upper value of it, if
+    already known; else it is computed first.
     """
     size = matrix.shape[0]
     if size <= 3:
         w, vecs = la.eigh(matrix.toarray())
         i = -1 if largest else 0
-        return float(w[i]), vecs[:, i]
+        return float(w[i]), vecs[:, i], 0.0
     start = np.random.default_rng(12345).standard_normal(size)
     # a larger Krylov space pays off only at the clustered bottom of the spectrum
     ncv = min(size - 1, 20 if largest else 64)
     if largest:
         operator, shift, tol = matrix, 0.0, LANCZOS_RTOL
     else:
-        top, _ = _extreme_eigenpair(matrix, largest=True)
+        if top is None:
+            top, _, _ = _extreme_eigenpair(matrix, largest=True)
         shift = abs(top) * (1.0 + 1e-3) or 1.0
         operator = sp.csr_matrix(shift * sp.identity(size, format="csr") - matrix)
         tol = LANCZOS_LOW_RTOL
-    try:
+    permutation = _bandwidth_reducing_order(operator)
+    if permutation is not None:
+        operator = sp.csr_matrix(operator[permutation][:, permutation])
+        start = start[permutation]
+    try:  # (callers hold _single_blas_thread)
         w, vecs = spla.eigsh(
             operator, k=1, which="LA", v0=start, tol=tol, ncv=ncv, maxiter=max(1000, size)
         )
@@ -658,8 +728,57 @@ def _extreme_eigenpair(matrix: sp.csr_matrix, *, largest: bool) -> tuple[float, 
                 "Lanczos did not converge for the scene's stiffness"
             ) from exc
         w, vecs = exc.eigenvalues, exc.eigenvectors
-    value = float(w[0]) if largest else float(shift - w[0])
-    return value, vecs[:, 0]
+    theta = float(w[0])
+    vector = vecs[:, 0] / np.linalg.norm(vecs[:, 0])
+    # the residual from an explicit mat-vec, not ARPACK's estimate of it
+    residual = float(np.linalg.norm(operator @ vector - theta * vector))
+    if permutation is not None:
+        unpermuted = np.empty_like(vector)
+        unpermuted[permutation] = vector
+        vector = unpermuted
+    value = theta if largest else float(shift - theta)
+    return value, vector, residual
+
+
+def _bandwidth_reducing_order(matrix: sp.csr_matrix) -> NDArray[np.intp] | None:
+    """A reverse Cuthill-McKee order of a large, scattered matrix, else None.
+
+    Lanczos's cost is its mat-vecs, which gather ``x[j]`` over each row's
+    columns: with a random particle numbering (a k-d tree network) every
+    gather misses the cache. Reordering by RCM [5]_ (O(nnz)) makes the gathers
+    local: 10.2 s → 8.8 s for the whole analysis of a 10⁶-spring random network.
+    Matrices that are already banded (grids, chains: a mean ``|i − j|`` below
+    1 % of the size or 1024 entries, i.e. 8 KiB of ``x``) are left alone.
+    """
+    size = matrix.shape[0]
+    if size < RCM_MIN_SIZE:
+        return None
+    coo = matrix.tocoo()
+    if coo.nnz == 0 or float(np.mean(np.abs(coo.row - coo.col))) < max(0.01 * size, 1024.0):
+        return None
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    return np.asarray(reverse_cuthill_mckee(matrix, symmetric_mode=True), dtype=np.intp)
+
+
+def _proportional_factor(
+    damping: sp.csr_matrix, stiffness: sp.csr_matrix
+) -> tuple[float, float] | None:
+    """``(α, ‖C̃ − αK̃‖_F)`` when ``C̃ = αK̃``, ``α > 0``, to round-off (stiffness-
+    proportional damping), else None.
+
+    Springs at rest with one ratio ``c/k`` (a uniform cloth) have exactly this
+    damping; then ``λ_max(C̃) ≤ α λ_max(K̃) + ‖C̃ − αK̃‖₂`` (Weyl), with the same
+    eigenvector, and the second Lanczos run is not needed.
+    """
+    k_norm = float(spla.norm(stiffness))
+    if k_norm == 0:
+        return None
+    alpha = float(stiffness.multiply(damping).sum()) / (k_norm * k_norm)
+    if not alpha > 0:
+        return None
+    difference = float(spla.norm(damping - alpha * stiffness))
+    return (alpha, difference) if difference <= 1e-12 * alpha * k_norm else None
 
 
 def _sparse_modes(
@@ -673,34 +792,48 @@ def _sparse_modes(
     sym_k = sp.csr_matrix(0.5 * (stiffness + stiffness.T))
     sym_c = sp.csr_matrix(0.5 * (damping + damping.T))
     has_damping = damping.nnz > 0 and float(abs(damping).max()) > 0
-    top_k, shape_k = _extreme_eigenpair(sym_k, largest=True)
-    if semidefinite:  # every force term certified −F_x ⪰ 0: no ill-posed stiffness to look for
-        low_k, shape_low = 0.0, np.zeros(sym_k.shape[0])
-    else:
-        low_k, shape_low = _extreme_eigenpair(sym_k, largest=False)
+    with _single_blas_thread():
+        top_k, shape_k, residual_k = _extreme_eigenpair(sym_k, largest=True)
+        if semidefinite:  # every force term certified −F_x ⪰ 0: no ill-posed stiffness to look for
+            low_k, shape_low = 0.0, np.zeros(sym_k.shape[0])
+        else:
+            low_k, shape_low, _ = _extreme_eigenpair(sym_k, largest=False, top=top_k + residual_k)
+        proportional = _proportional_factor(sym_c, sym_k) if has_damping else None
+        if not has_damping:
+            top_c, shape_c, residual_c = 0.0, shape_k, 0.0
+        elif proportional is not None:
+            alpha, difference = proportional
+            top_c, shape_c, residual_c = alpha * top_k, shape_k, alpha * residual_k + difference
+        else:
+            top_c, shape_c, residual_c = _extreme_eigenpair(sym_c, largest=True)
     scale = max(abs(top_k), abs(low_k))
     # the lowest eigenvalue is only resolved to LANCZOS_LOW_RTOL (see _extreme_eigenpair)
     low_k = 0.0 if abs(low_k) <= 2.0 * LANCZOS_LOW_RTOL * scale else low_k
     top_k = 0.0 if abs(top_k) <= zero_rtol * scale else top_k
-    if has_damping:
-        top_c, shape_c = _extreme_eigenpair(sym_c, largest=True)
-    else:
-        top_c, shape_c = 0.0, shape_k
+    # ω_max reports the Ritz value (error ≈ ‖r‖²/gap); the step candidates take the upper
+    # end θ + ‖r‖ of the interval holding that eigenvalue, so the step errs on the safe side
     omega_max = math.sqrt(top_k) if top_k > 0 else 0.0
-    rate_of_k = float(shape_k @ (sym_c @ shape_k))
-    stiffness_of_c = float(shape_c @ (sym_k @ shape_c))
+    top_k_upper = top_k + residual_k if top_k > 0 else top_k
+    top_c_upper = top_c + residual_c if top_c > 0 else top_c
+    if proportional is not None:
+        # one mode is both the stiffest and the most damped: (θ_K + ‖r‖, α(θ_K + ‖r‖) + δ)
+        # is the upper end of its (a_x, a_v) ray, not a mix of an upper and a Ritz value
+        rate_of_k, stiffness_of_c = top_c_upper, top_k_upper
+    else:
+        rate_of_k = float(shape_k @ (sym_c @ shape_k))
+        stiffness_of_c = float(shape_c @ (sym_k @ shape_c))
     rate_of_low = float(shape_low @ (sym_c @ shape_low))
     if bound == "gershgorin":
-        k_bound = max(_gershgorin(sym_k), top_k)
-        c_bound = max(_gershgorin(sym_c), top_c) if has_damping else 0.0
+        k_bound = max(_gershgorin(sym_k), top_k_upper)
+        c_bound = max(_gershgorin(sym_c), top_c_upper) if has_damping else 0.0
         omega2 = np.array([k_bound, k_bound, 0.0, low_k])
         rates = np.array([0.0, c_bound, c_bound, rate_of_low])
         shapes = np.column_stack([shape_k, shape_k, shape_c, shape_low])
         omega_bound = math.sqrt(k_bound) if k_bound > 0 else 0.0
         label = "gershgorin"
     else:
-        omega2 = np.array([top_k, stiffness_of_c, low_k])
-        rates = np.array([rate_of_k, top_c, rate_of_low])
+        omega2 = np.array([top_k_upper, stiffness_of_c, low_k])
+        rates = np.array([rate_of_k, top_c_upper, rate_of_low])
         shapes = np.column_stack([shape_k, shape_c, shape_low])
         omega_bound = None
         label = "lanczos"
@@ -768,14 +901,12 @@ def _finish(
     method_params: dict[str, dict[str, Any]],
     reference_method: str | None,
 ) -> SceneAnalysis:
-    from dampstab.accuracy import max_stable_step
     from dampstab.regimes import Regime, classify, damping_ratio, natural_frequency
 
     a_x, a_v = modes.a_x, modes.a_v
     regimes = np.asarray(classify(a_x, a_v), dtype=np.int8).reshape(a_x.shape)
     ill = regimes == Regime.ILL_POSED
-    # Ill-posed modes grow whatever the step, and free (rigid) modes drift exactly as the
-    # scene does (max_stable_step reports 0 for both): neither constrains the step.
+    # the modes that constrain the step (as in _method_step)
     constraining = ~ill & (regimes != Regime.FREE)
     omega_n = np.where(
         ill, np.nan, np.asarray(natural_frequency(a_x), dtype=float).reshape(a_x.shape)
@@ -787,17 +918,7 @@ def _finish(
     stable: dict[str, float] = {}
     limiting: dict[str, int | None] = {}
     for name, params in method_params.items():
-        if not constraining.any():
-            stable[name], limiting[name] = math.inf, None
-            continue
-        steps = np.asarray(
-            max_stable_step(name, a_x[constraining], a_v[constraining], **params), dtype=float
-        ).reshape(-1)
-        best = int(np.argmin(steps))
-        stable[name] = float(steps[best])
-        limiting[name] = (
-            int(np.flatnonzero(constraining)[best]) if math.isfinite(steps[best]) else None
-        )
+        stable[name], limiting[name] = _method_step(name, params, a_x, a_v, regimes)
 
     if reference_method is None:
         configured = scene.integrator.method if scene.integrator is not None else None
@@ -863,6 +984,30 @@ def _finish(
     )
 
 
+def _method_step(
+    name: str,
+    params: Mapping[str, Any],
+    a_x: FloatArray,
+    a_v: FloatArray,
+    regimes: NDArray[np.int8],
+) -> tuple[float, int | None]:
+    """A method's stable step over the constraining modes, and the limiting mode's index."""
+    from dampstab.accuracy import max_stable_step
+    from dampstab.regimes import Regime
+
+    # Ill-posed modes grow whatever the step, and free (rigid) modes drift exactly as the
+    # scene does (max_stable_step reports 0 for both): neither constrains the step.
+    constraining = (regimes != Regime.ILL_POSED) & (regimes != Regime.FREE)
+    if not constraining.any():
+        return math.inf, None
+    steps = np.asarray(
+        max_stable_step(name, a_x[constraining], a_v[constraining], **params), dtype=float
+    ).reshape(-1)
+    best = int(np.argmin(steps))
+    index = int(np.flatnonzero(constraining)[best]) if math.isfinite(steps[best]) else None
+    return float(steps[best]), index
+
+
 def _force_shares(
     phi: NDArray[Any],
     term_jacobians: dict[str, tuple[sp.csr_matrix, sp.csr_matrix]],
@@ -888,10 +1033,25 @@ def _force_shares(
 
 
 def _sum_sparse(matrices: Any, size: int) -> sp.csr_matrix:
-    total = sp.csr_matrix((size, size))
-    for matrix in matrices:
+    terms = list(matrices)
+    if not terms:
+        return sp.csr_matrix((size, size))
+    total = terms[0]
+    for matrix in terms[1:]:
         total = total + matrix
     return sp.csr_matrix(total)
+
+
+def _mass_scaled(matrix: sp.csr_matrix, inv_sqrt_mass: FloatArray) -> sp.csr_matrix:
+    """``M^{-1/2} (−A) M^{-1/2}``, scaling the stored entries in place of two sparse products.
+
+    Entry ``(i, j)`` becomes ``−(a_ij / √m_i) / √m_j``: the same rounding as the
+    products, in one O(nnz) pass (the products cost ~10 % of a 10⁶-spring analysis).
+    """
+    out = sp.csr_matrix(matrix, copy=True)
+    rows = np.repeat(np.arange(out.shape[0]), np.diff(out.indptr))
+    out.data = -((out.data * inv_sqrt_mass[rows]) * inv_sqrt_mass[out.indices])
+    return out
 
 
 def _readonly(arr: NDArray[Any]) -> NDArray[Any]:

@@ -41,9 +41,12 @@ length spring, moving pinned particle, duplicate names) is a
 
 from __future__ import annotations
 
+import hashlib
 import os
 import tomllib
-from collections.abc import Iterable, Mapping, Sequence
+import weakref
+from collections import OrderedDict
+from collections.abc import Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -53,7 +56,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
 
-from dampstab._validation import DampstabError, InvalidParameterError, SceneError
+from dampstab._validation import DampstabError, InvalidParameterError, SceneError, check_choice
 from dampstab.particles.forces import ConfigTable, Force, SceneInfo, _short_repr, force_type
 
 if TYPE_CHECKING:
@@ -397,10 +400,28 @@ class Scene:
         self, x: ArrayLike | None = None, v: ArrayLike | None = None, **options: Any
     ) -> SceneAnalysis:
         """Modes, regimes, stable steps and the limiting force; see
-        :func:`dampstab.particles.analysis.analyze_scene` for the options."""
+        :func:`dampstab.particles.analysis.analyze_scene` for the options.
+
+        The result is cached per scene (the scene is immutable, and so is the
+        result): asking again for the same state and options returns the same
+        :class:`SceneAnalysis` without a new eigen-solve. The cache keeps the
+        last ``ANALYSIS_CACHE_SIZE`` results of each scene and goes with the
+        scene.
+        """
         from dampstab.particles.analysis import analyze_scene
 
-        return analyze_scene(self, x, v, **options)
+        xs, vs = self._state(x, v)
+        key = _analysis_key(xs, vs, options)
+        cached = _ANALYSIS_CACHE.setdefault(self, OrderedDict()) if key is not None else None
+        if cached is not None and key in cached:
+            cached.move_to_end(key)
+            return cached[key]
+        result = analyze_scene(self, xs, vs, **options)
+        if cached is not None:
+            cached[key] = result
+            while len(cached) > ANALYSIS_CACHE_SIZE:
+                cached.popitem(last=False)
+        return result
 
     def stable_step(
         self, method: str, x: ArrayLike | None = None, v: ArrayLike | None = None, **params: Any
@@ -408,10 +429,58 @@ class Scene:
         """Largest stable step of ``method`` (``inf`` if unconditionally stable).
 
         ``params`` are the integrator's parameters (e.g. Newmark's ``beta``).
-        """
-        from dampstab.particles.analysis import analyze_scene
+        Every method is answered from one (cached) :meth:`analyze` of the
+        state: asking for several methods, or parameters, costs one analysis.
 
-        return analyze_scene(self, x, v, methods={method: params}).stable_step[method]
+        Examples
+        --------
+        >>> from dampstab.particles import chain
+        >>> scene = chain(5, k=1.0)
+        >>> scene.stable_step("verlet") == scene.stable_step("symplectic_euler")
+        True
+        """
+        from dampstab.integrators import METHODS
+
+        check_choice(method, "method", METHODS)
+        analysis = self.analyze(x, v)
+        if not params:
+            return analysis.stable_step[method]
+        return analysis.step_for(method, **params)
+
+
+#: Analyses kept per scene by :meth:`Scene.analyze` (least recently used dropped first).
+ANALYSIS_CACHE_SIZE: int = 4
+# scene -> {(state, options) key: SceneAnalysis}; weak, so a scene's analyses go with it
+_ANALYSIS_CACHE: weakref.WeakKeyDictionary[Scene, OrderedDict[Hashable, SceneAnalysis]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def _analysis_key(x: FloatArray, v: FloatArray, options: Mapping[str, Any]) -> Hashable | None:
+    """A hashable key of a state and analysis options, or None if an option is unhashable.
+
+    The state enters by a digest of its bytes (``x`` and ``v`` of 10⁶ particles
+    hash in milliseconds; the analysis takes seconds).
+    """
+
+    def digest(array: FloatArray) -> tuple[tuple[int, ...], bytes]:
+        data = np.ascontiguousarray(array, dtype=float)
+        return data.shape, hashlib.blake2b(data.tobytes(), digest_size=16).digest()
+
+    def frozen(value: Any) -> Hashable:
+        if isinstance(value, Mapping):
+            return ("mapping", tuple(sorted((str(k), frozen(v)) for k, v in value.items())))
+        if isinstance(value, (list, tuple)):
+            return ("sequence", tuple(frozen(item) for item in value))
+        if isinstance(value, np.ndarray):
+            return ("array", *digest(value))
+        hash(value)  # TypeError for anything else unhashable
+        return (type(value).__name__, value)
+
+    try:
+        return digest(x), digest(v), frozen(dict(options))
+    except TypeError:
+        return None
 
 
 def _compact_masses(masses: FloatArray) -> Any:
