@@ -36,12 +36,31 @@ Conventions
   ``"step-ringing"``), ``rings_at_step_frequency`` is True,
   ``regime_preserved`` False, and ``ω̄``, ``ζ̄`` come from ``s`` of the
   principal root of larger modulus.
-* **Stability.** ρ ≤ 1 (to a few ulps) with every unit-modulus root simple; a
-  double root on the unit circle (central difference at ``ωh = 2``, any method
-  on the free system) is unstable. For k = 3 the simple-root test is applied
-  only to the free system (LAPACK cannot tell a defective double root from two
-  roots 1e-8 apart); for k = 3 ρ ≤ 1 is decided by the Jury conditions on the
-  characteristic cubic, which the numeric boundary search evaluates cheaply.
+* **Roots from g − 1.** At small steps ``g = 1 + O(h)`` rounds to 1, and the
+  pair then looks like a defective double root at 1. Every method therefore
+  works with ``w = g − 1`` computed without that cancellation:
+  ``R(z) − 1`` (Runge–Kutta type, from the stability polynomial without its
+  constant term), BDF2's principal root minus 1 in closed form, and for the
+  Newmark family, the symplectic Euler variants, HHT and generalized-α the
+  characteristic polynomial of ``G̃ − I`` in ``w``, whose coefficients are
+  exact linear forms in ``(1, p, q)``
+  (:meth:`~dampstab.integrators.Integrator.increment_polynomial`). Then
+  ``ln|g|`` is ``log1p``-accurate and ``s = ln(g)/h`` gives ``ω̄``, ``ζ̄`` to
+  full relative accuracy at ``ωh = 1e-16`` as at ``ωh = 1``.
+* **Stability.** ρ ≤ 1 with every unit-modulus root simple; a double root on
+  the unit circle (central difference at ``ωh = 2``, any method on the free
+  system) is unstable. It is decided without rounding the roots to the circle:
+  Runge–Kutta-type methods from ``|R(z)|² − 1`` in a cancellation-free form
+  (for explicit RK the ray polynomial, so RK4 undamped is stable and Heun
+  undamped unstable at every small step, as :func:`max_stable_step` says);
+  BDF2 from ``ln|g|`` with its rounding tolerance; the k = 2 matrix methods
+  from the Jury conditions on ``g² − Tg + D`` evaluated as compensated exact
+  linear forms (a near-double pair, known only to ~√eps, cannot flip the
+  verdict; one ulp either side of ``ωh = 2`` is decided exactly); k = 3 from
+  the Jury conditions on the cubic (the simple-root test only for the free
+  system), which the numeric boundary search evaluates cheaply. So every
+  ``h`` in ``(0, max_stable_step)`` is stable (a test checks random damped
+  systems from ``1e-15 h_max`` up).
 """
 
 from __future__ import annotations
@@ -56,7 +75,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dampstab._validation import as_finite_array
 from dampstab.integrators import Integrator, dimensionless_step, get, numeric
-from dampstab.regimes import Regime, classify, eigenvalues
+from dampstab.regimes import DEFAULT_CRITICAL_RTOL, Regime, classify, eigenvalues
 
 __all__ = [
     "STEP_RINGING",
@@ -207,12 +226,16 @@ def _quadratic_roots(
     return roots, double, tol
 
 
-def _order_pair(g: NDArray[np.complex128]) -> NDArray[np.complex128]:
-    """Order pairs like regimes.eigenvalues: Im > 0 first; for reals the larger first."""
+def _pair_swap(g: NDArray[np.complex128]) -> NDArray[np.bool_]:
+    """Whether a pair needs swapping to the order of regimes.eigenvalues."""
     first, second = g[..., 0], g[..., 1]
     both_real = (first.imag == 0) & (second.imag == 0)
-    swap = np.where(both_real, second.real > first.real, second.imag > first.imag)
-    return np.where(swap[..., None], g[..., ::-1], g)
+    return np.where(both_real, second.real > first.real, second.imag > first.imag)
+
+
+def _order_pair(g: NDArray[np.complex128]) -> NDArray[np.complex128]:
+    """Order pairs like regimes.eigenvalues: Im > 0 first; for reals the larger first."""
+    return np.where(_pair_swap(g)[..., None], g[..., ::-1], g)
 
 
 #: ``|λ| h`` at which the continuation starts (principal roots = nearest ``e^{t z}``)
@@ -289,7 +312,8 @@ def _continued_roots(
     nu = np.max(np.abs(z), axis=-1)
     with np.errstate(all="ignore"):
         roots_final = _balanced_eigvals(integrator, p, q, nu)
-    t0 = np.minimum(1.0, _CONTINUATION_START / np.where(nu > 0, nu, 1.0))
+    # (|λh| overflowed: no continuation is possible; the roots are those of the final matrix)
+    t0 = np.minimum(1.0, _CONTINUATION_START / np.where((nu > 0) & np.isfinite(nu), nu, 1.0))
     with np.errstate(all="ignore"):
         start = _balanced_eigvals(integrator, t0 * t0 * p, t0 * q, t0 * nu)
         target = np.exp(t0[..., None] * z)
@@ -447,6 +471,202 @@ class _Spectrum:
     stable: NDArray[np.bool_]
     #: rounding tolerance of |g|: a principal root within it of the unit circle is on it
     tolerance: Any = 4.0 * _EPS
+    #: ln|g| of the principal roots computed from g − 1 (None: from g)
+    log_modulus: Any = None
+    #: the principal pair's discriminant in w = g − 1 and the size of its terms (None:
+    #: the regime comes from classify of the equivalent system alone)
+    discriminant: Any = None
+
+
+def _log_modulus_from_increment(
+    w: NDArray[np.complex128], g: NDArray[np.complex128] | None = None
+) -> tuple[Any, Any]:
+    """``ln|1 + w|`` accurate relative to ``w`` (log1p), and its rounding tolerance.
+
+    ``|1 + w|² − 1 = 2 Re w + |w|²`` cancels only where the true excess is small
+    against ``|w|`` (a root near the unit circle away from 1); the tolerance is
+    the rounding error of that sum.
+    """
+    with np.errstate(all="ignore"):
+        size = 2.0 * np.abs(w.real) + np.abs(w) ** 2
+        excess = 2.0 * w.real + np.abs(w) ** 2
+        small = size < 0.5
+        # away from g = 1 the root itself (when given) is the accurate one: 1 + w
+        # cancels for tiny g
+        far = np.log(np.abs(1.0 + w) if g is None else np.abs(g))
+        log_mod = np.where(small, 0.5 * np.log1p(np.where(small, excess, 0.0)), far)
+        tol = np.where(small, 4.0 * _EPS * size, 4.0 * _EPS)
+    return log_mod, tol
+
+
+def _scaled_linear_forms(
+    coefficients: NDArray[np.float64], p: NDArray[np.float64], q: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``c[i, 0] + c[i, 1] p + c[i, 2] q`` for each i (..., n), and the size of their terms."""
+    c = coefficients
+    value = c[:, 0] + c[:, 1] * p[..., None] + c[:, 2] * q[..., None]
+    size = np.abs(c[:, 0]) + np.abs(c[:, 1] * p[..., None]) + np.abs(c[:, 2] * q[..., None])
+    return value, size
+
+
+def _monic_quadratic_roots(
+    b: NDArray[np.float64], c: NDArray[np.float64]
+) -> tuple[NDArray[np.complex128], NDArray[np.float64], NDArray[np.float64]]:
+    """Roots of ``w² + b w + c`` (ordered like regimes.eigenvalues), ``b² − 4c`` and its size.
+
+    These are the eigenvalues of ``x'' = −c x − b v``: :func:`dampstab.regimes.eigenvalues`
+    and :func:`~dampstab.regimes.discriminant` are accurate at every scale
+    (power-of-two scaling, error-free discriminant). Non-finite entries give NaN.
+    """
+    from dampstab.regimes import discriminant
+
+    shape = np.shape(b)
+    ok = np.isfinite(b) & np.isfinite(c)
+    w = np.full(shape + (2,), np.nan + 0j)
+    disc = np.full(shape, np.nan)
+    size = np.full(shape, np.nan)
+    if np.any(ok):
+        bo, co = np.asarray(b)[ok], np.asarray(c)[ok]
+        w[ok] = eigenvalues(-co, -bo)
+        disc[ok] = discriminant(-co, -bo)
+        with np.errstate(over="ignore"):
+            size[ok] = bo * bo + 4.0 * np.abs(co)
+    return w, disc, size
+
+
+_SPLITTER = 134217729.0  # 2^27 + 1 (Veltkamp)
+
+
+def _two_product(a: Any, b: Any) -> tuple[Any, Any]:
+    """``a·b = prod + err`` exactly (Dekker 1971); valid while the split does not overflow."""
+    prod = a * b
+    ta, tb = _SPLITTER * a, _SPLITTER * b
+    a_hi, b_hi = ta - (ta - a), tb - (tb - b)
+    a_lo, b_lo = a - a_hi, b - b_hi
+    err = ((a_hi * b_hi - prod) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo
+    return prod, err
+
+
+def _two_sum(a: Any, b: Any) -> tuple[Any, Any]:
+    """``a + b = s + err`` exactly (Knuth)."""
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+def _compensated_linear_forms(
+    coefficients: NDArray[np.float64], p: NDArray[np.float64], q: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``c[i, 0] + c[i, 1] p + c[i, 2] q`` to a few ulps of the *result* (error-free
+    products and sums), and a bound of the remaining error.
+
+    The sign of a Jury form near 0 decides stability at the exact boundary
+    (central difference one ulp either side of ωh = 2); plain evaluation is only
+    good to ``eps·Σ|terms|``. Where the splitting would overflow (``|p| ≳ 1e300``)
+    the plain sum is used with that bound.
+    """
+    c = coefficients
+    pp, qq = p[..., None], q[..., None]
+    with np.errstate(all="ignore"):
+        value = c[:, 0] + c[:, 1] * pp + c[:, 2] * qq
+        pp, qq = np.broadcast_to(pp, value.shape), np.broadcast_to(qq, value.shape)
+        size = np.abs(c[:, 0]) + np.abs(c[:, 1] * pp) + np.abs(c[:, 2] * qq)
+        bound = 4.0 * _EPS * size
+        # only a value within its rounding error of 0 needs the error-free evaluation
+        near = (np.abs(value) <= 64.0 * _EPS * size) & (size < 1e290)
+        if np.any(near):
+            cols = np.nonzero(near)[-1]
+            c0, c1, c2 = c[cols, 0], c[cols, 1], c[cols, 2]
+            prod_p, err_p = _two_product(c1, pp[near])
+            prod_q, err_q = _two_product(c2, qq[near])
+            total, e1 = _two_sum(c0, prod_p)
+            total, e2 = _two_sum(total, prod_q)
+            exact = total + (((e1 + e2) + err_p) + err_q)
+            value[near] = exact
+            bound[near] = 4.0 * _EPS * np.abs(exact) + 16.0 * _EPS * _EPS * size[near]
+    return value, bound
+
+
+def _increment_quadratic(
+    integrator: Integrator, p: NDArray[np.float64], q: NDArray[np.float64]
+) -> _Spectrum | None:
+    """Principal roots of a k = 2 method from its polynomial in ``w = g − 1``.
+
+    ``e₂w² + e₁w + e₀`` with exact linear-form coefficients
+    (:meth:`~dampstab.integrators.Integrator.increment_polynomial`), solved as
+    the monic ``w² + (e₁/e₂)w + e₀/e₂`` by :func:`_monic_quadratic_roots`
+    (accurate from 1e-300 to 1e300, no overflow of ``e₁²``); a
+    complex pair's ``|g|² − 1 = (e₀ − e₁)/e₂`` from the combined linear form
+    (exactly 0 for the undamped symplectic methods); a tiny real ``g`` from
+    ``det G`` (``1 + w`` would cancel). ``None`` where the method has no such
+    polynomial.
+    """
+    coefficients = integrator.increment_polynomial()
+    if coefficients is None or integrator.state_size != 2:
+        return None
+    with np.errstate(all="ignore"):
+        forms, _ = _scaled_linear_forms(coefficients, p, q)
+        diff = coefficients[0] - coefficients[1]
+        excess_form, excess_size = _scaled_linear_forms(diff[None, :], p, q)
+        big = np.max(np.abs(forms), axis=-1)
+        e0, e1, e2 = (forms[..., i] for i in range(3))
+        w, disc, disc_size = _monic_quadratic_roots(e1 / e2, e0 / e2)
+        real = w[..., 0].imag == 0
+        g = 1.0 + w
+        log_mod, tol = _log_modulus_from_increment(w)
+        # a complex pair: |g|² = g₁g₂ = 1 + (e₀ − e₁)/e₂ exactly as a linear form
+        pair_excess = excess_form[..., 0] / forms[..., 2]
+        pair_tol = 4.0 * _EPS * excess_size[..., 0] / np.abs(forms[..., 2])
+        pair_small = np.abs(pair_excess) < 0.5
+        pair_log = np.where(pair_small, 0.5 * np.log1p(np.where(pair_small, pair_excess, 0.0)),
+                            np.log(np.abs(g[..., 0])))
+        log_mod = np.where(real[..., None], log_mod, pair_log[..., None])
+        tol = np.where(real[..., None], tol, np.where(pair_small, pair_tol, 4 * _EPS)[..., None])
+        # real roots beyond −1 (g < 0): ln|g| = log1p(−2 − w), exact near g = −1
+        beyond = real[..., None] & (w.real < -1.0)
+        log_mod = np.where(beyond, np.log1p(np.where(beyond, -2.0 - w.real, 0.0)), log_mod)
+        tol = np.where(beyond, 4.0 * _EPS * np.abs(-2.0 - w.real) + 4.0 * _EPS, tol)
+        # a tiny real g (stiff over-damped): from det G = g₁g₂, as 1 + w cancels
+        det = integrator.unit_step_determinant(p, q)
+        if det is not None:
+            det = np.broadcast_to(np.asarray(det, dtype=float), p.shape)
+            modulus = np.abs(g)
+            lo = np.argmin(modulus, axis=-1)
+            g_hi = np.take_along_axis(g, (1 - lo)[..., None], axis=-1)[..., 0]
+            use = real & (np.min(modulus, axis=-1) < 0.5) & (g_hi != 0) & np.isfinite(det)
+            g_lo = np.where(use, det / np.where(use, g_hi.real, 1.0), 0.0)
+            for slot in (0, 1):
+                fix = use & (lo == slot)
+                g[..., slot] = np.where(fix, g_lo, g[..., slot])
+                log_mod[..., slot] = np.where(fix, np.log(np.abs(g_lo)), log_mod[..., slot])
+        swap = _pair_swap(g)
+        g = np.where(swap[..., None], g[..., ::-1], g)
+        log_mod = np.where(swap[..., None], log_mod[..., ::-1], log_mod)
+        tol = np.where(swap[..., None], tol[..., ::-1], tol)
+        finite = np.isfinite(big) & np.all(np.isfinite(g), axis=-1)
+        rho = np.where(finite, np.max(np.abs(g), axis=-1), np.inf)
+        # Stability from the Jury conditions on g² − T g + D, each an exact linear form
+        # divided by e₂ (P(1) = e₀/e₂, P(−1) = (4e₂ − 2e₁ + e₀)/e₂, D ∓ 1), not from
+        # the roots: a near-double pair is known only to ~√eps (trapezoidal at
+        # ωh = 1e15, over-damped: both roots within 3e-8 of −1). Defective (a double
+        # root ±1) iff D = 1 and P(±1) = 0 (central difference at ωh = 2; the free system).
+        c = coefficients
+        jury_forms = np.stack([c[0], 4.0 * c[2] - 2.0 * c[1] + c[0], c[0] - c[1],
+                               2.0 * c[2] + c[0] - c[1]])
+        values, bounds = _compensated_linear_forms(jury_forms, p, q)
+        e2 = forms[..., 2][..., None]
+        values = values / e2
+        slack = (bounds + 2.0 * _EPS * np.abs(values * e2)) / np.abs(e2)
+        p_one, p_minus_one, d_minus_one, d_plus_one = (values[..., i] for i in range(4))
+        t_one, t_minus_one, t_d, t_dp = (slack[..., i] for i in range(4))
+        jury = (p_one >= -t_one) & (p_minus_one >= -t_minus_one) & (d_minus_one <= t_d) & (
+            d_plus_one >= -t_dp
+        )
+        defective = (np.abs(d_minus_one) <= t_d) & (
+            (np.abs(p_one) <= t_one) | (np.abs(p_minus_one) <= t_minus_one)
+        )
+        stable = finite & jury & ~defective
+    return _Spectrum(g, rho, stable, tol, log_modulus=log_mod, discriminant=(disc, disc_size))
 
 
 def _spectrum(
@@ -465,17 +685,42 @@ def _spectrum(
             g = np.asarray(r, dtype=complex)
             rho = np.max(np.abs(g), axis=-1)
             rho = np.where(np.isnan(rho), np.inf, rho)
-            on_circle = np.abs(g[..., 0]) >= 1.0 - 4.0 * _EPS
-            stable = (rho <= 1.0 + 4.0 * _EPS) & ~(double_z & on_circle)
-            return _Spectrum(g, rho, stable)
+            increment = integrator.stability_function_increment(z)
+            if increment is None:
+                on_circle = np.abs(g[..., 0]) >= 1.0 - 4.0 * _EPS
+                stable = (rho <= 1.0 + 4.0 * _EPS) & ~(double_z & on_circle)
+                return _Spectrum(g, rho, stable)
+            log_mod, tol = _log_modulus_from_increment(np.asarray(increment, dtype=complex), g)
+            excess = integrator.stability_modulus_excess(z)
+            if excess is not None:
+                # |R|² − 1 from a cancellation-free formula: its sign is the verdict
+                excess = np.asarray(excess, dtype=float)
+                usable = np.isfinite(excess) & (np.abs(excess) < 0.5)
+                log_mod = np.where(usable, 0.5 * np.log1p(np.where(usable, excess, 0.0)), log_mod)
+                tol = np.where(usable, 0.0, tol)
+            log_mod = np.where(np.isnan(log_mod), np.inf, log_mod)
+            on_circle = np.abs(log_mod[..., 0]) <= tol[..., 0]
+            stable = np.all(log_mod <= tol, axis=-1) & ~(double_z & on_circle)
+            return _Spectrum(g, rho, stable, tol, log_modulus=log_mod)
         roots = integrator.multistep_roots(z)
         if roots is not None:
             principal, spurious = (np.asarray(a, dtype=complex) for a in roots)
-            rho = np.maximum(np.max(np.abs(principal), axis=-1), np.max(np.abs(spurious), axis=-1))
+            spurious_radius = np.max(np.abs(spurious), axis=-1)
+            rho = np.maximum(np.max(np.abs(principal), axis=-1), spurious_radius)
             rho = np.where(np.isnan(rho), np.inf, rho)
-            on_circle = np.abs(principal[..., 0]) >= 1.0 - 4.0 * _EPS
-            stable = (rho <= 1.0 + 4.0 * _EPS) & ~(double_z & on_circle)
-            return _Spectrum(principal, rho, stable)
+            log_mod, tol = _log_modulus_from_increment(integrator.multistep_increment(z), principal)
+            log_mod = np.where(np.isnan(log_mod), np.inf, log_mod)
+            on_circle = np.abs(log_mod[..., 0]) <= tol[..., 0]
+            stable = (
+                np.all(log_mod <= tol, axis=-1)
+                & (spurious_radius <= 1.0 + 4.0 * _EPS)
+                & ~(double_z & on_circle)
+            )
+            return _Spectrum(principal, rho, stable, tol, log_modulus=log_mod)
+        if integrator.state_size == 2 and np.all(np.isfinite(p)) and np.all(np.isfinite(q)):
+            quadratic = _increment_quadratic(integrator, p, q)
+            if quadratic is not None:
+                return quadratic
         g_matrix = integrator.unit_step_matrix(p, q)
         if integrator.state_size == 2:
             g, double, tol = _quadratic_roots(g_matrix, integrator.unit_step_determinant(p, q))
@@ -505,7 +750,89 @@ def _spectrum(
         rho = np.where(finite, np.max(np.abs(roots), axis=-1), np.inf)
         if integrator.state_size != 3:
             stable = rho <= 1.0 + 1e-12
-        return _Spectrum(principal, rho, stable & finite & ~free, 1e-12)
+            return _Spectrum(principal, rho, stable & finite & ~free, 1e-12)
+        principal, log_mod, tol, disc = _deflated_principal_pair(integrator, p, q, roots, principal)
+        # h²a_x or h a_v beyond the float range: the step matrix is not representable,
+        # and its placeholder roots mean nothing (NaN, documented in analyze_step)
+        representable = np.isfinite(p) & np.isfinite(q)
+        principal = np.where(representable[..., None], principal, np.nan + 0j)
+        rho = np.where(representable, rho, np.nan)
+        return _Spectrum(principal, rho, stable & finite & ~free & representable, tol,
+                         log_modulus=log_mod, discriminant=disc)
+
+
+def _deflated_principal_pair(
+    integrator: Integrator,
+    p: NDArray[np.float64],
+    q: NDArray[np.float64],
+    roots: NDArray[np.complex128],
+    principal: NDArray[np.complex128],
+) -> tuple[NDArray[np.complex128], Any, Any, Any]:
+    """k = 3: the principal pair again, from the cubic in ``w = g − 1`` with the spurious
+    root deflated, where that root is the largest in ``w``.
+
+    LAPACK gives the near-double principal pair of ``G ≈ I`` only to
+    ``√(eps|g|)``, which at small steps hides the damping (ζ = 0.1 read as
+    undamped at ωh = 1e-12) and makes the regime near critical damping a coin
+    toss. The cubic ``d₃w³ + d₂w² + d₁w + d₀`` has exact linear-form
+    coefficients (:meth:`~dampstab.integrators.Integrator.increment_polynomial`);
+    the spurious root ``w_s`` (simple, well separated) is polished by Newton on
+    it and removed by backward deflation, ``c₀ = −d₀/w_s``,
+    ``c₁ = (c₀ − d₁)/w_s``, ``c₂ = (c₁ − d₂)/w_s`` (stable when ``|w_s|`` is the
+    largest root), and the pair solved from ``c₂w² + c₁w + c₀`` by
+    :func:`_monic_quadratic_roots`. Elsewhere (large steps, where the roots are
+    not near 1) the LAPACK pair is kept, with ``ln|g|`` from it and the regime
+    from ``classify`` alone (``discriminant`` NaN).
+    """
+    coefficients = integrator.increment_polynomial()
+    log_mod = np.log(np.abs(principal))
+    tol = np.full(principal.shape, 1e-12)
+    disc = np.full(p.shape, np.nan)
+    size = np.full(p.shape, np.nan)
+    if coefficients is None:
+        return principal, log_mod, tol, (disc, size)
+    with np.errstate(all="ignore"):
+        # the spurious root: the one farthest from both principal roots
+        distance = np.min(np.abs(roots[..., :, None] - principal[..., None, :]), axis=-1)
+        w_s = np.take_along_axis(roots, np.argmax(distance, axis=-1)[..., None], axis=-1)[..., 0]
+        w_s = w_s.real - 1.0  # a lone root of a real cubic is real
+        w_p = principal - 1.0
+        forms, _ = _scaled_linear_forms(coefficients, p, q)
+        big = np.max(np.abs(forms), axis=-1)
+        _, exponent = np.frexp(np.where(np.isfinite(big) & (big > 0), big, 1.0))
+        d = np.ldexp(forms, -exponent[..., None])
+        for _ in range(3):  # Newton on the (simple) spurious root
+            value = ((d[..., 3] * w_s + d[..., 2]) * w_s + d[..., 1]) * w_s + d[..., 0]
+            slope = (3.0 * d[..., 3] * w_s + 2.0 * d[..., 2]) * w_s + d[..., 1]
+            step = np.where(slope != 0, value / np.where(slope != 0, slope, 1.0), 0.0)
+            w_s = np.where(np.isfinite(step), w_s - step, w_s)
+        c0 = -d[..., 0] / w_s
+        c1 = (c0 - d[..., 1]) / w_s
+        c2 = (c1 - d[..., 2]) / w_s
+        use = (
+            np.isfinite(big)
+            & (np.abs(w_s) >= 4.0 * np.max(np.abs(w_p), axis=-1))
+            & (c2 != 0)
+            & np.isfinite(c0) & np.isfinite(c1) & np.isfinite(c2)
+        )
+        b_monic = np.where(use, c1 / np.where(use, c2, 1.0), 0.0)
+        c_monic = np.where(use, c0 / np.where(use, c2, 1.0), 0.0)
+        w, disc_new, size_new = _monic_quadratic_roots(b_monic, c_monic)
+        new_log, new_tol = _log_modulus_from_increment(w)
+        # a complex pair: |g|² − 1 = w₁ + w₂ + w₁w₂ = (c₀ − c₁)/c₂
+        pair = w[..., 0].imag != 0
+        excess = (c0 - c1) / c2
+        excess_tol = 4.0 * _EPS * (np.abs(c0) + np.abs(c1)) / np.abs(c2)
+        small = pair & (np.abs(excess) < 0.5)
+        pair_log = 0.5 * np.log1p(np.where(small, excess, 0.0))
+        new_log = np.where(small[..., None], pair_log[..., None], new_log)
+        new_tol = np.where(small[..., None], excess_tol[..., None], new_tol)
+        principal = np.where(use[..., None], 1.0 + w, principal)
+        log_mod = np.where(use[..., None], new_log, log_mod)
+        tol = np.where(use[..., None], np.maximum(new_tol, 0.0), tol)
+        disc = np.where(use, disc_new, np.nan)
+        size = np.where(use, size_new, np.nan)
+    return principal, log_mod, tol, (disc, size)
 
 
 # ---------------------------------------------------------------- metrics
@@ -523,10 +850,18 @@ def _metrics(
         exact = np.exp(z)
         modulus = np.abs(g)
         log_g = np.log(np.where(g == 0, 1.0, g)) + np.where(g == 0, -np.inf, 0.0)
-        # a root on the unit circle to rounding is on it: no spurious growth or decay
-        on_circle = np.abs(modulus - 1.0) <= spectrum.tolerance
+        if spectrum.log_modulus is None:
+            # a root on the unit circle to rounding is on it: no spurious growth or decay
+            on_circle = np.abs(modulus - 1.0) <= spectrum.tolerance
+            log_modulus = np.log(modulus)
+        else:
+            # ln|g| from g − 1 (log1p): accurate at steps where g rounds to 1
+            log_modulus = np.where(g == 0, -np.inf, spectrum.log_modulus)
+            on_circle = np.abs(log_modulus) <= spectrum.tolerance
+            log_modulus = np.where(on_circle, 0.0, log_modulus)
+            log_g = log_modulus + 1j * np.angle(g)
         log_g = np.where(on_circle, 1j * log_g.imag, log_g)
-        amplitude_error = np.expm1(np.log(modulus) - z.real)
+        amplitude_error = np.expm1(log_modulus - z.real)
         amplitude_error = np.where(modulus == 0, -1.0, amplitude_error)
         phase_error = np.remainder(np.angle(g) - z.imag + np.pi, 2.0 * np.pi) - np.pi
         phase_error = np.where(phase_error == -np.pi, np.pi, phase_error)
@@ -549,6 +884,20 @@ def _metrics(
         regime = np.full(h.shape, STEP_RINGING, dtype=np.int8)
         if np.any(finite):
             regime[finite] = np.asarray(classify(bx[finite], bv[finite]), dtype=np.int8)
+        if spectrum.discriminant is not None:
+            # the sign of the equivalent system's discriminant (l₁ − l₂)² is that of the
+            # pair's discriminant in w = g − 1, which is computed without the cancellation
+            # of the near-double roots themselves (known only to ~√(eps|g|)); critical
+            # within the rtol classify uses for the exact system
+            disc, disc_size = spectrum.discriminant
+            by_disc = np.where(
+                np.abs(disc) <= DEFAULT_CRITICAL_RTOL * disc_size,
+                Regime.CRITICAL,
+                np.where(disc < 0, Regime.UNDERDAMPED, Regime.OVERDAMPED),
+            ).astype(np.int8)
+            damped = finite & np.isin(regime, (Regime.UNDERDAMPED, Regime.CRITICAL,
+                                               Regime.OVERDAMPED)) & (bx < 0) & ~np.isnan(disc)
+            regime = np.where(damped, by_disc, regime).astype(np.int8)
         # g = 0: an infinitely fast decaying root (s = −∞)
         other = np.where(g[..., 0] == 0, g[..., 1], g[..., 0]).real
         zero_regime = np.where(
@@ -563,9 +912,12 @@ def _metrics(
         conj_w = np.abs(l1)
         real_w = np.sqrt(np.abs(l1.real)) * np.sqrt(np.abs(l2.real))
         wh = np.where(ringing, np.abs(dominant), np.where(conjugate, conj_w, real_w))
+        # −Re s/|s| = −cos(arg s), also where s is infinite (g overflowed: R(z) = ∞)
+        dominant_zeta = np.where(np.isfinite(dominant), -dominant.real / np.abs(dominant),
+                                 -np.cos(np.angle(dominant)))
         zeta = np.where(
             ringing,
-            -dominant.real / np.abs(dominant),
+            dominant_zeta,
             np.where(conjugate, -l1.real / conj_w, -0.5 * (l1.real + l2.real) / real_w),
         )
         zeta = np.where(has_zero, np.where(np.all(g == 0, axis=-1), 1.0, np.inf), zeta) + 0.0
@@ -644,6 +996,51 @@ def analyze_step(
 
     Notes
     -----
+    **The numerical regime near critical damping.** A near-double pair of
+    roots is determined from the matrix only to ``~√(eps|g|)``; classifying
+    ``s = ln(g)/h`` from such roots made the regime a coin toss near ζ = 1
+    (HHT at ζ = 1 read under-, over- and critically damped in turn as ``h``
+    varied). The sign of the equivalent system's discriminant
+    ``(ln g₁ − ln g₂)²`` is that of the pair's discriminant in ``w = g − 1``,
+    ``Δ = b² − 4c`` of the monic ``w² + bw + c`` (k = 2: the method's
+    quadratic; k = 3: the cubic with the spurious root deflated; both from
+    exact linear-form coefficients and computed as in
+    :func:`dampstab.regimes.discriminant`). The rule is that of
+    :func:`~dampstab.regimes.classify` for the exact system, with the same
+    ``rtol`` (:data:`~dampstab.regimes.DEFAULT_CRITICAL_RTOL`)::
+
+        critical       if |Δ| ≤ rtol · (b² + 4|c|)
+        under-damped   if Δ < 0,    over-damped if Δ > 0
+
+    (for a positive real or conjugate principal pair; undamped, ill-posed and
+    step-ringing are decided as before). At small ``ωh``, ``Δ ≈ h²(a_v² +
+    4a_x)`` plus the method's splitting of the double root, which is of
+    relative size ``O(ωh)`` (first-order and HHT/generalized-α at
+    ``ρ∞ < 1``) or ``O((ωh)²)``: an exactly critical system stays critical
+    while that splitting is below ``rtol`` (``ωh ≲ 1e-12`` resp. ``1e-6``)
+    and reads over-damped above, monotonically in ``h``; ``period_error`` is
+    0 in both (no oscillation). For Runge–Kutta-type methods and BDF2 the
+    principal roots are ``R(λᵢh)`` of the accurately computed eigenvalues and
+    ``classify`` of the equivalent system applies directly.
+
+    **Extreme scales and undefined cases.** ``z = λh`` comes from the
+    accurate eigenvalues; ``R(z)`` that overflows is reported as an infinite
+    root with its phase (RK4: ``R(−1e300) = +∞``; then ``spectral_radius`` is
+    inf, ``stable`` False, ``ζ̄ = −cos arg s``), never NaN. NaN remains only
+    where a quantity is not defined in floating point: ``exact``/``phase_error``
+    when ``|Im λh|`` overflows (the phase ``Im λh mod 2π`` of ``e^{λh}`` is
+    not representable, e.g. ``h = 1e308``, ``a_x = −1e300``);
+    ``equivalent_a_x``/``equivalent_a_v`` when there is no real equivalent
+    system (documented above); and for the matrix methods (k = 2 Newmark
+    family and symplectic Euler, HHT, generalized-α) when ``h²a_x`` or
+    ``h a_v`` itself overflows (``ωh ≳ 1.3e154``): the step matrix is not
+    representable, and ``principal``, ``spectral_radius`` and the metrics are
+    NaN, ``stable`` False; likewise the roots of the implicit ``R(z)`` methods
+    (trapezoidal, implicit midpoint) and BDF2 when ``λh`` itself overflows
+    (``|λ|h > 1.8e308``; explicit Runge–Kutta then gives ``R = ∞`` as above).
+    Small principal roots of a complex pair (``|g| ≪ 1``) are accurate to
+    ``eps`` absolutely, small real ones relatively (from ``det G``).
+
     **Accuracy of the k = 3 roots at very large steps.** HHT and generalized-α
     take their roots from ``numpy.linalg.eigvals`` of the 3×3 step matrix. As
     ``ωh → ∞`` the characteristic polynomial of generalized-α tends to
@@ -772,8 +1169,10 @@ def max_stable_step(
     -----
     Closed forms (documented on each integrator with their references) are
     used where they exist; they cost a few vectorized operations (a
-    1000 × 1000 grid takes milliseconds). Elsewhere (HHT and generalized-α with
-    damping) :func:`search_max_stable_step` runs.
+    1000 × 1000 grid takes milliseconds). Every registered method has one
+    (HHT and generalized-α: unconditionally stable, proved from the Jury
+    conditions, see :meth:`dampstab.integrators.HHT.closed_form_max_stable_step`);
+    :func:`search_max_stable_step` runs only for integrators without one.
 
     At the limit itself the step may be unstable (central difference at
     ``ω h = 2`` has a defective double root −1); the limit is a supremum.

@@ -363,6 +363,33 @@ class Integrator:
         """
         return None
 
+    def stability_function_increment(
+        self, z: NDArray[np.complex128]
+    ) -> NDArray[np.complex128] | None:
+        """``R(z) − 1`` without cancellation (with :meth:`stability_function`), or None.
+
+        At small steps ``R(λh) = 1 + O(h)`` rounds to 1 and the roots' logarithm
+        ``ln g = λh + …`` is lost; from ``R − 1`` it is ``log1p``-accurate.
+        """
+        return None
+
+    def stability_modulus_excess(self, z: NDArray[np.float64 | np.complex128]) -> Any:
+        """``|R(z)|² − 1`` without cancellation (with :meth:`stability_function`), or None."""
+        return None
+
+    def increment_polynomial(self) -> NDArray[np.float64] | None:
+        """Characteristic polynomial of ``G̃(p, q) − I`` as linear forms in ``(1, p, q)``, or None.
+
+        An array ``c`` of shape ``(k + 1, 3)``: the polynomial in ``w = g − 1``
+        is ``Σ_i (c[i, 0] + c[i, 1] p + c[i, 2] q) w^i`` (up to a non-zero
+        factor). Its coefficients are exact linear forms (derived with sympy from
+        :meth:`step`; a test holds them against ``np.poly`` of the matrix), so
+        the roots near ``g = 1`` are accurate relative to ``g − 1`` at any step
+        and the discriminant that decides the numerical regime carries no
+        cancellation from the leading 1s of ``G = I + O(h)``.
+        """
+        return None
+
     def unit_step_determinant(
         self, p: NDArray[np.float64], q: NDArray[np.float64]
     ) -> NDArray[np.float64] | None:
@@ -481,22 +508,27 @@ def _first_root_of_quadratic(b: NDArray[np.float64], c: NDArray[np.float64]) -> 
 
     With ``u = 1/h`` the first zero in h is at the largest root of
     ``2u² + b u + c``, ``u = (−b + s)/4``, ``s = √(b² − 8c)``; written without
-    cancellation and without overflowing ``b²``.
+    cancellation, and with every intermediate halved (``s/2 = √((b/2)² − 2c)``
+    via ``hypot``, ``√(2|c|) = √2·√|c|``) so that nothing overflows unless the
+    result itself is out of range, for ``|b|``, ``|c|`` up to the largest float.
     """
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         bb, cc = np.broadcast_arrays(np.asarray(b, float), np.asarray(c, float))
-        r = np.sqrt(8.0 * np.abs(cc))
-        s_neg_c = np.hypot(bb, r)  # c ≤ 0: s = √(b² + 8|c|)
-        s_pos_c = np.sqrt(np.clip(np.abs(bb) - r, 0.0, None)) * np.sqrt(np.abs(bb) + r)
-        real = (cc <= 0) | (np.abs(bb) >= r)
-        s = np.where(cc <= 0, s_neg_c, s_pos_c)
+        half_b = 0.5 * bb
+        # √(2|c|), correctly rounded unless 2|c| would overflow
+        r = np.where(np.abs(cc) < 1e300, np.sqrt(2.0 * np.abs(cc)),
+                     math.sqrt(2.0) * np.sqrt(np.abs(cc)))
+        s_neg_c = np.hypot(half_b, r)  # c ≤ 0: s/2 = √((b/2)² + 2|c|)
+        s_pos_c = np.sqrt(np.clip(np.abs(half_b) - r, 0.0, None)) * np.sqrt(np.abs(half_b) + r)
+        real = (cc <= 0) | (np.abs(half_b) >= r)
+        half_s = np.where(cc <= 0, s_neg_c, s_pos_c)
         out = np.full(bb.shape, np.inf)
-        # b ≤ 0: h = 4/(s − b), no cancellation.
-        neg = real & (bb <= 0) & ((s - bb) > 0)
-        out = np.where(neg, 4.0 / np.where(neg, s - bb, 1.0), out)
-        # b > 0: a positive root needs c < 0; h = (s + b)/(−2c).
+        # b ≤ 0: h = 4/(s − b) = 2/(s/2 − b/2), no cancellation.
+        neg = real & (bb <= 0) & ((half_s - half_b) > 0)
+        out = np.where(neg, 2.0 / np.where(neg, half_s - half_b, 1.0), out)
+        # b > 0: a positive root needs c < 0; h = (s + b)/(−2c) = (s/2 + b/2)/(−c).
         pos = real & (bb > 0) & (cc < 0)
-        out = np.where(pos, (s + bb) / np.where(pos, -2.0 * cc, 1.0), out)
+        out = np.where(pos, (half_s + half_b) / np.where(pos, -cc, 1.0), out)
     return out
 
 
@@ -527,6 +559,14 @@ class ForwardEuler(Integrator):
         """``R(z) = 1 + z``."""
         return 1 + z
 
+    def stability_function_increment(self, z):
+        """``R(z) − 1 = z``."""
+        return z
+
+    def stability_modulus_excess(self, z):
+        """``|1 + z|² − 1 = 2 Re z + |z|²``."""
+        return 2.0 * z.real + np.abs(z) ** 2
+
     def closed_form_max_stable_step(self, a_x, a_v):
         """``h_max = min over eigenvalues λ ≠ 0 of −2 Re λ / |λ|²``.
 
@@ -536,14 +576,19 @@ class ForwardEuler(Integrator):
         roots ``h = 2/|λ_min| = 4/(|a_v| + √(a_v² + 4a_x))``. See Hairer &
         Wanner, *Solving ODEs II*, §IV.2.
         """
-        from dampstab.regimes import discriminant
+        from dampstab.regimes import eigenvalues
 
+        # the eigenvalues are accurate at every scale (power-of-two scaling and an
+        # error-free discriminant): a_v² + 4a_x itself overflows already at
+        # a_v = −1e160, which made the limit 4/(|a_v| + inf) = 0
         kx, kv = _magnitudes(a_x, a_v)
-        d = np.asarray(discriminant(a_x, a_v))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            complex_pair = kv / kx
-            real_roots = 4.0 / (kv + np.sqrt(np.clip(d, 0.0, None)))
-        return np.where(d < 0, complex_pair, real_roots) + 0.0  # + 0.0: no −0
+        lam = eigenvalues(a_x, a_v)
+        complex_pair = lam[..., 0].imag != 0
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            pair_limit = kv / np.where(complex_pair, kx, 1.0)
+            fastest = np.max(np.abs(lam.real), axis=-1)
+            real_limit = np.where(fastest > 0, 2.0 / np.where(fastest > 0, fastest, 1.0), np.inf)
+        return np.where(complex_pair, pair_limit, real_limit) + 0.0  # + 0.0: no −0
 
 
 @register
@@ -576,6 +621,14 @@ class BackwardEuler(Integrator):
         """``R(z) = 1/(1 − z)``."""
         return 1 / (1 - z)
 
+    def stability_function_increment(self, z):
+        """``R(z) − 1 = z/(1 − z)``."""
+        return z / (1 - z)
+
+    def stability_modulus_excess(self, z):
+        """``|R|² − 1 = (2 Re z − |z|²)/|1 − z|²`` (one sign for ``Re z ≤ 0``)."""
+        return (2.0 * z.real - np.abs(z) ** 2) / np.abs(1 - z) ** 2
+
     def closed_form_max_stable_step(self, a_x, a_v):
         """Unconditionally stable (A-stable; Hairer & Wanner II, §IV.3): inf."""
         return np.full(np.broadcast_shapes(np.shape(a_x), np.shape(a_v)), np.inf)
@@ -603,6 +656,10 @@ class SymplecticEuler(Integrator):
         """``det G = 1 + h a_v`` (the position update has unit Jacobian)."""
         return 1.0 + q * np.ones_like(p)
 
+    def increment_polynomial(self):
+        """``w² − (p + q) w − p`` (``G̃ − I = [[p, 1 + q], [p, q]]``)."""
+        return np.array([[0.0, -1.0, 0.0], [0.0, -1.0, -1.0], [1.0, 0.0, 0.0]])
+
     def closed_form_max_stable_step(self, a_x, a_v):
         """``h_max = 4 / (|a_v| + √(a_v² + 4|a_x|))``, i.e. ``ωh < 2(√(1+ζ²) − ζ)``.
 
@@ -613,8 +670,10 @@ class SymplecticEuler(Integrator):
         *Geometric Numerical Integration*, §I.1).
         """
         kx, kv = _magnitudes(a_x, a_v)
+        # halved (2/(|a_v|/2 + √((a_v/2)² + |a_x|))) so that |a_v| near the float
+        # maximum does not overflow the denominator
         with np.errstate(divide="ignore"):
-            return 4.0 / (kv + np.hypot(kv, 2.0 * np.sqrt(kx)))
+            return 2.0 / (0.5 * kv + np.hypot(0.5 * kv, np.sqrt(kx)))
 
 
 @register
@@ -675,6 +734,10 @@ class SymplecticEulerImplicitDamping(Integrator):
         """``det G = 1/(1 − h a_v)``."""
         return np.ones_like(p) / (1.0 - q)
 
+    def increment_polynomial(self):
+        """``(1 − q) w² − (p + q) w − p`` (times ``1 − q``; sympy from :meth:`step`)."""
+        return np.array([[0.0, -1.0, 0.0], [0.0, -1.0, -1.0], [1.0, 0.0, -1.0]])
+
     def closed_form_max_stable_step(self, a_x, a_v):
         """``h_max = (|a_v| + √(a_v² + 4|a_x|)) / |a_x|``, i.e. ``ωh < 2(ζ + √(1+ζ²))``.
 
@@ -683,8 +746,10 @@ class SymplecticEulerImplicitDamping(Integrator):
         damping raises the limit; unbounded when ``a_x = 0``.
         """
         kx, kv = _magnitudes(a_x, a_v)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(kx == 0, np.inf, (kv + np.hypot(kv, 2.0 * np.sqrt(kx))) / kx)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            # halved numerator: no overflow for |a_v| near the float maximum
+            half = (0.5 * kv + np.hypot(0.5 * kv, np.sqrt(kx))) / np.where(kx == 0, 1.0, kx)
+            return np.where(kx == 0, np.inf, 2.0 * half)
 
 
 # ---------------------------------------------------------------- the Newmark / α family
@@ -826,6 +891,11 @@ class Newmark(Integrator):
         g[..., 1, 1] = (1.0 + (1.0 - gamma) * q + (gamma - beta) * p - split * p * q) / m
         return g
 
+    def increment_polynomial(self):
+        """``m w² − (q + (½ + γ)p) w − p``, ``m = 1 − βp − γq`` (sympy from :meth:`step`)."""
+        beta, gamma = float(self.beta), float(self.gamma)
+        return np.array([[0.0, -1.0, 0.0], [0.0, -(0.5 + gamma), -1.0], [1.0, -beta, -gamma]])
+
     def unit_step_determinant(self, p, q):
         """``det G = (1 + (1 − γ)q + (γ − β − ½)p)/m`` (sympy; tested against the entries)."""
         beta, gamma = float(self.beta), float(self.gamma)
@@ -925,6 +995,14 @@ class Trapezoidal(Newmark):
         """``R(z) = (2 + z)/(2 − z)`` (the Cayley transform)."""
         return (2 + z) / (2 - z)
 
+    def stability_function_increment(self, z):
+        """``R(z) − 1 = 2z/(2 − z)``."""
+        return 2 * z / (2 - z)
+
+    def stability_modulus_excess(self, z):
+        """``|R|² − 1 = 8 Re z/|2 − z|²`` (exactly 0 on the imaginary axis)."""
+        return 8.0 * z.real / np.abs(2 - z) ** 2
+
     def closed_form_max_stable_step(self, a_x, a_v):
         """Unconditionally stable (A-stable; Hairer & Wanner II, §IV.3): inf."""
         return np.full(np.broadcast_shapes(np.shape(a_x), np.shape(a_v)), np.inf)
@@ -961,6 +1039,14 @@ class ImplicitMidpoint(Integrator):
     def stability_function(self, z):
         """``R(z) = (2 + z)/(2 − z)`` (the Cayley transform)."""
         return (2 + z) / (2 - z)
+
+    def stability_function_increment(self, z):
+        """``R(z) − 1 = 2z/(2 − z)``."""
+        return 2 * z / (2 - z)
+
+    def stability_modulus_excess(self, z):
+        """``|R|² − 1 = 8 Re z/|2 − z|²`` (exactly 0 on the imaginary axis)."""
+        return 8.0 * z.real / np.abs(2 - z) ** 2
 
     def closed_form_max_stable_step(self, a_x, a_v):
         """Unconditionally stable (A-stable; Hairer & Wanner II, §IV.3): inf."""
@@ -1012,11 +1098,63 @@ class ExplicitRungeKutta(Integrator):
         return (x1, v1)
 
     def stability_function(self, z):
-        """``R(z) = Σ r_j z^j`` (Horner)."""
-        value = 0 * z
-        for r in self.stability_polynomial()[::-1]:
-            value = value * z + r
+        """``R(z) = Σ r_j z^j`` (Horner; in polar form where that overflows).
+
+        Where Horner's complex products overflow (``|z|^s`` beyond the float
+        range, or ``z`` itself infinite: ``|λ|h`` overflowed) ``R`` is
+        ``z^s Σ r_{s−j} z^{−j}`` with the modulus and phase combined as
+        ``exp(s ln|z| + ln|Σ …|)``, ``s arg z + arg Σ …``: an infinite modulus
+        with a defined phase, never NaN (``R(i∞) = +∞`` for RK4).
+        """
+        r = self.stability_polynomial()
+        with np.errstate(over="ignore", invalid="ignore"):
+            value = 0 * z
+            for coefficient in r[::-1]:
+                value = value * z + coefficient
+        if np.all(np.isfinite(value)):
+            return value
+        z = np.asarray(z, dtype=complex)
+        bad = ~np.isfinite(value)
+        zb = z[bad]
+        s = len(r) - 1
+        with np.errstate(all="ignore"):
+            modulus, angle = np.abs(zb), np.angle(zb)
+            u = _polar(1.0 / modulus, -angle)
+            tail = 0 * u
+            for coefficient in r:  # Σ r_{s−j} u^j, Horner from r_0
+                tail = tail * u + coefficient
+            log_modulus = s * np.log(modulus) + np.log(np.abs(tail))
+            value = np.array(value, dtype=complex)
+            big = _polar(np.exp(log_modulus), s * angle + np.angle(tail))
+            # a real z has a real R(z): no spurious ±inf imaginary part from sin(sπ) ≠ 0
+            big = np.where(zb.imag == 0, big.real + 0j, big)
+            value[bad] = big
         return value
+
+    def stability_function_increment(self, z):
+        """``R(z) − 1 = z (r₁ + r₂ z + …)`` (Horner without the constant term)."""
+        r = self.stability_polynomial()
+        value = 0 * z
+        for coefficient in r[:0:-1]:
+            value = value * z + coefficient
+        return value * z
+
+    def stability_modulus_excess(self, z):
+        """``|R(z)|² − 1 = τ P(τ)`` with the ray polynomial ``P`` (``τ = |z|``).
+
+        Its low-order coefficients are those of ``e^{2τ cos θ}`` exactly, so
+        the excess keeps its relative accuracy at small ``τ`` even on the
+        imaginary axis (Heun undamped: ``τ⁴/4``; RK4: ``−τ⁶/72``).
+        """
+        z = np.asarray(z, dtype=complex)
+        tau = np.abs(z)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cos_theta = np.where(tau > 0, z.real / np.where(tau > 0, tau, 1.0), -1.0)
+        coefficients = self._ray_polynomial(cos_theta)
+        value = np.zeros(tau.shape)
+        for i in range(coefficients.shape[-1] - 1, -1, -1):
+            value = value * tau + coefficients[..., i]
+        return tau * value
 
     @classmethod
     def stability_polynomial(cls) -> NDArray[np.float64]:
@@ -1073,6 +1211,17 @@ class ExplicitRungeKutta(Integrator):
                 total = total + r[j] * r[n - j] * cheb[abs(2 * j - n)]
             coefficients.append(total)
         return np.stack(coefficients, axis=-1)
+
+
+def _polar(modulus: Any, phase: Any) -> NDArray[np.complex128]:
+    """``modulus · e^{i phase}`` with an infinite modulus giving ±inf or 0 parts, never NaN."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        c, s = np.cos(phase), np.sin(phase)
+        re = np.where(c == 0, 0.0, modulus * c)
+        im = np.where(s == 0, 0.0, modulus * s)
+    out = np.empty(np.shape(re), dtype=complex)  # (re + 1j*im would make inf·0 = NaN)
+    out.real, out.imag = re, im
+    return out
 
 
 def _first_sign_change(
@@ -1210,10 +1359,44 @@ class _AlphaFamily(Integrator):
         x, v, a = state
         return _alpha_core(problem, x, v, a, h, self.beta, self.gamma, self.alpha_m, self.alpha_f)
 
+    def increment_polynomial(self):
+        """The cubic in ``w = g − 1`` (times ``2(1 − α_m − (1 − α_f)(βp + γq))``; sympy).
+
+        ``d₀ = −2p``, ``d₁ = (2α_f − 2γ − 3)p − 2q``,
+        ``d₂ = 2 + (2α_fγ + α_f − 2β − 2γ − 1)p + (2α_f − 2γ − 2)q``,
+        ``d₃ = 2(1 − α_m) − 2(1 − α_f)(βp + γq)``.
+        """
+        am, af = float(self.alpha_m), float(self.alpha_f)
+        beta, gamma = float(self.beta), float(self.gamma)
+        return np.array([
+            [0.0, -2.0, 0.0],
+            [0.0, 2 * af - 2 * gamma - 3, -2.0],
+            [2.0, 2 * af * gamma + af - 2 * beta - 2 * gamma - 1, 2 * af - 2 * gamma - 2],
+            [2 - 2 * am, -2 * beta * (1 - af), -2 * gamma * (1 - af)],
+        ])
+
     def closed_form_max_stable_step(self, a_x, a_v):
-        """Undamped: unconditionally stable (inf); damped: numeric search (NaN here)."""
-        shape = np.broadcast_shapes(np.shape(a_x), np.shape(a_v))
-        return np.where(np.broadcast_to(a_v, shape) == 0, np.inf, np.nan)
+        """Unconditionally stable on every well-posed system (a_x ≤ 0, a_v ≤ 0): inf.
+
+        Undamped this is the classic result for α ∈ [−1/3, 0] (Hilber, Hughes &
+        Taylor 1977) and ρ∞ ∈ [0, 1] (Chung & Hulbert 1993). With viscous
+        damping: write the characteristic polynomial of G̃(p, q) as
+        ``c₃z³ + c₂z² + c₁z + c₀`` with ``P = −p = −h²a_x ≥ 0``,
+        ``Q = −q = −h a_v ≥ 0``. Its leading coefficient is negative, and the
+        Jury conditions ``P(1) ≥ 0``, ``−P(−1) ≥ 0``, ``|c₀| ≤ |c₃|`` and
+        ``c₃² − c₀² ≥ |c₀c₂ − c₁c₃|`` are, after clearing ``c₃``, polynomials
+        in ``P, Q`` whose every coefficient is a polynomial in the parameter
+        (``−α`` or ``ρ∞``) of one sign on its whole range. So they hold for all
+        ``P, Q ≥ 0``: ``ρ(G) ≤ 1`` for every step and damping. The sympy
+        derivation is a test (``tests/test_accuracy.py``); that the roots *on*
+        the unit circle at the edges (the root 1 at ``a_x = 0``, the spurious −1
+        of ``ρ∞ = 1``, the undamped pair of ``α = 0``/``ρ∞ = 1``) are simple is
+        checked numerically there, and a test holds this shortcut against
+        :func:`dampstab.accuracy.search_max_stable_step` on random damped
+        systems (ζ up to 1e3, ωh over 1e-6 … 1e8). The ill-posed and the free
+        system never reach here (``max_stable_step`` returns 0 for them).
+        """
+        return np.full(np.broadcast_shapes(np.shape(a_x), np.shape(a_v)), np.inf)
 
 
 @register
@@ -1387,8 +1570,23 @@ class BDF2(Integrator):
             root = np.sqrt(1 + 2 * z)
             root = np.where((root.real == 0) & (root.imag < 0), -root, root)
             principal = (2 + root) / (3 - 2 * z)
-            spurious = 1 / ((3 - 2 * z) * principal)
+            # (3 − 2z)·principal = 2 + √(1 + 2z): no overflow of the product at huge z
+            spurious = 1 / (2 + root)
         return principal, spurious
+
+    def multistep_increment(self, z: NDArray[np.complex128]) -> NDArray[np.complex128]:
+        """``principal − 1 = 2z(2 + r)/((1 + r)(3 − 2z))``, ``r = √(1 + 2z)``.
+
+        From ``2z − 1 + r = 2z + 2z/(1 + r)``: no cancellation at small ``z``
+        (``Re r ≥ 0`` on the principal branch, so ``1 + r ≠ 0``).
+        """
+        z = np.asarray(z, dtype=complex)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            root = np.sqrt(1 + 2 * z)
+            root = np.where((root.real == 0) & (root.imag < 0), -root, root)
+            near = 2 * z * (2 + root) / ((1 + root) * (3 - 2 * z))
+            # away from z = 0 there is no cancellation (and the formula's products overflow)
+            return np.where(np.abs(z) < 1, near, (2 + root) / (3 - 2 * z) - 1)
 
     def closed_form_max_stable_step(self, a_x, a_v):
         """Unconditionally stable (A-stable, Dahlquist; Hairer & Wanner II, §V.1): inf."""

@@ -16,7 +16,7 @@ from dampstab.accuracy import (
     regime_label,
     search_max_stable_step,
 )
-from dampstab.integrators import METHODS, get
+from dampstab.integrators import HHT, METHODS, get
 from dampstab.regimes import (
     Regime,
     classify,
@@ -611,3 +611,385 @@ def test_alpha_family_without_dissipation_has_the_trapezoidal_principal_roots(na
     reference = analyze_step("trapezoidal", 1.0, p, q)
     # (at ζ = 1 the computed pair is double to ~√eps and its regime a coin toss: skipped)
     np.testing.assert_array_equal(r.numerical_regime[20:], reference.numerical_regime[20:])
+
+
+# ---------------------------------------------------------------- HHT / generalized-α: closed form
+
+
+def _alpha_family_jury_polynomials(name):
+    """The Jury polynomials of the step's characteristic cubic in ``P = −h²a_x``,
+    ``Q = −h a_v`` with the parameter ``s`` symbolic (``α = −s`` or ``ρ∞ = s``)."""
+    import sympy as sp
+
+    from dampstab.integrators import GeneralizedAlpha, LinearOscillator
+
+    big_p, big_q, s = sp.symbols("P Q s", nonnegative=True)
+    cls = HHT if name == "hht" else GeneralizedAlpha
+    # a symbolic parameter bypasses the float range check of __post_init__ (the range
+    # is the interval the coefficients are checked on below)
+    integrator = object.__new__(cls)
+    if name == "hht":
+        object.__setattr__(integrator, "alpha", -s)
+    else:
+        object.__setattr__(integrator, "rho_inf", s)
+    problem = LinearOscillator(-big_p, -big_q)
+    one, zero = sp.Integer(1), sp.Integer(0)
+    columns = [integrator.step(problem, tuple(one if i == j else zero for i in range(3)), one)
+               for j in range(3)]
+    g = sp.Matrix(3, 3, lambda i, j: sp.sympify(columns[j][i]))
+    z = sp.Symbol("z")
+    numerator, _ = sp.fraction(sp.factor(sp.together(g.charpoly(z).as_expr())))
+    c3, c2, c1, c0 = sp.Poly(sp.expand(numerator), z).all_coeffs()
+    # with c3 < 0: monic P(1) ≥ 0, −P(−1) ≥ 0, 1 ∓ a0 ≥ 0  ⇔  these are ≤ 0;
+    # (1 − a0²) ∓ (a0 a2 − a1) ≥ 0, times c3² > 0  ⇔  these are ≥ 0
+    nonpositive = [c3, c3 + c2 + c1 + c0, c3 - c2 + c1 - c0, c3 - c0, c3 + c0]
+    nonnegative = [c3**2 - c0**2 - (c0 * c2 - c1 * c3), c3**2 - c0**2 + (c0 * c2 - c1 * c3)]
+    return sp, (big_p, big_q, s), nonpositive, nonnegative
+
+
+@pytest.mark.parametrize(("name", "upper"), [("hht", "1/3"), ("generalized_alpha", "1")])
+def test_alpha_family_jury_conditions_hold_for_every_damped_system(name, upper):
+    """The proof behind ``max_stable_step = inf`` for HHT / generalized-α with damping:
+    every coefficient (a polynomial in the parameter) of every Jury polynomial in
+    ``(P, Q)`` has the required sign on the whole parameter range, so ``ρ ≤ 1`` for all
+    ``P, Q ≥ 0``."""
+    sp, (big_p, big_q, s), nonpositive, nonnegative = _alpha_family_jury_polynomials(name)
+    interval = sp.Interval(0, sp.Rational(upper))
+    for sign, polys in ((-1, nonpositive), (1, nonnegative)):
+        for poly in polys:
+            terms = sp.Poly(sp.expand(poly), big_p, big_q).terms()
+            assert terms
+            for _, coefficient in terms:
+                assert _exact_minimum(sp, sign * coefficient, s, interval) >= 0, (name, coefficient)
+    # the leading coefficient is strictly negative (so dividing by it keeps the directions)
+    lead = sp.Poly(sp.expand(nonpositive[0]), big_p, big_q).terms()
+    assert min(_exact_minimum(sp, -c, s, interval) for _, c in lead) >= 0
+    assert _exact_minimum(sp, -nonpositive[0].subs({big_p: 0, big_q: 0}), s, interval) > 0
+
+
+def _exact_minimum(sp, polynomial, s, interval):
+    """Exact minimum of a univariate polynomial on a closed interval (endpoints and the
+    real roots of its derivative there)."""
+    poly = sp.Poly(polynomial, s)
+    candidates = [interval.start, interval.end]
+    if poly.degree() > 1:
+        candidates += [r for r in sp.real_roots(poly.diff(s)) if interval.contains(r)]
+    return min(poly.eval(c) for c in candidates)
+
+
+@pytest.mark.parametrize(("name", "params"), [
+    ("hht", {"alpha": -0.1}), ("hht", {"alpha": -1.0 / 3.0}), ("hht", {"alpha": 0.0}),
+    ("generalized_alpha", {"rho_inf": 0.8}), ("generalized_alpha", {"rho_inf": 0.0}),
+    ("generalized_alpha", {"rho_inf": 1.0}),
+])
+def test_alpha_family_shortcut_agrees_with_the_search_on_random_damped_systems(name, params):
+    rng = np.random.default_rng(31)
+    n = 60
+    omega = 10 ** rng.uniform(-3, 3, n)
+    zeta = np.where(rng.random(n) < 0.15, 0.0, 10 ** rng.uniform(-6, 3, n))
+    zeta[:3] = 1.0
+    a_x, a_v = -(omega**2), -2.0 * zeta * omega
+    a_x[3], a_v[3] = 0.0, -2.0  # pure damping
+    closed = max_stable_step(name, a_x, a_v, **params)
+    assert np.all(np.isinf(closed))
+    # the search scans ωh over 1e-6 … 1e8 (relative to max |λ| and min |λ|)
+    assert np.all(np.isinf(search_max_stable_step(name, a_x, a_v, **params)))
+    # ill-posed and free stay 0, as for every method
+    assert max_stable_step(name, [1.0, -1.0, 0.0], [0.0, 0.5, 0.0], **params).tolist() == [0.0] * 3
+
+
+# ---------------------------------------------------------------- closed forms at extreme scales
+
+
+_EXTREME_SYSTEMS = [
+    (-1.0, -1e160), (-1e300, -1e300), (-1.0, -1e300), (-1e-300, -1e300), (-1e300, -1e-300),
+    (-1e308, 0.0), (-1e308, -1e308), (0.0, -1e308), (0.0, -1e-300), (-1e-300, 0.0),
+    (-1e160, -1e160), (-1e-160, -1e-300), (-1e300, -2e150), (-1e300, -1.9999999999e150),
+    (-1.0, -1e-160), (-1e-308, -1e-300),
+]
+
+
+def _mp_limits(name, a_x, a_v):
+    """The closed forms of the documented limits, evaluated in 60-digit mpmath."""
+    import mpmath
+
+    with mpmath.workdps(60):
+        kx, kv = -mpmath.mpf(a_x), -mpmath.mpf(a_v)
+        disc = kv * kv - 4 * kx  # a_v² + 4a_x
+        if name == "forward_euler":
+            if disc < 0:
+                return kv / kx
+            fastest = (kv + mpmath.sqrt(disc)) / 2
+            return 2 / fastest if fastest > 0 else mpmath.inf
+        root = mpmath.sqrt(kv * kv + 4 * kx)
+        if name in ("symplectic_euler", "symplectic_euler_x"):
+            return 4 / (kv + root)
+        if name == "symplectic_euler_implicit_damping":
+            return (kv + root) / kx if kx > 0 else mpmath.inf
+        beta, gamma = {"central_difference": (0, 0.5), "verlet": (0, 0.5),
+                       "newmark_linear": (mpmath.mpf(1) / 6, 0.5)}[name]
+        # first positive root of 2 + (1 − 2γ)a_v h + (γ − 2β)a_x h² (γ = ½: no damping term)
+        c = (gamma - 2 * beta) * -kx
+        return mpmath.sqrt(-2 / c) if c < 0 else mpmath.inf
+
+
+@pytest.mark.parametrize(
+    "name",
+    ["forward_euler", "symplectic_euler", "symplectic_euler_x",
+     "symplectic_euler_implicit_damping", "central_difference", "verlet", "newmark_linear"],
+)
+def test_closed_forms_at_extreme_scales_match_mpmath(name):
+    """Scale-safe closed forms: no overflow of a_v² + 4a_x (forward Euler returned 0 at
+    (−1, −1e160)) or of 8|c| in the Newmark quadratic (central difference at −1e308)."""
+    a_x = np.array([s[0] for s in _EXTREME_SYSTEMS])
+    a_v = np.array([s[1] for s in _EXTREME_SYSTEMS])
+    got = max_stable_step(name, a_x, a_v)
+    for x, v, h in zip(a_x, a_v, got, strict=True):
+        expected = float(_mp_limits(name, x, v))
+        if math.isinf(expected) or expected > 1.7e308:
+            assert h == math.inf or h > 1e307, (name, x, v, h)
+        elif expected < 1e-307:  # subnormal results: absolute accuracy only
+            assert abs(h - expected) <= 1e-320, (name, x, v, h, expected)
+        else:
+            assert h == pytest.approx(expected, rel=1e-14), (name, x, v, h, expected)
+    assert max_stable_step("forward_euler", -1.0, -1e160) == pytest.approx(2e-160, rel=1e-15)
+    assert max_stable_step("forward_euler", -1e300, -1e300) == pytest.approx(2e-300, rel=1e-15)
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("power", [-1000, -500, -200, 200, 500, 900])
+def test_max_stable_step_scales_exactly_with_the_time_unit(name, power):
+    """h_max(c² a_x, c a_v) = h_max(a_x, a_v)/c for c = 2^(power/2) (exact scaling),
+    for O(1) systems from undamped to ζ = 1e6 moved to 1e-300 … 1e300."""
+    omega = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 0.0, 3.0])
+    zeta = np.array([0.0, 0.1, 1.0, 7.0, 1e6, 0.0, 0.5])
+    a_x, a_v = -(omega**2), -2.0 * zeta * np.where(omega > 0, omega, 1.0)
+    reference = max_stable_step(name, a_x, a_v)
+    half = power // 2
+    scaled = max_stable_step(name, np.ldexp(a_x, 2 * half), np.ldexp(a_v, half))
+    finite = np.isfinite(reference) & (reference > 0)
+    np.testing.assert_array_equal(np.isinf(scaled), np.isinf(reference))
+    np.testing.assert_array_equal(scaled == 0, reference == 0)
+    np.testing.assert_allclose(np.ldexp(scaled[finite], half), reference[finite], rtol=1e-13)
+
+
+# ---------------------------------------------------------------- mpmath references of the step
+
+
+def _mp_step_roots(name, h, a_x, a_v, dps=60, **params):
+    """All roots of the step's G̃ in mpmath: the integrator's own step applied to the unit
+    states of LinearOscillator(p, q) (p = h²a_x, q = h a_v exactly), its characteristic
+    polynomial in 700-digit arithmetic (entries up to 1e300 cancel in it) and
+    ``polyroots``; R(λh) for Runge–Kutta-type methods, the BDF2 formula."""
+    import mpmath
+
+    from dampstab.integrators import LinearOscillator, numeric
+
+    it = numeric(get(name, **params))
+    with mpmath.workdps(dps):
+        hh = mpmath.mpf(h)
+        p, q = hh * hh * mpmath.mpf(a_x), hh * mpmath.mpf(a_v)
+        z = _mp_quadratic(-mpmath.mpf(a_v) * hh, -mpmath.mpf(a_x) * hh * hh)
+        if it.stability_function(np.zeros(1, dtype=complex)) is not None:
+            r = it.stability_polynomial() if hasattr(it, "stability_polynomial") else None
+            if r is not None:
+                return [mpmath.polyval([mpmath.mpf(c) for c in r[::-1]], zi) for zi in z]
+            if name == "forward_euler":
+                return [1 + zi for zi in z]
+            if name == "backward_euler":
+                return [1 / (1 - zi) for zi in z]
+            return [(2 + zi) / (2 - zi) for zi in z]
+        if name == "bdf2":
+            out = []
+            for zi in z:
+                root = mpmath.sqrt(1 + 2 * zi)
+                out.append((2 + root) / (3 - 2 * zi))
+            return out
+        k = it.state_size
+        one, zero = mpmath.mpf(1), mpmath.mpf(0)
+    with mpmath.workdps(700):
+        hh = mpmath.mpf(h)
+        p, q = hh * hh * mpmath.mpf(a_x), hh * mpmath.mpf(a_v)
+        problem = LinearOscillator(p, q)
+        columns = [it.step(problem, tuple(one if i == j else zero for i in range(k)), one)
+                   for j in range(k)]
+        g = mpmath.matrix(k, k)
+        for i in range(k):
+            for j in range(k):
+                g[i, j] = columns[j][i]
+        if k == 2:
+            t, d = g[0, 0] + g[1, 1], g[0, 0] * g[1, 1] - g[0, 1] * g[1, 0]
+            return [mpmath.mpc(r) for r in _mp_quadratic(-t, d)]
+        else:
+            c2 = -(g[0, 0] + g[1, 1] + g[2, 2])
+            c1 = (g[0, 0] * g[1, 1] - g[0, 1] * g[1, 0] + g[0, 0] * g[2, 2] - g[0, 2] * g[2, 0]
+                  + g[1, 1] * g[2, 2] - g[1, 2] * g[2, 1])
+            c0 = -mpmath.det(g)
+            coefficients = [1, c2, c1, c0]
+        roots = mpmath.polyroots(coefficients, maxsteps=400, extraprec=2000)
+        return [mpmath.mpc(r) for r in roots]
+
+
+def _mp_quadratic(b, c):
+    """Roots of x² + b x + c in mpmath (current precision), the larger-modulus one from the
+    formula and the other from the product."""
+    import mpmath
+
+    root = mpmath.sqrt(mpmath.mpc(b * b - 4 * c))
+    big = (-b - root) / 2 if mpmath.re(mpmath.conj(b) * root) >= 0 else (-b + root) / 2
+    if big == 0:
+        return [mpmath.mpc(0), mpmath.mpc(0)]
+    return [big, c / big]
+
+
+def _nearest_match(computed, reference):
+    """max distance of each computed root to its nearest reference root, relative to
+    max(1, |root|) (roots ≪ 1 of a complex pair are accurate only absolutely)."""
+    import mpmath
+
+    worst = 0.0
+    for c in computed:
+        cc = mpmath.mpc(complex(c))
+        d = min(abs(r - cc) / max(abs(r), 1) for r in reference)
+        worst = max(worst, float(d))
+    return worst
+
+
+_K2_AND_R = [n for n in NAMES if n not in ("hht", "generalized_alpha")]
+
+
+@pytest.mark.parametrize("name", _K2_AND_R)
+@pytest.mark.parametrize(("h", "a_x", "a_v"), [(1.0, -1e300, -1e300), (1.0, -1e300, 0.0),
+                                               (1.0, -1.0, -1e300), (1e150, -1.0, -1.0),
+                                               (1.0, -1e-300, -1e-300)])
+def test_extreme_scales_give_no_nan_and_match_mpmath(name, h, a_x, a_v):
+    """matrix entries of order h²a_x·h a_v overflowed (central difference, Verlet, linear
+    acceleration: NaN roots; RK4: R(−1e300) as inf·0 = NaN); now every defined field is
+    finite or ±inf and the principal roots match the 60-digit step."""
+    r = analyze_step(name, h, a_x, a_v)
+    for field in ("principal", "spectral_radius", "amplitude_error", "phase_error",
+                  "numerical_frequency", "numerical_damping_ratio", "period_error"):
+        assert not np.any(np.isnan(getattr(r, field))), (name, field, getattr(r, field))
+    finite = [g for g in r.principal if np.isfinite(g)]
+    reference = _mp_step_roots(name, h, a_x, a_v)
+    assert _nearest_match(finite, reference) <= 1e-12, (name, r.principal, reference)
+    largest = max(abs(x) for x in reference)
+    # an infinite principal root is a root that overflows, and only then
+    for g in r.principal:
+        if not np.isfinite(g):
+            assert largest > 1.7e308
+    if abs(largest - 1) > 1e-10:
+        assert bool(r.stable) == bool(largest < 1), (name, r.principal, reference)
+
+
+def test_rk4_with_an_overflowing_step_reports_infinite_roots_not_nan():
+    r = analyze_step("rk4", 1e308, -1e300, 0.0)  # |λh| = 1e458: R(z) ~ z⁴/24 overflows
+    assert np.all(np.isinf(np.abs(r.principal))) and not np.any(np.isnan(r.principal))
+    assert not bool(r.stable) and float(r.spectral_radius) == math.inf
+    r = analyze_step("rk4", 1.0, -1e300, -1e300)
+    assert r.principal[1] == math.inf and r.numerical_damping_ratio == -1.0
+
+
+# ---------------------------------------------------------------- tiny steps
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("h", [1e-16, 1e-13, 1e-10])
+@pytest.mark.parametrize(("a_x", "a_v"), [(-1.0, -2.0), (-1.0, -10.0), (-1.0, -0.2),
+                                          (-4.0, -4.0 * (1 + 1e-6))])
+def test_tiny_steps_of_damped_systems(name, h, a_x, a_v):
+    """g = 1 − O(1e-16) rounded to 1 and read as a defective double root (unstable, "free",
+    ζ̄ NaN); from g − 1 the step keeps the exact regime and ζ̄ → ζ."""
+    if max_stable_step(name, a_x, a_v) <= h:
+        pytest.skip("not stable at this step")
+    r = analyze_step(name, h, a_x, a_v)
+    assert bool(r.stable)
+    # the regime of the 80-digit principal pair (first-order methods split a double root
+    # at relative O(ωh): over-damped above ωh ~ 1e-12, as they should)
+    expected = _mp_pair_regime(name, h, a_x, a_v)
+    if expected is not None:
+        assert int(r.numerical_regime) == int(expected), (name, r.numerical_regime, expected)
+    if float(np.sqrt(-a_x)) * h <= 1e-15 or int(classify(a_x, a_v)) != Regime.CRITICAL:
+        assert int(r.numerical_regime) == int(classify(a_x, a_v)), (name, r.numerical_regime)
+    assert float(r.numerical_damping_ratio) == pytest.approx(
+        float(damping_ratio(a_x, a_v)), rel=1e-6)
+    assert float(r.numerical_frequency) == pytest.approx(
+        float(natural_frequency(a_x, a_v)), rel=1e-6)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_step_below_the_limit_is_stable(name):
+    """analyze_step agrees with max_stable_step on (0, h_max): random damped systems and
+    steps from 1e-15 h_max (or 1e-15/ω where unbounded) to 0.99 h_max."""
+    rng = np.random.default_rng(5)
+    n = 200
+    omega = 10 ** rng.uniform(-3, 3, n)
+    zeta = 10 ** rng.uniform(-3, 3, n)
+    a_x, a_v = -(omega**2), -2 * zeta * omega
+    limit = np.asarray(max_stable_step(name, a_x, a_v))
+    scale = np.where(np.isfinite(limit), limit, 1e6 / omega)
+    h = scale * 10 ** rng.uniform(-15, math.log10(0.99), n)
+    keep = limit > 0
+    r = analyze_step(name, h[keep], a_x[keep], a_v[keep])
+    assert np.all(r.stable), (name, h[keep][~r.stable], a_x[keep][~r.stable])
+
+
+# ---------------------------------------------------------------- regime near critical damping
+
+
+def _mp_pair_regime(name, h, a_x, a_v, **params):
+    """The regime of the principal pair from 60-digit roots, with classify's rtol on the
+    pair's monic discriminant (w₁ − w₂)² against (w₁ + w₂)² + 4|w₁w₂|, w = g − 1; None
+    when within a factor 100 of the threshold (undecidable from doubles)."""
+    import mpmath
+
+    from dampstab.regimes import DEFAULT_CRITICAL_RTOL
+
+    roots = _mp_step_roots(name, h, a_x, a_v, dps=80, **params)
+    with mpmath.workdps(80):
+        w = sorted((r - 1 for r in roots), key=lambda x: abs(x))[:2]  # principal: near 1
+        b, c = -(w[0] + w[1]), w[0] * w[1]
+        disc = mpmath.re(b * b - 4 * c)
+        size = abs(b) ** 2 + 4 * abs(c)
+        ratio = abs(disc) / size
+        if 0.01 * DEFAULT_CRITICAL_RTOL < ratio < 100 * DEFAULT_CRITICAL_RTOL:
+            return None
+        if ratio <= DEFAULT_CRITICAL_RTOL:
+            return Regime.CRITICAL
+        return Regime.UNDERDAMPED if disc < 0 else Regime.OVERDAMPED
+
+
+@pytest.mark.parametrize(("name", "params", "omega_h"), [
+    ("hht", {}, np.logspace(-12, -4, 9)),
+    ("generalized_alpha", {}, np.logspace(-12, -4, 9)),
+    ("hht", {"alpha": -1.0 / 3.0}, np.logspace(-12, -2, 6)),
+    ("central_difference", {}, np.logspace(-12, 0, 13)),
+    ("newmark_linear", {}, np.logspace(-12, 0, 7)),
+    ("symplectic_euler", {}, np.logspace(-12, -1, 6)),
+])
+def test_regime_at_critical_damping_matches_the_high_precision_pair(name, params, omega_h):
+    """HHT at ζ = 1 read [3 3 5 4 5 3 5 5 5] over ωh = 1e-12 … 1e-4 (LAPACK's near-double
+    roots, ~√eps apart); central difference alternated. Now the regime follows the 80-digit
+    principal pair, and critical stays critical while the method cannot split it."""
+    r = analyze_step(name, omega_h, -1.0, -2.0, **params)
+    for h, got, period in zip(omega_h, r.numerical_regime, r.period_error, strict=True):
+        expected = _mp_pair_regime(name, h, -1.0, -2.0, **params)
+        if expected is not None:
+            assert int(got) == int(expected), (name, h, got, expected)
+        assert int(got) in (Regime.CRITICAL, Regime.OVERDAMPED, Regime.UNDERDAMPED)
+        if int(got) != Regime.UNDERDAMPED:
+            assert period == 0.0
+    # monotone in h: once the method splits the double root it stays split
+    codes = list(r.numerical_regime)
+    first_split = next((i for i, c in enumerate(codes) if c != Regime.CRITICAL), len(codes))
+    assert all(c != Regime.CRITICAL for c in codes[first_split:])
+    assert bool(r.regime_preserved[0])  # ωh = 1e-12: still critical
+
+
+@pytest.mark.parametrize("name", ["hht", "generalized_alpha"])
+def test_alpha_family_tiny_steps_keep_light_damping(name):
+    """ζ = 0.1 at ωh = 1e-12 read "undamped" with ζ̄ = 0."""
+    r = analyze_step(name, 1e-12, -1.0, -0.2)
+    assert int(r.numerical_regime) == Regime.UNDERDAMPED and bool(r.regime_preserved)
+    assert float(r.numerical_damping_ratio) == pytest.approx(0.1, rel=1e-6)
+    assert float(r.period_error) == pytest.approx(0.0, abs=1e-6)

@@ -528,21 +528,7 @@ def test_max_stable_step_scales_with_time_and_falls_with_stiffness(method, omega
     assert stiff[0] >= stiff[1] >= stiff[2]
 
 
-_NEAR_OVERFLOW_BUG = pytest.mark.xfail(
-    reason="accuracy.max_stable_step('verlet'/'central_difference', -1e308, 0) returns 0.0 "
-    "(never stable) instead of 2/√1e308 = 2e-154; reported to the accuracy owner",
-    strict=False,
-)
-
-
-@pytest.mark.parametrize(
-    "method",
-    [
-        pytest.param("verlet", marks=_NEAR_OVERFLOW_BUG),
-        pytest.param("central_difference", marks=_NEAR_OVERFLOW_BUG),
-        "symplectic_euler",
-    ],
-)
+@pytest.mark.parametrize("method", ["verlet", "central_difference", "symplectic_euler"])
 def test_max_stable_step_near_overflow(method):
     from dampstab.accuracy import max_stable_step
 

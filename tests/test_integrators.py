@@ -458,3 +458,64 @@ def test_exact_propagator_reference_is_expm():
     np.testing.assert_allclose(
         propagator(-4.0, -0.4, 0.3), expm(0.3 * _system_matrix(-4.0, -0.4)), rtol=1e-13
     )
+
+
+# ---------------------------------------------------------------- the g − 1 hooks
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_increment_polynomial_is_the_characteristic_polynomial_of_g_minus_i(name):
+    """Linear-form coefficients of det(wI − (G̃ − I)) against np.poly of the step matrix."""
+    it = get(name)
+    c = it.increment_polynomial()
+    if c is None:
+        pytest.skip("no increment polynomial (R(z) or BDF2 formulas instead)")
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        p, q = -(10 ** rng.uniform(-2, 1)), -(10 ** rng.uniform(-3, 1))
+        g = it.unit_step_matrix(np.array(p), np.array(q))
+        reference = np.poly(g - np.eye(g.shape[-1]))
+        mine = (c[:, 0] + c[:, 1] * p + c[:, 2] * q)[::-1]
+        np.testing.assert_allclose(mine / mine[0], reference, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", sorted(METHODS))
+def test_increments_and_modulus_excess_match_mpmath_at_tiny_steps(name):
+    """R(z) − 1, |R(z)|² − 1 and BDF2's principal root − 1 to full relative accuracy
+    where R(z) itself rounds to 1 (z = 1e-17 … 1e-3 on rays from damped to undamped)."""
+    import mpmath
+
+    it = get(name)
+    z = np.array([r * np.exp(1j * t) for r in (1e-17, 1e-9, 1e-3)
+                  for t in (np.pi / 2, 0.6 * np.pi, 0.9 * np.pi, np.pi)])
+    increment = it.stability_function_increment(z)
+    if increment is None and not hasattr(it, "multistep_increment"):
+        pytest.skip("no R(z)")
+    with mpmath.workdps(50):
+        for k, zk in enumerate(z):
+            zz = mpmath.mpc(zk.real, zk.imag)
+            if name == "bdf2":
+                exact = (2 + mpmath.sqrt(1 + 2 * zz)) / (3 - 2 * zz) - 1
+                got = complex(it.multistep_increment(zk))
+            else:
+                if hasattr(it, "stability_polynomial"):
+                    # the exact coefficients 1/j! up to the order (the float tableau rounds
+                    # r₂ = bᵀA1 to 0.5 − 2⁻⁵⁴ for RK4, a spurious (1 − 2r₂)|z|² in |R|²)
+                    r = [mpmath.mpf(1) / mpmath.factorial(j) if j <= it.order else mpmath.mpf(x)
+                         for j, x in enumerate(it.stability_polynomial())]
+                    value = mpmath.polyval(r[::-1], zz)
+                elif name == "forward_euler":
+                    value = 1 + zz
+                elif name == "backward_euler":
+                    value = 1 / (1 - zz)
+                else:
+                    value = (2 + zz) / (2 - zz)
+                exact = value - 1
+                got = complex(increment[k])
+                if hasattr(it, "stability_polynomial"):  # the increment uses the float r_j
+                    r_float = [mpmath.mpf(x) for x in it.stability_polynomial()]
+                    exact = mpmath.polyval(r_float[::-1], zz) - 1
+                excess = abs(value) ** 2 - 1
+                got_excess = float(it.stability_modulus_excess(zk))
+                assert abs(got_excess - excess) <= 1e-13 * abs(excess) + 1e-300, (name, zk)
+            assert abs(got - complex(exact)) <= 1e-14 * abs(exact), (name, zk, got, exact)
