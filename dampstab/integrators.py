@@ -789,8 +789,10 @@ def _alpha_core(
     h2 = h * h
     x_hat = x + h * v + (h2 * (1 - 2 * beta) / 2) * a
     v_hat = v + (h * (1 - gamma)) * a
+    # β = 0 (central difference) is explicit in x: cx is exactly 0, even where h² overflows
+    beta_h2 = 0 if _is_zero(beta) else beta * h2
     if _is_zero(alpha_m) and _is_zero(alpha_f):  # Newmark: z = a₁
-        a1 = solve_stage(problem, x_hat, v_hat, beta * h2, gamma * h, guess=a)
+        a1 = solve_stage(problem, x_hat, v_hat, beta_h2, gamma * h, guess=a)
     else:
         kappa = (1 - alpha_f) / (1 - alpha_m)
         shift = alpha_m / (1 - alpha_m)
@@ -798,7 +800,7 @@ def _alpha_core(
         v_tilde = (1 - alpha_f) * (v_hat - (gamma * h * shift) * a) + alpha_f * v
         z = solve_stage(problem, x_tilde, v_tilde, kappa * beta * h2, kappa * gamma * h, guess=a)
         a1 = (z - alpha_m * a) / (1 - alpha_m)
-    return (x_hat + (beta * h2) * a1, v_hat + (gamma * h) * a1, a1)
+    return (x_hat + beta_h2 * a1, v_hat + (gamma * h) * a1, a1)
 
 
 @register
