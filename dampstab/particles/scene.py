@@ -57,7 +57,14 @@ import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
 
 from dampstab._validation import DampstabError, InvalidParameterError, SceneError, check_choice
-from dampstab.particles.forces import ConfigTable, Force, SceneInfo, _short_repr, force_type
+from dampstab.particles.forces import (
+    ConfigTable,
+    Force,
+    SceneInfo,
+    _float_array,
+    _short_repr,
+    force_type,
+)
 
 if TYPE_CHECKING:
     from dampstab.particles.analysis import SceneAnalysis
@@ -503,16 +510,6 @@ def _toml_value(value: Any) -> str:
     if isinstance(value, (list, tuple, np.ndarray)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     raise InvalidParameterError(f"cannot write {type(value).__name__} to TOML")
-
-
-def _float_array(value: ArrayLike, name: str) -> FloatArray:
-    """``value`` as a float array; a non-numeric value is an error naming ``name``."""
-    if isinstance(value, (str, bytes)):
-        raise InvalidParameterError(f"{name} must be numeric, got {_short_repr(value)}")
-    try:
-        return np.asarray(value, dtype=float)
-    except (TypeError, ValueError, OverflowError):
-        raise InvalidParameterError(f"{name} must be numeric, got {_short_repr(value)}") from None
 
 
 def _require_finite(values: NDArray[Any], subject: str) -> NDArray[Any]:
