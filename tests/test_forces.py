@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from _finite_differences import central_difference
 
 from dampstab._validation import InvalidParameterError, SceneError, UnknownMethodError
 from dampstab.particles.forces import (
@@ -127,21 +128,11 @@ CASES = _cases()
 def central_differences(
     force: Force, x: np.ndarray, v: np.ndarray, m: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Dense (∂F/∂x, ∂F/∂v) by central differences, column by column (step 1e-6·scale)."""
-    size = x.size
-    jx = np.empty((size, size))
-    jv = np.empty((size, size))
-    for which, out, base in (("x", jx, x), ("v", jv, v)):
-        h = 1e-6 * max(1.0, float(np.max(np.abs(base))))
-        for col in range(size):
-            step = np.zeros(size)
-            step[col] = h
-            step = step.reshape(base.shape)
-            if which == "x":
-                plus, minus = force.evaluate(x + step, v, m), force.evaluate(x - step, v, m)
-            else:
-                plus, minus = force.evaluate(x, v + step, m), force.evaluate(x, v - step, m)
-            out[:, col] = (plus - minus).ravel() / (2 * h)
+    """Dense (∂F/∂x, ∂F/∂v) by central differences (step 1e-6·scale)."""
+    h_x = 1e-6 * max(1.0, float(np.max(np.abs(x))))
+    h_v = 1e-6 * max(1.0, float(np.max(np.abs(v))))
+    jx = central_difference(lambda y: force.evaluate(y, v, m), x, h_x)
+    jv = central_difference(lambda u: force.evaluate(x, u, m), v, h_v)
     return jx, jv
 
 
@@ -270,15 +261,7 @@ def test_damping_position_derivative_vanishes_at_rest_and_breaks_symmetry_when_m
 def test_conservative_part_is_minus_the_gradient_of_the_potential(case):
     force, x, _, m = CASES[case]()
     zero = np.zeros_like(x)
-    h = 1e-6
-    gradient = np.empty(x.size)
-    for col in range(x.size):
-        step = np.zeros(x.size)
-        step[col] = h
-        step = step.reshape(x.shape)
-        gradient[col] = (
-            force.potential_energy(x + step, m) - force.potential_energy(x - step, m)
-        ) / (2 * h)
+    gradient = central_difference(lambda y: force.potential_energy(y, m), x, 1e-6).ravel()
     np.testing.assert_allclose(
         force.evaluate(x, zero, m).ravel(),
         -gradient,

@@ -13,6 +13,7 @@ import warnings
 
 import numpy as np
 import pytest
+from _finite_differences import central_difference
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -77,15 +78,8 @@ def random_scenes(draw: st.DrawFn, *, internal_only: bool = False) -> Scene:
 
 
 def central_difference_jacobians(scene: Scene, x, v, h: float = 1e-6):
-    size = x.size
-    fx = np.empty((size, size))
-    fv = np.empty((size, size))
-    for col in range(size):
-        e = np.zeros(size)
-        e[col] = h
-        e = e.reshape(x.shape)
-        fx[:, col] = (scene.forces(x + e, v) - scene.forces(x - e, v)).ravel() / (2 * h)
-        fv[:, col] = (scene.forces(x, v + e) - scene.forces(x, v - e)).ravel() / (2 * h)
+    fx = central_difference(lambda y: scene.forces(y, v), x, h)
+    fv = central_difference(lambda u: scene.forces(x, u), v, h)
     return fx, fv
 
 

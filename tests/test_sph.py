@@ -18,6 +18,7 @@ import math
 
 import numpy as np
 import pytest
+from _finite_differences import central_difference
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import integrate
@@ -529,18 +530,9 @@ def perturbed_block(dim: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np
 
 
 def dense_central_differences(force: SPHForce, x, v, m, wrt: str, step: float = 1e-6) -> np.ndarray:
-    n, d = x.shape
-    out = np.empty((n * d, n * d))
-    for col in range(n * d):
-        delta = np.zeros(n * d)
-        delta[col] = step
-        delta = delta.reshape(n, d)
-        if wrt == "x":
-            plus, minus = force.evaluate(x + delta, v, m), force.evaluate(x - delta, v, m)
-        else:
-            plus, minus = force.evaluate(x, v + delta, m), force.evaluate(x, v - delta, m)
-        out[:, col] = ((plus - minus) / (2 * step)).ravel()
-    return out
+    if wrt == "x":
+        return central_difference(lambda y: force.evaluate(y, v, m), x, step)
+    return central_difference(lambda u: force.evaluate(x, u, m), v, step)
 
 
 FORCE_VARIANTS = {
@@ -574,15 +566,7 @@ def test_sph_jacobians_match_dense_central_differences(name: str, dim: int, vari
 def test_pressure_force_is_minus_the_gradient_of_the_internal_energy(dim: int, eos: str) -> None:
     x, v, m, spacing = perturbed_block(dim, seed=10 + dim)
     force = SPHForce.with_sound_speed(1.3 * spacing, 1000.0, 10.0, eos=eos, kernel="wendland_c2")
-    step = 1e-6
-    grad = np.empty(x.size)
-    for col in range(x.size):
-        delta = np.zeros(x.size)
-        delta[col] = step
-        delta = delta.reshape(x.shape)
-        grad[col] = (
-            force.potential_energy(x + delta, m) - force.potential_energy(x - delta, m)
-        ) / (2 * step)
+    grad = central_difference(lambda y: force.potential_energy(y, m), x, 1e-6).ravel()
     f = force.evaluate(x, np.zeros_like(x), m).ravel()
     np.testing.assert_allclose(f, -grad, atol=1e-6 * np.abs(f).max())
     # hence the pressure Jacobian is symmetric (minus the Hessian of E)
