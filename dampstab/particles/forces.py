@@ -359,6 +359,15 @@ class ConfigTable:
             )
         return idx
 
+    def check_particle_set(self, key: str, idx: Any) -> Any:
+        """Require checked indices to name at least one particle, none twice."""
+        if idx.size == 0:
+            raise self.key_error(key, "must list at least one particle")
+        uniq, counts = np.unique(idx, return_counts=True)
+        if np.any(counts > 1):
+            raise self.key_error(key, f"lists particle {int(uniq[counts > 1][0])} more than once")
+        return idx
+
     def take_name(self, default: str) -> str:
         """The entry's ``name`` (a non-empty string)."""
         name = self.take_str("name", default)
@@ -1233,14 +1242,9 @@ class AnchorSprings(Force):
         raw = cfg.take_raw("particles")
         if isinstance(raw, int) and not isinstance(raw, bool):
             raw = [raw]  # a single particle may be given as a number
-        idx = cfg.check_indices("particles", raw, scene_info.n, (None,))
-        if idx.size == 0:
-            raise cfg.key_error("particles", "must list at least one particle")
-        uniq, counts = np.unique(idx, return_counts=True)
-        if np.any(counts > 1):
-            raise cfg.key_error(
-                "particles", f"lists particle {int(uniq[counts > 1][0])} more than once"
-            )
+        idx = cfg.check_particle_set(
+            "particles", cfg.check_indices("particles", raw, scene_info.n, (None,))
+        )
         point_raw = cfg.take_raw("point")
         dim = scene_info.dim
         if dim == 1 and _is_number(point_raw):

@@ -243,13 +243,7 @@ class SPHForce(Force):
         clamp = cfg.take_bool("clamp_negative_pressure", False)
         particles = cfg.take_indices("particles", scene_info.n, (None,), None)
         if particles is not None:
-            if particles.size == 0:
-                raise cfg.key_error("particles", "must list at least one particle")
-            uniq, counts = np.unique(particles, return_counts=True)
-            if np.any(counts > 1):
-                raise cfg.key_error(
-                    "particles", f"lists particle {int(uniq[counts > 1][0])} more than once"
-                )
+            cfg.check_particle_set("particles", particles)
         cfg.finish()
         return cls(
             h=h,
