@@ -867,21 +867,22 @@ def scene_from_dict(
         raise SceneError(f"{source}: {exc}") from None
 
 
+def _one_per_row(raw: Any, dim: int) -> Any:
+    """In 1-D a flat list ``[x0, x1, ...]`` stands for ``[[x0], [x1], ...]``."""
+    if dim == 1 and isinstance(raw, list) and raw and not isinstance(raw[0], list):
+        return [[value] for value in raw]
+    return raw
+
+
 def _read_particles(
     table: Any, dim: int, where: str
 ) -> tuple[FloatArray, FloatArray, FloatArray | None, NDArray[np.intp] | None]:
     if not isinstance(table, Mapping):
         raise SceneError(f"{where} must be a table ([particles]), got {type(table).__name__}")
     cfg = ConfigTable(table, where)
-    raw_positions = cfg.take_raw("positions")
-    if (
-        dim == 1
-        and isinstance(raw_positions, list)
-        and raw_positions
-        and not isinstance(raw_positions[0], list)
-    ):
-        raw_positions = [[p] for p in raw_positions]
-    positions = cfg.check_array("positions", raw_positions, (None, dim))
+    positions = cfg.check_array(
+        "positions", _one_per_row(cfg.take_raw("positions"), dim), (None, dim)
+    )
     n = positions.shape[0]
     if n == 0:
         raise cfg.key_error("positions", "must list at least one particle")
@@ -889,14 +890,7 @@ def _read_particles(
     raw_velocities = cfg.take_raw("velocities", None)
     velocities = None
     if raw_velocities is not None:
-        if (
-            dim == 1
-            and isinstance(raw_velocities, list)
-            and raw_velocities
-            and not isinstance(raw_velocities[0], list)
-        ):
-            raw_velocities = [[p] for p in raw_velocities]
-        velocities = cfg.check_array("velocities", raw_velocities, (n, dim))
+        velocities = cfg.check_array("velocities", _one_per_row(raw_velocities, dim), (n, dim))
     fixed = cfg.take_indices("fixed", n, (None,), None)
     cfg.finish()
     if fixed is not None:
