@@ -5,13 +5,11 @@ from __future__ import annotations
 import argparse
 import csv
 import io
-import re
 import sys
 from typing import Any
 
 import numpy as np
 
-from dampstab._validation import InvalidParameterError
 from dampstab.cli._common import (
     CLIError,
     dumps,
@@ -25,42 +23,13 @@ NAME = "classify"
 HELP = "classify the regime of x'' = a_x x + a_v v (from a_x/a_v, m/k/c, a force law or a CSV)"
 
 
-def _parse_value(text: str, name: str) -> float:
-    """A finite number; a non-zero value that underflows to 0 is an error (its sign decides
-    the regime: ``1e-400`` is ill-posed as a_x, not over-damped)."""
-    value = parse_number(text, name)
-    mantissa = re.split("[eE]", text.strip(), maxsplit=1)[0]
-    if value == 0.0 and re.search("[1-9]", mantissa):
-        raise InvalidParameterError(
-            f"{name} = {text.strip()!r} underflows to 0 (below the float range, ~4.9e-324)"
-        )
-    return value
-
-
-def _number_option(option: str):
-    """argparse type: like finite_float, and refusing silent underflow to 0."""
-    convert = finite_float(option)
-
-    def parse(text: str) -> float:
-        convert(text)  # non-numbers, NaN and inf: finite_float's message
-        try:
-            return _parse_value(text, option)
-        except InvalidParameterError:
-            raise argparse.ArgumentTypeError(
-                f"{text!r} underflows to 0 (below the float range, ~4.9e-324)"
-            ) from None
-
-    parse.__name__ = option
-    return parse
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     src = p.add_argument_group("the system (choose one way)")
-    src.add_argument("--ax", type=_number_option("--ax"), help="a_x = F_x/m")
-    src.add_argument("--av", type=_number_option("--av"), help="a_v = F_v/m")
-    src.add_argument("--m", type=_number_option("--m"), help="mass (> 0)")
-    src.add_argument("--k", type=_number_option("--k"), help="stiffness")
-    src.add_argument("--c", type=_number_option("--c"), help="viscous damping coefficient")
+    src.add_argument("--ax", type=finite_float("--ax"), help="a_x = F_x/m")
+    src.add_argument("--av", type=finite_float("--av"), help="a_v = F_v/m")
+    src.add_argument("--m", type=finite_float("--m"), help="mass (> 0)")
+    src.add_argument("--k", type=finite_float("--k"), help="stiffness")
+    src.add_argument("--c", type=finite_float("--c"), help="viscous damping coefficient")
     src.add_argument("--force", help='force law F(x, v), e.g. "-k*sin(x) - c*v"')
     src.add_argument(
         "--mass", type=finite_float("--mass"), default=None, help="mass for --force (default 1)"
@@ -234,7 +203,7 @@ def _batch(args: argparse.Namespace, rtol: float) -> int:
                 raise CLIError(row)
             if None in row or any(row.get(c) in (None, "") for c in columns):
                 raise CLIError(f"expected {len(fields)} fields with {','.join(columns)} filled in")
-            nums = [_parse_value(row[c].strip(), c) for c in columns]
+            nums = [parse_number(row[c].strip(), c) for c in columns]
             if columns == ("m", "k", "c"):
                 nums = list(regimes.from_mkc(*nums))
         except (ValueError, CLIError) as exc:
