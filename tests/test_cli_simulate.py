@@ -14,32 +14,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _scenes import CHAIN
 
 from dampstab.particles import load_scene, simulate
-
-# A fixed-fixed chain of 4 masses (k = 4, m = 1): ω_max = 4 sin(4π/10), so the
-# symplectic-Euler limit is 2/ω_max ≈ 0.526.
-CHAIN = """
-dimension = 1
-
-[particles]
-mass = 1.0
-positions = [0.0, 1.02, 1.97, 3.05, 3.98, 5.0]
-velocities = [0.0, 0.01, -0.02, 0.0, 0.03, 0.0]
-fixed = [0, 5]
-
-[[forces]]
-type = "springs"
-name = "chain"
-pairs = [[0, 1], [1, 2], [2, 3], [3, 4], [4, 5]]
-k = 4.0
-rest_length = 1.0
-
-[integrator]
-method = "symplectic_euler"
-dt = 0.05
-duration = 2.0
-"""
 
 
 def scene_file(tmp_path: Path, text: str = CHAIN, name: str = "scene.toml") -> Path:
