@@ -880,20 +880,28 @@ def accuracy_curve(
     The exact propagator's values are drawn in black for reference:
     ``ρ = e^{−ζ ω_n h}`` (for ζ ≤ 1), ``ζ̄ = ζ`` and zero period and amplitude error.
     """
-    from dampstab.accuracy import analyze_step
-
     if quantity not in ACCURACY_QUANTITIES:
         raise InvalidParameterError(
             f"quantity must be one of {', '.join(ACCURACY_QUANTITIES)}, got {quantity!r}"
         )
-    zeta = as_finite_float(zeta, "zeta")
-    if zeta < 0:
-        raise InvalidParameterError(f"zeta must be >= 0, got {zeta:g}")
+    zeta = _damping_ratio_argument(zeta)
     ax = _new_axes(ax)
     wh = _default_omega_h() if omega_h is None else as_finite_array(omega_h, "omega_h")
-    a_x, a_v = -1.0, -2.0 * zeta
-    for name in methods:
-        res = analyze_step(name, wh, a_x, a_v, **dict((params or {}).get(name, {})))
+    analyses = _accuracy_analyses(methods, wh, zeta, params)
+    return _draw_accuracy_curve(ax, wh, analyses, quantity, zeta, ylim, legend)
+
+
+def _draw_accuracy_curve(
+    ax: Axes,
+    wh: NDArray[np.float64],
+    analyses: Mapping[str, Any],
+    quantity: str,
+    zeta: float,
+    ylim: tuple[float, float] | None,
+    legend: bool,
+) -> Axes:
+    """Draw ``quantity`` of the step analyses ``{method: StepAnalysis}`` (see accuracy_curve)."""
+    for name, res in analyses.items():
         y = np.asarray(getattr(res, quantity), dtype=float)
         if y.ndim > 1:  # a per-root quantity: take the principal root with Im ≥ 0
             y = y[..., 0]
@@ -930,6 +938,28 @@ def accuracy_curve(
     return ax
 
 
+def _damping_ratio_argument(zeta: Any) -> float:
+    zeta = as_finite_float(zeta, "zeta")
+    if zeta < 0:
+        raise InvalidParameterError(f"zeta must be >= 0, got {zeta:g}")
+    return zeta
+
+
+def _accuracy_analyses(
+    methods: Iterable[str],
+    wh: NDArray[np.float64],
+    zeta: float,
+    params: Mapping[str, Mapping[str, Any]] | None,
+) -> dict[str, Any]:
+    """``analyze_step`` of each method on the test system ``a_x = −1, a_v = −2ζ``."""
+    from dampstab.accuracy import analyze_step
+
+    return {
+        name: analyze_step(name, wh, -1.0, -2.0 * zeta, **dict((params or {}).get(name, {})))
+        for name in methods
+    }
+
+
 def accuracy_figure(
     methods: Sequence[str],
     zetas: Sequence[float] = (0.0, 0.2),
@@ -964,23 +994,17 @@ def accuracy_figure(
         ("numerical_damping_ratio", (-0.25, 0.8)),
         ("period_error", (-0.3, 1.0)),
     )
+    wh = _default_omega_h() if omega_h is None else as_finite_array(omega_h, "omega_h")
     for j, z in enumerate(zetas):
+        z = _damping_ratio_argument(z)
+        analyses = _accuracy_analyses(methods, wh, z, params)  # one per column, not per row
         for i, (quantity, ylim) in enumerate(rows):
             ylim_z = (
                 (ylim[0], max(ylim[1], 1.5 * z + 0.2))
                 if quantity == "numerical_damping_ratio"
                 else ylim
             )
-            accuracy_curve(
-                methods,
-                quantity,
-                zeta=z,
-                omega_h=omega_h,
-                params=params,
-                ylim=ylim_z,
-                legend=False,
-                ax=axes[i, j],
-            )
+            _draw_accuracy_curve(axes[i, j], wh, analyses, quantity, z, ylim_z, legend=False)
             if i < len(rows) - 1:
                 axes[i, j].set_xlabel("")
     handles, labels = axes[0, 0].get_legend_handles_labels()
