@@ -30,6 +30,8 @@ _EXPORTS: dict[str, str] = {
     "from_mkc": "regimes",
     "to_statespace": "regimes",
     "DEFAULT_CRITICAL_RTOL": "regimes",
+    "get_num_threads": "_kernels",
+    "set_num_threads": "_kernels",
     # errors
     "DampstabError": "_validation",
     "InvalidParameterError": "_validation",

@@ -42,20 +42,35 @@ Invalid input raises exactly the numpy path's error (the message is built by
 Set the environment variable ``DAMPSTAB_DISABLE_NUMBA=1`` to force the numpy
 path (for comparisons and debugging).
 
+Threads
+-------
+An array of at least :data:`PARALLEL_MIN_SIZE` elements per thread is cut into
+contiguous pieces, one per thread, that run concurrently: the kernels release
+the GIL (``nogil``), the main thread works on the first piece and a small
+persistent pool (``concurrent.futures``) on the others. Each element is
+computed by the same code whichever piece holds it, so the results stay bit-for-bit
+those of one serial pass, and deterministic. The number of threads is
+:func:`get_num_threads`: by default the CPUs this process may run on, else the
+environment variable ``DAMPSTAB_NUM_THREADS``, else what :func:`set_num_threads`
+set (``set_num_threads(1)`` makes every call serial, e.g. when the caller runs
+its own threads). numba's own ``parallel=True`` was not used: its default
+threading layer may not be entered from two Python threads at once, and this
+pool needs no layer at all.
+
 Notes
 -----
-The kernels are serial on purpose: results and timings stay deterministic and
-they never compete with the caller's own threads (numba's ``parallel=True``
-would split the loop over cores, which this 2-core, shared machine does not
-have to spare). Tested with numba 0.68.1, which declares numpy >= 1.22, < 2.6.
-``cache=True`` keeps the compiled code between sessions
-(the first call otherwise pays about a second of compilation).
+Tested with numba 0.68.1, which declares numpy >= 1.22, < 2.6. ``cache=True`` keeps
+the compiled code between sessions (the first call otherwise pays about a second
+of compilation).
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import importlib.util
 import os
+import threading
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -67,6 +82,8 @@ __all__ = [
     "classify",
     "eigen_parts",
     "eigenvalues",
+    "get_num_threads",
+    "set_num_threads",
     "try_classify",
     "try_eigen_parts",
     "try_eigenvalues",
@@ -76,7 +93,17 @@ __all__ = [
 #: is a few microseconds) and small calls never trigger a JIT compilation.
 MIN_SIZE: int = 4096
 
+#: Below this many elements per thread a call is not split: handing a piece to a
+#: thread costs some 10-50 microseconds, the time of ~10^4-10^5 elements.
+PARALLEL_MIN_SIZE: int = 1 << 17
+
+_ALIGN = 64  # piece boundaries fall on multiples of 64 elements (whole cache lines of output)
+
 _kernels_module: Any = None
+_thread_setting: int | None = None  # set_num_threads; None: the environment or the CPU count
+_pool: concurrent.futures.ThreadPoolExecutor | None = None
+_pool_key: tuple[int, int] = (0, 0)  # (process id, workers) the pool was made for
+_pool_lock = threading.Lock()
 
 
 def _numba_wanted() -> bool:
@@ -100,6 +127,160 @@ def _compiled() -> Any:
             raise ImportError("numba could not be imported")
         _kernels_module = _kernels_numba
     return _kernels_module
+
+
+def _available_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def _environment_threads() -> int | None:
+    raw = os.environ.get("DAMPSTAB_NUM_THREADS", "").strip()
+    if not raw:
+        return None
+    from dampstab._validation import InvalidParameterError
+
+    try:
+        value = int(raw)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise InvalidParameterError(
+            f"the environment variable DAMPSTAB_NUM_THREADS must be a positive integer, "
+            f"got {raw!r}"
+        )
+    return value
+
+
+def get_num_threads() -> int:
+    """The number of threads the fused kernels split a large array over.
+
+    Returns
+    -------
+    int
+        What :func:`set_num_threads` set, else the environment variable
+        ``DAMPSTAB_NUM_THREADS``, else the number of CPUs this process may run on.
+
+    Raises
+    ------
+    InvalidParameterError
+        If ``DAMPSTAB_NUM_THREADS`` is set to anything but a positive integer.
+
+    Notes
+    -----
+    Only the numba kernels (large float64 arrays in :func:`dampstab.classify`,
+    :func:`dampstab.eigenvalues` and what builds on them) use threads; the numpy
+    path is serial. Arrays shorter than ``PARALLEL_MIN_SIZE`` (131072) elements per
+    thread are not split.
+
+    Examples
+    --------
+    >>> import dampstab
+    >>> dampstab.get_num_threads() >= 1
+    True
+    """
+    if _thread_setting is not None:
+        return _thread_setting
+    from_environment = _environment_threads()
+    return from_environment if from_environment is not None else _available_cpus()
+
+
+def set_num_threads(threads: int | None) -> int | None:
+    """Set the number of threads of the fused kernels; ``None`` restores the default.
+
+    Parameters
+    ----------
+    threads : int or None
+        A positive integer, or None for the default of :func:`get_num_threads`.
+
+    Returns
+    -------
+    int or None
+        The previous setting (None if it was the default), so that a caller can
+        restore it.
+
+    Raises
+    ------
+    InvalidParameterError
+        If ``threads`` is not a positive integer or None.
+
+    Examples
+    --------
+    >>> import dampstab
+    >>> previous = dampstab.set_num_threads(1)   # serial, e.g. inside the caller's own threads
+    >>> dampstab.get_num_threads()
+    1
+    >>> dampstab.set_num_threads(previous)
+    1
+    """
+    global _thread_setting
+    if threads is not None:
+        from dampstab._validation import InvalidParameterError
+
+        if isinstance(threads, bool) or not isinstance(threads, int | np.integer) or threads < 1:
+            raise InvalidParameterError(
+                f"threads must be a positive integer or None, got {threads!r}"
+            )
+        threads = int(threads)
+    previous, _thread_setting = _thread_setting, threads
+    return previous
+
+
+def _executor(workers: int) -> concurrent.futures.ThreadPoolExecutor:
+    """The persistent pool of ``workers`` threads (remade after a fork or a new thread count)."""
+    global _pool, _pool_key
+    key = (os.getpid(), workers)
+    with _pool_lock:
+        if _pool is None or _pool_key != key:
+            if _pool is not None and _pool_key[0] == key[0]:
+                _pool.shutdown(wait=False)
+            _pool = concurrent.futures.ThreadPoolExecutor(
+                max_workers=workers, thread_name_prefix="dampstab-kernels"
+            )
+            _pool_key = key
+        return _pool
+
+
+def _piece_bounds(n: int) -> list[tuple[int, int]]:
+    """Contiguous pieces of ``range(n)``, one per thread, each at least PARALLEL_MIN_SIZE long."""
+    pieces = max(1, min(get_num_threads(), n // PARALLEL_MIN_SIZE))
+    cuts = [0] + [(n * j // pieces) // _ALIGN * _ALIGN for j in range(1, pieces)] + [n]
+    return list(zip(cuts[:-1], cuts[1:], strict=True))
+
+
+def _run(
+    kernel: str,
+    inputs: Sequence[NDArray[Any]],
+    scalars: Sequence[float],
+    outputs: Sequence[NDArray[Any]],
+) -> bool:
+    """Run ``_<kernel>_fast`` (then ``_exact`` where needed) piece by piece over threads.
+
+    ``inputs`` and ``outputs`` share their first axis (length n); each piece passes
+    flat, contiguous views ``a[lo:hi].reshape(-1)`` to the kernels, in the order
+    inputs, scalars, outputs. Returns False if a non-finite input was met.
+    """
+    compiled = _require()
+    fast = getattr(compiled, f"_{kernel}_fast")
+    exact = getattr(compiled, f"_{kernel}_exact")
+
+    def piece(lo: int, hi: int) -> bool:
+        args = [a[lo:hi] for a in inputs] + list(scalars)
+        args += [out[lo:hi].reshape(-1) for out in outputs]
+        return not (fast(*args) and exact(*args) >= 0)
+
+    bounds = _piece_bounds(inputs[0].shape[0])
+    if len(bounds) == 1:
+        return piece(*bounds[0])
+    pool = _executor(len(bounds) - 1)
+    futures = [pool.submit(piece, lo, hi) for lo, hi in bounds[1:]]
+    try:
+        finite = piece(*bounds[0])
+    finally:
+        concurrent.futures.wait(futures)
+    return all([future.result() for future in futures]) and finite
 
 
 def _flat_pair(
@@ -150,13 +331,9 @@ def classify(ax: NDArray[Any], av: NDArray[Any], rtol: float) -> NDArray[np.int8
     InvalidParameterError
         With the numpy path's message, if an entry is not finite.
     """
-    k = _require()
     fx, fv, shape = _flat_pair(ax, av)
     out = np.empty(fx.size, dtype=np.int8)
-    if (
-        k._classify_fast(fx, fv, float(rtol), out)
-        and k._classify_exact(fx, fv, float(rtol), out) >= 0
-    ):
+    if not _run("classify", (fx, fv), (float(rtol),), (out,)):
         _raise_not_finite(ax, av)
     return out.reshape(shape)
 
@@ -174,11 +351,10 @@ def eigenvalues(ax: NDArray[Any], av: NDArray[Any]) -> NDArray[np.complex128]:
     ndarray of complex128, shape (..., 2)
         Identical, bit for bit, to the numpy path.
     """
-    k = _require()
     fx, fv, shape = _flat_pair(ax, av)
     out = np.empty((fx.size, 2), dtype=np.complex128)
-    flat = out.view(np.float64).reshape(-1)
-    if k._eigenvalues_fast(fx, fv, flat) and k._eigenvalues_exact(fx, fv, flat) >= 0:
+    # the kernels write the float64 view (4 per pair: re1, im, re2, -im)
+    if not _run("eigenvalues", (fx, fv), (), (out.view(np.float64),)):
         _raise_not_finite(ax, av)
     return out.reshape(shape + (2,))
 
@@ -187,14 +363,11 @@ def eigen_parts(
     ax: NDArray[Any], av: NDArray[Any]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """Fused ``dampstab.regimes._eigen_parts``: ``(re1, re2, im, real)``, shape (...) each."""
-    k = _require()
     fx, fv, shape = _flat_pair(ax, av)
     n = fx.size
     re1, re2, im = np.empty(n), np.empty(n), np.empty(n)
     real = np.empty(n, dtype=np.bool_)
-    if k._eigen_parts_fast(fx, fv, re1, re2, im, real) and (
-        k._eigen_parts_exact(fx, fv, re1, re2, im, real) >= 0
-    ):
+    if not _run("eigen_parts", (fx, fv), (), (re1, re2, im, real)):
         _raise_not_finite(ax, av)
     return re1.reshape(shape), re2.reshape(shape), im.reshape(shape), real.reshape(shape)
 

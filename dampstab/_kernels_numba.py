@@ -1,8 +1,12 @@
 """The numba side of :mod:`dampstab._kernels` (imported on first use, never at ``import dampstab``).
 
 Every function here mirrors, operation for operation, the numpy path of
-:mod:`dampstab.regimes`; see :mod:`dampstab._kernels` for the design and the
-bit-for-bit guarantee, and ``tests/test_kernels.py`` for the checks.
+:mod:`dampstab.regimes` -- with one exception, the rounding error of ``a_v²``, taken
+from a fused multiply-add instead of Dekker's splitting (``_scaled_discriminant``
+shows why the two are equal). See :mod:`dampstab._kernels` for the design and the
+bit-for-bit guarantee, and ``tests/test_kernels.py`` for the checks. Every kernel
+releases the GIL (``nogil``), so that :mod:`dampstab._kernels` can run the pieces of
+one large array on several threads.
 """
 
 from __future__ import annotations
@@ -10,15 +14,11 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
-
 try:
     import numba
 except ImportError:  # importable without numba (pytest's doctest collection imports every module)
     numba = None
 
-_SPLITTER = 134217729.0  # 2**27 + 1, Veltkamp's constant, as in dampstab.regimes
-_STAGE = 4096  # elements per staging block: 2 x 32 KiB, the size of L1/L2-resident buffers
 
 # Regime values, as in dampstab.regimes.Regime (int8); literal so that numba sees constants.
 _ILL_POSED, _FREE, _UNDAMPED, _UNDERDAMPED, _CRITICAL, _OVERDAMPED = 0, 1, 2, 3, 4, 5
@@ -73,14 +73,28 @@ if numba is not None:  # pragma: no branch - everything below needs numba
         k = _frexp_exponent(magnitude)
         return _ldexp(x, -2 * k), _ldexp(v, -k), k
 
+    @_intrinsic
+    def _fma(typingctx: Any, a: Any, b: Any, c: Any) -> Any:
+        """``a*b + c`` rounded once (LLVM's ``llvm.fma.f64``: one instruction on FMA hardware)."""
+        if not (a == _nb_types.float64 and b == _nb_types.float64 and c == _nb_types.float64):
+            return None
+        signature = _nb_types.float64(_nb_types.float64, _nb_types.float64, _nb_types.float64)
+
+        def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+            return builder.fma(*args)
+
+        return signature, codegen
+
     @numba.njit(inline="always")
     def _scaled_discriminant(x_s: float, v_s: float) -> float:
-        # Dekker's error-free square, term for term as dampstab.regimes._square_error_free.
+        # dampstab.regimes._square_error_free gives p = fl(v_s²) and its error e = v_s² - p
+        # by Dekker's splitting; here e is one fused multiply-add, fma(v_s, v_s, -p), which is
+        # exact whenever e is representable. The two agree bit for bit: on the scaled pair
+        # (max(|v_s|, √|x_s|) in [1/2, 1)) Dekker's e is exact too unless |v_s| < 2**-480,
+        # and then |e| < 2**-960 while |4 x_s| >= 1, so either e leaves (p + 4 x_s) + e at
+        # p + 4 x_s. One instruction instead of eleven: 1.3-2x the kernels' throughput.
         p = v_s * v_s
-        t = _SPLITTER * v_s
-        hi = t - (t - v_s)
-        lo = v_s - hi
-        e = ((hi * hi - p) + 2.0 * hi * lo) + lo * lo
+        e = _fma(v_s, v_s, -p)
         return (p + 4.0 * x_s) + e
 
     @numba.njit(inline="always")
@@ -120,28 +134,19 @@ if numba is not None:  # pragma: no branch - everything below needs numba
     @_jit
     def _classify_fast(ax: Any, av: Any, rtol: float, out: Any) -> int:
         # Branch-free so that LLVM vectorizes it; lanes outside the ordinary range get a
-        # placeholder here and are counted, then redone by _classify_exact.
-        # The inputs are first copied block by block into L1-sized buffers: on this
-        # (virtualized) machine the compute loop streaming from main memory ran at
-        # 4.8 ns/pair, staged at 3.4 ns/pair (the plain copy loop prefetches well, the
-        # compute loop does not); in cache both are ~1.8 ns/pair.
-        n = ax.size
-        bx = np.empty(_STAGE)
-        bv = np.empty(_STAGE)
+        # placeholder here and are counted, then redone by _classify_exact. (An earlier
+        # version copied the inputs block by block into L1-sized buffers, which paid while
+        # the error-free square was Dekker's eleven operations; with the FMA the plain
+        # streaming loop is faster.)
         n_special = 0
-        for start in range(0, n, _STAGE):
-            m = min(_STAGE, n - start)
-            for j in range(m):
-                bx[j] = ax[start + j]
-                bv[j] = av[start + j]
-            for j in range(m):
-                x = bx[j]
-                v = bv[j]
-                k = _fast_exponent(x, v)
-                x_s = x * _bits_float((1023 - 2 * k) << 52)
-                v_s = v * _bits_float((1023 - k) << 52)
-                out[start + j] = _classify_one(x, v, x_s, v_s, rtol)
-                n_special += not _is_ordinary(k)
+        for i in range(ax.size):
+            x = ax[i]
+            v = av[i]
+            k = _fast_exponent(x, v)
+            x_s = x * _bits_float((1023 - 2 * k) << 52)
+            v_s = v * _bits_float((1023 - k) << 52)
+            out[i] = _classify_one(x, v, x_s, v_s, rtol)
+            n_special += not _is_ordinary(k)
         return n_special
 
     @_jit

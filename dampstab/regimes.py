@@ -222,6 +222,10 @@ def classify(
     ``d > 0``. The test is scale-invariant (time rescaling ``a_x → s²a_x``,
     ``a_v → s a_v`` keeps the regime) and valid over the whole float range.
 
+    With numba installed, float64 arrays of 4096 elements or more take one fused
+    pass (:mod:`dampstab._kernels`), split over :func:`dampstab.get_num_threads`
+    threads from 2**17 elements per thread; the result is bit for bit the same.
+
     Examples
     --------
     >>> classify(-4.0, -4.0)
@@ -302,7 +306,8 @@ def eigenvalues(a_x: ArrayLike, a_v: ArrayLike) -> NDArray[np.complex128]:
     two, the discriminant is computed error-free (Kahan), the larger-magnitude
     root comes from the formula and the smaller from ``λ1·λ2 = −a_x``. Compare
     LAPACK, whose eigenvalues of an exactly critical matrix are split by about
-    ``√eps`` or come back complex.
+    ``√eps`` or come back complex. Large float64 arrays take the fused, threaded
+    pass described in :func:`classify`, with bit-for-bit the same result.
 
     Examples
     --------

@@ -261,3 +261,104 @@ def test_regimes_dispatches_large_float64_arrays_to_the_kernels(monkeypatch):
     calls.clear()
     regimes.classify(big[:10], big[:10])  # small: numpy path
     assert calls == []
+
+
+# -- threads: a large array is cut into pieces that run concurrently ----------------------
+
+
+@pytest.fixture
+def small_pieces(monkeypatch: pytest.MonkeyPatch):
+    """Split arrays of a few thousand elements, so that the tests stay small."""
+    monkeypatch.setattr(_kernels, "PARALLEL_MIN_SIZE", 700)
+    previous = _kernels.set_num_threads(None)
+    yield
+    _kernels.set_num_threads(previous)
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3, 7])
+def test_pieces_on_threads_are_bitwise_one_serial_pass(pairs, numpy_path, small_pieces, threads):
+    a_x, a_v = pairs  # every regime, every scale: special lanes fall in every piece
+    _kernels.set_num_threads(threads)
+    bounds = _kernels._piece_bounds(a_x.size)
+    assert len(bounds) == min(threads, a_x.size // _kernels.PARALLEL_MIN_SIZE)
+    assert bounds[0][0] == 0 and bounds[-1][1] == a_x.size
+    assert all(hi == lo for (_, hi), (lo, _) in zip(bounds, bounds[1:], strict=False))
+    rtol = regimes.DEFAULT_CRITICAL_RTOL
+    np.testing.assert_array_equal(
+        _kernels.classify(a_x, a_v, rtol), numpy_path(regimes.classify, a_x, a_v, rtol)
+    )
+    got = _kernels.eigenvalues(a_x, a_v)
+    expected = numpy_path(regimes.eigenvalues, a_x, a_v)
+    np.testing.assert_array_equal(_bits(got.view(np.float64)), _bits(expected.view(np.float64)))
+    got_parts = _kernels.eigen_parts(a_x, a_v)
+    expected_parts = numpy_path(regimes._eigen_parts, a_x, a_v)
+    for g, e in zip(got_parts, expected_parts, strict=True):
+        if g.dtype == bool:
+            np.testing.assert_array_equal(g, e)
+        else:
+            np.testing.assert_array_equal(_bits(g), _bits(e))
+
+
+@pytest.mark.parametrize("position", [10, 2500, 4999])
+def test_a_non_finite_entry_in_any_piece_raises(numpy_path, small_pieces, position):
+    _kernels.set_num_threads(3)
+    a_x = -np.ones(5000)
+    a_v = -np.ones(5000)
+    a_v[position] = np.nan
+    with pytest.raises(InvalidParameterError) as expected:
+        numpy_path(regimes.classify, a_x, a_v)
+    for function in (_kernels.eigenvalues, _kernels.eigen_parts):
+        with pytest.raises(InvalidParameterError) as got:
+            function(a_x, a_v)
+        assert str(got.value) == str(expected.value)
+    with pytest.raises(InvalidParameterError, match=str(position)):
+        _kernels.classify(a_x, a_v, 1e-12)
+
+
+def test_concurrent_callers_share_the_pool(pairs, numpy_path, small_pieces):
+    import concurrent.futures
+
+    a_x, a_v = pairs
+    _kernels.set_num_threads(2)
+    expected = numpy_path(regimes.eigenvalues, a_x, a_v)
+    with concurrent.futures.ThreadPoolExecutor(4) as callers:
+        results = list(callers.map(lambda _: _kernels.eigenvalues(a_x, a_v), range(8)))
+    for got in results:
+        np.testing.assert_array_equal(_bits(got.view(np.float64)), _bits(expected.view(np.float64)))
+
+
+def test_a_forked_child_gets_a_working_pool(small_pieces):
+    # a pool made in the parent has no threads in a fork: the child must make its own
+    import multiprocessing
+
+    _kernels.set_num_threads(2)
+    big = -np.ones(5000)
+    _kernels.classify(big, big, 1e-12)  # the parent's pool now exists
+    context = multiprocessing.get_context("fork")
+    with context.Pool(1) as child:
+        regimes_seen = child.apply_async(_classify_in_child, (big,)).get(timeout=60)
+    assert regimes_seen == [int(regimes.Regime.CRITICAL)]
+
+
+def _classify_in_child(a: np.ndarray) -> list[int]:
+    return sorted(set(_kernels.classify(a, 2.0 * a, 1e-12).tolist()))  # a_v² = -4 a_x
+
+
+def test_thread_settings(monkeypatch):
+    previous = _kernels.set_num_threads(None)
+    try:
+        monkeypatch.setenv("DAMPSTAB_NUM_THREADS", "3")
+        assert _kernels.get_num_threads() == 3
+        assert _kernels.set_num_threads(5) is None
+        assert _kernels.get_num_threads() == 5  # the explicit setting wins
+        assert _kernels.set_num_threads(None) == 5
+        monkeypatch.delenv("DAMPSTAB_NUM_THREADS")
+        assert _kernels.get_num_threads() >= 1
+        for bad in (0, -2, 1.5, True, "2"):
+            with pytest.raises(InvalidParameterError, match="threads"):
+                _kernels.set_num_threads(bad)
+        monkeypatch.setenv("DAMPSTAB_NUM_THREADS", "many")
+        with pytest.raises(InvalidParameterError, match="DAMPSTAB_NUM_THREADS"):
+            _kernels.get_num_threads()
+    finally:
+        _kernels.set_num_threads(previous)
