@@ -11,8 +11,9 @@ Baselines, all in the same process:
   per system.
 
 dampstab is timed three ways when it can be: the public functions as a user
-calls them (whatever path :mod:`dampstab.regimes` takes), the numpy path
-(kernels switched off) and the fused numba kernels of :mod:`dampstab._kernels`;
+calls them (whatever path :mod:`dampstab.regimes` takes: the fused numba kernels
+of :mod:`dampstab._kernels`, on :func:`dampstab.get_num_threads` threads), the same
+on one thread, and the numpy path (kernels switched off);
 plus the pure-numpy chunked fusion of :mod:`benchmarks.numpy_fusion`. Each
 variant is checked to return exactly the public result before it is timed.
 """
@@ -129,6 +130,14 @@ def run(quick: bool) -> AreaResult:
             )
         )
     if _kernels.AVAILABLE and dispatches:
+        if dampstab.get_num_threads() > 1:
+            variants.append(
+                (
+                    "public, 1 thread",
+                    _serial(dampstab.classify, a_x, a_v),
+                    _serial(dampstab.eigenvalues, a_x, a_v),
+                )
+            )
         variants.append(
             ("numpy path", _off(dampstab.classify, a_x, a_v), _off(dampstab.eigenvalues, a_x, a_v))
         )
@@ -229,6 +238,7 @@ def run(quick: bool) -> AreaResult:
         tuple(notes),
         {
             "pairs": n,
+            "threads": dampstab.get_num_threads(),
             "control_damp_subset": n_damp,
             "repeats": repeats,
             "rtol": rtol,
@@ -244,6 +254,20 @@ def _off(function: Any, *args: Any) -> Any:
     def call() -> Any:
         with _numpy_path():
             return function(*args)
+
+    return call
+
+
+def _serial(function: Any, *args: Any) -> Any:
+    """The call with the kernels on one thread (dampstab.set_num_threads(1))."""
+    import dampstab
+
+    def call() -> Any:
+        previous = dampstab.set_num_threads(1)
+        try:
+            return function(*args)
+        finally:
+            dampstab.set_num_threads(previous)
 
     return call
 
