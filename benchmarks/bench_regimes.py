@@ -165,6 +165,23 @@ def run(quick: bool) -> AreaResult:
         timings += [t_eig, t_copy]
         figures.append(fig)
 
+    threads = dampstab.get_num_threads()
+    if _kernels.AVAILABLE and dispatches and threads > 1:
+        # the bandwidth limit when every thread copies its share (np.copyto releases the GIL)
+        t_ours, t_copy_threads, fig = compare(
+            ("classify [public]", lambda: dampstab.classify(a_x, a_v), n),
+            (
+                f"copy inputs on {threads} threads",
+                _threaded_copy((a_x, a_v), (dest_x, dest_v), threads),
+                n,
+            ),
+            repeats=repeats,
+            figure=f"classify [public] vs input copy on {threads} threads",
+            note="the copy split in contiguous pieces over as many threads as the kernels use",
+        )
+        timings += [t_ours, t_copy_threads]
+        figures.append(fig)
+
     t_chunk, t_copy, fig = compare(
         ("classify [numpy chunked fusion]", lambda: chunked_classify(a_x, a_v, rtol), n),
         copy,
@@ -256,6 +273,27 @@ def _off(function: Any, *args: Any) -> Any:
             return function(*args)
 
     return call
+
+
+def _threaded_copy(
+    sources: tuple[np.ndarray, ...], destinations: tuple[np.ndarray, ...], threads: int
+) -> Any:
+    """``np.copyto`` of every source, each cut into ``threads`` pieces copied concurrently."""
+    import concurrent.futures
+
+    pool = concurrent.futures.ThreadPoolExecutor(threads)
+    n = sources[0].size
+    cuts = [n * j // threads for j in range(threads + 1)]
+
+    def piece(j: int) -> None:
+        lo, hi = cuts[j], cuts[j + 1]
+        for source, destination in zip(sources, destinations, strict=True):
+            np.copyto(destination[lo:hi], source[lo:hi])
+
+    def copy() -> None:
+        list(pool.map(piece, range(threads)))
+
+    return copy
 
 
 def _serial(function: Any, *args: Any) -> Any:
