@@ -180,7 +180,7 @@ if numba is not None:  # pragma: no branch - everything below needs numba
     def _eigen_finish(
         big: float, small: float, half_v: float, half_sq: float, real: bool
     ) -> tuple[float, float, float]:
-        # big, half_v = ldexp(a_v_s/2, k), half_sq = ldexp(sqrt|d|/2, k) in original units.
+        # big, half_v = a_v/2, half_sq = ldexp(sqrt|d|/2, k) in original units.
         # np.maximum / np.minimum return their first argument on ties.
         re1 = (big if big >= small else small) if real else half_v
         re2 = (big if big <= small else small) if real else half_v
@@ -195,16 +195,14 @@ if numba is not None:  # pragma: no branch - everything below needs numba
         x_s = x * _bits_float((1023 - 2 * k) << 52)
         v_s = v * down
         big, small, sq, real = _eigen_scaled(x * down, x_s, v_s)
-        re1, re2, im = _eigen_finish(big * up, small, (0.5 * v_s) * up, (0.5 * sq) * up, real)
+        re1, re2, im = _eigen_finish(big * up, small, 0.5 * v, (0.5 * sq) * up, real)
         return re1, re2, im, real
 
     @numba.njit(inline="always")
     def _eigen_exact_one(x: float, v: float) -> tuple[float, float, float, bool]:
         x_s, v_s, k = _scaled(x, v)
         big, small, sq, real = _eigen_scaled(_ldexp(x, -k), x_s, v_s)
-        re1, re2, im = _eigen_finish(
-            _ldexp(big, k), small, _ldexp(0.5 * v_s, k), _ldexp(0.5 * sq, k), real
-        )
+        re1, re2, im = _eigen_finish(_ldexp(big, k), small, 0.5 * v, _ldexp(0.5 * sq, k), real)
         return re1, re2, im, real
 
     @numba.njit(inline="always")

@@ -279,8 +279,10 @@ def _eigen_parts(
         # (−a_x·2^−k)/λ̃_big is already in the original units: λ_small = −a_x/(2^k·λ̃_big)
         small = np.where(big != 0, (-np.ldexp(ax, -k)) / np.where(big != 0, big, 1.0), 0.0)
         big = np.ldexp(big, k)
-    re1 = np.where(real, np.maximum(big, small), np.ldexp(0.5 * av_s, k))
-    re2 = np.where(real, np.minimum(big, small), np.ldexp(0.5 * av_s, k))
+    # a complex pair's real part is a_v/2, halved in the original units: the scaled a_v is
+    # subnormal (and has lost bits) when |a_v| is below 2^-1022 of the scale √|a_x|
+    re1 = np.where(real, np.maximum(big, small), 0.5 * av)
+    re2 = np.where(real, np.minimum(big, small), 0.5 * av)
     im = np.where(real, 0.0, np.ldexp(0.5 * sq, k))
     return re1, re2, im, real
 

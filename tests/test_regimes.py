@@ -248,6 +248,29 @@ def test_eigenvalues_random_against_mpmath(a_x, a_v):
     assert np.all(np.isfinite(lam))
 
 
+@pytest.mark.parametrize(
+    ("a_x", "a_v"),
+    [
+        (-1e226, -1.5e-210),
+        (-1e300, -1e-300),
+        (-1e300, -5e-324),
+        (-1.0, -1e-310),
+        (-4e-300, -3e-310),
+    ],
+)
+@pytest.mark.parametrize("size", [1, 5000])  # the numpy path and, with numba, the fused kernels
+def test_a_complex_pairs_real_part_is_accurate_at_extreme_scale_ratios(a_x, a_v, size):
+    # |a_v| is so far below √|a_x| that a_v scaled by the frexp exponent of √|a_x| is
+    # subnormal: the real part a_v/2 must still keep every bit (componentwise, not just
+    # relative to |λ|, which the imaginary part dominates)
+    lam = eigenvalues(np.full(size, a_x), np.full(size, a_v))[0]
+    ref = mp_eigenvalues(a_x, a_v)
+    for z, r in zip(lam, ref, strict=True):
+        assert float(r.imag) != 0.0
+        assert z.real == float(r.real)  # a_v/2 rounds once, correctly, even when subnormal
+        assert abs(z.imag - float(r.imag)) <= 2 * EPS * abs(float(r.imag))
+
+
 @settings(max_examples=200, deadline=None)
 @given(
     a_x=st.floats(-1e150, 1e150, allow_nan=False),
