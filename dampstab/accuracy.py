@@ -1174,6 +1174,12 @@ def max_stable_step(
     conditions, see :meth:`dampstab.integrators.HHT.closed_form_max_stable_step`);
     :func:`search_max_stable_step` runs only for integrators without one.
 
+    Heun, explicit midpoint and RK4 take the root of their ray polynomial
+    directly (Cardano's formula, resp. one Newton step from a table; see
+    :meth:`dampstab.integrators.ExplicitRungeKutta.closed_form_max_stable_step`),
+    about fifty vectorized operations per system; other explicit Runge–Kutta
+    tableaux scan that polynomial.
+
     At the limit itself the step may be unstable (central difference at
     ``ω h = 2`` has a defective double root −1); the limit is a supremum.
 

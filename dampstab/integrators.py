@@ -1173,6 +1173,27 @@ class ExplicitRungeKutta(Integrator):
     def closed_form_max_stable_step(self, a_x, a_v):
         """Exact per-eigenvalue limit ``h = τ*(θ)/|λ|``, minimized over both roots.
 
+        Heun, explicit midpoint and RK4 (``R = Σ_{k≤s} z^k/k!``, ``s = 2, 4``) take
+        ``τ*`` directly: Cardano's formula for ``s = 2``, one Newton step from a
+        table for ``s = 4`` (:func:`dampstab._rk_rays.ray_limit`, about fifty
+        vectorized operations per system, within 8 ulps of a 50-digit reference).
+        Any other tableau scans its ray polynomial (:meth:`_scanned_max_stable_step`).
+        """
+        from dampstab import _rk_rays
+
+        degree = _rk_rays.truncated_exponential_degree(self.stability_polynomial())
+        if degree is None:
+            return self._scanned_max_stable_step(a_x, a_v)
+        a_x, a_v = np.broadcast_arrays(np.asarray(a_x, dtype=float), np.asarray(a_v, dtype=float))
+        limit, converged = _rk_rays.ray_limit(degree, a_x, a_v)
+        if not np.all(converged):
+            # not reached by any input tested; kept so that a wrong seed cannot give a wrong answer
+            limit[~converged] = self._scanned_max_stable_step(a_x[~converged], a_v[~converged])
+        return limit
+
+    def _scanned_max_stable_step(self, a_x, a_v):
+        """The limit from a scan of the ray polynomial, for any tableau.
+
         ``G = R(hA)`` has the roots ``R(hλ)``. Along the ray ``z = τ e^{iθ}``
         (``θ = arg λ``), ``|R(z)|² − 1 = Σ_{n≥1} c_n(cos θ) τ^n`` with
         ``c_n = Σ_{j+k=n} r_j r_k T_{|j−k|}(cos θ)`` (``T_m`` Chebyshev), so
