@@ -11,23 +11,62 @@ Two problems, each stepped with :func:`dampstab.particles.simulate`:
   ``dt = 0.25 h / c`` (backward Euler's Newton iteration does not converge at 4x it).
 
 Throughput counts the *moving* particles: ``free particles × steps / time``.
-PySPH, where importable (it is optional and never a dependency), runs the same
-SPH block for the same number of steps in the same process; otherwise the
-comparison is reported as skipped.
+
+**PySPH on the same problem.** PySPH is optional and never a dependency. Where
+``import pysph`` works in this process, or the environment variable
+``DAMPSTAB_PYSPH_PYTHON`` names an interpreter that has it (PySPH needs numpy < 2
+and Cython 0.29, so it usually lives in a virtual environment of its own), the
+full run also steps the SPH block in PySPH (:mod:`benchmarks.pysph_block`: the
+same particles, kernel, equation of state, viscosity, time step and number of
+steps), interleaved with dampstab's run, repeat by repeat. It reports
+
+* ``SPH block [symplectic_euler] vs PySPH``: dampstab's particle-steps/s over
+  PySPH's, the median of the per-repeat ratios (target 1: at least as fast);
+* ``SPH block vs PySPH: position difference``: ``max |x_dampstab - x_PySPH|``
+  over the fluid after the same steps, relative to the largest displacement
+  ``max |x_N - x_0|`` (target ``1e-9``; it comes out at round-off, ~1e-14): this
+  is what makes it the same problem. If it fails the ratio loses its target.
+
+Otherwise, and in the quick mode (which must stay seconds), a note says why the
+comparison did not run.
 """
 
 from __future__ import annotations
 
+import contextlib
+import importlib.util
+import json
 import math
+import os
+import statistics
+import subprocess
+import sys
 import time
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from benchmarks import pysph_block
 from benchmarks._timing import AreaResult, Figure, Timing, time_call
 
 NAME = "simulate"
 TITLE = "simulator throughput"
+
+#: names an interpreter with PySPH installed (e.g. /tmp/pysph-venv/bin/python)
+PYSPH_PYTHON_VARIABLE = "DAMPSTAB_PYSPH_PYTHON"
+#: the PySPH side of the comparison, run by that interpreter
+PYSPH_SCRIPT = Path(__file__).resolve().with_name("pysph_block.py")
+#: max |x_dampstab - x_PySPH| / max |x_N - x_0| for "the same motion" (round-off is ~1e-14)
+AGREEMENT_TOLERANCE = 1e-9
+#: a PySPH subprocess that takes longer than this has hung (its first run compiles ~30 s)
+PYSPH_TIMEOUT_S = 900.0
+
+#: interleaved (dampstab, PySPH) repeats of the comparison (a PySPH subprocess costs ~2 s)
+PYSPH_REPEATS = 5
+
+PySPHRunner = Callable[[int, int], dict[str, Any]]
 
 
 def _cloth(side: int) -> Any:
@@ -36,27 +75,224 @@ def _cloth(side: int) -> Any:
     return grid(side, side, k=400.0, c=0.2, mass=0.01, spacing=0.05, gravity=[0.0, 0.0, -9.81])
 
 
-def _sph_block(side: int) -> Any:
+def _sph_block(side: int) -> tuple[Any, dict[str, float]]:
+    """The SPH block scene and its parameters (from :mod:`benchmarks.pysph_block`).
+
+    One definition of the problem serves both codes: PySPH's side builds its
+    particle arrays from the same :func:`~benchmarks.pysph_block.block_lattice`.
+    """
     from dampstab.particles import Gravity, Scene
     from dampstab.sph import SPHForce
 
-    spacing = 0.02
-    layers = 3
-    rest_density = 1000.0
-    xs = (np.arange(side) + 0.5) * spacing
-    ys = (np.arange(-layers, side) + 0.5) * spacing
-    gx, gy = np.meshgrid(xs, ys, indexing="ij")
-    positions = np.column_stack([gx.ravel(), gy.ravel()])
-    wall = positions[:, 1] < 0
-    height = side * spacing
-    sound_speed = 10.0 * math.sqrt(2.0 * 9.81 * height)
+    positions, wall = pysph_block.block_lattice(side)
+    par = pysph_block.block_parameters(side)
     force = SPHForce.with_sound_speed(
-        1.3 * spacing, rest_density, sound_speed, eos="linear", viscosity=0.1, name="water"
+        par["h"],
+        par["rest_density"],
+        par["sound_speed"],
+        eos="linear",
+        viscosity=par["viscosity"],
+        name="water",
     )
-    masses = rest_density * spacing**2
-    return Scene(
-        positions, masses, [force, Gravity([0.0, -9.81])], fixed=np.flatnonzero(wall)
-    ), sound_speed
+    scene = Scene(
+        positions,
+        par["mass"],
+        [force, Gravity([0.0, -par["gravity"]])],
+        fixed=np.flatnonzero(wall),
+    )
+    return scene, par
+
+
+def _pysph_runner() -> tuple[PySPHRunner | None, str]:
+    """How this run can reach PySPH: ``(runner, description)``, or ``(None, why not)``.
+
+    In this process if ``pysph`` is importable; otherwise through the interpreter
+    named by ``DAMPSTAB_PYSPH_PYTHON`` (a subprocess per call: PySPH's numpy and
+    Cython need not match dampstab's).
+    """
+    if importlib.util.find_spec("pysph") is not None:
+
+        def in_process(side: int, steps: int) -> dict[str, Any]:
+            # PySPH's code generation talks on stdout, which carries the benchmark's table
+            with contextlib.redirect_stdout(sys.stderr):
+                return pysph_block.run_pysph(side, steps, repeats=1)
+
+        return in_process, "in-process"
+    interpreter = os.environ.get(PYSPH_PYTHON_VARIABLE, "").strip()
+    if not interpreter:
+        return None, (
+            f"PySPH not importable and {PYSPH_PYTHON_VARIABLE} not set: the 'SPH >= PySPH' "
+            "comparison was not run (PySPH is optional and not a dependency)"
+        )
+    if not (os.path.isfile(interpreter) and os.access(interpreter, os.X_OK)):
+        return None, (
+            f"{PYSPH_PYTHON_VARIABLE}={interpreter!r} is not an executable file: "
+            "the 'SPH >= PySPH' comparison was not run"
+        )
+
+    def by_subprocess(side: int, steps: int) -> dict[str, Any]:
+        command = [
+            interpreter,
+            str(PYSPH_SCRIPT),
+            "--side",
+            str(side),
+            "--steps",
+            str(steps),
+            "--repeats",
+            "1",
+            "--json",
+        ]
+        env = dict(os.environ)
+        env.setdefault("OMP_NUM_THREADS", "1")
+        proc = subprocess.run(
+            command, capture_output=True, text=True, timeout=PYSPH_TIMEOUT_S, env=env
+        )
+        lines = proc.stdout.strip().splitlines()
+        if proc.returncode != 0 or not lines:
+            tail = " | ".join(proc.stderr.strip().splitlines()[-3:])
+            raise RuntimeError(
+                f"{interpreter} {PYSPH_SCRIPT.name} exited {proc.returncode}: {tail}"
+            )
+        result: dict[str, Any] = json.loads(lines[-1])
+        return result
+
+    return by_subprocess, f"subprocess: {interpreter}"
+
+
+def position_agreement(
+    ours: np.ndarray, theirs: np.ndarray, initial: np.ndarray
+) -> tuple[float, float]:
+    """``(max |ours - theirs|, max |ours - initial|)`` over the fluid particles.
+
+    Parameters
+    ----------
+    ours, theirs, initial : array_like, shape (n, d)
+        Final positions from dampstab and PySPH, and the initial positions.
+
+    Returns
+    -------
+    difference, motion : float
+        The largest coordinate difference between the two codes, and the largest
+        coordinate displacement in dampstab's run: ``difference / motion`` is the
+        relative disagreement of the two motions.
+    """
+    ours, theirs, initial = (np.asarray(a, dtype=float) for a in (ours, theirs, initial))
+    if ours.shape != theirs.shape or ours.shape != initial.shape:
+        raise ValueError(
+            f"position arrays differ in shape: {ours.shape}, {theirs.shape}, {initial.shape}"
+        )
+    return float(np.max(np.abs(ours - theirs))), float(np.max(np.abs(ours - initial)))
+
+
+def _compare_with_pysph(
+    block: Any,
+    par: dict[str, float],
+    side: int,
+    steps: int,
+    repeats: int,
+    runner: PySPHRunner,
+    how: str,
+) -> tuple[list[Timing], list[Figure], list[str], dict[str, Any]]:
+    """dampstab and PySPH on the SPH block, interleaved per repeat; the ratio and the agreement."""
+    from dampstab.particles import simulate
+
+    fixed = np.asarray(block.fixed, dtype=bool)  # the scene's pinned-particle mask
+    moving = int(np.count_nonzero(~fixed))
+    initial = np.asarray(block.positions, dtype=float)[~fixed]
+    dt = par["dt"]
+    ours_s: list[float] = []
+    theirs_s: list[float] = []
+    ratios: list[float] = []
+    final_ours = final_theirs = initial
+    result: dict[str, Any] = {}
+    for _ in range(repeats):
+        start = time.perf_counter()
+        trajectory = simulate(
+            block, "symplectic_euler", dt, steps * dt, record_every=steps, max_energy_growth=None
+        )
+        ours_s.append(time.perf_counter() - start)
+        result = runner(side, steps)
+        if int(result["steps"]) != steps or int(result["moving"]) != moving:
+            raise RuntimeError(
+                f"PySPH ran {result['steps']} steps of {result['moving']} particles, "
+                f"expected {steps} of {moving}"
+            )
+        theirs_s.append(float(result["wall_s"]))
+        ratios.append((moving * steps / ours_s[-1]) / float(result["particle_steps_per_s"]))
+        final_ours = np.asarray(trajectory.x[-1])[~fixed]
+        final_theirs = np.asarray(result["final_positions"], dtype=float)
+    difference, motion = position_agreement(final_ours, final_theirs, initial)
+    relative = difference / motion if motion > 0 else math.inf
+    agrees = relative <= AGREEMENT_TOLERANCE
+    q1, median, q3 = (float(q) for q in np.percentile(ratios, [25, 50, 75]))
+    label = f"{steps} steps, {moving} moving particles"
+    timings = [
+        Timing(
+            f"SPH block: dampstab symplectic_euler, {label} (interleaved with PySPH)",
+            moving * steps,
+            statistics.median(ours_s),
+            *np.percentile(ours_s, [25, 75]).tolist(),
+            repeats,
+        ),
+        Timing(
+            f"SPH block: PySPH {result.get('pysph_version', '?')} EulerIntegrator, {label}",
+            moving * steps,
+            statistics.median(theirs_s),
+            *np.percentile(theirs_s, [25, 75]).tolist(),
+            repeats,
+        ),
+    ]
+    openmp = "OpenMP on" if result.get("use_openmp") else "serial, OpenMP off"
+    ratio_note = (
+        "dampstab particle-steps/s / PySPH particle-steps/s, median of interleaved repeats; "
+        f"PySPH {result.get('backend', '?')} backend ({openmp}), timed over Integrator.step only"
+    )
+    if not agrees:
+        ratio_note += (
+            f"; NOT the same motion (relative position difference {relative:.2g} > "
+            f"{AGREEMENT_TOLERANCE:g}): no target"
+        )
+    figures = [
+        Figure(
+            "SPH block [symplectic_euler] vs PySPH",
+            median,
+            "x",
+            q1,
+            q3,
+            1.0 if agrees else None,
+            True,
+            ratio_note,
+        ),
+        Figure(
+            "PySPH SPH block particle-steps/s",
+            moving * steps / statistics.median(theirs_s),
+            "1/s",
+            note=f"dt = {dt:.3g}, {label}; {openmp}",
+        ),
+        Figure(
+            "SPH block vs PySPH: position difference",
+            relative,
+            "x",
+            target=AGREEMENT_TOLERANCE,
+            higher_is_better=False,
+            note=(
+                f"max |x_dampstab - x_PySPH| = {difference:.3g} m over the fluid after {steps} "
+                f"steps, relative to the largest displacement {motion:.3g} m"
+            ),
+        ),
+    ]
+    notes = [] if agrees else [f"PySPH's motion differs from dampstab's: {ratio_note}"]
+    parameters = {
+        "pysph_runner": how,
+        "pysph_version": result.get("pysph_version"),
+        "pysph_backend": result.get("backend"),
+        "pysph_use_openmp": result.get("use_openmp"),
+        "pysph_omp_num_threads": result.get("omp_num_threads"),
+        "pysph_steps": steps,
+        "pysph_position_difference_m": difference,
+        "pysph_motion_m": motion,
+    }
+    return timings, figures, notes, parameters
 
 
 def _throughput(
@@ -89,7 +325,7 @@ def run(quick: bool) -> AreaResult:
     started = time.perf_counter()
     try:
         import dampstab.particles  # noqa: F401
-        from dampstab.particles import simulate  # noqa: F401
+        from dampstab.particles import simulate
     except ImportError as exc:
         return AreaResult(NAME, "skipped", (f"dampstab.particles.simulate not importable: {exc}",))
     notes: list[str] = []
@@ -124,13 +360,17 @@ def run(quick: bool) -> AreaResult:
             notes.append(f"cloth {method}: {type(exc).__name__}: {exc}")
 
     try:
-        block, sound_speed = _sph_block(sph_side)
+        block, sph_parameters = _sph_block(sph_side)
     except ImportError as exc:
         notes.append(f"SPH not importable: {exc}")
         block = None
     if block is not None:
-        dt_cfl = 0.25 * 1.3 * 0.02 / sound_speed  # the CFL rule dt = C h / c, C = 0.25
+        dt_cfl = sph_parameters["dt"]  # the CFL rule dt = C h / c, C = 0.25
         parameters["sph_dt"] = dt_cfl
+        try:  # one untimed step: loads the SPH force's optional compiled loops (numba)
+            simulate(block, "symplectic_euler", dt_cfl, dt_cfl, max_energy_growth=None)
+        except Exception as exc:
+            notes.append(f"SPH warm-up step: {type(exc).__name__}: {exc}")
         for method, step, steps in (
             ("symplectic_euler", dt_cfl, steps_explicit),
             ("backward_euler", dt_cfl, steps_implicit),
@@ -141,15 +381,23 @@ def run(quick: bool) -> AreaResult:
                 figures.append(f)
             except Exception as exc:
                 notes.append(f"SPH {method}: {type(exc).__name__}: {exc}")
-    try:
-        import pysph  # noqa: F401
-    except ImportError:
-        notes.append(
-            "PySPH not importable: the 'SPH >= PySPH' comparison was not run "
-            "(PySPH is optional and not a dependency)"
-        )
-    else:  # pragma: no cover - PySPH is not installed on the project machines
-        notes.append("PySPH is importable, but the same-problem PySPH runner is not written yet")
+    runner, how = _pysph_runner()
+    if runner is None:
+        notes.append(how)
+    elif quick:
+        notes.append(f"PySPH found ({how}): the comparison runs in the full mode only")
+    elif block is not None:
+        try:
+            t, f, n, p = _compare_with_pysph(
+                block, sph_parameters, sph_side, steps_explicit, PYSPH_REPEATS, runner, how
+            )
+        except Exception as exc:
+            notes.append(f"PySPH comparison ({how}): {type(exc).__name__}: {exc}")
+        else:
+            timings.extend(t)
+            figures.extend(f)
+            notes.extend(n)
+            parameters.update(p)
     return AreaResult(
         NAME,
         "ok" if not notes else "partial",

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 
 from .._validation import InvalidParameterError, SceneError, check_choice
 from ..particles.forces import ConfigTable, Force, SceneInfo, assemble_pair_blocks
+from . import _pair_loops
 from .kernels import KERNELS, Kernel
 from .kernels import kernel as get_kernel
 
@@ -61,6 +62,84 @@ class _PairState:
     relative_velocity: FloatArray  # v_first - v_second
     vx: FloatArray  # v_ij · x_ij
     denom: FloatArray  # r² + ε h²
+
+
+#: Verlet skin of the neighbour candidates, as a fraction of the support radius ``H``.
+_SKIN = 0.25
+#: The candidates are rebuilt once a particle has moved this fraction of the skin
+#: (< 1/2, with a margin so that rounding cannot let a pair slip inside ``H`` unseen).
+_REBUILD_AT = 0.45
+
+
+@dataclass(frozen=True)
+class _Candidates:
+    """Pairs closer than ``(1 + _SKIN) H`` at ``anchor``, (first, second) ascending."""
+
+    anchor: FloatArray  # (k, d), a private copy of the positions they were found at
+    first: IntArray
+    second: IntArray
+
+
+@dataclass(frozen=True)
+class _Geometry:
+    """The pairs inside the support at one configuration, their kernel values and the densities.
+
+    Everything the force, the densities and the internal energy share, on the SPH
+    particles (local indices); the pairs are in (first, second) order whichever
+    candidate list they were filtered from, so the sums below are the same, bit
+    for bit, as from a fresh search.
+    """
+
+    positions: FloatArray  # (k, d), private copies of the inputs it was computed from
+    masses: FloatArray
+    first: IntArray  # local indices, first < second, r < H
+    second: IntArray
+    displacement: FloatArray  # (d, p), component-major: x_first - x_second
+    distance: FloatArray
+    value: FloatArray  # W(r)
+    over_r: FloatArray  # W'(r)/r
+    mass_product: FloatArray  # m_first m_second
+    density: FloatArray  # (k,) summation densities, self term included
+
+
+@dataclass(frozen=True)
+class _ForceFactors:
+    """The parts of the pair force fixed by the geometry (velocity-free), for one scene size.
+
+    With them the force is ``c_ij = pressure + viscous · (v_ij·x_ij)`` (laminar,
+    ``β = 0``) scattered along ``±x_ij``: a handful of passes over the pairs.
+    """
+
+    geometry: _Geometry
+    n: int  # number of particles in the scene (rows of the force array)
+    pressure: FloatArray  # -m_i m_j (P_i + P_j) W'/r
+    mm_over_r: FloatArray  # -m_i m_j W'/r
+    h_over_denominator: FloatArray  # h / (r² + ε h²): μ_ij = (v_ij·x_ij) h / (r² + ε h²)
+    inverse_mean_density: FloatArray  # 1 / ρ̄_ij
+    viscous: FloatArray  # -m_i m_j W'/r (-α c) h / ((r² + ε h²) ρ̄_ij): the Π term per v_ij·x_ij
+    scatter_index: IntArray  # (2 d p,): row-major (particle, component) targets of ±x_ij
+    scatter_displacement: FloatArray  # (2, d, p): x_ij for `first`, -x_ij for `second`
+
+
+class _Memo:
+    """The mutable cache of an :class:`SPHForce` (not part of its value).
+
+    ``candidates`` (a Verlet list) lets successive evaluations skip the k-d tree
+    while no particle has moved far; ``geometry`` lets the energy meter and the
+    next force evaluation at the same positions (symplectic Euler measures at
+    ``x_{n+1}``, then evaluates there) share one neighbour pass; ``factors`` holds
+    the velocity-free pair factors of that geometry (numpy path); ``self_values``
+    ``W(0)`` by dimension. Each entry is replaced whole by one assignment, so a
+    concurrent reader sees an old or a new entry, never a mixed one.
+    """
+
+    __slots__ = ("candidates", "geometry", "factors", "self_values")
+
+    def __init__(self) -> None:
+        self.candidates: _Candidates | None = None
+        self.geometry: _Geometry | None = None
+        self.factors: _ForceFactors | None = None
+        self.self_values: dict[int, float] = {}  # W(0) by dimension
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -128,6 +207,18 @@ class SPHForce(Force):
     plus the density part ``C · ∂ρ/∂x`` through ``P'(ρ)`` and ``ρ̄``; it couples
     particles up to two supports (``4h``) apart. ``∂F/∂v`` comes from ``Π`` alone.
 
+    **Evaluation cost.** The pairs come from a k-d tree *Verlet list*: the pairs
+    closer than ``1.25 · 2h``, reused until a particle has moved ``0.11 · 2h``,
+    filtered to the support at each call and kept in one canonical
+    (first, second) order, so a force with a history returns, bit for bit, what a
+    fresh one does. The pairs, kernel values and densities of the last state are
+    memoized on its exact positions and masses, so :meth:`potential_energy` (the
+    simulator's energy meter) and :meth:`evaluate` at the same state share one
+    neighbour pass. Where numba is installed (the ``fast`` extra) and a call has
+    at least :data:`dampstab.sph._pair_loops.MIN_PAIRS` candidate pairs, the two
+    pair passes run as compiled loops, identical bit for bit for the cubic spline
+    (to round-off for the other kernels); ``DAMPSTAB_DISABLE_NUMBA=1`` keeps numpy.
+
     References
     ----------
     .. [1] J. J. Monaghan, "Smoothed particle hydrodynamics", Annu. Rev. Astron.
@@ -153,6 +244,7 @@ class SPHForce(Force):
     clamp_negative_pressure: bool = False
     particles: IntArray | None = None
     name: str = "sph"
+    _memo: _Memo = field(default_factory=_Memo, init=False, repr=False, compare=False)
     type_name: ClassVar[str] = "sph"
 
     def __post_init__(self) -> None:
@@ -287,23 +379,49 @@ class SPHForce(Force):
     def densities(self, x: ArrayLike, masses: ArrayLike) -> FloatArray:
         """Summation densities of the fluid particles, shape (k,)."""
         x_arr, _, m_arr = self._check(x, np.zeros_like(np.asarray(x, dtype=float)), masses)
-        idx = self._indices(x_arr.shape[0])
-        return self._densities(x_arr[idx], m_arr[idx], get_kernel(self.kernel, x_arr.shape[1]))
+        xs, ms = self._fluid(x_arr), self._fluid(m_arr)
+        return self._geometry(xs, ms, get_kernel(self.kernel, x_arr.shape[1])).density.copy()
 
     # -- the Force protocol ------------------------------------------------------------
     def evaluate(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> FloatArray:
         """Forces on all particles, shape (n, d) (zero on non-fluid particles)."""
         x, v, masses = self._check(x, v, masses)
-        st = self._pair_state(x, v, masses)
-        pair_force = self._pair_force(st)
         n, d = x.shape
-        out = np.zeros((n, d))
-        gi, gj = st.index[st.first], st.index[st.second]
-        for k in range(d):
-            out[:, k] = np.bincount(gi, pair_force[:, k], minlength=n) - np.bincount(
-                gj, pair_force[:, k], minlength=n
+        geo = self._geometry(self._fluid(x), self._fluid(masses), get_kernel(self.kernel, d))
+        if _pair_loops.wanted(geo.first.size, self.kernel):
+            rho = geo.density
+            if self.particles is None:
+                gi, gj = geo.first, geo.second
+            else:
+                gi, gj = self.particles.take(geo.first), self.particles.take(geo.second)
+            return _pair_loops.pair_forces(
+                geo.first,
+                geo.second,
+                gi,
+                gj,
+                geo.displacement,
+                geo.distance,
+                geo.mass_product,
+                geo.over_r,
+                self._pressure(rho) / (rho * rho),
+                rho,
+                self._fluid(v),
+                self.h,
+                self.epsilon * self.h**2,
+                self.viscosity * self.sound_speed,
+                self.viscosity_beta,
+                self.viscosity > 0 or self.viscosity_beta > 0,
+                self.viscosity_model != "laminar",
+                n,
             )
-        return out
+        factors = self._force_factors(geo, n)
+        # pair force on `first` = coefficient * x_ij (the pressure and viscosity terms share ∇W),
+        # on `second` its opposite: one bincount over the (particle, component) targets of both
+        coefficient = self._pair_coefficient(factors, self._fluid(v))
+        weights = (factors.scatter_displacement * coefficient).ravel()
+        out = np.bincount(factors.scatter_index, weights, minlength=n * d)
+        # with no pairs at all bincount returns integers
+        return out.astype(np.float64, copy=False).reshape(n, d)
 
     def jacobians(
         self, x: FloatArray, v: FloatArray, masses: FloatArray
@@ -406,7 +524,9 @@ class SPHForce(Force):
         """
         x, _, masses = self._check(x, np.zeros_like(np.asarray(x, dtype=float)), masses)
         idx = self._indices(x.shape[0])
-        rho = self._densities(x[idx], masses[idx], get_kernel(self.kernel, x.shape[1]))
+        rho = self._geometry(
+            self._fluid(x), self._fluid(masses), get_kernel(self.kernel, x.shape[1])
+        ).density
         delta = (rho - self.rest_density) / self.rest_density
         gamma = self.exponent
         log_ratio = np.log1p(delta)
@@ -455,22 +575,166 @@ class SPHForce(Force):
             )
         return self.particles
 
-    def _pairs(self, xs: FloatArray, w: Kernel) -> tuple[IntArray, IntArray]:
-        pairs = cKDTree(xs).query_pairs(w.support_factor * self.h, output_type="ndarray")
-        pairs = pairs.astype(np.intp, copy=False)
-        return pairs[:, 0], pairs[:, 1]
+    def _fluid(self, array: FloatArray) -> FloatArray:
+        """The rows of ``array`` that belong to the SPH particles (``array`` itself for all)."""
+        return array if self.particles is None else array[self.particles]
 
-    def _densities(self, xs: FloatArray, ms: FloatArray, w: Kernel) -> FloatArray:
-        first, second = self._pairs(xs, w)
-        r = np.linalg.norm(xs[first] - xs[second], axis=1)
-        value = w._evaluate(r, self.h)[0]
-        self_term = ms * w._evaluate(np.zeros(1), self.h)[0]
-        n = xs.shape[0]
-        return (
-            self_term
-            + np.bincount(first, ms[second] * value, minlength=n)
-            + np.bincount(second, ms[first] * value, minlength=n)
+    def _candidate_pairs(self, xs: FloatArray, support: float) -> tuple[IntArray, IntArray]:
+        """A superset of the pairs closer than ``support``: the Verlet list, rebuilt when stale.
+
+        Pairs farther apart than ``(1 + _SKIN) H`` when the list was built are
+        still farther than ``H`` while no particle has moved more than
+        ``_REBUILD_AT · _SKIN · H`` (< half the skin) since then.
+        """
+        skin = _SKIN * support
+        cached = self._memo.candidates
+        if cached is not None and cached.anchor.shape == xs.shape:
+            moved = xs - cached.anchor
+            largest = float(np.max(np.einsum("ik,ik->i", moved, moved), initial=0.0))
+            # `not <=` rebuilds on NaN too: the k-d tree then rejects the positions, as before
+            if largest <= (_REBUILD_AT * skin) ** 2:
+                return cached.first, cached.second
+        pairs = cKDTree(xs).query_pairs(support + skin, output_type="ndarray")
+        # a canonical order, (first, second) ascending, so that the sums over pairs do not
+        # depend on which list they came from; sorting one int64 key is 10x faster than lexsort
+        k = np.intp(xs.shape[0])
+        key = np.sort(pairs[:, 0].astype(np.intp) * k + pairs[:, 1])
+        first = key // k
+        second = key - first * k
+        self._memo.candidates = _Candidates(xs.copy(), first, second)
+        return first, second
+
+    def _geometry(self, xs: FloatArray, ms: FloatArray, w: Kernel) -> _Geometry:
+        """Pairs inside the support, ``W``, ``W'/r`` and the summation densities at ``xs``.
+
+        Memoized on the exact positions and masses (one comparison of ``k d``
+        numbers), so that the internal energy and the force at the same state
+        share one neighbour pass.
+        """
+        cached = self._memo.geometry
+        if (
+            cached is not None
+            and cached.positions.shape == xs.shape
+            and np.array_equal(cached.positions, xs)
+            and np.array_equal(cached.masses, ms)
+        ):
+            return cached
+        support = w.support_factor * self.h
+        first, second = self._candidate_pairs(xs, support)
+        k, d = xs.shape
+        scales = w._scale_factors(support)
+        if scales is not None and _pair_loops.wanted(first.size, self.kernel):
+            arrays = _pair_loops.geometry(
+                xs, ms, first, second, support, self.kernel, *scales, self._self_value(w, support)
+            )
+            geometry = _Geometry(xs.copy(), ms.copy(), *arrays)
+            self._memo.geometry = geometry
+            return geometry
+        columns = np.ascontiguousarray(xs.T)  # (d, k): np.take on rows of 1-D arrays is fast
+        displacement = np.empty((d, first.size))
+        for c in range(d):
+            np.subtract(columns[c].take(first), columns[c].take(second), out=displacement[c])
+        squared = np.einsum("kp,kp->p", displacement, displacement)
+        # r² < H² keeps exactly the pairs with r < H (sqrt(fl(H²)) = H); those with r = H
+        # or beyond contribute W = W' = 0, and a pair inside gets s = r/H <= 1
+        inside = squared < support * support
+        if not inside.all():
+            keep = np.flatnonzero(inside)
+            first, second = first.take(keep), second.take(keep)
+            displacement = displacement.take(keep, axis=1)
+            squared = squared.take(keep)
+        distance = np.sqrt(squared)
+        value, over_r = w._value_and_gradient_factor(distance / support, support)
+        m_first, m_second = ms.take(first), ms.take(second)
+        density = (
+            ms * self._self_value(w, support)
+            + np.bincount(first, m_second * value, minlength=k)
+            + np.bincount(second, m_first * value, minlength=k)
         )
+        geometry = _Geometry(
+            positions=xs.copy(),
+            masses=ms.copy(),
+            first=first,
+            second=second,
+            displacement=displacement,
+            distance=distance,
+            value=value,
+            over_r=over_r,
+            mass_product=m_first * m_second,
+            density=density,
+        )
+        self._memo.geometry = geometry
+        return geometry
+
+    def _self_value(self, w: Kernel, support: float) -> float:
+        """``W(0)``, the self term of the summation density (memoized by dimension)."""
+        value = self._memo.self_values.get(w.dim)
+        if value is None:
+            value = float(w._value_and_gradient_factor(np.zeros(1), support)[0][0])
+            self._memo.self_values[w.dim] = value
+        return value
+
+    def _force_factors(self, geo: _Geometry, n: int) -> _ForceFactors:
+        """The velocity-free factors of the pair force at ``geo`` (memoized with it)."""
+        cached = self._memo.factors
+        if cached is not None and cached.geometry is geo and cached.n == n:
+            return cached
+        rho = geo.density
+        pressure_term = self._pressure(rho) / (rho * rho)
+        mm_over_r = -(geo.mass_product * geo.over_r)
+        pressure = mm_over_r * (pressure_term.take(geo.first) + pressure_term.take(geo.second))
+        h_over_denominator = self.h / (geo.distance * geo.distance + self.epsilon * self.h**2)
+        inverse_mean_density = 2.0 / (rho.take(geo.first) + rho.take(geo.second))
+        viscous = (mm_over_r * (-self.viscosity * self.sound_speed)) * (
+            h_over_denominator * inverse_mean_density
+        )
+        if self.particles is None:
+            gi, gj = geo.first, geo.second
+        else:
+            gi, gj = self.particles.take(geo.first), self.particles.take(geo.second)
+        d = geo.displacement.shape[0]
+        component = np.arange(d, dtype=np.intp)[:, None]
+        scatter_index = np.concatenate([(gi * d + component).ravel(), (gj * d + component).ravel()])
+        scatter_displacement = np.stack([geo.displacement, -geo.displacement])
+        factors = _ForceFactors(
+            geometry=geo,
+            n=n,
+            pressure=pressure,
+            mm_over_r=mm_over_r,
+            h_over_denominator=h_over_denominator,
+            inverse_mean_density=inverse_mean_density,
+            viscous=viscous,
+            scatter_index=scatter_index,
+            scatter_displacement=scatter_displacement,
+        )
+        self._memo.factors = factors
+        return factors
+
+    def _pair_coefficient(self, factors: _ForceFactors, vs: FloatArray) -> FloatArray:
+        """``c_ij = -m_i m_j (P_i + P_j + Π_ij) W'/r``: the force on ``first`` is ``c_ij x_ij``."""
+        if not (self.viscosity > 0 or self.viscosity_beta > 0):
+            return factors.pressure
+        geo = factors.geometry
+        columns = np.ascontiguousarray(vs.T)
+        vx = np.zeros(geo.first.size)
+        for c in range(columns.shape[0]):
+            relative = columns[c].take(geo.first) - columns[c].take(geo.second)
+            vx += relative * geo.displacement[c]
+        if self.viscosity_beta > 0:
+            mu = vx * factors.h_over_denominator
+            strength = (-self.viscosity * self.sound_speed + self.viscosity_beta * mu) * mu
+            viscous_force = factors.mm_over_r * (strength * factors.inverse_mean_density)
+        else:
+            viscous_force = factors.viscous * vx
+        if self.viscosity_model != "laminar":
+            viscous_force = np.where(vx < 0, viscous_force, 0.0)  # approaching pairs only
+        return factors.pressure + viscous_force
+
+    def _pressure(self, rho: FloatArray) -> FloatArray:
+        """``p(ρ)`` alone (the force evaluation's need), as :meth:`_eos` computes it."""
+        if self.exponent != 1.0 or self.clamp_negative_pressure:
+            return self._eos(rho)[0]
+        return self.stiffness * ((rho - self.rest_density) / self.rest_density)
 
     def _eos(self, rho: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``p(ρ)`` and ``p'(ρ)``."""
@@ -495,18 +759,13 @@ class SPHForce(Force):
         n, d = x.shape
         w = get_kernel(self.kernel, d)
         idx = self._indices(n)
-        xs, vs, ms = x[idx], v[idx], masses[idx]
-        first, second = self._pairs(xs, w)
-        displacement = xs[first] - xs[second]
-        r = np.sqrt(np.einsum("pk,pk->p", displacement, displacement))
-        value, _, second_derivative, over_r = w._evaluate(r, self.h)
-        self_term = ms * w._evaluate(np.zeros(1), self.h)[0]
-        k = xs.shape[0]
-        rho = (
-            self_term
-            + np.bincount(first, ms[second] * value, minlength=k)
-            + np.bincount(second, ms[first] * value, minlength=k)
-        )
+        xs, vs, ms = self._fluid(x), self._fluid(v), self._fluid(masses)
+        geo = self._geometry(xs, ms, w)
+        first, second = geo.first, geo.second
+        displacement = geo.displacement.T  # (p, d)
+        r = geo.distance
+        _, _, second_derivative, over_r = w._evaluate(r, self.h)
+        rho = geo.density
         p, dp = self._eos(rho)
         pressure_term = p / rho**2
         pressure_term_derivative = dp / rho**2 - 2.0 * p / rho**3
@@ -544,12 +803,6 @@ class SPHForce(Force):
             vx=vx,
             denom=denom,
         )
-
-    @staticmethod
-    def _pair_force(st: _PairState) -> FloatArray:
-        mm = st.masses[st.first] * st.masses[st.second]
-        total = st.pressure_term[st.first] + st.pressure_term[st.second] + st.pi
-        return -(mm * total)[:, None] * st.grad
 
 
 def _number(value: Any, name: str, *, allow_zero: bool = False) -> float:

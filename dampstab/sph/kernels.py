@@ -43,6 +43,9 @@ __all__ = [
 #: support radius / smoothing length, shared by every registered kernel
 SUPPORT_FACTOR = 2.0
 
+#: smallest positive normal float: scale factors below it would have lost digits
+_NORMAL_MIN = float(np.finfo(np.float64).tiny)
+
 FloatArray = NDArray[np.float64]
 
 
@@ -157,6 +160,51 @@ class Kernel:
         h_arr = check_positive(h, "h")
         return r_arr, h_arr
 
+    def _shape_value_gradient(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Return ``f`` and ``f'/s`` at ``0 <= s < 1``: what a force evaluation needs.
+
+        Defaults to :meth:`_shape`; a kernel overrides it when the two are much
+        cheaper than all four.
+        """
+        f, _, _, df_over_s = self._shape(s)
+        return f, df_over_s
+
+    def _scale_factors(self, support: float) -> tuple[float, float] | None:
+        """``(σ/H^d, σ/H^{d+2})``, or None where either is not a normal float."""
+        value_scale = self.sigma
+        for _ in range(self.dim):
+            value_scale /= support
+        gradient_scale = value_scale / support / support
+        smallest, largest = min(value_scale, gradient_scale), max(value_scale, gradient_scale)
+        if _NORMAL_MIN <= smallest and largest < math.inf:
+            return value_scale, gradient_scale
+        return None
+
+    def _value_and_gradient_factor(
+        self, s: FloatArray, support: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """``W`` and ``W'/r`` at ``s = r / H`` for one scalar support radius ``H``.
+
+        The hot path of :class:`dampstab.sph.SPHForce`: the caller passes only
+        pairs inside the support (``0 <= s < 1``), so no masking is needed, and the
+        powers of ``H`` fold into two scalar factors ``σ/H^d`` and ``σ/H^{d+2}``
+        (one rounding each instead of one per power). Where a factor overflows or
+        underflows (``H`` near the ends of the float range) it divides one power
+        at a time instead, as :meth:`_evaluate` does.
+        """
+        f, df_over_s = self._shape_value_gradient(s)
+        scales = self._scale_factors(support)
+        if scales is not None:
+            return scales[0] * f, scales[1] * df_over_s
+        with np.errstate(over="ignore"):
+            value = self.sigma * f
+            gradient = self.sigma * df_over_s
+            for _ in range(self.dim):
+                value = value / support
+            for _ in range(self.dim + 2):
+                gradient = gradient / support
+        return value, gradient
+
     def _evaluate(
         self, r: FloatArray, h: FloatArray | float
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
@@ -225,6 +273,17 @@ class CubicSpline(Kernel):
         with np.errstate(divide="ignore", invalid="ignore"):
             df_over_s = np.where(inner, -12.0 + 18.0 * s, -6.0 * t**2 / s)
         return f, df, d2f, df_over_s
+
+    def _shape_value_gradient(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
+        # the f and f'/s branches of _shape, with products instead of powers (cheaper)
+        inner = s < 0.5
+        t = 1.0 - s
+        s2 = s * s
+        t2 = t * t
+        f = np.where(inner, 1.0 - 6.0 * s2 + 6.0 * (s2 * s), 2.0 * (t2 * t))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            df_over_s = np.where(inner, -12.0 + 18.0 * s, -6.0 * t2 / s)
+        return f, df_over_s
 
 
 @dataclass(frozen=True)

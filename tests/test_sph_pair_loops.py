@@ -1,0 +1,179 @@
+"""The SPH force's fast paths: the Verlet list, the memo and the optional numba loops.
+
+Each fast path is held against an independent reference:
+- the pair set against a brute-force distance matrix (scipy.spatial.distance.cdist);
+- the Verlet list and the memo against a *fresh* force (no history) at the same state,
+  bit for bit: the pairs are kept in one canonical order, so history cannot change a sum;
+- the numba loops against the numpy path: bit for bit for the cubic spline, to round-off
+  for the kernels whose numpy shapes use ``pow``;
+- the folded kernel scale factors against the general ``Kernel._evaluate`` at every scale.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.distance import cdist
+
+from dampstab.sph import KERNELS, kernel
+from dampstab.sph import _pair_loops as loops
+from dampstab.sph import force as force_module
+from dampstab.sph.force import SPHForce
+
+VARIANTS = {
+    "tait": {"eos": "tait"},
+    "linear_laminar": {"eos": "linear", "viscosity": 0.2},
+    "artificial_beta_clamped": {
+        "viscosity": 0.3,
+        "viscosity_model": "artificial",
+        "viscosity_beta": 0.5,
+        "clamp_negative_pressure": True,
+    },
+    "artificial": {"viscosity": 0.1, "viscosity_model": "artificial"},
+    "subset": {"viscosity": 0.2, "particles": np.arange(0, 300, 3)},
+}
+H = 0.06
+
+
+def cloud(dim: int, n: int = 300, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Random positions (a few hundred pairs per particle group), velocities and masses."""
+    rng = np.random.default_rng(seed + dim)
+    side = {1: 3.0, 2: 0.6, 3: 0.3}[dim]
+    x = rng.random((n, dim)) * side
+    x[7] = x[8]  # a coincident pair (r = 0)
+    return x, rng.standard_normal((n, dim)), rng.random(n) + 0.5
+
+
+def outputs(force: SPHForce, x, v, m) -> tuple[np.ndarray, np.ndarray, float]:
+    return force.evaluate(x, v, m), force.densities(x, m), force.potential_energy(x, m)
+
+
+def fresh(**options) -> SPHForce:
+    return SPHForce.with_sound_speed(H, 1000.0, 10.0, **options)
+
+
+@pytest.fixture
+def numpy_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(loops, "AVAILABLE", False)
+
+
+@pytest.mark.parametrize("dim", (1, 2, 3))
+@pytest.mark.parametrize("use_loops", (False, True))
+def test_the_pairs_are_exactly_those_inside_the_support(dim, use_loops, monkeypatch):
+    if use_loops and not loops.AVAILABLE:
+        pytest.skip("numba not installed (or DAMPSTAB_DISABLE_NUMBA set)")
+    monkeypatch.setattr(loops, "MIN_PAIRS", 0 if use_loops else 10**12)
+    x, _, m = cloud(dim)
+    force = fresh()
+    geo = force._geometry(x, m, kernel("cubic_spline", dim))
+    distance = cdist(x, x)
+    i, j = np.nonzero(np.triu(distance < 2 * H, k=1))
+    assert np.array_equal(geo.first, i) and np.array_equal(geo.second, j)  # row-major order
+    np.testing.assert_allclose(geo.distance, distance[i, j], rtol=1e-15, atol=1e-17)
+
+
+@pytest.mark.parametrize("dim", (1, 2, 3))
+def test_the_verlet_list_gives_the_fresh_result_bit_for_bit(dim, numpy_path):
+    x, v, m = cloud(dim)
+    force = fresh(viscosity=0.2)
+    force.evaluate(x, v, m)
+    built = force._memo.candidates
+    rng = np.random.default_rng(11)
+    threshold = force_module._REBUILD_AT * force_module._SKIN * 2 * H
+    # moves below the rebuild threshold reuse the list; pairs enter and leave the support
+    small = x + rng.uniform(-1, 1, x.shape) * (0.9 * threshold / np.sqrt(dim))
+    got = outputs(force, small, v, m)
+    assert force._memo.candidates is built, "the list should have been reused"
+    for a, b in zip(got, outputs(fresh(viscosity=0.2), small, v, m), strict=True):
+        assert np.array_equal(a, b)
+    entered = fresh()._geometry(small, m, kernel("cubic_spline", dim))
+    before = fresh()._geometry(x, m, kernel("cubic_spline", dim))
+    assert entered.first.size != before.first.size  # the move changed the pair set
+    # a larger move rebuilds it
+    large = x + 3 * threshold
+    got = outputs(force, large, v, m)
+    assert force._memo.candidates is not built
+    for a, b in zip(got, outputs(fresh(viscosity=0.2), large, v, m), strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_the_memo_sees_changes_made_in_place(numpy_path):
+    x, v, m = cloud(2)
+    force = fresh(viscosity=0.2)
+    force.evaluate(x, v, m)
+    x[3] += 0.5 * H
+    m[5] *= 2.0
+    v[9] += 1.0
+    for a, b in zip(outputs(force, x, v, m), outputs(fresh(viscosity=0.2), x, v, m), strict=True):
+        assert np.array_equal(a, b)
+
+
+def test_a_force_reused_across_dimensions_and_sizes(numpy_path):
+    force = fresh()
+    for dim, n in ((2, 300), (3, 300), (2, 120)):
+        x, v, m = cloud(dim, n)
+        for a, b in zip(outputs(force, x, v, m), outputs(fresh(), x, v, m), strict=True):
+            assert np.array_equal(a, b)
+
+
+@pytest.mark.skipif(
+    not loops.AVAILABLE, reason="numba not installed (or DAMPSTAB_DISABLE_NUMBA set)"
+)
+@pytest.mark.parametrize("dim", (1, 2, 3))
+@pytest.mark.parametrize("kernel_name", tuple(KERNELS))
+@pytest.mark.parametrize("variant", tuple(VARIANTS))
+def test_the_numba_loops_match_the_numpy_path(dim, kernel_name, variant, monkeypatch):
+    x, v, m = cloud(dim)
+    options = {"kernel": kernel_name, **VARIANTS[variant]}
+    monkeypatch.setattr(loops, "MIN_PAIRS", 0)
+    compiled = outputs(fresh(**options), x, v, m)
+    monkeypatch.setattr(loops, "AVAILABLE", False)
+    reference = outputs(fresh(**options), x, v, m)
+    for a, b in zip(compiled, reference, strict=True):
+        if kernel_name == "cubic_spline":
+            assert np.array_equal(a, b)
+        else:  # the numpy shapes use pow (t**3), the loops multiply
+            np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * np.max(np.abs(b)))
+
+
+@pytest.mark.parametrize("name", tuple(KERNELS))
+@pytest.mark.parametrize("dim", (1, 2, 3))
+@pytest.mark.parametrize("h", (2.0**-1000, 2.0**-17, 1.0, 2.0**1000))
+def test_folded_scale_factors_match_the_general_evaluation(name, dim, h):
+    # powers of two: r = s H and r / H are exact, so both paths see the same s
+    w = kernel(name, dim)
+    support = w.support_factor * h
+    s = np.linspace(0.0, 1.0, 101, endpoint=False)
+    value, over_r = w._value_and_gradient_factor(s, support)
+    with np.errstate(over="ignore", under="ignore"):
+        reference = w._evaluate(s * support, h)
+    np.testing.assert_allclose(value, reference[0], rtol=4e-15, atol=0.0)
+    np.testing.assert_allclose(over_r, reference[3], rtol=4e-15, atol=0.0)
+    folded = w._scale_factors(support) is not None
+    # at the extremes σ/H^(d+2) over- or underflows: one power at a time, as _evaluate does
+    assert folded == (h in (2.0**-17, 1.0))
+
+
+@pytest.mark.parametrize("n", (0, 1, 2))
+def test_too_few_particles_for_a_pair(n):
+    x = np.arange(2.0 * n).reshape(n, 2) * 10.0  # no pair within the support
+    force = fresh(viscosity=0.1)
+    f = force.evaluate(x, np.zeros_like(x), np.ones(n))
+    assert f.shape == (n, 2) and f.dtype == np.float64 and not f.any()
+    # each density is the self term m W(0) alone
+    w0 = float(kernel("cubic_spline", 2).value(0.0, H))
+    np.testing.assert_allclose(force.densities(x, np.ones(n)), np.full(n, w0), rtol=1e-15)
+
+
+def test_a_replaced_or_unpickled_force_gives_its_own_result():
+    import dataclasses
+    import pickle
+
+    x, v, m = cloud(2)
+    force = fresh(viscosity=0.2)
+    force.evaluate(x, v, m)
+    wider = dataclasses.replace(force, h=1.5 * H)  # a new memo: nothing cached for the old h
+    expected = SPHForce.with_sound_speed(1.5 * H, 1000.0, 10.0, viscosity=0.2).evaluate(x, v, m)
+    assert np.array_equal(wider.evaluate(x, v, m), expected)
+    copied = pickle.loads(pickle.dumps(force))
+    assert np.array_equal(copied.evaluate(x, v, m), fresh(viscosity=0.2).evaluate(x, v, m))
