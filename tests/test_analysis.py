@@ -477,3 +477,146 @@ def test_step_for_matches_a_fresh_analysis():
     assert analysis.step_for("rk4") == analyze_scene(scene, methods=["rk4"]).stable_step["rk4"]
     with pytest.raises(UnknownMethodError):
         analysis.step_for("leapfrog9")
+
+
+# --------------------------------------------------------------------------------------------
+# the sparse eigen-solver and the assembly it runs on
+# --------------------------------------------------------------------------------------------
+
+
+def _mass_scaled_stiffness(scene: Scene) -> scipy.sparse.csr_matrix:
+    f_x, _ = scene.jacobians()
+    free = scene.free_dofs
+    mass = np.repeat(scene.masses, scene.positions.shape[1])[free]
+    scale = scipy.sparse.diags(1.0 / np.sqrt(mass))
+    return scipy.sparse.csr_matrix(-(scale @ f_x[free][:, free] @ scale))
+
+
+def _sparse_test_matrices() -> dict[str, scipy.sparse.csr_matrix]:
+    rng = np.random.default_rng(21)
+    base = scipy.sparse.random(300, 300, density=0.02, random_state=rng)
+    indefinite = scipy.sparse.csr_matrix(base + base.T)
+    # an exactly double top eigenvalue: two uncoupled copies of one chain
+    chain_k = _mass_scaled_stiffness(chain(150, k=3.0, mass=0.7))
+    double = scipy.sparse.csr_matrix(scipy.sparse.block_diag([chain_k, chain_k]))
+    return {
+        # 30 × 30 cloth: clustered top (near-degenerate pairs), a third of the rows empty
+        "cloth": _mass_scaled_stiffness(grid(30, 30, k=100.0, c=0.1)),
+        "random network": _mass_scaled_stiffness(random_block(400, k=2.0, seed=5)),
+        "compressed network": _mass_scaled_stiffness(random_block(300, prestrain=0.2, seed=6)),
+        "indefinite": indefinite,
+        "double top": double,
+    }
+
+
+@pytest.mark.parametrize("name", sorted(_sparse_test_matrices()))
+def test_lanczos_top_brackets_the_largest_eigenvalue(name):
+    from dampstab.particles.analysis import LANCZOS_RTOL, _lanczos_top
+
+    matrix = _sparse_test_matrices()[name]
+    exact = scipy.linalg.eigvalsh(matrix.toarray())[-1]  # independent: LAPACK, dense
+    start = np.random.default_rng(0).standard_normal(matrix.shape[0])
+    theta, vector, residual, converged = _lanczos_top(matrix, start, LANCZOS_RTOL)
+    assert converged and np.linalg.norm(vector) == pytest.approx(1.0, rel=1e-14)
+    # θ is the Rayleigh quotient and the residual an explicit one: recompute both
+    assert theta == pytest.approx(vector @ (matrix @ vector), rel=1e-14, abs=1e-300)
+    assert residual == pytest.approx(
+        np.linalg.norm(matrix @ vector - theta * vector), rel=1e-10, abs=1e-300
+    )
+    assert residual <= LANCZOS_RTOL * abs(theta)
+    # a lower bound of λ_max, and θ + ‖r‖ an upper one within the tolerance
+    scale = abs(exact)
+    assert theta <= exact + 1e-14 * scale
+    assert exact <= theta + residual + 1e-14 * scale
+    assert theta + residual <= exact + 2 * LANCZOS_RTOL * scale
+
+
+def test_lanczos_top_stops_exactly_on_an_invariant_subspace():
+    from dampstab.particles.analysis import _lanczos_top
+
+    matrix = scipy.sparse.diags(np.arange(1.0, 201.0), format="csr")
+    start = np.zeros(200)
+    start[[3, 9, 50]] = [1.0, -2.0, 0.5]  # spans a 3-dimensional invariant subspace
+    theta, vector, residual, converged = _lanczos_top(matrix, start, 1e-6)
+    assert converged and theta == pytest.approx(51.0, rel=1e-14) and residual <= 1e-12
+    assert abs(vector[50]) == pytest.approx(1.0, rel=1e-12)
+
+
+@pytest.mark.parametrize("largest", [True, False], ids=["largest", "smallest"])
+def test_extreme_eigenpair_skips_empty_rows(largest):
+    from dampstab.particles.analysis import (
+        LANCZOS_LOW_RTOL,
+        LANCZOS_RTOL,
+        _extreme_eigenpair,
+        _principal_submatrix,
+    )
+
+    cloth = _mass_scaled_stiffness(grid(12, 12, k=10.0, c=0.0))  # z rows and columns empty
+    empty = np.flatnonzero(np.diff(cloth.indptr) == 0)
+    assert empty.size == cloth.shape[0] // 3
+    active = np.flatnonzero(np.diff(cloth.indptr))
+    np.testing.assert_array_equal(
+        _principal_submatrix(cloth, active).toarray(), cloth[active][:, active].toarray()
+    )
+    spectrum = scipy.linalg.eigvalsh(cloth.toarray())
+    # the empty rows are exact zeros, the top and the bottom of the spectrum here
+    for matrix, sign in ((cloth, 1.0), (scipy.sparse.csr_matrix(-cloth), -1.0)):
+        value, vector, residual = _extreme_eigenpair(matrix, largest=largest)
+        assert np.linalg.norm(vector) == pytest.approx(1.0, rel=1e-12)
+        assert np.linalg.norm(matrix @ vector - value * vector) <= residual + 1e-12
+        expected = (sign * spectrum).max() if largest else (sign * spectrum).min()
+        rtol = LANCZOS_RTOL if largest else 2 * LANCZOS_LOW_RTOL
+        assert value == pytest.approx(expected, abs=rtol * np.abs(spectrum).max())
+
+
+def _reference_pair_assembly(first, second, blocks, n, sign):
+    """The pair Jacobian entry by entry, with Python loops (independent of the vectorized code)."""
+    d = blocks.shape[1]
+    out = np.zeros((n * d, n * d))
+    for i, j, block in zip(first, second, blocks, strict=True):
+        for row, col, factor in ((i, i, sign), (i, j, -sign), (j, i, -sign), (j, j, sign)):
+            out[row * d : (row + 1) * d, col * d : (col + 1) * d] += factor * block
+    return out
+
+
+@pytest.mark.parametrize("dim", [1, 2, 3])
+@pytest.mark.parametrize("antisymmetric", [True, False])
+def test_pair_block_assembly_against_a_loop(dim, antisymmetric):
+    from dampstab.particles.forces import assemble_pair_blocks
+
+    rng = np.random.default_rng(dim)
+    n, m = 30, 120
+    first, second = rng.integers(0, n, m), rng.integers(0, n, m)
+    first[:4] = second[:4]  # a particle paired with itself
+    first[4:10], second[4:10] = first[10:16], second[10:16]  # repeated pairs
+    second[-3:] = first[-3:] + 0  # more self pairs at the end
+    blocks = rng.standard_normal((m, dim, dim))
+    matrix = assemble_pair_blocks(first, second, blocks, n, antisymmetric_pair=antisymmetric)
+    assert scipy.sparse.issparse(matrix) and matrix.format == "csr"
+    assert matrix.has_canonical_format
+    sign = -1.0 if antisymmetric else 1.0
+    np.testing.assert_allclose(
+        matrix.toarray(), _reference_pair_assembly(first, second, blocks, n, sign), atol=1e-13
+    )
+    # only particles in some pair have stored entries
+    lonely = np.setdiff1d(np.arange(n), np.concatenate([first, second]))
+    rows = np.repeat(np.arange(n * dim), np.diff(matrix.indptr))
+    assert not np.isin(rows // dim, lonely).any()
+    empty = assemble_pair_blocks(
+        np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp), np.zeros((0, dim, dim)), 4
+    )
+    assert empty.shape == (4 * dim, 4 * dim) and empty.nnz == 0
+
+
+def test_lanczos_top_resolves_a_zero_top_eigenvalue():
+    from dampstab.particles.analysis import LANCZOS_RTOL, ZERO_RTOL, _lanczos_top
+
+    # −(stiffness) of a free chain: eigenvalues ≤ 0, the top one (the rigid translation) 0
+    free_chain = _mass_scaled_stiffness(chain(60, k=2.0, fixed_ends=False))
+    matrix = scipy.sparse.csr_matrix(-free_chain)
+    start = np.random.default_rng(3).standard_normal(matrix.shape[0])
+    theta, vector, residual, converged = _lanczos_top(matrix, start, LANCZOS_RTOL)
+    scale = np.abs(scipy.linalg.eigvalsh(matrix.toarray())).max()
+    assert converged and abs(theta) <= ZERO_RTOL * scale
+    assert residual <= LANCZOS_RTOL * ZERO_RTOL * 4 * scale
+    np.testing.assert_allclose(np.abs(vector), 1 / math.sqrt(matrix.shape[0]), rtol=1e-3)

@@ -69,15 +69,22 @@ positive semidefinite (``Force.stiffness_is_semidefinite``, e.g. springs none of
 which is compressed) -- and the
 largest damping rate from ``C̃`` (or, when ``C̃ = αK̃`` to round-off, as for
 springs at rest with one ratio c/k, as ``α λ_max(K̃)``). Lanczos stops at a
-residual ``‖K̃ψ − θψ‖ ≤ LANCZOS_RTOL · θ`` (1e-6); ``omega_max`` is the Ritz
-value θ (its error is of order ``‖r‖²/gap``, far smaller), and the step uses
-``θ + ‖r‖``, the upper end of the interval that holds the eigenvalue θ
-approximates [4]_: at most ≈ 5e-7 relative more conservative than the exact
-step. (As always with Lanczos from a random start, θ approximates the largest
-eigenvalue with overwhelming probability, not certainly; use
-``bound="gershgorin"`` for a guarantee.) Above ``RCM_MIN_SIZE`` coordinates a
-scattered numbering is first reordered by reverse Cuthill-McKee [5]_ for
-cache-local mat-vecs. The stable step is the minimum of
+residual ``‖K̃ψ − θψ‖ ≤ LANCZOS_RTOL · θ`` (1e-6, checked with an explicit
+mat-vec); ``omega_max`` is the Rayleigh quotient θ of ψ (its error is of order
+``‖r‖²/gap``, far smaller), and the step uses ``θ + ‖r‖``, the upper end of the
+interval that holds the eigenvalue θ approximates [4]_: at most ≈ 5e-7 relative
+more conservative than the exact step. (As always with Lanczos from a random
+start, θ approximates the largest eigenvalue with overwhelming probability, not
+certainly; use ``bound="gershgorin"`` for a guarantee.) The Lanczos is the plain
+three-term recurrence without re-orthogonalization [6]_, in two passes (the
+second assembles ψ), keeping three vectors: its cost is its mat-vecs, about
+``c/√gap`` of them for the relative gap below the top of the spectrum -- a few
+dozen for a random network, whose stiffest modes are localized, and ∝ √n for a
+regular cloth, whose top is clustered (gap ∝ 1/n; 980 mat-vecs per pass at 10⁶
+springs). Coordinates whose row is empty (a flat cloth's out-of-plane motion at
+rest) are exact zero modes and are left out of it. Above ``RCM_MIN_SIZE``
+coordinates a scattered numbering is first reordered by reverse Cuthill-McKee
+[5]_ for cache-local mat-vecs. The stable step is the minimum of
 :func:`max_stable_step` over the candidate modes ``(−ω_max², −ψᵀC̃ψ)`` (the
 stiffest mode ψ with its Rayleigh damping) and ``(−φᵀK̃φ, −c_max)`` (the most
 damped one). With ``bound="gershgorin"`` the Lanczos values are replaced by
@@ -107,6 +114,8 @@ References
    (Thm 4.5.1: a symmetric matrix has an eigenvalue within ``‖Aψ − θψ‖`` of θ).
 .. [5] E. Cuthill and J. McKee, "Reducing the bandwidth of sparse symmetric
    matrices", Proc. 24th ACM National Conference, 157-172, 1969.
+.. [6] C. C. Paige, "Accuracy and effectiveness of the Lanczos algorithm for the
+   symmetric eigenproblem", Linear Algebra Appl. 34, 235-258, 1980.
 """
 
 from __future__ import annotations
@@ -155,6 +164,8 @@ ZERO_RTOL: float = 1e-10
 #: (its error is ≈ ‖r‖²/gap), and the stable step is computed from ``θ + ‖r‖``, an upper
 #: value of the eigenvalue θ approximates: a step at most ≈ LANCZOS_RTOL/2 conservative.
 #: 1e-10 cost twice the iterations on a cloth (clustered top of the spectrum) for nothing.
+#: (Paige's finite-precision bounds for the recurrence without re-orthogonalization are far
+#: below this: ~ steps · eps · ‖A‖.)
 LANCZOS_RTOL: float = 1e-6
 #: Free coordinates from which the Lanczos runs on a reverse Cuthill-McKee reordering of
 #: the matrix (when its numbering is scattered): the mat-vecs then gather from nearby memory.
@@ -388,12 +399,13 @@ def analyze_scene(
         certified = all(
             term.stiffness_is_semidefinite(xs, vs, scene.masses) for term in scene.force_terms
         )
-        # the same exact time unit as the dense path: ARPACK's convergence test is not
-        # scale-free (at k = 1e-300 it stopped 1e-3 short of ω_max, an unstable "stable" step)
+        # the same exact time unit as the dense path: ARPACK's convergence test (the
+        # fallback's) is not scale-free (at k = 1e-300 it stopped 1e-3 short of ω_max, an
+        # unstable "stable" step), and the recurrence's products stay far from under/overflow
         tau = _time_unit(stiffness, damping)
         modes = _sparse_modes(
-            sp.csr_matrix((stiffness * tau) * tau),
-            sp.csr_matrix(damping * tau),
+            _times(_times(stiffness, tau), tau, in_place=True),  # τ² alone may underflow
+            _times(damping, tau),
             bound,
             zero_rtol,
             semidefinite=certified,
@@ -664,13 +676,13 @@ def _gershgorin(matrix: sp.csr_matrix) -> float:
 
 @contextmanager
 def _single_blas_thread() -> Iterator[None]:
-    """Run ARPACK with one BLAS thread (through threadpoolctl, when installed).
+    """Run the Lanczos with one BLAS thread (through threadpoolctl, when installed).
 
-    ARPACK's own work per Lanczos step is a few skinny ``n × ncv`` BLAS-2
-    products (re-orthogonalization): memory-bound, so extra threads gain
-    nothing, and on a loaded machine OpenBLAS's spinning threads made it 4-5×
-    slower than the sparse mat-vec (measured on a 150 × 150 cloth: 27 of 30 s
-    inside ``dsaupd``).
+    Its vector work (the recurrence's BLAS-1 updates; ARPACK's skinny
+    ``n × ncv`` re-orthogonalization products, in the fallback) is
+    memory-bound, so extra threads gain nothing, and on a loaded machine
+    OpenBLAS's spinning threads made ARPACK 4-5× slower than the sparse mat-vec
+    (measured on a 150 × 150 cloth: 27 of 30 s inside ``dsaupd``).
     """
     try:
         from threadpoolctl import threadpool_limits
@@ -687,9 +699,9 @@ def _extreme_eigenpair(
     """Largest (or smallest) eigenvalue of a sparse symmetric matrix, its eigenvector and
     the residual norm (Lanczos).
 
-    Returns ``(θ, ψ, ‖Aψ − θψ‖)`` with ``‖ψ‖ = 1``: some eigenvalue of ``A``
-    lies in ``[θ − ‖r‖, θ + ‖r‖]`` (for symmetric ``A``; Parlett [4]_, Thm 4.5.1),
-    and the Ritz value θ is a lower bound of the largest. The largest is
+    Returns ``(θ, ψ, ‖Aψ − θψ‖)`` with ``‖ψ‖ = 1`` and θ the Rayleigh quotient of ψ:
+    some eigenvalue of ``A`` lies in ``[θ − ‖r‖, θ + ‖r‖]`` (for symmetric ``A``;
+    Parlett [4]_, Thm 4.5.1), and θ is a lower bound of the largest. The largest is
     resolved to a residual ``‖r‖ ≤ LANCZOS_RTOL · θ``. The smallest is the
     largest of ``λ_top I − A`` (no shift-invert factorization, which would not
     scale to 10⁶ springs), resolved to ``LANCZOS_LOW_RTOL · λ_top``: the
@@ -697,15 +709,34 @@ def _extreme_eigenpair(
     resolving it further costs minutes for no change in any verdict. ``top``
     (for the smallest) is the largest eigenvalue or an upper value of it, if
     already known; else it is computed first.
+
+    The eigenpair comes from :func:`_lanczos_top` (the plain recurrence, two
+    passes); should it not reach the tolerance (it always has on the spring
+    networks and cloths tried), ARPACK's implicitly restarted Lanczos
+    (:func:`scipy.sparse.linalg.eigsh`) continues from its best vector.
     """
     size = matrix.shape[0]
     if size <= 3:
         w, vecs = la.eigh(matrix.toarray())
         i = -1 if largest else 0
         return float(w[i]), vecs[:, i], 0.0
+    active = _coupled_coordinates(matrix)
+    if active is not None:
+        # coordinates with an empty row (and column) are exact zero eigenvalues, e.g. the
+        # out-of-plane motion of a flat cloth at rest: a third of its coordinates
+        value, sub_vector, residual = _extreme_eigenpair(
+            _principal_submatrix(matrix, active),
+            largest=largest,
+            top=top,
+        )
+        vector = np.zeros(size)
+        if (value < 0.0) if largest else (value > 0.0):
+            value, residual = 0.0, 0.0
+            vector[np.flatnonzero(np.isin(np.arange(size), active, invert=True))[0]] = 1.0
+        else:
+            vector[active] = sub_vector
+        return value, vector, residual
     start = np.random.default_rng(12345).standard_normal(size)
-    # a larger Krylov space pays off only at the clustered bottom of the spectrum
-    ncv = min(size - 1, 20 if largest else 64)
     if largest:
         operator, shift, tol = matrix, 0.0, LANCZOS_RTOL
     else:
@@ -718,26 +749,209 @@ def _extreme_eigenpair(
     if permutation is not None:
         operator = sp.csr_matrix(operator[permutation][:, permutation])
         start = start[permutation]
-    try:  # (callers hold _single_blas_thread)
-        w, vecs = spla.eigsh(
-            operator, k=1, which="LA", v0=start, tol=tol, ncv=ncv, maxiter=max(1000, size)
-        )
-    except spla.ArpackNoConvergence as exc:  # pragma: no cover - pathological spectra
-        if exc.eigenvalues.size == 0:
-            raise InvalidParameterError(
-                "Lanczos did not converge for the scene's stiffness"
-            ) from exc
-        w, vecs = exc.eigenvalues, exc.eigenvectors
-    theta = float(w[0])
-    vector = vecs[:, 0] / np.linalg.norm(vecs[:, 0])
-    # the residual from an explicit mat-vec, not ARPACK's estimate of it
-    residual = float(np.linalg.norm(operator @ vector - theta * vector))
+    # (callers hold _single_blas_thread)
+    theta, vector, residual, converged = _lanczos_top(operator, start, tol)
+    if not converged:  # pragma: no cover - not seen on any scene; ARPACK from the best vector
+        theta, vector, residual = _arpack_top(operator, vector, tol, largest=largest)
     if permutation is not None:
         unpermuted = np.empty_like(vector)
         unpermuted[permutation] = vector
         vector = unpermuted
     value = theta if largest else float(shift - theta)
     return value, vector, residual
+
+
+def _coupled_coordinates(matrix: sp.csr_matrix) -> NDArray[np.intp] | None:
+    """The rows of a structurally symmetric matrix holding entries, if some are empty
+    (and there is at least one that is not), else None."""
+    counts = np.diff(matrix.indptr)
+    active = np.flatnonzero(counts)
+    if active.size in (0, matrix.shape[0]):
+        return None
+    return active
+
+
+def _principal_submatrix(matrix: sp.csr_matrix, active: NDArray[np.intp]) -> sp.csr_matrix:
+    """``A[active][:, active]`` when every other row and column is empty: a relabelling of
+    the column indices, O(nnz), in place of two fancy-indexing passes."""
+    relabel = np.full(matrix.shape[0], -1, dtype=matrix.indices.dtype)
+    relabel[active] = np.arange(active.size, dtype=matrix.indices.dtype)
+    indices = relabel[matrix.indices]
+    if indices.size and int(indices.min()) < 0:  # an entry in an empty row's column
+        return sp.csr_matrix(matrix[active][:, active])
+    indptr = np.concatenate([matrix.indptr[:1], matrix.indptr[active + 1]])
+    return sp.csr_matrix((matrix.data, indices, indptr), shape=(active.size, active.size))
+
+
+#: Lanczos steps between two convergence tests of :func:`_lanczos_top` (each test is a
+#: tridiagonal eigen-solve, O(steps)): at most this many mat-vecs beyond convergence.
+_LANCZOS_TEST_EVERY = 8
+#: The first pass of :func:`_lanczos_top` stops at this fraction of the tolerance, so that
+#: the explicit residual of the assembled vector (a little above the recurrence's estimate:
+#: rounding, truncation of the second pass) still meets it.
+_LANCZOS_MARGIN = 0.7
+
+
+def _lanczos_top(
+    matrix: sp.csr_matrix, start: FloatArray, tol: float, *, max_restarts: int = 2
+) -> tuple[float, FloatArray, float, bool]:
+    """Largest eigenpair of a symmetric matrix by the plain Lanczos recurrence.
+
+    Returns ``(θ, ψ, ‖Aψ − θψ‖, converged)``: ψ of unit norm, θ its Rayleigh
+    quotient, the residual from an explicit mat-vec, and whether
+    ``‖r‖ ≤ tol · max(|θ|, ZERO_RTOL · ‖T‖)`` -- relative to θ, except for a top
+    eigenvalue that is zero to ``ZERO_RTOL`` of the spectrum's scale (and reads as
+    exactly zero), which no relative residual could resolve.
+
+    Notes
+    -----
+    The three-term recurrence ``β_{j+1} q_{j+1} = A q_j − α_j q_j − β_j q_{j−1}``
+    builds the tridiagonal ``T_k``; its top eigenpair ``(θ, z)`` is the Ritz pair,
+    whose residual is ``|β_{k+1} z_k|`` [3]_. No re-orthogonalization is done: in
+    floating point the basis loses orthogonality only as a Ritz vector converges,
+    and the Ritz value stays accurate (Paige [6]_) -- the run stops at the first
+    convergence. Only three vectors are kept, so the Ritz vector ``ψ = Σ z_j q_j``
+    is assembled in a second pass that replays the recurrence from the stored
+    ``α_j, β_j`` (the same floating-point operations, so the same ``q_j``), up to
+    the last ``q_j`` whose coefficients still matter. The explicit residual of ψ
+    then decides; should it miss the tolerance, the recurrence restarts from ψ.
+
+    Why not ARPACK (:func:`scipy.sparse.linalg.eigsh`): its implicit restarts keep
+    a basis of ``ncv`` vectors and re-orthogonalize against it, which on a 10⁶-spring
+    cloth costs 5× the mat-vec per step (the basis is streamed from memory twice) and,
+    with the small ``ncv`` that keeps that affordable, 2.5× the steps when the top of
+    the spectrum is clustered: 2461 mat-vecs and 312 s inside ARPACK, against two passes
+    of ≈ 1000 mat-vecs and ≈ 20 s here.
+    """
+    from scipy.linalg.blas import daxpy, ddot, dnrm2
+
+    size = matrix.shape[0]
+    steps_cap = max(2000, 20 * math.isqrt(size))
+    vector = np.array(start, dtype=float)
+    theta = residual = math.nan
+    for _ in range(max_restarts + 1):
+        vector /= np.linalg.norm(vector)
+        alphas, betas, ritz, z, floor = _lanczos_first_pass(
+            matrix, vector, tol, steps_cap, daxpy, ddot, dnrm2
+        )
+        residual_tol = tol * max(abs(ritz), floor)
+        vector = _lanczos_ritz_vector(matrix, vector, alphas, betas, z, residual_tol, daxpy)
+        vector /= np.linalg.norm(vector)
+        image = matrix @ vector
+        theta = float(vector @ image)
+        residual = float(np.linalg.norm(image - theta * vector))
+        if residual <= tol * max(abs(theta), floor):
+            return theta, vector, residual, True
+    return theta, vector, residual, False
+
+
+def _lanczos_first_pass(
+    matrix: sp.csr_matrix,
+    start: FloatArray,
+    tol: float,
+    steps_cap: int,
+    daxpy: Any,
+    ddot: Any,
+    dnrm2: Any,
+) -> tuple[FloatArray, FloatArray, float, FloatArray, float]:
+    """The recurrence from the unit vector ``start`` until the top Ritz pair's residual
+    estimate ``|β_{k+1} z_k|`` is below ``_LANCZOS_MARGIN · tol · max(|θ|, floor)`` (or
+    an invariant subspace is found, or ``steps_cap`` steps): ``(α, β, θ, z, floor)``,
+    ``β[j]`` coupling steps ``j`` and ``j + 1``, ``floor = ZERO_RTOL · ‖T‖_∞``."""
+    alphas = np.empty(steps_cap)
+    betas = np.empty(steps_cap)
+    previous = np.zeros_like(start)
+    current = start.copy()
+    beta = 0.0
+    norm_t = 0.0  # ‖T‖_∞, the scale of an exact breakdown β ≈ 0
+    theta, z = math.nan, np.ones(1)
+    for step in range(steps_cap):
+        work = matrix @ current
+        if step:
+            work = daxpy(previous, work, a=-beta)
+        alpha = float(ddot(current, work))
+        work = daxpy(current, work, a=-alpha)
+        beta_next = float(dnrm2(work))
+        alphas[step], betas[step] = alpha, beta_next
+        norm_t = max(norm_t, abs(alpha) + beta + beta_next)
+        count = step + 1
+        breakdown = beta_next <= 1e-14 * norm_t  # an invariant subspace: the Ritz values are exact
+        if breakdown or count % _LANCZOS_TEST_EVERY == 0 or count == steps_cap:
+            if count == 1:
+                values, vectors = np.array([alpha]), np.ones((1, 1))
+            else:
+                values, vectors = la.eigh_tridiagonal(
+                    alphas[:count], betas[: count - 1], select="i", select_range=(step, step)
+                )
+            theta, z = float(values[0]), vectors[:, 0]
+            allowed = _LANCZOS_MARGIN * tol * max(abs(theta), ZERO_RTOL * norm_t)
+            if breakdown or abs(beta_next * z[-1]) <= allowed:
+                return alphas[:count], betas[:count], theta, z, ZERO_RTOL * norm_t
+        work *= 1.0 / beta_next
+        previous, current, beta = current, work, beta_next
+    return alphas, betas, theta, z, ZERO_RTOL * norm_t
+
+
+def _lanczos_ritz_vector(
+    matrix: sp.csr_matrix,
+    start: FloatArray,
+    alphas: FloatArray,
+    betas: FloatArray,
+    z: FloatArray,
+    residual_tol: float,
+    daxpy: Any,
+) -> FloatArray:
+    """``Σ_j z_j q_j``, replaying the recurrence with the stored coefficients.
+
+    The coefficients of a converged top Ritz vector are concentrated in the first
+    steps (the later ``q_j`` are nearly orthogonal to it); the replay stops once the
+    remaining ones hold less than ``0.1 · residual_tol / ‖T‖`` of the norm, which moves
+    the residual by at most about a tenth of the tolerance.
+    """
+    count = z.size
+    scale = float(np.max(np.abs(alphas[:count]))) + 2.0 * float(np.max(betas[:count]))
+    tail = np.sqrt(np.cumsum((z * z)[::-1])[::-1])  # tail[j] = ‖z[j:]‖
+    negligible = np.flatnonzero(tail <= 0.1 * residual_tol / max(scale, 1e-300))
+    used = int(negligible[0]) if negligible.size else count
+    vector = z[0] * start
+    previous = np.zeros_like(start)
+    current = start.copy()
+    for step in range(used - 1):
+        work = matrix @ current
+        if step:
+            work = daxpy(previous, work, a=-betas[step - 1])
+        work = daxpy(current, work, a=-alphas[step])
+        work *= 1.0 / betas[step]
+        vector = daxpy(work, vector, a=z[step + 1])
+        previous, current = current, work
+    return vector
+
+
+def _arpack_top(
+    matrix: sp.csr_matrix, start: FloatArray, tol: float, *, largest: bool
+) -> tuple[float, FloatArray, float]:  # pragma: no cover - fallback of _lanczos_top
+    """ARPACK's largest eigenpair from ``start``, with the explicit residual."""
+    size = matrix.shape[0]
+    try:
+        _, vecs = spla.eigsh(
+            matrix,
+            k=1,
+            which="LA",
+            v0=start,
+            tol=tol,
+            ncv=min(size - 1, 20 if largest else 64),
+            maxiter=max(1000, size),
+        )
+    except spla.ArpackNoConvergence as exc:
+        if exc.eigenvalues.size == 0:
+            raise InvalidParameterError(
+                "Lanczos did not converge for the scene's stiffness"
+            ) from exc
+        vecs = exc.eigenvectors
+    vector = vecs[:, 0] / np.linalg.norm(vecs[:, 0])
+    image = matrix @ vector
+    theta = float(vector @ image)
+    return theta, vector, float(np.linalg.norm(image - theta * vector))
 
 
 def _bandwidth_reducing_order(matrix: sp.csr_matrix) -> NDArray[np.intp] | None:
@@ -771,13 +985,32 @@ def _proportional_factor(
     damping; then ``λ_max(C̃) ≤ α λ_max(K̃) + ‖C̃ − αK̃‖₂`` (Weyl), with the same
     eigenvector, and the second Lanczos run is not needed.
     """
-    k_norm = float(spla.norm(stiffness))
-    if k_norm == 0:
-        return None
-    alpha = float(stiffness.multiply(damping).sum()) / (k_norm * k_norm)
-    if not alpha > 0:
-        return None
-    difference = float(spla.norm(damping - alpha * stiffness))
+    same_pattern = (
+        damping.shape == stiffness.shape
+        and damping.has_canonical_format
+        and stiffness.has_canonical_format
+        and np.array_equal(damping.indptr, stiffness.indptr)
+        and np.array_equal(damping.indices, stiffness.indices)
+    )
+    if same_pattern:
+        # (the springs' F_x and F_v share their pattern): the same sums on the stored
+        # entries, without the sparse products' pattern merges (3× faster)
+        k_data, c_data = stiffness.data, damping.data
+        k_norm = float(np.linalg.norm(k_data))
+        if k_norm == 0:
+            return None
+        alpha = float(k_data @ c_data) / (k_norm * k_norm)
+        if not alpha > 0:
+            return None
+        difference = float(np.linalg.norm(c_data - alpha * k_data))
+    else:
+        k_norm = float(spla.norm(stiffness))
+        if k_norm == 0:
+            return None
+        alpha = float(stiffness.multiply(damping).sum()) / (k_norm * k_norm)
+        if not alpha > 0:
+            return None
+        difference = float(spla.norm(damping - alpha * stiffness))
     return (alpha, difference) if difference <= 1e-12 * alpha * k_norm else None
 
 
@@ -790,21 +1023,29 @@ def _sparse_modes(
     semidefinite: bool,
 ) -> _Modes:
     sym_k = sp.csr_matrix(0.5 * (stiffness + stiffness.T))
-    sym_c = sp.csr_matrix(0.5 * (damping + damping.T))
     has_damping = damping.nnz > 0 and float(abs(damping).max()) > 0
+    # C̃ = αK̃ implies the same of the symmetric parts (and ‖C̃ − αK̃‖_F bounds their
+    # difference): only otherwise is the symmetric part of C̃ formed, a transpose and a sum
+    # (~0.5 s at 10^6 springs); quadratic forms ψᵀC̃ψ do not need it
+    proportional = _proportional_factor(damping, stiffness) if has_damping else None
+    sym_c = None
+    if has_damping and (proportional is None or bound == "gershgorin"):
+        sym_c = sp.csr_matrix(0.5 * (damping + damping.T))
+        if proportional is None:
+            proportional = _proportional_factor(sym_c, sym_k)
     with _single_blas_thread():
         top_k, shape_k, residual_k = _extreme_eigenpair(sym_k, largest=True)
         if semidefinite:  # every force term certified −F_x ⪰ 0: no ill-posed stiffness to look for
             low_k, shape_low = 0.0, np.zeros(sym_k.shape[0])
         else:
             low_k, shape_low, _ = _extreme_eigenpair(sym_k, largest=False, top=top_k + residual_k)
-        proportional = _proportional_factor(sym_c, sym_k) if has_damping else None
         if not has_damping:
             top_c, shape_c, residual_c = 0.0, shape_k, 0.0
         elif proportional is not None:
             alpha, difference = proportional
             top_c, shape_c, residual_c = alpha * top_k, shape_k, alpha * residual_k + difference
         else:
+            assert sym_c is not None
             top_c, shape_c, residual_c = _extreme_eigenpair(sym_c, largest=True)
     scale = max(abs(top_k), abs(low_k))
     # the lowest eigenvalue is only resolved to LANCZOS_LOW_RTOL (see _extreme_eigenpair)
@@ -820,12 +1061,12 @@ def _sparse_modes(
         # is the upper end of its (a_x, a_v) ray, not a mix of an upper and a Ritz value
         rate_of_k, stiffness_of_c = top_c_upper, top_k_upper
     else:
-        rate_of_k = float(shape_k @ (sym_c @ shape_k))
+        rate_of_k = float(shape_k @ (damping @ shape_k))
         stiffness_of_c = float(shape_c @ (sym_k @ shape_c))
-    rate_of_low = float(shape_low @ (sym_c @ shape_low))
+    rate_of_low = float(shape_low @ (damping @ shape_low))
     if bound == "gershgorin":
         k_bound = max(_gershgorin(sym_k), top_k_upper)
-        c_bound = max(_gershgorin(sym_c), top_c_upper) if has_damping else 0.0
+        c_bound = max(_gershgorin(sym_c), top_c_upper) if sym_c is not None else 0.0
         omega2 = np.array([k_bound, k_bound, 0.0, low_k])
         rates = np.array([0.0, c_bound, c_bound, rate_of_low])
         shapes = np.column_stack([shape_k, shape_k, shape_c, shape_low])
@@ -1051,6 +1292,13 @@ def _mass_scaled(matrix: sp.csr_matrix, inv_sqrt_mass: FloatArray) -> sp.csr_mat
     out = sp.csr_matrix(matrix, copy=True)
     rows = np.repeat(np.arange(out.shape[0]), np.diff(out.indptr))
     out.data = -((out.data * inv_sqrt_mass[rows]) * inv_sqrt_mass[out.indices])
+    return out
+
+
+def _times(matrix: sp.csr_matrix, factor: float, *, in_place: bool = False) -> sp.csr_matrix:
+    """``factor · matrix``, scaling the stored entries (of a copy unless ``in_place``)."""
+    out = matrix if in_place else sp.csr_matrix(matrix, copy=True)
+    out.data *= factor
     return out
 
 
