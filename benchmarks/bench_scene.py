@@ -1,17 +1,32 @@
 """Scene analysis (the stable step) for spring networks of 10^3 to 10^6 springs.
 
-The networks are :func:`dampstab.particles.random_block` scenes: 2-D, each
-particle joined to its 6 nearest neighbours (≈ 3.6 springs per particle), damped
-springs, the particles near two faces pinned. The timed call is
-``scene.stable_step("symplectic_euler")``: Jacobian assembly, the modal analysis
-(dense below the default ``dense_limit``, Lanczos above) and the 2×2 stable step
-of the candidate modes. The growth exponent ``p`` of ``t ∝ n^p`` is fitted over
-the sizes at or above 10^4 springs (below that, fixed overheads dominate), and
-the local exponent of the last interval is reported too.
+Two families of scenes, each timed from 10^3 to 10^6 springs:
+
+- *random networks*: :func:`dampstab.particles.random_block` scenes, 2-D, each
+  particle joined to its 6 nearest neighbours (≈ 3.6 springs per particle),
+  damped springs, the particles near two faces pinned. Their stiffest modes are
+  localized, and Lanczos converges in a few dozen steps.
+- *cloths*: :func:`dampstab.particles.grid` scenes, square 3-D mass-spring cloths
+  with structural and shear springs (≈ 4 springs per particle), the top row
+  pinned. The top of a regular grid's spectrum is clustered (the gap below the
+  largest eigenvalue shrinks like 1/n), the hard case for Lanczos.
+
+The timed call is ``scene.stable_step("symplectic_euler")``: Jacobian assembly,
+the modal analysis (dense below the default ``dense_limit``, Lanczos above) and
+the 2×2 stable step of the candidate modes. The growth exponent ``p`` of
+``t ∝ n^p`` is fitted per family over the sizes at or above 10^4 springs (below
+that, fixed overheads dominate), and the local exponent of the last interval is
+reported too.
+
+Every timing is of a fresh analysis (:func:`~dampstab.particles.analyze_scene`
+with the options ``Scene.stable_step`` uses): ``Scene.analyze`` caches its
+result per scene and state, and a repeated ``stable_step`` is a lookup whose
+cost is hashing the state -- earlier versions of this benchmark timed that
+lookup after one untimed analysis, and reported its O(n) growth.
 
 Sparse against dense: the same scene analyzed with ``dense_limit=0`` (Lanczos)
 and with every mode (dense ``eigh``/``eig``), at the largest size where the
-dense analysis fits the time budget; both answers are recorded.
+dense analysis fits the time budget; both answers are recorded, per family.
 
 Sizes whose predicted time (from the growth so far) exceeds the budget are not
 run, and the note says so.
@@ -21,6 +36,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 from benchmarks._timing import AreaResult, Figure, Timing, fit_power_law, time_call
@@ -38,57 +55,83 @@ def _network(springs: int) -> Any:
     return random_block(n, k=100.0, c=0.05, mass=0.01, dimension=2, neighbours=6, fixed="boundary")
 
 
+def _cloth(springs: int) -> Any:
+    from dampstab.particles import grid
+
+    # an N × N grid with shear springs has 2N(N − 1) + 2(N − 1)² = 4N² − 6N + 2 springs
+    side = max(3, round((6.0 + math.sqrt(36.0 + 16.0 * (springs - 2))) / 8.0))
+    return grid(side, side, k=100.0, c=0.05, mass=0.01, spacing=0.1, pinned="top-row")
+
+
+@dataclass(frozen=True)
+class _Family:
+    key: str  # prefix of the figure names
+    label: str  # in the timing names
+    generator: str  # recorded in the parameters
+    build: Callable[[int], Any]
+
+
+FAMILIES = (
+    _Family(
+        "scene analysis",
+        "random network",
+        "random_block(dimension=2, neighbours=6, fixed='boundary')",
+        _network,
+    ),
+    _Family(
+        "cloth analysis",
+        "cloth",
+        "grid(side, side, dimension=3, shear=True, pinned='top-row')",
+        _cloth,
+    ),
+)
+
+
 def _n_springs(scene: Any) -> int:
     return int(sum(getattr(term, "n_springs", 0) for term in scene.force_terms))
 
 
-def run(quick: bool) -> AreaResult:
-    started = time.perf_counter()
-    try:
-        from dampstab.particles import analyze_scene
-    except ImportError as exc:
-        return AreaResult(NAME, "skipped", (f"dampstab.particles not importable: {exc}",))
-    sizes = (3_000, 6_000) if quick else (1_000, 10_000, 100_000, 1_000_000)
-    dense_sizes = (300,) if quick else (1_000, 2_500, 5_000)
-    budget_s = 10.0 if quick else 300.0
-    dense_budget_s = 10.0 if quick else 120.0
+def _fresh_stable_step(scene: Any) -> float:
+    """``scene.stable_step(METHOD)`` without the scene's analysis cache: what it computes
+    the first time (every registry method, the default options)."""
+    from dampstab.particles import analyze_scene
+
+    return float(analyze_scene(scene).stable_step[METHOD])
+
+
+def _growth(
+    family: _Family, sizes: tuple[int, ...], budget_s: float, quick: bool
+) -> tuple[list[Timing], list[Figure], list[str], dict[str, Any]]:
+    """Time the stable step over ``sizes`` and fit the growth exponents."""
     notes: list[str] = []
     timings: list[Timing] = []
     figures: list[Figure] = []
     measured: list[tuple[int, float]] = []
     results: dict[str, Any] = {}
-    try:
-        _network(200).stable_step(METHOD)  # imports, caches
-    except Exception as exc:
-        return AreaResult(
-            NAME, "skipped", (f"Scene.stable_step failed: {type(exc).__name__}: {exc}",)
-        )
-
     for target in sizes:
         if len(measured) >= 2:
             p, _ = fit_power_law([s for s, _ in measured[-2:]], [t for _, t in measured[-2:]])
             predicted = measured[-1][1] * (target / measured[-1][0]) ** max(p, 1.0)
             if predicted > budget_s:
                 notes.append(
-                    f"{target} springs not run: predicted {predicted:.0f} s from the growth so far "
-                    f"(budget {budget_s:.0f} s)"
+                    f"{family.label}: {target} springs not run: predicted {predicted:.0f} s "
+                    f"from the growth so far (budget {budget_s:.0f} s)"
                 )
                 break
         build_start = time.perf_counter()
-        scene = _network(target)
+        scene = family.build(target)
         build_s = time.perf_counter() - build_start
         springs = _n_springs(scene)
+        name = f"stable_step, {family.label}, {springs} springs, {scene.free_dofs.size} dofs"
         probe_start = time.perf_counter()
-        step = scene.stable_step(METHOD)
+        step = _fresh_stable_step(scene)
         probe_s = time.perf_counter() - probe_start
-        repeats = 3 if probe_s < 2.0 else 1
-        timing = time_call(
-            f"stable_step, {springs} springs, {scene.free_dofs.size} dofs",
-            lambda s=scene: s.stable_step(METHOD),
-            items=springs,
-            repeats=repeats,
-            warmup=False,
-        )
+        if probe_s < 2.0:
+            timing = time_call(
+                name, lambda s=scene: _fresh_stable_step(s), items=springs, repeats=3, warmup=False
+            )
+        else:  # one run is enough (and a second would double the largest sizes' cost)
+            timing = Timing(name, springs, probe_s, probe_s, probe_s, 1)
         timings.append(timing)
         measured.append((springs, timing.median_s))
         results[str(springs)] = {
@@ -105,46 +148,55 @@ def run(quick: bool) -> AreaResult:
         largest = max(s for s, _ in measured)
         figures.append(
             Figure(
-                "scene analysis growth exponent",
+                f"{family.key} growth exponent",
                 exponent,
                 "exponent",
                 target=1.2,
                 higher_is_better=False,
-                note=f"t ∝ n^p fitted over {[s for s, _ in fit]} springs (largest {largest}); "
-                f"max log10 residual {residual:.2f}",
+                note=f"{family.label}s: t ∝ n^p fitted over {[s for s, _ in fit]} springs "
+                f"(largest {largest}); max log10 residual {residual:.2f}",
             )
         )
         (n_a, t_a), (n_b, t_b) = measured[-2], measured[-1]
         local = math.log(t_b / t_a) / math.log(n_b / n_a)
         figures.append(
             Figure(
-                "scene analysis growth exponent, last interval",
+                f"{family.key} growth exponent, last interval",
                 local,
                 "exponent",
                 target=1.2,
                 higher_is_better=False,
-                note=f"log(t2/t1)/log(n2/n1) between {n_a} and {n_b} springs: the growth where "
-                "it matters (a fit over all sizes can hide a steepening tail)",
+                note=f"{family.label}s: log(t2/t1)/log(n2/n1) between {n_a} and {n_b} springs: "
+                "the growth where it matters (a fit over all sizes can hide a steepening tail)",
             )
         )
         if largest < 900_000:
-            notes.append(f"growth measured up to {largest} springs only, not 10^6")
+            notes.append(f"{family.label}: growth measured up to {largest} springs only, not 10^6")
+    return timings, figures, notes, results
 
-    # -- sparse against dense
+
+def _sparse_against_dense(
+    family: _Family, sizes: tuple[int, ...], budget_s: float
+) -> tuple[list[Timing], list[Figure], list[str], dict[str, Any]]:
+    """Lanczos against every mode, at the largest size the dense analysis fits the budget."""
+    from dampstab.particles import analyze_scene
+
+    notes: list[str] = []
+    timings: list[Timing] = []
     dense: dict[str, Any] = {}
     last_dense_s = 0.0
-    for target in dense_sizes:
-        if last_dense_s * 8.0 > dense_budget_s:  # dense eigensolvers are O(n^3)
+    for target in sizes:
+        if last_dense_s * 8.0 > budget_s:  # dense eigensolvers are O(n^3)
             notes.append(
-                f"dense analysis not run at {target} springs: predicted > {dense_budget_s:.0f} s"
+                f"{family.label}: dense analysis not run at {target} springs: "
+                f"predicted > {budget_s:.0f} s"
             )
             break
-        scene = _network(target)
+        scene = family.build(target)
         springs = _n_springs(scene)
-        dofs = int(scene.free_dofs.size)
         methods = {METHOD: {}}
         sparse_t = time_call(
-            f"sparse (Lanczos) analysis, {springs} springs",
+            f"sparse (Lanczos) analysis, {family.label}, {springs} springs",
             lambda s=scene, m=methods: analyze_scene(s, methods=m, dense_limit=0),
             items=springs,
             repeats=3,
@@ -156,7 +208,7 @@ def run(quick: bool) -> AreaResult:
         last_dense_s = dense_s
         dense = {
             "springs": springs,
-            "free_dofs": dofs,
+            "free_dofs": int(scene.free_dofs.size),
             "dense_seconds": dense_s,
             "sparse_seconds": sparse_t.median_s,
             "dense_method": dense_result.method,
@@ -166,30 +218,71 @@ def run(quick: bool) -> AreaResult:
         }
         timings += [
             sparse_t,
-            Timing(f"dense analysis, {springs} springs", springs, dense_s, dense_s, dense_s, 1),
+            Timing(
+                f"dense analysis, {family.label}, {springs} springs",
+                springs,
+                dense_s,
+                dense_s,
+                dense_s,
+                1,
+            ),
         ]
+    figures: list[Figure] = []
     if dense:
         d_step, s_step = dense["dense_stable_step"], dense["sparse_stable_step"]
-        rel = abs(d_step - s_step) / d_step if math.isfinite(d_step) and d_step else math.nan
+        # signed: the sparse step must not exceed the dense one (it uses an upper value of ω²)
+        rel = (s_step - d_step) / d_step if math.isfinite(d_step) and d_step else math.nan
+        name = "sparse vs dense scene analysis"
         figures.append(
             Figure(
-                "sparse vs dense scene analysis",
+                name if family is FAMILIES[0] else f"{name}, {family.label}",
                 dense["dense_seconds"] / dense["sparse_seconds"],
-                note=f"dense time / sparse time at {dense['springs']} springs "
-                f"({dense['free_dofs']} dofs), the largest size run dense; "
-                f"stable steps agree to {rel:.1e}",
+                note=f"{family.label}s: dense time / sparse time at {dense['springs']} springs "
+                f"({dense['free_dofs']} dofs), the largest size run dense; sparse step "
+                f"= dense step × (1 {'+' if rel >= 0 else '−'} {abs(rel):.1e})",
             )
         )
+    return timings, figures, notes, dense
+
+
+def run(quick: bool) -> AreaResult:
+    started = time.perf_counter()
+    try:
+        import dampstab.particles  # noqa: F401
+    except ImportError as exc:
+        return AreaResult(NAME, "skipped", (f"dampstab.particles not importable: {exc}",))
+    sizes = (3_000, 6_000) if quick else (1_000, 10_000, 100_000, 1_000_000)
+    dense_sizes = (300,) if quick else (1_000, 2_500, 5_000)
+    budget_s = 10.0 if quick else 300.0
+    dense_budget_s = 10.0 if quick else 120.0
+    try:
+        for family in FAMILIES:
+            _fresh_stable_step(family.build(200))  # imports
+    except Exception as exc:
+        return AreaResult(
+            NAME, "skipped", (f"Scene.stable_step failed: {type(exc).__name__}: {exc}",)
+        )
+    notes: list[str] = []
+    timings: list[Timing] = []
+    figures: list[Figure] = []
+    parameters: dict[str, Any] = {"method": METHOD, "families": {}}
+    for family in FAMILIES:
+        growth = _growth(family, sizes, budget_s, quick)
+        versus = _sparse_against_dense(family, dense_sizes, dense_budget_s)
+        for part_timings, part_figures, part_notes, _ in (growth, versus):
+            timings += part_timings
+            figures += part_figures
+            notes += part_notes
+        parameters["families"][family.label] = {
+            "generator": family.generator,
+            "sizes": growth[3],
+            "sparse_vs_dense": versus[3],
+        }
     return AreaResult(
         NAME,
         "ok" if not notes else "partial",
         tuple(notes),
-        {
-            "method": METHOD,
-            "generator": "random_block(dimension=2, neighbours=6, fixed='boundary')",
-            "sizes": results,
-            "sparse_vs_dense": dense,
-        },
+        parameters,
         tuple(timings),
         tuple(figures),
         time.perf_counter() - started,
