@@ -226,7 +226,29 @@ def run(quick: bool) -> AreaResult:
         )
         timings += [t_ours, t_lapack]
         figures.append(fig)
-    del stack
+    # the same with the results written into arrays the caller keeps between calls
+    # (out=): no allocation, no page faults of a fresh 330 MB result
+    out_class = np.zeros(n, dtype=np.int8)
+    out_eig = np.zeros((n, 2), dtype=np.complex128)
+    t_ours, t_lapack, fig = compare(
+        (
+            "classify + eigenvalues [public, out=]",
+            lambda c=out_class, e=out_eig: (
+                dampstab.classify(a_x, a_v, out=c),
+                dampstab.eigenvalues(a_x, a_v, out=e),
+            ),
+            n,
+        ),
+        ("numpy.linalg.eigvals, stacked (N, 2, 2)", lambda s=stack: np.linalg.eigvals(s), n),
+        repeats=slow_repeats,
+        warmup=False,
+        figure="classify + eigenvalues [public, out=] vs stacked eigvals",
+        target=100.0,
+        note="into preallocated results (classify(out=), eigenvalues(out=)); eigvals allocates",
+    )
+    timings += [t_ours, t_lapack]
+    figures.append(fig)
+    del stack, out_class, out_eig
 
     # -- against a loop over python-control
     subset = slice(0, n_damp)

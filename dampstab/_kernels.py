@@ -310,7 +310,21 @@ def _require() -> Any:
     return _compiled()
 
 
-def classify(ax: NDArray[Any], av: NDArray[Any], rtol: float) -> NDArray[np.int8]:
+def _output(
+    out: NDArray[Any] | None, size: int, dtype: Any, columns: int = 0
+) -> tuple[NDArray[Any], bool]:
+    """A C-contiguous (size,) or (size, columns) array to write: ``out`` itself when it is
+    C-contiguous (checked by the caller for dtype and shape), else a new one; and whether
+    it still has to be copied into ``out``."""
+    shape = (size, columns) if columns else (size,)
+    if out is not None and out.flags.c_contiguous:
+        return out.reshape(shape), False
+    return np.empty(shape, dtype=dtype), out is not None
+
+
+def classify(
+    ax: NDArray[Any], av: NDArray[Any], rtol: float, out: NDArray[np.int8] | None = None
+) -> NDArray[np.int8]:
     """Fused :func:`dampstab.regimes.classify` (array path, one pass).
 
     Parameters
@@ -320,11 +334,13 @@ def classify(ax: NDArray[Any], av: NDArray[Any], rtol: float) -> NDArray[np.int8
         finiteness in the same pass.
     rtol : float
         Already validated (a finite scalar ``>= 0``).
+    out : ndarray of int8, shape (...), optional
+        Already validated (dtype and broadcast shape); written in place.
 
     Returns
     -------
     ndarray of int8, shape (...)
-        Identical, bit for bit, to the numpy path.
+        Identical, bit for bit, to the numpy path (``out`` if given).
 
     Raises
     ------
@@ -332,31 +348,43 @@ def classify(ax: NDArray[Any], av: NDArray[Any], rtol: float) -> NDArray[np.int8
         With the numpy path's message, if an entry is not finite.
     """
     fx, fv, shape = _flat_pair(ax, av)
-    out = np.empty(fx.size, dtype=np.int8)
-    if not _run("classify", (fx, fv), (float(rtol),), (out,)):
+    result, copy = _output(out, fx.size, np.int8)
+    if not _run("classify", (fx, fv), (float(rtol),), (result,)):
         _raise_not_finite(ax, av)
-    return out.reshape(shape)
+    if out is None:
+        return result.reshape(shape)
+    if copy:
+        out[...] = result.reshape(shape)
+    return out
 
 
-def eigenvalues(ax: NDArray[Any], av: NDArray[Any]) -> NDArray[np.complex128]:
+def eigenvalues(
+    ax: NDArray[Any], av: NDArray[Any], out: NDArray[np.complex128] | None = None
+) -> NDArray[np.complex128]:
     """Fused :func:`dampstab.regimes.eigenvalues` (one pass).
 
     Parameters
     ----------
     ax, av : ndarray of float64, shape (...)
         Broadcast against each other; finiteness is checked in the same pass.
+    out : ndarray of complex128, shape (..., 2), optional
+        Already validated (dtype and shape); written in place.
 
     Returns
     -------
     ndarray of complex128, shape (..., 2)
-        Identical, bit for bit, to the numpy path.
+        Identical, bit for bit, to the numpy path (``out`` if given).
     """
     fx, fv, shape = _flat_pair(ax, av)
-    out = np.empty((fx.size, 2), dtype=np.complex128)
+    result, copy = _output(out, fx.size, np.complex128, 2)
     # the kernels write the float64 view (4 per pair: re1, im, re2, -im)
-    if not _run("eigenvalues", (fx, fv), (), (out.view(np.float64),)):
+    if not _run("eigenvalues", (fx, fv), (), (result.view(np.float64),)):
         _raise_not_finite(ax, av)
-    return out.reshape(shape + (2,))
+    if out is None:
+        return result.reshape(shape + (2,))
+    if copy:
+        out[...] = result.reshape(shape + (2,))
+    return out
 
 
 def eigen_parts(
@@ -397,14 +425,18 @@ def _disable() -> None:  # pragma: no cover - see _accepts
     AVAILABLE = False
 
 
-def try_classify(a_x: Any, a_v: Any, rtol: float) -> NDArray[np.int8] | None:
+def try_classify(
+    a_x: Any, a_v: Any, rtol: float, out: NDArray[np.int8] | None = None
+) -> NDArray[np.int8] | None:
     """:func:`classify` if the kernels take this call (see :func:`_accepts`), else None."""
-    return classify(a_x, a_v, rtol) if _accepts(a_x, a_v) else None
+    return classify(a_x, a_v, rtol, out) if _accepts(a_x, a_v) else None
 
 
-def try_eigenvalues(a_x: Any, a_v: Any) -> NDArray[np.complex128] | None:
+def try_eigenvalues(
+    a_x: Any, a_v: Any, out: NDArray[np.complex128] | None = None
+) -> NDArray[np.complex128] | None:
     """:func:`eigenvalues` if the kernels take this call, else None."""
-    return eigenvalues(a_x, a_v) if _accepts(a_x, a_v) else None
+    return eigenvalues(a_x, a_v, out) if _accepts(a_x, a_v) else None
 
 
 def try_eigen_parts(

@@ -186,8 +186,36 @@ def discriminant(a_x: ArrayLike, a_v: ArrayLike) -> NDArray[np.float64] | float:
     return d if d.ndim else float(d)
 
 
+def _checked_out(
+    out: Any, a_x: ArrayLike, a_v: ArrayLike, dtype: Any, trailing: tuple[int, ...] = ()
+) -> NDArray[Any] | None:
+    """``out`` if it is a writeable array of ``dtype`` and the broadcast shape (+ trailing)."""
+    if out is None:
+        return None
+    try:
+        shape = np.broadcast_shapes(np.shape(a_x), np.shape(a_v)) + trailing
+    except ValueError as exc:
+        raise InvalidParameterError(
+            f"a_x and a_v do not broadcast: shapes {np.shape(a_x)} and {np.shape(a_v)}"
+        ) from exc
+    if not isinstance(out, np.ndarray):
+        raise InvalidParameterError(f"out must be a numpy array, got {type(out).__name__}")
+    if out.dtype != dtype or out.shape != shape:
+        raise InvalidParameterError(
+            f"out must be an array of {np.dtype(dtype)} with shape {shape}, "
+            f"got {out.dtype} with shape {out.shape}"
+        )
+    if not out.flags.writeable:
+        raise InvalidParameterError("out must be writeable")
+    return out
+
+
 def classify(
-    a_x: ArrayLike, a_v: ArrayLike, rtol: float = DEFAULT_CRITICAL_RTOL
+    a_x: ArrayLike,
+    a_v: ArrayLike,
+    rtol: float = DEFAULT_CRITICAL_RTOL,
+    *,
+    out: NDArray[np.int8] | None = None,
 ) -> Regime | NDArray[np.int8]:
     """Classify the regime of ``x'' = a_x x + a_v v``.
 
@@ -198,16 +226,22 @@ def classify(
     rtol : float, optional
         Relative tolerance for critical damping (see Notes). ``rtol = 0`` asks for
         the exact sign of the discriminant. Default :data:`DEFAULT_CRITICAL_RTOL`.
+    out : ndarray of int8, shape (...), optional
+        Where to write the result (the broadcast shape of the inputs; it must not
+        overlap them). Reusing one array across calls saves the allocation and the
+        page faults of a fresh result. Its contents are unspecified after an error.
 
     Returns
     -------
     Regime or ndarray of int8, shape (...)
-        A :class:`Regime` for scalar inputs, otherwise an int8 array of Regime values.
+        A :class:`Regime` for scalar inputs (unless ``out`` is given), otherwise an
+        int8 array of Regime values (``out`` itself if given).
 
     Raises
     ------
     InvalidParameterError
-        If an input is NaN or infinite, or ``rtol`` is negative or not finite.
+        If an input is NaN or infinite, ``rtol`` is negative or not finite, or
+        ``out`` has the wrong type, dtype or shape, or is read-only.
 
     Notes
     -----
@@ -240,7 +274,8 @@ def classify(
         raise InvalidParameterError(f"rtol must be a scalar >= 0, got {rtol!r}")
     # Large float64 arrays with numba installed: one fused pass, validation included,
     # bit-for-bit this function's numpy path (dampstab._kernels, tests/test_kernels.py).
-    fused = _kernels.try_classify(a_x, a_v, float(rtol_arr))
+    target = _checked_out(out, a_x, a_v, np.int8)
+    fused = _kernels.try_classify(a_x, a_v, float(rtol_arr), target)
     if fused is not None:
         return fused
     ax, av = _pair(a_x, a_v)
@@ -253,6 +288,9 @@ def classify(
     out = np.where(av == 0, np.int8(Regime.UNDAMPED), out)
     out = np.where((ax == 0) & (av == 0), np.int8(Regime.FREE), out)
     out = np.where((ax > 0) | (av > 0), np.int8(Regime.ILL_POSED), out).astype(np.int8)
+    if target is not None:
+        target[...] = out
+        return target
     if out.ndim == 0:
         return Regime(int(out))
     return out
@@ -287,13 +325,17 @@ def _eigen_parts(
     return re1, re2, im, real
 
 
-def eigenvalues(a_x: ArrayLike, a_v: ArrayLike) -> NDArray[np.complex128]:
+def eigenvalues(
+    a_x: ArrayLike, a_v: ArrayLike, *, out: NDArray[np.complex128] | None = None
+) -> NDArray[np.complex128]:
     """Eigenvalues of ``[[0, 1], [a_x, a_v]]``, accurate at every scale.
 
     Parameters
     ----------
     a_x, a_v : array_like, shape (...)
         Broadcast against each other.
+    out : ndarray of complex128, shape (..., 2), optional
+        Where to write the result, as in :func:`classify`.
 
     Returns
     -------
@@ -320,15 +362,17 @@ def eigenvalues(a_x: ArrayLike, a_v: ArrayLike) -> NDArray[np.complex128]:
     >>> eigenvalues(-1e300, -1e200)        # a_v² would overflow
     array([-1.e+100+0.j, -1.e+200+0.j])
     """
-    fused = _kernels.try_eigenvalues(a_x, a_v)  # see classify
+    target = _checked_out(out, a_x, a_v, np.complex128, (2,))
+    fused = _kernels.try_eigenvalues(a_x, a_v, target)  # see classify
     if fused is not None:
         return fused
     ax, av = _pair(a_x, a_v)
     re1, re2, im, _ = _eigen_parts(ax, av)
-    out = np.empty(ax.shape + (2,), dtype=np.complex128)
-    out[..., 0] = re1 + 1j * im
-    out[..., 1] = re2 - 1j * im
-    return out
+    if target is None:
+        target = np.empty(ax.shape + (2,), dtype=np.complex128)
+    target[..., 0] = re1 + 1j * im
+    target[..., 1] = re2 - 1j * im
+    return target
 
 
 def natural_frequency(a_x: ArrayLike, a_v: ArrayLike | None = None) -> NDArray[np.float64] | float:

@@ -362,3 +362,26 @@ def test_thread_settings(monkeypatch):
             _kernels.get_num_threads()
     finally:
         _kernels.set_num_threads(previous)
+
+
+# -- out=: the result written into the caller's array ------------------------------------
+
+
+@pytest.mark.parametrize("contiguous", [True, False])
+def test_out_receives_exactly_the_fresh_result(pairs, contiguous):
+    a_x, a_v = pairs
+    n = a_x.size
+    expected_class = regimes.classify(a_x, a_v)
+    expected_eig = regimes.eigenvalues(a_x, a_v)
+    if contiguous:
+        out_class = np.full(n, 99, dtype=np.int8)
+        out_eig = np.full((n, 2), np.nan, dtype=np.complex128)
+    else:  # every other element of a larger array: written through a temporary
+        out_class = np.full(2 * n, 99, dtype=np.int8)[::2]
+        out_eig = np.full((2 * n, 2), np.nan, dtype=np.complex128)[::2]
+    assert regimes.classify(a_x, a_v, out=out_class) is out_class
+    assert regimes.eigenvalues(a_x, a_v, out=out_eig) is out_eig
+    np.testing.assert_array_equal(out_class, expected_class)
+    np.testing.assert_array_equal(
+        _bits(np.ascontiguousarray(out_eig).view(np.float64)), _bits(expected_eig.view(np.float64))
+    )

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 
 import dampstab
 from dampstab import (
+    InvalidParameterError,
     Regime,
     classify,
     damping_ratio,
@@ -196,6 +197,37 @@ def test_classify_invariant_under_non_power_of_two_rescaling():
     base = classify(a_x, a_v)
     for s in (3.0, 1e-7, 1e11):
         assert np.array_equal(classify(a_x * s * s, a_v * s), base)
+
+
+def test_out_is_written_and_returned_on_the_numpy_path():
+    a_x = np.array([[-1.0, 1.0, 0.0], [-4.0, -4.0, -1e300]])
+    a_v = np.array([-0.1, 0.0, -4.0])
+    out = np.zeros((2, 3), dtype=np.int8)
+    assert classify(a_x, a_v, out=out) is out
+    np.testing.assert_array_equal(out, classify(a_x, a_v))
+    lam = np.zeros((2, 3, 2), dtype=complex)
+    assert eigenvalues(a_x, a_v, out=lam) is lam
+    np.testing.assert_array_equal(lam, eigenvalues(a_x, a_v))
+    scalar = np.zeros((), dtype=np.int8)
+    assert classify(-4.0, -4.0, out=scalar) is scalar and int(scalar) == Regime.CRITICAL
+
+
+@pytest.mark.parametrize(
+    ("out", "match"),
+    [
+        ([0, 0, 0], "numpy array"),
+        (np.zeros(3, dtype=np.int64), "int8 with shape"),
+        (np.zeros(4, dtype=np.int8), "shape"),
+        (np.broadcast_to(np.zeros(1, dtype=np.int8), (3,)), "writeable"),
+    ],
+)
+def test_a_bad_out_is_refused_with_its_problem_named(out, match):
+    with pytest.raises(InvalidParameterError, match=match):
+        classify([-1.0, -2.0, -3.0], -1.0, out=out)
+    with pytest.raises(InvalidParameterError, match="complex128"):
+        eigenvalues([-1.0, -2.0, -3.0], -1.0, out=np.zeros((3, 2)))
+    with pytest.raises(InvalidParameterError, match="do not broadcast"):
+        eigenvalues([-1.0, -2.0, -3.0], [-1.0, -2.0], out=np.zeros((3, 2), dtype=complex))
 
 
 def test_classify_rejects_bad_rtol_and_inputs():
