@@ -25,3 +25,11 @@ THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"
 
 for _name in THREAD_VARIABLES:
     os.environ.setdefault(_name, "1")
+
+# dampstab's kernels read OMP_NUM_THREADS when DAMPSTAB_NUM_THREADS is unset; the run
+# measures them as a plain session runs them (every CPU), and on one thread separately
+try:
+    _cpus = len(os.sched_getaffinity(0))
+except (AttributeError, OSError):  # pragma: no cover - not Linux
+    _cpus = os.cpu_count() or 1
+os.environ.setdefault("DAMPSTAB_NUM_THREADS", str(_cpus))

@@ -23,8 +23,11 @@ zeros included (``tests/test_kernels.py`` holds them against each other on
 random, adversarial and extreme inputs). That holds because
 
 * every floating-point operation is the numpy one, in the same order, with no
-  ``fastmath`` (so LLVM neither contracts ``a*b + c`` into an FMA -- which
-  would break the Dekker splitting -- nor reassociates);
+  ``fastmath`` (so LLVM neither contracts ``a*b + c`` into FMAs of its choosing --
+  which would break the Dekker splitting -- nor reassociates), with one deliberate
+  exception: the rounding error of ``a_v²`` is one explicit fused multiply-add,
+  equal to Dekker's term wherever the result depends on it (see
+  ``_kernels_numba._scaled_discriminant``);
 * ``ldexp(x, e)`` is computed as ``x * 2**e`` when ``2**e`` is a normal
   number: a product by a power of two is exact, or rounded once, correctly,
   when it lands in the subnormal range -- exactly ``ldexp``'s result; other
@@ -50,12 +53,16 @@ the GIL (``nogil``), the main thread works on the first piece and a small
 persistent pool (``concurrent.futures``) on the others. Each element is
 computed by the same code whichever piece holds it, so the results stay bit-for-bit
 those of one serial pass, and deterministic. The number of threads is
-:func:`get_num_threads`: by default the CPUs this process may run on, else the
-environment variable ``DAMPSTAB_NUM_THREADS``, else what :func:`set_num_threads`
-set (``set_num_threads(1)`` makes every call serial, e.g. when the caller runs
-its own threads). numba's own ``parallel=True`` was not used: its default
-threading layer may not be entered from two Python threads at once, and this
-pool needs no layer at all.
+:func:`get_num_threads`: what :func:`set_num_threads` set, else the environment
+variable ``DAMPSTAB_NUM_THREADS``, else ``OMP_NUM_THREADS`` (which joblib/loky and
+most job schedulers set in their workers, so that parallel callers do not
+oversubscribe the machine), else the CPUs this process may run on
+(``set_num_threads(1)`` makes every call serial, e.g. when the caller runs its
+own threads). The pool only grows: a call that needs more workers gets a new,
+larger pool, and the old one is left to finish (never shut down under a
+concurrent caller); a forked child starts without one. numba's own
+``parallel=True`` was not used: its default threading layer may not be entered
+from two Python threads at once, and this pool needs no layer at all.
 
 Notes
 -----
@@ -102,8 +109,18 @@ _ALIGN = 64  # piece boundaries fall on multiples of 64 elements (whole cache li
 _kernels_module: Any = None
 _thread_setting: int | None = None  # set_num_threads; None: the environment or the CPU count
 _pool: concurrent.futures.ThreadPoolExecutor | None = None
-_pool_key: tuple[int, int] = (0, 0)  # (process id, workers) the pool was made for
+_pool_workers = 0  # how many workers _pool has
 _pool_lock = threading.Lock()
+
+
+def _forget_pool_after_fork() -> None:
+    # the child has none of the parent's threads, and the lock may have been held by one
+    global _pool, _pool_workers, _pool_lock
+    _pool, _pool_workers, _pool_lock = None, 0, threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):  # pragma: no branch - POSIX
+    os.register_at_fork(after_in_child=_forget_pool_after_fork)
 
 
 def _numba_wanted() -> bool:
@@ -139,7 +156,9 @@ def _available_cpus() -> int:
 def _environment_threads() -> int | None:
     raw = os.environ.get("DAMPSTAB_NUM_THREADS", "").strip()
     if not raw:
-        return None
+        # OMP_NUM_THREADS as numexpr reads it: only a plain positive integer counts
+        omp = os.environ.get("OMP_NUM_THREADS", "").strip()
+        return int(omp) if omp.isdigit() and int(omp) > 0 else None
     from dampstab._validation import InvalidParameterError
 
     try:
@@ -161,7 +180,9 @@ def get_num_threads() -> int:
     -------
     int
         What :func:`set_num_threads` set, else the environment variable
-        ``DAMPSTAB_NUM_THREADS``, else the number of CPUs this process may run on.
+        ``DAMPSTAB_NUM_THREADS``, else ``OMP_NUM_THREADS`` (a positive integer; set
+        by joblib/loky in its workers), else the number of CPUs this process may
+        run on.
 
     Raises
     ------
@@ -229,17 +250,18 @@ def set_num_threads(threads: int | None) -> int | None:
 
 
 def _executor(workers: int) -> concurrent.futures.ThreadPoolExecutor:
-    """The persistent pool of ``workers`` threads (remade after a fork or a new thread count)."""
-    global _pool, _pool_key
-    key = (os.getpid(), workers)
+    """A persistent pool with at least ``workers`` threads.
+
+    A larger pool replaces a smaller one without shutting it down: another thread
+    may be submitting to it right now; once unreferenced, its idle workers exit.
+    """
+    global _pool, _pool_workers
     with _pool_lock:
-        if _pool is None or _pool_key != key:
-            if _pool is not None and _pool_key[0] == key[0]:
-                _pool.shutdown(wait=False)
+        if _pool is None or _pool_workers < workers:
             _pool = concurrent.futures.ThreadPoolExecutor(
                 max_workers=workers, thread_name_prefix="dampstab-kernels"
             )
-            _pool_key = key
+            _pool_workers = workers
         return _pool
 
 
@@ -290,7 +312,9 @@ def _flat_pair(
     ax = np.asarray(ax, dtype=np.float64)
     av = np.asarray(av, dtype=np.float64)
     if ax.shape != av.shape:
-        ax, av = np.broadcast_arrays(ax, av)
+        from dampstab._validation import broadcast_pair
+
+        ax, av = broadcast_pair(ax, av)
     shape = ax.shape
     return np.ravel(ax, order="C"), np.ravel(av, order="C"), shape
 

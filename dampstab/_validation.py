@@ -95,6 +95,20 @@ def as_finite_array(value: ArrayLike, name: str, *, dtype: Any = float) -> NDArr
     return arr
 
 
+def broadcast_pair(
+    first: NDArray[Any], second: NDArray[Any], names: tuple[str, str] = ("a_x", "a_v")
+) -> tuple[NDArray[Any], NDArray[Any]]:
+    """``np.broadcast_arrays(first, second)``, or an error that names both arguments."""
+    try:
+        a, b = np.broadcast_arrays(first, second)
+    except ValueError as exc:
+        raise InvalidParameterError(
+            f"{names[0]} and {names[1]} do not broadcast: shapes {np.shape(first)} "
+            f"and {np.shape(second)}"
+        ) from exc
+    return a, b
+
+
 def as_finite_float(value: Any, name: str) -> float:
     """Convert a scalar to a finite Python float, or raise naming ``name``."""
     if isinstance(value, bool) or isinstance(value, (str, bytes)):

@@ -36,7 +36,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from dampstab import _kernels
-from dampstab._validation import InvalidParameterError, as_finite_array, check_positive
+from dampstab._validation import (
+    InvalidParameterError,
+    as_finite_array,
+    broadcast_pair,
+    check_positive,
+)
 
 __all__ = [
     "DEFAULT_CRITICAL_RTOL",
@@ -114,10 +119,7 @@ class Regime(enum.IntEnum):
 
 
 def _pair(a_x: ArrayLike, a_v: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    ax = as_finite_array(a_x, "a_x")
-    av = as_finite_array(a_v, "a_v")
-    ax, av = np.broadcast_arrays(ax, av)
-    return ax, av
+    return broadcast_pair(as_finite_array(a_x, "a_x"), as_finite_array(a_v, "a_v"))
 
 
 def _scaled(
@@ -194,12 +196,15 @@ def _checked_out(
         return None
     try:
         shape = np.broadcast_shapes(np.shape(a_x), np.shape(a_v)) + trailing
-    except ValueError as exc:
-        raise InvalidParameterError(
-            f"a_x and a_v do not broadcast: shapes {np.shape(a_x)} and {np.shape(a_v)}"
-        ) from exc
+    except ValueError:
+        broadcast_pair(np.asarray(a_x), np.asarray(a_v))  # raises, naming both
+        raise
     if not isinstance(out, np.ndarray):
         raise InvalidParameterError(f"out must be a numpy array, got {type(out).__name__}")
+    for given, name in ((a_x, "a_x"), (a_v, "a_v")):
+        # the kernels read the inputs while they write out: an overlap would change the result
+        if isinstance(given, np.ndarray) and np.may_share_memory(out, given):
+            raise InvalidParameterError(f"out must not share memory with {name}")
     if out.dtype != dtype or out.shape != shape:
         raise InvalidParameterError(
             f"out must be an array of {np.dtype(dtype)} with shape {shape}, "

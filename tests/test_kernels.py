@@ -385,3 +385,53 @@ def test_out_receives_exactly_the_fresh_result(pairs, contiguous):
     np.testing.assert_array_equal(
         _bits(np.ascontiguousarray(out_eig).view(np.float64)), _bits(expected_eig.view(np.float64))
     )
+
+
+def test_concurrent_callers_with_different_sizes_and_thread_counts(pairs, numpy_path, small_pieces):
+    # a call needing more workers must not shut down the pool under another caller
+    import concurrent.futures
+
+    a_x, a_v = pairs
+    sizes = (1500, 3000, a_x.size)
+    expected = {n: numpy_path(regimes.classify, a_x[:n], a_v[:n]) for n in sizes}
+
+    def call(j: int) -> bool:
+        if j % 7 == 0:
+            _kernels.set_num_threads(2 + j % 3)
+        n = sizes[j % len(sizes)]
+        return bool(np.array_equal(_kernels.classify(a_x[:n], a_v[:n], 1e-12), expected[n]))
+
+    with concurrent.futures.ThreadPoolExecutor(4) as callers:
+        assert all(callers.map(call, range(60)))
+
+
+def test_omp_num_threads_is_the_fallback(monkeypatch):
+    previous = _kernels.set_num_threads(None)
+    try:
+        monkeypatch.delenv("DAMPSTAB_NUM_THREADS", raising=False)
+        monkeypatch.setenv("OMP_NUM_THREADS", "3")
+        assert _kernels.get_num_threads() == 3
+        monkeypatch.setenv("DAMPSTAB_NUM_THREADS", "2")
+        assert _kernels.get_num_threads() == 2  # dampstab's own variable wins
+        monkeypatch.delenv("DAMPSTAB_NUM_THREADS")
+        for ignored in ("0", "4,2", "auto"):  # not a plain positive integer: the CPU count
+            monkeypatch.setenv("OMP_NUM_THREADS", ignored)
+            assert _kernels.get_num_threads() == _kernels._available_cpus()
+    finally:
+        _kernels.set_num_threads(previous)
+
+
+def test_out_sharing_memory_with_an_input_is_refused():
+    a = -np.ones(5000)
+    with pytest.raises(InvalidParameterError, match="share memory with a_x"):
+        regimes.classify(a, -2.0, out=a.view(np.int8)[:5000])
+    b = -np.ones(20000)
+    with pytest.raises(InvalidParameterError, match="share memory with a_v"):
+        regimes.eigenvalues(-1.0, b[:5000], out=b.view(np.complex128).reshape(-1, 2)[:5000])
+
+
+def test_inputs_that_do_not_broadcast_name_both_arguments():
+    for n in (3, 5000):  # the numpy path and the kernels
+        for function in (regimes.classify, regimes.eigenvalues):
+            with pytest.raises(InvalidParameterError, match="a_x and a_v do not broadcast"):
+                function(-np.ones(n), -np.ones(n + 1))
