@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import cdist
 
+from dampstab._validation import InvalidParameterError
 from dampstab.sph import KERNELS, kernel
 from dampstab.sph import _pair_loops as loops
 from dampstab.sph import force as force_module
@@ -62,7 +63,7 @@ def numpy_path(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_the_pairs_are_exactly_those_inside_the_support(dim, use_loops, monkeypatch):
     if use_loops and not loops.AVAILABLE:
         pytest.skip("numba not installed (or DAMPSTAB_DISABLE_NUMBA set)")
-    monkeypatch.setattr(loops, "MIN_PAIRS", 0 if use_loops else 10**12)
+    monkeypatch.setattr(loops, "MIN_PARTICLES", 0 if use_loops else 10**12)
     x, _, m = cloud(dim)
     force = fresh()
     geo = force._geometry(x, m, kernel("cubic_spline", dim))
@@ -125,7 +126,7 @@ def test_a_force_reused_across_dimensions_and_sizes(numpy_path):
 def test_the_numba_loops_match_the_numpy_path(dim, kernel_name, variant, monkeypatch):
     x, v, m = cloud(dim)
     options = {"kernel": kernel_name, **VARIANTS[variant]}
-    monkeypatch.setattr(loops, "MIN_PAIRS", 0)
+    monkeypatch.setattr(loops, "MIN_PARTICLES", 0)
     compiled = outputs(fresh(**options), x, v, m)
     monkeypatch.setattr(loops, "AVAILABLE", False)
     reference = outputs(fresh(**options), x, v, m)
@@ -177,3 +178,44 @@ def test_a_replaced_or_unpickled_force_gives_its_own_result():
     assert np.array_equal(wider.evaluate(x, v, m), expected)
     copied = pickle.loads(pickle.dumps(force))
     assert np.array_equal(copied.evaluate(x, v, m), fresh(viscosity=0.2).evaluate(x, v, m))
+
+
+@pytest.mark.parametrize("which", ["x", "v", "masses"])
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_state_is_refused_by_name(which, bad):
+    x, v, m = cloud(2)
+    arrays = {"x": x.copy(), "v": v.copy(), "masses": m.copy()}
+    arrays[which].reshape(-1)[3] = bad
+    with pytest.raises(InvalidParameterError, match=which):
+        fresh().evaluate(arrays["x"], arrays["v"], arrays["masses"])
+
+
+@pytest.mark.skipif(
+    not loops.AVAILABLE, reason="numba not installed (or DAMPSTAB_DISABLE_NUMBA set)"
+)
+@pytest.mark.parametrize("kernel_name", tuple(KERNELS))
+def test_the_path_taken_does_not_depend_on_the_forces_history(kernel_name, monkeypatch):
+    # the loops are chosen by particle count; a Verlet list built at another state (more
+    # or fewer candidate pairs) must not switch paths, so the bits match a fresh force
+    x, v, m = cloud(2)
+    monkeypatch.setattr(loops, "MIN_PARTICLES", x.shape[0])
+    used = fresh(kernel=kernel_name)
+    used.evaluate(x, v, m)  # a history: the Verlet list is built here, then reused
+    moved = x + 0.01 * H * np.random.default_rng(5).standard_normal(x.shape)
+    np.testing.assert_array_equal(
+        used.evaluate(moved, v, m), fresh(kernel=kernel_name).evaluate(moved, v, m)
+    )
+
+
+def test_copies_and_pickles_start_with_an_empty_cache():
+    import copy
+    import pickle
+
+    x, v, m = cloud(2)
+    used = fresh()
+    expected = used.evaluate(x, v, m)
+    assert used._memo.geometry is not None
+    for other in (copy.copy(used), copy.deepcopy(used), pickle.loads(pickle.dumps(used))):
+        assert other._memo is not used._memo and other._memo.geometry is None
+        np.testing.assert_array_equal(other.evaluate(x, v, m), expected)
+    assert len(pickle.dumps(used)) < 2000  # the cached pair arrays are not pickled

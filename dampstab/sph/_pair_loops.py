@@ -7,7 +7,7 @@ loops here do the same arithmetic in one pass over the candidate pairs (the
 geometry: filter, kernel, densities) and one over the pairs (the force). They
 are used only when numba is importable (and not disabled with
 ``DAMPSTAB_DISABLE_NUMBA=1``, as for :mod:`dampstab._kernels`) and the problem is
-large enough to amortize the call (:data:`MIN_PAIRS` candidate pairs); numba
+large enough to amortize the call (:data:`MIN_PARTICLES` particles); numba
 itself is imported on the first such call, never by ``import dampstab``.
 
 Guarantee: the results are **bit-for-bit identical** to the numpy path for the
@@ -38,11 +38,14 @@ from numpy.typing import NDArray
 
 from .._kernels import _numba_wanted
 
-__all__ = ["AVAILABLE", "MIN_PAIRS", "KERNEL_IDS", "geometry", "pair_forces", "wanted"]
+__all__ = ["AVAILABLE", "MIN_PARTICLES", "KERNEL_IDS", "geometry", "pair_forces", "wanted"]
 
-#: Below this many candidate pairs the numpy path is about as fast, and small
-#: problems (tests, the quick benchmark) never trigger a JIT compilation.
-MIN_PAIRS: int = 2048
+#: Below this many SPH particles the numpy path is about as fast (some 2000 pairs
+#: in 2-D), and small problems (tests, the quick benchmark) never trigger a JIT
+#: compilation. The choice depends on the particle count alone -- not on the Verlet
+#: list's candidate count, which depends on the force's history -- so that a force
+#: with a history takes the same path, and returns the same bits, as a fresh one.
+MIN_PARTICLES: int = 256
 
 #: kernel name -> the id the loops branch on
 KERNEL_IDS: dict[str, int] = {"cubic_spline": 0, "wendland_c2": 1, "poly6": 2, "spiky": 3}
@@ -53,10 +56,10 @@ AVAILABLE: bool = _numba_wanted()
 _compiled_module: Any = None
 
 
-def wanted(n_candidates: int, kernel_name: str) -> bool:
-    """Whether the loops should take a pass over ``n_candidates`` pairs of this kernel."""
+def wanted(n_particles: int, kernel_name: str) -> bool:
+    """Whether the loops should take the pair passes of ``n_particles`` SPH particles."""
     global AVAILABLE
-    if not AVAILABLE or n_candidates < MIN_PAIRS or kernel_name not in KERNEL_IDS:
+    if not AVAILABLE or n_particles < MIN_PARTICLES or kernel_name not in KERNEL_IDS:
         return False
     try:
         _loops()

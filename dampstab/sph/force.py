@@ -8,6 +8,7 @@ exactly, with analytic sparse Jacobians (checked against central differences in
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -18,7 +19,7 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from .._validation import InvalidParameterError, SceneError, check_choice
+from .._validation import InvalidParameterError, SceneError, as_finite_array, check_choice
 from ..particles.forces import ConfigTable, Force, SceneInfo, assemble_pair_blocks
 from . import _pair_loops
 from .kernels import KERNELS, Kernel
@@ -141,6 +142,11 @@ class _Memo:
         self.factors: _ForceFactors | None = None
         self.self_values: dict[int, float] = {}  # W(0) by dimension
 
+    # A pickled or copied force starts with an empty cache: the cached arrays grow with
+    # the number of pairs, and a copy sharing them would share a mutable cache.
+    def __reduce__(self) -> tuple[type[_Memo], tuple[()]]:
+        return (_Memo, ())
+
 
 @dataclass(frozen=True, eq=False, repr=False)
 class SPHForce(Force):
@@ -214,8 +220,8 @@ class SPHForce(Force):
     fresh one does. The pairs, kernel values and densities of the last state are
     memoized on its exact positions and masses, so :meth:`potential_energy` (the
     simulator's energy meter) and :meth:`evaluate` at the same state share one
-    neighbour pass. Where numba is installed (the ``fast`` extra) and a call has
-    at least :data:`dampstab.sph._pair_loops.MIN_PAIRS` candidate pairs, the two
+    neighbour pass. Where numba is installed (the ``fast`` extra) and the force
+    has at least :data:`dampstab.sph._pair_loops.MIN_PARTICLES` particles, the two
     pair passes run as compiled loops, identical bit for bit for the cubic spline
     (to round-off for the other kernels); ``DAMPSTAB_DISABLE_NUMBA=1`` keeps numpy.
 
@@ -245,6 +251,10 @@ class SPHForce(Force):
     particles: IntArray | None = None
     name: str = "sph"
     _memo: _Memo = field(default_factory=_Memo, init=False, repr=False, compare=False)
+
+    def __copy__(self) -> SPHForce:
+        # a copy gets its own (empty) cache, not a shared mutable one
+        return dataclasses.replace(self)
     type_name: ClassVar[str] = "sph"
 
     def __post_init__(self) -> None:
@@ -388,7 +398,7 @@ class SPHForce(Force):
         x, v, masses = self._check(x, v, masses)
         n, d = x.shape
         geo = self._geometry(self._fluid(x), self._fluid(masses), get_kernel(self.kernel, d))
-        if _pair_loops.wanted(geo.first.size, self.kernel):
+        if _pair_loops.wanted(geo.density.size, self.kernel):
             rho = geo.density
             if self.particles is None:
                 gi, gj = geo.first, geo.second
@@ -547,9 +557,9 @@ class SPHForce(Force):
     def _check(
         self, x: ArrayLike, v: ArrayLike, masses: ArrayLike
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        x = np.asarray(x, dtype=float)
-        v = np.asarray(v, dtype=float)
-        masses = np.asarray(masses, dtype=float)
+        x = as_finite_array(x, "x")
+        v = as_finite_array(v, "v")
+        masses = as_finite_array(masses, "masses")
         if x.ndim != 2 or x.shape[1] not in (1, 2, 3):
             raise InvalidParameterError(f"x must have shape (n, d) with d in 1..3, got {x.shape}")
         if v.shape != x.shape:
@@ -591,7 +601,7 @@ class SPHForce(Force):
         if cached is not None and cached.anchor.shape == xs.shape:
             moved = xs - cached.anchor
             largest = float(np.max(np.einsum("ik,ik->i", moved, moved), initial=0.0))
-            # `not <=` rebuilds on NaN too: the k-d tree then rejects the positions, as before
+            # `not <=` rebuilds on NaN too (positions are checked finite before this point)
             if largest <= (_REBUILD_AT * skin) ** 2:
                 return cached.first, cached.second
         pairs = cKDTree(xs).query_pairs(support + skin, output_type="ndarray")
@@ -623,7 +633,7 @@ class SPHForce(Force):
         first, second = self._candidate_pairs(xs, support)
         k, d = xs.shape
         scales = w._scale_factors(support)
-        if scales is not None and _pair_loops.wanted(first.size, self.kernel):
+        if scales is not None and _pair_loops.wanted(k, self.kernel):
             arrays = _pair_loops.geometry(
                 xs, ms, first, second, support, self.kernel, *scales, self._self_value(w, support)
             )
