@@ -561,7 +561,8 @@ def test_extreme_eigenpair_skips_empty_rows(largest):
     spectrum = scipy.linalg.eigvalsh(cloth.toarray())
     # the empty rows are exact zeros, the top and the bottom of the spectrum here
     for matrix, sign in ((cloth, 1.0), (scipy.sparse.csr_matrix(-cloth), -1.0)):
-        value, vector, residual = _extreme_eigenpair(matrix, largest=largest)
+        value, vector, residual, certified = _extreme_eigenpair(matrix, largest=largest)
+        assert certified
         assert np.linalg.norm(vector) == pytest.approx(1.0, rel=1e-12)
         assert np.linalg.norm(matrix @ vector - value * vector) <= residual + 1e-12
         expected = (sign * spectrum).max() if largest else (sign * spectrum).min()
@@ -620,3 +621,168 @@ def test_lanczos_top_resolves_a_zero_top_eigenvalue():
     assert converged and abs(theta) <= ZERO_RTOL * scale
     assert residual <= LANCZOS_RTOL * ZERO_RTOL * 4 * scale
     np.testing.assert_allclose(np.abs(vector), 1 / math.sqrt(matrix.shape[0]), rtol=1e-3)
+
+
+# --------------------------------------------------------------------------------------------
+# the sparse estimate far from unit scale (the slower rate ~1e-160 in the time unit)
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "k, c",
+    [(1e-160, 1.0), (1e-300, 1.0), (1e150, 1.0), (1.0, 1e-300), (1.0, 1e80), (1.0, 1e150)],
+)
+def test_sparse_estimate_of_a_chain_far_from_unit_scale(k, c):
+    # the time unit follows the faster rate (here often the damping), so the other one is
+    # ~1e-160 in it: Lanczos must scale its operator itself (it reported ω_max 27 % low)
+    scene = chain(400, k=k, c=c, mass=1.0)
+    methods = ["symplectic_euler", "rk4", "forward_euler", "verlet"]
+    sparse = analyze_scene(scene, methods=methods, dense_limit=10)
+    dense = analyze_scene(scene, methods=methods)
+    exact = chain_frequencies(400, k, 1.0)[-1]
+    assert sparse.method == "lanczos" and dense.method == "dense-modal"
+    assert sparse.omega_max == pytest.approx(exact, rel=1e-9, abs=0)
+    assert dense.omega_max == pytest.approx(exact, rel=1e-12, abs=0)
+    # the candidate modes carry an upper value of ω_max², never a lower one
+    assert -sparse.a_x.min() >= exact**2 * (1 - 1e-14)
+    for method in methods:
+        reference, estimate = dense.stable_step[method], sparse.stable_step[method]
+        if reference == 0 or math.isinf(reference):
+            assert estimate == reference, method
+            continue
+        assert reference * (1 - 2e-6) <= estimate <= reference * (1 + 1e-12), method
+
+
+def _failing_lanczos(matrix, start, tol, **_):
+    """A stand-in for _lanczos_top that never converges: the fallback must take over."""
+    vector = start / np.linalg.norm(start)
+    return math.nan, vector, math.inf, False
+
+
+@pytest.mark.parametrize("k", [1.0, 1e-160])
+def test_arpack_fallback_is_held_to_the_lanczos_tolerance(monkeypatch, k):
+    from dampstab.particles import analysis
+
+    returned = []
+    arpack_top = analysis._arpack_top
+
+    def spy(matrix, start, tol, *, largest):
+        theta, vector, residual = arpack_top(matrix, start, tol, largest=largest)
+        # recompute the residual independently, on the (unit-size) operator ARPACK saw
+        explicit = np.linalg.norm(matrix @ vector - theta * vector)
+        returned.append((theta, residual, explicit, tol))
+        return theta, vector, residual
+
+    scene = chain(400, k=k, c=1.0, mass=1.0)
+    methods = ["symplectic_euler", "rk4"]
+    dense = analyze_scene(scene, methods=methods)
+    monkeypatch.setattr(analysis, "_lanczos_top", _failing_lanczos)
+    monkeypatch.setattr(analysis, "_arpack_top", spy)
+    sparse = analyze_scene(scene, methods=methods, dense_limit=10)
+    assert returned  # the fallback ran
+    for theta, residual, explicit, tol in returned:
+        assert residual == pytest.approx(explicit, rel=1e-8, abs=0)
+        assert residual <= tol * abs(theta)  # certified: the result stays a Lanczos estimate
+    assert sparse.method == "lanczos" and sparse.omega_max_bound is None
+    exact = chain_frequencies(400, k, 1.0)[-1]
+    assert sparse.omega_max == pytest.approx(exact, rel=1e-9, abs=0)
+    for method in methods:
+        reference, estimate = dense.stable_step[method], sparse.stable_step[method]
+        assert reference * (1 - 2e-6) <= estimate <= reference * (1 + 1e-12), method
+
+
+def _rayleigh_of_start(matrix, start, tol, *, largest):
+    """A stand-in for _arpack_top: the start's Rayleigh pair, far from converged."""
+    vector = start / np.linalg.norm(start)
+    image = matrix @ vector
+    theta = float(vector @ image)
+    return theta, vector, float(np.linalg.norm(image - theta * vector))
+
+
+@pytest.mark.parametrize("k", [1.0, 1e-160])
+def test_uncertified_eigenpair_falls_back_to_the_gershgorin_bound(monkeypatch, k):
+    from dampstab.particles import analysis
+
+    block = random_block(300, k=4.0 * k, c=0.05 * math.sqrt(k), seed=8, fixed="boundary")
+    methods = ["symplectic_euler", "rk4"]
+    dense = analyze_scene(block, methods=methods)
+    guaranteed = analyze_scene(block, methods=methods, bound="gershgorin")
+    monkeypatch.setattr(analysis, "_lanczos_top", _failing_lanczos)
+    monkeypatch.setattr(analysis, "_arpack_top", _rayleigh_of_start)
+    fallback = analyze_scene(block, methods=methods, dense_limit=0)
+    # flagged as the Gershgorin bound, never as an (uncertified) Lanczos estimate
+    assert fallback.method == "gershgorin" and not fallback.complete
+    assert fallback.omega_max_bound >= dense.omega_max
+    assert fallback.omega_max_bound == pytest.approx(guaranteed.omega_max_bound, rel=1e-14, abs=0)
+    for method in methods:
+        assert fallback.stable_step[method] <= dense.stable_step[method] * (1 + 1e-12)
+        assert fallback.stable_step[method] == pytest.approx(
+            guaranteed.stable_step[method], rel=1e-12, abs=0
+        )
+
+
+@pytest.mark.parametrize("largest", [True, False], ids=["largest", "smallest"])
+def test_uncertified_extreme_eigenpair_returns_a_guaranteed_interval(monkeypatch, largest):
+    from dampstab.particles import analysis
+
+    monkeypatch.setattr(analysis, "_lanczos_top", _failing_lanczos)
+    monkeypatch.setattr(analysis, "_arpack_top", _rayleigh_of_start)
+    unit = _sparse_test_matrices()["compressed network"]  # indefinite: λ_min < 0 < λ_max
+    spectrum = scipy.linalg.eigvalsh(unit.toarray())  # independent: LAPACK, dense
+    for scale in (1.0, 1e-200):
+        value, vector, residual, certified = analysis._extreme_eigenpair(
+            scipy.sparse.csr_matrix(unit * scale), largest=largest
+        )
+        assert not certified and residual > 0 and np.linalg.norm(vector) == pytest.approx(1.0)
+        # the interval [θ − r, θ + r] holds the extreme eigenvalue: Gershgorin guarantees it
+        if largest:
+            assert value <= spectrum[-1] * scale * (1 + 1e-14) <= value + residual
+        else:
+            assert value - residual <= spectrum[0] * scale * (1 - 1e-14)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-300, 1e-160, 1e150])
+def test_extreme_eigenpair_at_any_scale_and_its_residual_does_not_underflow(scale):
+    from dampstab.particles.analysis import LANCZOS_RTOL, _extreme_eigenpair
+
+    # the second difference, whose top eigenvalue is 4 sin²(nπ/(2(n+1))) (Strang, §8.1)
+    n = 500
+    unit = scipy.sparse.diags(
+        [-np.ones(n - 1), 2 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1], format="csr"
+    )
+    exact = 4 * math.sin(n * math.pi / (2 * (n + 1))) ** 2
+    matrix = unit * scale
+    value, vector, residual, certified = _extreme_eigenpair(matrix, largest=True)
+    # at 1e-300 the residual's squares (≈ 1e-614) underflow: np.linalg.norm read 0
+    assert certified and 0 < residual <= LANCZOS_RTOL * value
+    # the same residual recomputed on 2^e·A, a power of two away (exact): no underflow there
+    factor = 2.0 ** -math.frexp(scale)[1]
+    explicit = np.linalg.norm((matrix * factor) @ vector - (value * factor) * vector) / factor
+    assert residual == pytest.approx(explicit, rel=1e-6, abs=0)
+    assert value / scale == pytest.approx(exact, rel=1e-9, abs=0)
+    assert value / scale <= exact * (1 + 1e-14)
+    assert exact <= (value + residual) / scale * (1 + 1e-14)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-300, 1e-160, 1e150, 1e300])
+def test_norm_neither_underflows_nor_overflows(scale):
+    import mpmath
+
+    from dampstab.particles.analysis import _norm
+
+    vector = np.random.default_rng(7).standard_normal(1000)
+    with mpmath.workdps(30):
+        expected = mpmath.sqrt(mpmath.fsum(mpmath.mpf(float(x)) ** 2 for x in vector))
+        expected = float(expected * mpmath.mpf(scale))
+    assert _norm(vector * scale) == pytest.approx(expected, rel=1e-14, abs=0)
+    assert _norm(np.zeros(3)) == 0.0 and _norm(np.zeros(0)) == 0.0
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-160, 1e-300, 1e150])
+def test_proportional_damping_is_recognized_at_any_scale(scale):
+    from dampstab.particles.analysis import _proportional_factor
+
+    stiffness = _mass_scaled_stiffness(chain(50, k=3.0, mass=0.7)) * scale
+    alpha, difference = _proportional_factor(0.37 * stiffness * (1 / scale), stiffness)
+    assert alpha == pytest.approx(0.37 / scale, rel=1e-14, abs=0)
+    assert difference <= 1e-14 * (0.37 / scale) * np.max(np.abs(stiffness.data)) * 50

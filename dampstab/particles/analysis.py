@@ -75,9 +75,16 @@ mat-vec); ``omega_max`` is the Rayleigh quotient θ of ψ (its error is of order
 interval that holds the eigenvalue θ approximates [4]_: at most ≈ 5e-7 relative
 more conservative than the exact step. (As always with Lanczos from a random
 start, θ approximates the largest eigenvalue with overwhelming probability, not
-certainly; use ``bound="gershgorin"`` for a guarantee.) The Lanczos is the plain
-three-term recurrence without re-orthogonalization [6]_, in two passes (the
-second assembles ψ), keeping three vectors: its cost is its mat-vecs, about
+certainly; use ``bound="gershgorin"`` for a guarantee.) The time unit τ makes only
+the larger of ``‖K̃‖τ²`` and ``‖C̃‖τ`` of order one -- with strong damping the other
+can be 1e-160, where LAPACK's tridiagonal eigen-solve returned a top Ritz value 27 %
+low and squared residual norms underflow -- so each Lanczos run also scales its
+operator exactly (a power of two) to a Gershgorin radius of order one, and norms are
+computed from scaled vectors. Should neither the recurrence nor its fallback
+(ARPACK) certify a pair to that tolerance, the result is the Gershgorin box below
+(``method == "gershgorin"``, ``omega_max_bound`` set), never an uncertified value.
+The Lanczos is the plain three-term recurrence without re-orthogonalization [6]_,
+in two passes (the second assembles ψ), keeping three vectors: its cost is its mat-vecs, about
 ``c/√gap`` of them for the relative gap below the top of the spectrum -- a few
 dozen for a random network, whose stiffest modes are localized, and ∝ √n for a
 regular cloth, whose top is clustered (gap ∝ 1/n; 980 mat-vecs per pass at 10⁶
@@ -208,7 +215,9 @@ class SceneAnalysis:
     omega_max : float
         Highest undamped natural frequency, ``√(λ_max(K̃))`` (0 if none is positive).
     omega_max_bound : float or None
-        Gershgorin upper bound of ``omega_max`` when ``bound="gershgorin"``.
+        Gershgorin upper bound of ``omega_max`` when ``method == "gershgorin"``:
+        ``bound="gershgorin"`` was asked for, or (sparse path) no Lanczos residual
+        certified an estimate, and the guaranteed bounds were used instead.
     stable_step : mapping of str to float
         Largest stable step per method over the constraining modes: ``inf``
         when unconditionally stable (or no mode constrains the step), ``0``
@@ -229,7 +238,8 @@ class SceneAnalysis:
         Number of ill-posed (growing) modes; they are excluded from the stable
         step, since no step size can make a growing solution bounded.
     method : str
-        "dense-modal", "dense-qep", "lanczos" or "gershgorin".
+        "dense-modal", "dense-qep", "lanczos" or "gershgorin" (the latter also when
+        the Lanczos estimates could not be certified: see ``omega_max_bound``).
     """
 
     n_free: int
@@ -399,9 +409,10 @@ def analyze_scene(
         certified = all(
             term.stiffness_is_semidefinite(xs, vs, scene.masses) for term in scene.force_terms
         )
-        # the same exact time unit as the dense path: ARPACK's convergence test (the
-        # fallback's) is not scale-free (at k = 1e-300 it stopped 1e-3 short of ω_max, an
-        # unstable "stable" step), and the recurrence's products stay far from under/overflow
+        # the same exact time unit as the dense path, so that the larger of ‖K̃‖τ² and
+        # ‖C̃‖τ is O(1); the other may be far from it (k = 1e-160 with c = 1: ‖K̃‖τ² ≈ 1e-160),
+        # so each eigen-solve also scales its own operator to unit size (_extreme_eigenpair):
+        # at 1e-160 the tridiagonal eigen-solve returned a top Ritz value 27 % low
         tau = _time_unit(stiffness, damping)
         modes = _sparse_modes(
             _times(_times(stiffness, tau), tau, in_place=True),  # τ² alone may underflow
@@ -491,7 +502,7 @@ def _time_unit(stiffness: sp.csr_matrix, damping: sp.csr_matrix) -> float:
 
 
 def _relative_norm(a: FloatArray, b: FloatArray, scale: float) -> float:
-    return float(np.linalg.norm(a - b)) / scale if scale > 0 else 0.0
+    return _norm((a - b).ravel()) / scale if scale > 0 else 0.0
 
 
 def _snap(values: FloatArray, rtol: float) -> FloatArray:
@@ -502,8 +513,9 @@ def _snap(values: FloatArray, rtol: float) -> FloatArray:
 
 
 def _is_modal(stiffness: FloatArray, damping: FloatArray, rtol: float) -> bool:
-    k_norm = float(np.linalg.norm(stiffness))
-    c_norm = float(np.linalg.norm(damping))
+    # (norms that do not underflow: the slower of the two rates may be ~1e-150 in the unit τ)
+    k_norm = _norm(stiffness.ravel())
+    c_norm = _norm(damping.ravel())
     if (
         _relative_norm(stiffness, stiffness.T, k_norm) > rtol
         or _relative_norm(damping, damping.T, c_norm) > rtol
@@ -512,7 +524,7 @@ def _is_modal(stiffness: FloatArray, damping: FloatArray, rtol: float) -> bool:
     if k_norm == 0 or c_norm == 0:
         return True
     commutator = stiffness @ damping - damping @ stiffness
-    return float(np.linalg.norm(commutator)) <= rtol * k_norm * c_norm
+    return (_norm(commutator.ravel()) / k_norm) / c_norm <= rtol
 
 
 def _omega_max(sym_k: FloatArray, zero_rtol: float) -> float:
@@ -558,8 +570,8 @@ def _dense_quadratic_modes(stiffness: FloatArray, damping: FloatArray, zero_rtol
     """
     omega_max = _omega_max(0.5 * (stiffness + stiffness.T), zero_rtol)
     size = stiffness.shape[0]
-    k_norm = float(np.linalg.norm(stiffness)) or 1.0
-    c_norm = float(np.linalg.norm(damping)) or 1.0
+    k_norm = _norm(stiffness.ravel()) or 1.0
+    c_norm = _norm(damping.ravel()) or 1.0
     _, sigma, vt = la.svd(np.vstack([stiffness / k_norm, damping / c_norm]))
     rank = int(np.count_nonzero(sigma > zero_rtol * sigma[0])) if sigma.size and sigma[0] > 0 else 0
     basis, null = vt[:rank].T, vt[rank:].T
@@ -601,14 +613,14 @@ def _simultaneous_basis(stiffness: FloatArray, damping: FloatArray) -> FloatArra
     (scaled to the norms) separate the degenerate subspaces.
     """
     _, basis = la.eigh(stiffness)
-    c_norm = float(np.linalg.norm(damping))
+    c_norm = _norm(damping.ravel())
     if c_norm == 0:
         return basis
     projected = basis.T @ damping @ basis
     off = projected - np.diag(np.diag(projected))
-    if float(np.linalg.norm(off)) <= 1e-10 * c_norm:
+    if _norm(off.ravel()) <= 1e-10 * c_norm:
         return basis
-    k_norm = float(np.linalg.norm(stiffness)) or 1.0
+    k_norm = _norm(stiffness.ravel()) or 1.0
     alpha = 0.6180339887498949 * k_norm / c_norm
     _, basis = la.eigh(stiffness + alpha * damping)
     return basis
@@ -695,15 +707,15 @@ def _single_blas_thread() -> Iterator[None]:
 
 def _extreme_eigenpair(
     matrix: sp.csr_matrix, *, largest: bool, top: float | None = None
-) -> tuple[float, FloatArray, float]:
-    """Largest (or smallest) eigenvalue of a sparse symmetric matrix, its eigenvector and
-    the residual norm (Lanczos).
+) -> tuple[float, FloatArray, float, bool]:
+    """Largest (or smallest) eigenvalue of a sparse symmetric matrix, its eigenvector,
+    the residual norm (Lanczos) and whether that residual certifies it.
 
-    Returns ``(θ, ψ, ‖Aψ − θψ‖)`` with ``‖ψ‖ = 1`` and θ the Rayleigh quotient of ψ:
-    some eigenvalue of ``A`` lies in ``[θ − ‖r‖, θ + ‖r‖]`` (for symmetric ``A``;
-    Parlett [4]_, Thm 4.5.1), and θ is a lower bound of the largest. The largest is
-    resolved to a residual ``‖r‖ ≤ LANCZOS_RTOL · θ``. The smallest is the
-    largest of ``λ_top I − A`` (no shift-invert factorization, which would not
+    Returns ``(θ, ψ, ‖Aψ − θψ‖, certified)`` with ``‖ψ‖ = 1`` and θ the Rayleigh
+    quotient of ψ: some eigenvalue of ``A`` lies in ``[θ − ‖r‖, θ + ‖r‖]`` (for
+    symmetric ``A``; Parlett [4]_, Thm 4.5.1), and θ is a lower bound of the largest.
+    The largest is resolved to a residual ``‖r‖ ≤ LANCZOS_RTOL · θ``. The smallest is
+    the largest of ``λ_top I − A`` (no shift-invert factorization, which would not
     scale to 10⁶ springs), resolved to ``LANCZOS_LOW_RTOL · λ_top``: the
     bottom of a large network's spectrum is a dense cluster near zero, and
     resolving it further costs minutes for no change in any verdict. ``top``
@@ -713,35 +725,55 @@ def _extreme_eigenpair(
     The eigenpair comes from :func:`_lanczos_top` (the plain recurrence, two
     passes); should it not reach the tolerance (it always has on the spring
     networks and cloths tried), ARPACK's implicitly restarted Lanczos
-    (:func:`scipy.sparse.linalg.eigsh`) continues from its best vector.
+    (:func:`scipy.sparse.linalg.eigsh`) continues from its best vector, and its
+    explicit residual is held to the same tolerance. Should neither certify the pair,
+    ``certified`` is False and the residual returned is ``G − θ`` for the Gershgorin
+    bound ``G ≥ λ_max`` (:func:`_gershgorin`, of ``λ_top I − A`` for the smallest):
+    θ is a Rayleigh quotient, so ``[θ, θ + ‖r‖]`` still holds the extreme eigenvalue,
+    now guaranteed rather than certified by a residual.
+
+    Notes
+    -----
+    Both solvers run on ``2^e A``, scaled exactly (a power of two) to a Gershgorin
+    radius ``max_i Σ_j |a_ij|`` in ``[1/2, 1)`` (:func:`_unit_exponent`), and θ and
+    ``‖r‖`` are scaled back: in floating point the scaling commutes with every
+    operation (the same digits) except where a value leaves the normal range, which
+    at the scene's own scale it did -- at ``‖A‖ ≈ 1e-160`` the tridiagonal
+    eigen-solve (:func:`scipy.linalg.eigh_tridiagonal`, ``select="i"``) returned a
+    top Ritz value 30 % low, and squared norms underflow below ``‖r‖ ≈ 1e-154``.
     """
     size = matrix.shape[0]
     if size <= 3:
         w, vecs = la.eigh(matrix.toarray())
         i = -1 if largest else 0
-        return float(w[i]), vecs[:, i], 0.0
+        return float(w[i]), vecs[:, i], 0.0, True
     active = _coupled_coordinates(matrix)
     if active is not None:
         # coordinates with an empty row (and column) are exact zero eigenvalues, e.g. the
         # out-of-plane motion of a flat cloth at rest: a third of its coordinates
-        value, sub_vector, residual = _extreme_eigenpair(
+        value, sub_vector, residual, certified = _extreme_eigenpair(
             _principal_submatrix(matrix, active),
             largest=largest,
             top=top,
         )
         vector = np.zeros(size)
         if (value < 0.0) if largest else (value > 0.0):
-            value, residual = 0.0, 0.0
+            value, residual, certified = 0.0, 0.0, True
             vector[np.flatnonzero(np.isin(np.arange(size), active, invert=True))[0]] = 1.0
         else:
             vector[active] = sub_vector
-        return value, vector, residual
+        return value, vector, residual, certified
+    exponent = _unit_exponent(matrix)
+    if exponent:
+        matrix = _ldexp_entries(matrix, exponent)
+        if top is not None:
+            top = math.ldexp(top, exponent)
     start = np.random.default_rng(12345).standard_normal(size)
     if largest:
         operator, shift, tol = matrix, 0.0, LANCZOS_RTOL
     else:
         if top is None:
-            top, _, _ = _extreme_eigenpair(matrix, largest=True)
+            top, _, _, _ = _extreme_eigenpair(matrix, largest=True)
         shift = abs(top) * (1.0 + 1e-3) or 1.0
         operator = sp.csr_matrix(shift * sp.identity(size, format="csr") - matrix)
         tol = LANCZOS_LOW_RTOL
@@ -750,15 +782,68 @@ def _extreme_eigenpair(
         operator = sp.csr_matrix(operator[permutation][:, permutation])
         start = start[permutation]
     # (callers hold _single_blas_thread)
-    theta, vector, residual, converged = _lanczos_top(operator, start, tol)
-    if not converged:  # pragma: no cover - not seen on any scene; ARPACK from the best vector
+    theta, vector, residual, certified = _lanczos_top(operator, start, tol)
+    if not certified:  # not seen on any scene at a representable scale; ARPACK from the best vector
         theta, vector, residual = _arpack_top(operator, vector, tol, largest=largest)
+        # the same test as _lanczos_top's, with the Gershgorin radius for ‖T‖ (≥ it)
+        floor = ZERO_RTOL * _abs_row_sum_max(operator)
+        certified = residual <= tol * max(abs(theta), floor)
+    if not certified:
+        # θ ≤ λ_max(operator) ≤ G: the interval [θ, G] holds it whatever the residual
+        gershgorin = _gershgorin(operator)
+        residual = math.nextafter(max(gershgorin - theta, 0.0), math.inf)
     if permutation is not None:
         unpermuted = np.empty_like(vector)
         unpermuted[permutation] = vector
         vector = unpermuted
     value = theta if largest else float(shift - theta)
-    return value, vector, residual
+    return math.ldexp(value, -exponent), vector, math.ldexp(residual, -exponent), certified
+
+
+def _abs_row_sum_max(matrix: sp.csr_matrix) -> float:
+    """``max_i Σ_j |a_ij|`` (≥ ‖A‖₂, and ≥ every Gershgorin disc's reach)."""
+    if matrix.nnz == 0:
+        return 0.0
+    absolute = sp.csr_matrix((np.abs(matrix.data), matrix.indices, matrix.indptr), matrix.shape)
+    return float(np.max(absolute.sum(axis=1)))
+
+
+def _unit_exponent(matrix: sp.csr_matrix) -> int:
+    """The ``e`` for which ``2^e A`` has ``max_i Σ_j |a_ij|`` in ``[1/2, 1)`` (0 for ``A = 0``).
+
+    Computed without leaving the float range: the largest entry's binary exponent
+    first (:func:`math.frexp`), which brings the entries to at most 1 and the row
+    sums to at most the row length, then the exponent of those row sums.
+    """
+    exponent = _entry_exponent(matrix)
+    radius = _abs_row_sum_max(_ldexp_entries(matrix, exponent))
+    return exponent - math.frexp(radius)[1] if radius > 0.0 else 0
+
+
+def _ldexp_entries(matrix: sp.csr_matrix, exponent: int) -> sp.csr_matrix:
+    """``2^exponent · A`` (a copy, or ``A`` itself for 0), exact but for entries that
+    become subnormal."""
+    if exponent == 0:
+        return matrix
+    with np.errstate(under="ignore"):  # entries 2^-1022 below the largest: negligible
+        data = np.ldexp(matrix.data, exponent)
+    return sp.csr_matrix((data, matrix.indices, matrix.indptr), shape=matrix.shape)
+
+
+def _norm(vector: FloatArray) -> float:
+    """The 2-norm of a finite vector, without the underflow (or overflow) of its squares.
+
+    :func:`numpy.linalg.norm` sums the squares as they are: a residual with entries
+    ≈ 1e-160 reads 0. Here the vector is scaled by a power of two (exact) to a largest
+    entry in ``[1/2, 1)`` first.
+    """
+    largest = float(np.max(np.abs(vector))) if vector.size else 0.0
+    if not (largest > 0.0 and math.isfinite(largest)):
+        return largest
+    exponent = math.frexp(largest)[1]
+    with np.errstate(under="ignore"):  # entries 2^-1022 below the largest: negligible
+        unit = np.ldexp(vector, -exponent)
+    return math.ldexp(float(np.linalg.norm(unit)), exponent)
 
 
 def _coupled_coordinates(matrix: sp.csr_matrix) -> NDArray[np.intp] | None:
@@ -830,16 +915,16 @@ def _lanczos_top(
     vector = np.array(start, dtype=float)
     theta = residual = math.nan
     for _ in range(max_restarts + 1):
-        vector /= np.linalg.norm(vector)
+        vector /= _norm(vector)
         alphas, betas, ritz, z, floor = _lanczos_first_pass(
             matrix, vector, tol, steps_cap, daxpy, ddot, dnrm2
         )
         residual_tol = tol * max(abs(ritz), floor)
         vector = _lanczos_ritz_vector(matrix, vector, alphas, betas, z, residual_tol, daxpy)
-        vector /= np.linalg.norm(vector)
+        vector /= _norm(vector)
         image = matrix @ vector
         theta = float(vector @ image)
-        residual = float(np.linalg.norm(image - theta * vector))
+        residual = _norm(image - theta * vector)
         if residual <= tol * max(abs(theta), floor):
             return theta, vector, residual, True
     return theta, vector, residual, False
@@ -929,9 +1014,15 @@ def _lanczos_ritz_vector(
 
 def _arpack_top(
     matrix: sp.csr_matrix, start: FloatArray, tol: float, *, largest: bool
-) -> tuple[float, FloatArray, float]:  # pragma: no cover - fallback of _lanczos_top
-    """ARPACK's largest eigenpair from ``start``, with the explicit residual."""
+) -> tuple[float, FloatArray, float]:
+    """ARPACK's largest eigenpair from ``start``, with the explicit residual.
+
+    Should ARPACK return no vector at all (no convergence, or an error), the pair is
+    ``start``'s Rayleigh quotient: still a lower bound of the largest eigenvalue, with
+    its residual, which the caller checks against its tolerance like any other.
+    """
     size = matrix.shape[0]
+    vector = start
     try:
         _, vecs = spla.eigsh(
             matrix,
@@ -942,16 +1033,16 @@ def _arpack_top(
             ncv=min(size - 1, 20 if largest else 64),
             maxiter=max(1000, size),
         )
+        vector = vecs[:, 0]
     except spla.ArpackNoConvergence as exc:
-        if exc.eigenvalues.size == 0:
-            raise InvalidParameterError(
-                "Lanczos did not converge for the scene's stiffness"
-            ) from exc
-        vecs = exc.eigenvectors
-    vector = vecs[:, 0] / np.linalg.norm(vecs[:, 0])
+        if exc.eigenvectors.size:
+            vector = exc.eigenvectors[:, 0]
+    except spla.ArpackError:
+        pass
+    vector = np.real(vector) / _norm(np.real(vector))
     image = matrix @ vector
     theta = float(vector @ image)
-    return theta, vector, float(np.linalg.norm(image - theta * vector))
+    return theta, vector, _norm(image - theta * vector)
 
 
 def _bandwidth_reducing_order(matrix: sp.csr_matrix) -> NDArray[np.intp] | None:
@@ -985,6 +1076,12 @@ def _proportional_factor(
     damping; then ``λ_max(C̃) ≤ α λ_max(K̃) + ‖C̃ − αK̃‖₂`` (Weyl), with the same
     eigenvector, and the second Lanczos run is not needed.
     """
+    # computed on copies scaled exactly to a largest entry in [1/2, 1): α and the norms are
+    # sums of products, which underflow at the scales of a heavily damped scene (the squares
+    # of K̃τ² ≈ 1e-160 are 0), and the result is scaled back
+    k_exponent, c_exponent = _entry_exponent(stiffness), _entry_exponent(damping)
+    stiffness = _ldexp_entries(stiffness, k_exponent)
+    damping = _ldexp_entries(damping, c_exponent)
     same_pattern = (
         damping.shape == stiffness.shape
         and damping.has_canonical_format
@@ -1011,7 +1108,19 @@ def _proportional_factor(
         if not alpha > 0:
             return None
         difference = float(spla.norm(damping - alpha * stiffness))
-    return (alpha, difference) if difference <= 1e-12 * alpha * k_norm else None
+    if not difference <= 1e-12 * alpha * k_norm:
+        return None
+    # C̃ = 2^-c_exponent·C_unit and K̃ = 2^-k_exponent·K_unit
+    alpha = math.ldexp(alpha, k_exponent - c_exponent)
+    return (alpha, math.ldexp(difference, -c_exponent)) if alpha > 0 else None
+
+
+def _entry_exponent(matrix: sp.csr_matrix) -> int:
+    """The ``e`` for which ``2^e A`` has its largest entry in ``[1/2, 1)`` (0 for ``A = 0``)."""
+    largest = float(np.max(np.abs(matrix.data))) if matrix.nnz else 0.0
+    if not (largest > 0.0 and math.isfinite(largest)):
+        return 0
+    return -math.frexp(largest)[1]
 
 
 def _sparse_modes(
@@ -1034,11 +1143,14 @@ def _sparse_modes(
         if proportional is None:
             proportional = _proportional_factor(sym_c, sym_k)
     with _single_blas_thread():
-        top_k, shape_k, residual_k = _extreme_eigenpair(sym_k, largest=True)
+        top_k, shape_k, residual_k, certified_k = _extreme_eigenpair(sym_k, largest=True)
+        certified_low = certified_c = True
         if semidefinite:  # every force term certified −F_x ⪰ 0: no ill-posed stiffness to look for
             low_k, shape_low = 0.0, np.zeros(sym_k.shape[0])
         else:
-            low_k, shape_low, _ = _extreme_eigenpair(sym_k, largest=False, top=top_k + residual_k)
+            low_k, shape_low, _, certified_low = _extreme_eigenpair(
+                sym_k, largest=False, top=top_k + residual_k
+            )
         if not has_damping:
             top_c, shape_c, residual_c = 0.0, shape_k, 0.0
         elif proportional is not None:
@@ -1046,7 +1158,10 @@ def _sparse_modes(
             top_c, shape_c, residual_c = alpha * top_k, shape_k, alpha * residual_k + difference
         else:
             assert sym_c is not None
-            top_c, shape_c, residual_c = _extreme_eigenpair(sym_c, largest=True)
+            top_c, shape_c, residual_c, certified_c = _extreme_eigenpair(sym_c, largest=True)
+    # a pair no residual certified (never seen at a representable scale): rather than an
+    # uncertified value, the guaranteed Gershgorin box, as with bound="gershgorin"
+    guaranteed = bound == "gershgorin" or not (certified_k and certified_low and certified_c)
     scale = max(abs(top_k), abs(low_k))
     # the lowest eigenvalue is only resolved to LANCZOS_LOW_RTOL (see _extreme_eigenpair)
     low_k = 0.0 if abs(low_k) <= 2.0 * LANCZOS_LOW_RTOL * scale else low_k
@@ -1064,7 +1179,9 @@ def _sparse_modes(
         rate_of_k = float(shape_k @ (damping @ shape_k))
         stiffness_of_c = float(shape_c @ (sym_k @ shape_c))
     rate_of_low = float(shape_low @ (damping @ shape_low))
-    if bound == "gershgorin":
+    if guaranteed:
+        if has_damping and sym_c is None:
+            sym_c = sp.csr_matrix(0.5 * (damping + damping.T))
         k_bound = max(_gershgorin(sym_k), top_k_upper)
         c_bound = max(_gershgorin(sym_c), top_c_upper) if sym_c is not None else 0.0
         omega2 = np.array([k_bound, k_bound, 0.0, low_k])
