@@ -158,7 +158,7 @@ def _environment_threads() -> int | None:
     if not raw:
         # OMP_NUM_THREADS as numexpr reads it: only a plain positive integer counts
         omp = os.environ.get("OMP_NUM_THREADS", "").strip()
-        return int(omp) if omp.isdigit() and int(omp) > 0 else None
+        return int(omp) if omp.isascii() and omp.isdigit() and int(omp) > 0 else None
     from dampstab._validation import InvalidParameterError
 
     try:

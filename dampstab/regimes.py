@@ -191,19 +191,20 @@ def discriminant(a_x: ArrayLike, a_v: ArrayLike) -> NDArray[np.float64] | float:
 def _checked_out(
     out: Any, a_x: ArrayLike, a_v: ArrayLike, dtype: Any, trailing: tuple[int, ...] = ()
 ) -> NDArray[Any] | None:
-    """``out`` if it is a writeable array of ``dtype`` and the broadcast shape (+ trailing)."""
+    """``out``'s plain-ndarray view, if it is a writeable array of ``dtype`` and the broadcast
+    shape (+ trailing) that shares no memory with an input; else InvalidParameterError."""
     if out is None:
         return None
     try:
         shape = np.broadcast_shapes(np.shape(a_x), np.shape(a_v)) + trailing
     except ValueError:
-        broadcast_pair(np.asarray(a_x), np.asarray(a_v))  # raises, naming both
+        _pair(a_x, a_v)  # raises InvalidParameterError, naming the argument(s)
         raise
     if not isinstance(out, np.ndarray):
         raise InvalidParameterError(f"out must be a numpy array, got {type(out).__name__}")
     for given, name in ((a_x, "a_x"), (a_v, "a_v")):
         # the kernels read the inputs while they write out: an overlap would change the result
-        if isinstance(given, np.ndarray) and np.may_share_memory(out, given):
+        if isinstance(given, np.ndarray) and _overlap(out, given):
             raise InvalidParameterError(f"out must not share memory with {name}")
     if out.dtype != dtype or out.shape != shape:
         raise InvalidParameterError(
@@ -212,7 +213,17 @@ def _checked_out(
         )
     if not out.flags.writeable:
         raise InvalidParameterError("out must be writeable")
-    return out
+    # an ndarray subclass (np.matrix stays 2-D when reshaped; masked arrays) is written
+    # through its plain-ndarray view: the same memory, in the layout the kernels expect
+    return out.view(np.ndarray)
+
+
+def _overlap(a: NDArray[Any], b: NDArray[Any]) -> bool:
+    """Whether two arrays share memory (exactly; an undecidably hard case counts as yes)."""
+    try:
+        return bool(np.shares_memory(a, b, max_work=10_000))
+    except np.exceptions.TooHardError:
+        return True
 
 
 def classify(
@@ -245,8 +256,9 @@ def classify(
     Raises
     ------
     InvalidParameterError
-        If an input is NaN or infinite, ``rtol`` is negative or not finite, or
-        ``out`` has the wrong type, dtype or shape, or is read-only.
+        If an input is NaN or infinite, the inputs do not broadcast, ``rtol`` is
+        negative or not finite, or ``out`` has the wrong type, dtype or shape, is
+        read-only or shares memory with an input.
 
     Notes
     -----
@@ -282,23 +294,23 @@ def classify(
     target = _checked_out(out, a_x, a_v, np.int8)
     fused = _kernels.try_classify(a_x, a_v, float(rtol_arr), target)
     if fused is not None:
-        return fused
+        return out if out is not None else fused
     ax, av = _pair(a_x, a_v)
     ax_s, av_s, _ = _scaled(ax, av)
     d = _scaled_discriminant(ax_s, av_s)
     scale = av_s * av_s + 4.0 * np.abs(ax_s)
-    out = np.where(d < 0, np.int8(Regime.UNDERDAMPED), np.int8(Regime.OVERDAMPED))
-    out = np.where(np.abs(d) <= float(rtol_arr) * scale, np.int8(Regime.CRITICAL), out)
-    out = np.where(ax == 0, np.int8(Regime.OVERDAMPED), out)
-    out = np.where(av == 0, np.int8(Regime.UNDAMPED), out)
-    out = np.where((ax == 0) & (av == 0), np.int8(Regime.FREE), out)
-    out = np.where((ax > 0) | (av > 0), np.int8(Regime.ILL_POSED), out).astype(np.int8)
+    result = np.where(d < 0, np.int8(Regime.UNDERDAMPED), np.int8(Regime.OVERDAMPED))
+    result = np.where(np.abs(d) <= float(rtol_arr) * scale, np.int8(Regime.CRITICAL), result)
+    result = np.where(ax == 0, np.int8(Regime.OVERDAMPED), result)
+    result = np.where(av == 0, np.int8(Regime.UNDAMPED), result)
+    result = np.where((ax == 0) & (av == 0), np.int8(Regime.FREE), result)
+    result = np.where((ax > 0) | (av > 0), np.int8(Regime.ILL_POSED), result).astype(np.int8)
     if target is not None:
-        target[...] = out
-        return target
-    if out.ndim == 0:
-        return Regime(int(out))
-    return out
+        target[...] = result
+        return out
+    if result.ndim == 0:
+        return Regime(int(result))
+    return result
 
 
 def _eigen_parts(
@@ -370,14 +382,13 @@ def eigenvalues(
     target = _checked_out(out, a_x, a_v, np.complex128, (2,))
     fused = _kernels.try_eigenvalues(a_x, a_v, target)  # see classify
     if fused is not None:
-        return fused
+        return out if out is not None else fused
     ax, av = _pair(a_x, a_v)
     re1, re2, im, _ = _eigen_parts(ax, av)
-    if target is None:
-        target = np.empty(ax.shape + (2,), dtype=np.complex128)
-    target[..., 0] = re1 + 1j * im
-    target[..., 1] = re2 - 1j * im
-    return target
+    result = target if target is not None else np.empty(ax.shape + (2,), dtype=np.complex128)
+    result[..., 0] = re1 + 1j * im
+    result[..., 1] = re2 - 1j * im
+    return out if out is not None else result
 
 
 def natural_frequency(a_x: ArrayLike, a_v: ArrayLike | None = None) -> NDArray[np.float64] | float:

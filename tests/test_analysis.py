@@ -786,3 +786,19 @@ def test_proportional_damping_is_recognized_at_any_scale(scale):
     alpha, difference = _proportional_factor(0.37 * stiffness * (1 / scale), stiffness)
     assert alpha == pytest.approx(0.37 / scale, rel=1e-14, abs=0)
     assert difference <= 1e-14 * (0.37 / scale) * np.max(np.abs(stiffness.data)) * 50
+
+
+def test_damping_ratio_beyond_the_float_range_is_treated_on_its_own():
+    # C̃ = αK̃ with α > 1.8e308 cannot be represented: the damping is analyzed by itself,
+    # with no OverflowError, on the sparse and the guaranteed paths alike
+    from dampstab.particles.analysis import _proportional_factor
+
+    unit = _mass_scaled_stiffness(chain(50, k=3.0, mass=0.7))
+    assert _proportional_factor(unit * 1e110, unit * 1e-200) is None  # α = 1e310
+    for c in (1e154, 1e160):
+        for bound in ("lanczos", "gershgorin"):
+            result = analyze_scene(chain(60, k=1.0, c=c, mass=1.0), bound=bound, dense_limit=10)
+            dense = analyze_scene(chain(60, k=1.0, c=c, mass=1.0))
+            assert result.omega_max == pytest.approx(dense.omega_max, rel=1e-6, abs=0)
+            step = result.stable_step["symplectic_euler"]
+            assert 0 < step <= dense.stable_step["symplectic_euler"] * (1 + 1e-12)

@@ -414,7 +414,7 @@ def test_omp_num_threads_is_the_fallback(monkeypatch):
         monkeypatch.setenv("DAMPSTAB_NUM_THREADS", "2")
         assert _kernels.get_num_threads() == 2  # dampstab's own variable wins
         monkeypatch.delenv("DAMPSTAB_NUM_THREADS")
-        for ignored in ("0", "4,2", "auto"):  # not a plain positive integer: the CPU count
+        for ignored in ("0", "4,2", "auto", "²"):  # not a plain positive integer: the CPU count
             monkeypatch.setenv("OMP_NUM_THREADS", ignored)
             assert _kernels.get_num_threads() == _kernels._available_cpus()
     finally:
@@ -435,3 +435,26 @@ def test_inputs_that_do_not_broadcast_name_both_arguments():
         for function in (regimes.classify, regimes.eigenvalues):
             with pytest.raises(InvalidParameterError, match="a_x and a_v do not broadcast"):
                 function(-np.ones(n), -np.ones(n + 1))
+
+
+@pytest.mark.filterwarnings("ignore:the matrix subclass:PendingDeprecationWarning")
+@pytest.mark.parametrize("n", [50, 5000])  # the numpy path and the kernels
+def test_out_subclasses_and_disjoint_fields(n):
+    a_x, a_v = -np.linspace(1.0, 2.0, n), np.full(n, -0.3)
+    expected = regimes.eigenvalues(a_x, a_v)
+    matrix = np.asmatrix(np.zeros((n, 2), dtype=complex))  # stays 2-D when reshaped
+    assert regimes.eigenvalues(a_x, a_v, out=matrix) is matrix
+    np.testing.assert_array_equal(np.asarray(matrix), expected)
+    masked = np.ma.zeros((n, 2), dtype=complex)
+    assert regimes.eigenvalues(a_x, a_v, out=masked) is masked
+    np.testing.assert_array_equal(masked.data, expected)
+    # fields of one structured array: disjoint memory, not an overlap
+    record = np.zeros(n, [("ax", "f8"), ("av", "f8"), ("regime", "i1")])
+    record["ax"], record["av"] = a_x, a_v
+    regimes.classify(record["ax"], record["av"], out=record["regime"])
+    np.testing.assert_array_equal(record["regime"], regimes.classify(a_x, a_v))
+
+
+def test_ragged_input_with_out_names_the_argument():
+    with pytest.raises(InvalidParameterError, match="a_x"):
+        regimes.classify([[-1.0], [-1.0, -2.0]], -1.0, out=np.zeros(2, dtype=np.int8))

@@ -186,7 +186,7 @@ def test_non_finite_state_is_refused_by_name(which, bad):
     x, v, m = cloud(2)
     arrays = {"x": x.copy(), "v": v.copy(), "masses": m.copy()}
     arrays[which].reshape(-1)[3] = bad
-    with pytest.raises(InvalidParameterError, match=which):
+    with pytest.raises(InvalidParameterError, match=rf"^{which} must be finite"):
         fresh().evaluate(arrays["x"], arrays["v"], arrays["masses"])
 
 

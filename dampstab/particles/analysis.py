@@ -843,7 +843,10 @@ def _norm(vector: FloatArray) -> float:
     exponent = math.frexp(largest)[1]
     with np.errstate(under="ignore"):  # entries 2^-1022 below the largest: negligible
         unit = np.ldexp(vector, -exponent)
-    return math.ldexp(float(np.linalg.norm(unit)), exponent)
+    try:
+        return math.ldexp(float(np.linalg.norm(unit)), exponent)
+    except OverflowError:  # the norm itself is beyond the float range
+        return math.inf
 
 
 def _coupled_coordinates(matrix: sp.csr_matrix) -> NDArray[np.intp] | None:
@@ -1111,8 +1114,12 @@ def _proportional_factor(
     if not difference <= 1e-12 * alpha * k_norm:
         return None
     # C̃ = 2^-c_exponent·C_unit and K̃ = 2^-k_exponent·K_unit
-    alpha = math.ldexp(alpha, k_exponent - c_exponent)
-    return (alpha, math.ldexp(difference, -c_exponent)) if alpha > 0 else None
+    try:
+        alpha = math.ldexp(alpha, k_exponent - c_exponent)
+        difference = math.ldexp(difference, -c_exponent)
+    except OverflowError:  # C̃/K̃ beyond the float range: treat the damping on its own
+        return None
+    return (alpha, difference) if alpha > 0 else None
 
 
 def _entry_exponent(matrix: sp.csr_matrix) -> int:
