@@ -758,7 +758,10 @@ def _extreme_eigenpair(
         )
         vector = np.zeros(size)
         if (value < 0.0) if largest else (value > 0.0):
-            value, residual, certified = 0.0, 0.0, True
+            # the empty rows' zero is the extreme eigenvalue, exactly -- unless the block's
+            # own interval [value ∓ residual] reaches past zero (uncertified): keep that reach
+            reach = value + residual if largest else residual - value
+            value, residual = 0.0, (0.0 if certified else max(reach, 0.0))
             vector[np.flatnonzero(np.isin(np.arange(size), active, invert=True))[0]] = 1.0
         else:
             vector[active] = sub_vector
