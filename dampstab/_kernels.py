@@ -312,9 +312,9 @@ def _flat_pair(
     ax = np.asarray(ax, dtype=np.float64)
     av = np.asarray(av, dtype=np.float64)
     if ax.shape != av.shape:
-        from dampstab._validation import broadcast_pair
+        from dampstab._validation import broadcast_named
 
-        ax, av = broadcast_pair(ax, av)
+        ax, av = broadcast_named(a_x=ax, a_v=av)
     shape = ax.shape
     return np.ravel(ax, order="C"), np.ravel(av, order="C"), shape
 
@@ -346,6 +346,15 @@ def _output(
     return np.empty(shape, dtype=dtype), out is not None
 
 
+def _delivered(result: NDArray[Any], out: NDArray[Any] | None, copy: bool) -> NDArray[Any]:
+    """``result`` (already in its final shape), or ``out`` once it holds it."""
+    if out is None:
+        return result
+    if copy:
+        out[...] = result
+    return out
+
+
 def classify(
     ax: NDArray[Any], av: NDArray[Any], rtol: float, out: NDArray[np.int8] | None = None
 ) -> NDArray[np.int8]:
@@ -375,11 +384,7 @@ def classify(
     result, copy = _output(out, fx.size, np.int8)
     if not _run("classify", (fx, fv), (float(rtol),), (result,)):
         _raise_not_finite(ax, av)
-    if out is None:
-        return result.reshape(shape)
-    if copy:
-        out[...] = result.reshape(shape)
-    return out
+    return _delivered(result.reshape(shape), out, copy)
 
 
 def eigenvalues(
@@ -404,11 +409,7 @@ def eigenvalues(
     # the kernels write the float64 view (4 per pair: re1, im, re2, -im)
     if not _run("eigenvalues", (fx, fv), (), (result.view(np.float64),)):
         _raise_not_finite(ax, av)
-    if out is None:
-        return result.reshape(shape + (2,))
-    if copy:
-        out[...] = result.reshape(shape + (2,))
-    return out
+    return _delivered(result.reshape(shape + (2,)), out, copy)
 
 
 def eigen_parts(

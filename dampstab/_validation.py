@@ -95,18 +95,32 @@ def as_finite_array(value: ArrayLike, name: str, *, dtype: Any = float) -> NDArr
     return arr
 
 
-def broadcast_pair(
-    first: NDArray[Any], second: NDArray[Any], names: tuple[str, str] = ("a_x", "a_v")
-) -> tuple[NDArray[Any], NDArray[Any]]:
-    """``np.broadcast_arrays(first, second)``, or an error that names both arguments."""
+def _listing(items: list[str]) -> str:
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
+def broadcast_named(**arrays: ArrayLike) -> tuple[NDArray[Any], ...]:
+    """``np.broadcast_arrays`` of the arguments, or an error that names them and their shapes.
+
+    Examples
+    --------
+    >>> broadcast_named(a_x=np.zeros(3), a_v=np.zeros(4))
+    Traceback (most recent call last):
+    ...
+    dampstab._validation.InvalidParameterError: a_x and a_v do not broadcast: shapes (3,) and (4,)
+    """
     try:
-        a, b = np.broadcast_arrays(first, second)
+        return tuple(np.broadcast_arrays(*arrays.values()))
     except ValueError as exc:
+        shapes = [str(np.shape(a)) for a in arrays.values()]
         raise InvalidParameterError(
-            f"{names[0]} and {names[1]} do not broadcast: shapes {np.shape(first)} "
-            f"and {np.shape(second)}"
+            f"{_listing(list(arrays))} do not broadcast: shapes {_listing(shapes)}"
         ) from exc
-    return a, b
+
+
+def finite_arrays(**values: ArrayLike) -> tuple[NDArray[np.float64], ...]:
+    """Each value through :func:`as_finite_array` (named by its keyword), then broadcast."""
+    return broadcast_named(**{name: as_finite_array(v, name) for name, v in values.items()})
 
 
 def as_finite_float(value: Any, name: str) -> float:

@@ -73,7 +73,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dampstab._validation import as_finite_array
+from dampstab._validation import finite_arrays
 from dampstab.integrators import Integrator, dimensionless_step, get, numeric
 from dampstab.regimes import DEFAULT_CRITICAL_RTOL, Regime, classify, eigenvalues
 
@@ -1082,7 +1082,7 @@ def analyze_step(
     """
     integrator = numeric(get(method, **params))
     h_arr, p, q = dimensionless_step(h, a_x, a_v)
-    ax, av = np.broadcast_arrays(as_finite_array(a_x, "a_x"), as_finite_array(a_v, "a_v"))
+    ax, av = finite_arrays(a_x=a_x, a_v=a_v)
     ax, av = np.broadcast_to(ax, h_arr.shape), np.broadcast_to(av, h_arr.shape)
     with np.errstate(all="ignore"):
         z = eigenvalues(ax, av) * h_arr[..., None]
@@ -1111,7 +1111,7 @@ def analyze_matrix(
     (2.0, 0.5)
     """
     h_arr, p, q = dimensionless_step(h, a_x, a_v)
-    ax, av = np.broadcast_arrays(as_finite_array(a_x, "a_x"), as_finite_array(a_v, "a_v"))
+    ax, av = finite_arrays(a_x=a_x, a_v=a_v)
     ax, av = np.broadcast_to(ax, h_arr.shape), np.broadcast_to(av, h_arr.shape)
     g_arr = np.asarray(g, dtype=float)
     with np.errstate(all="ignore"):
@@ -1133,9 +1133,7 @@ def analyze_matrix(
 
 
 def _systems(a_x: ArrayLike, a_v: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    ax = as_finite_array(a_x, "a_x")
-    av = as_finite_array(a_v, "a_v")
-    ax, av = np.broadcast_arrays(ax, av)
+    ax, av = finite_arrays(a_x=a_x, a_v=a_v)
     return np.array(ax, dtype=float), np.array(av, dtype=float)
 
 

@@ -45,6 +45,7 @@ from dampstab._validation import (
     InvalidParameterError,
     UnknownMethodError,
     as_finite_array,
+    broadcast_named,
     check_in_range,
     check_positive,
 )
@@ -1642,9 +1643,8 @@ def dimensionless_step(
     does (``|a_x|`` is finite).
     """
     h_arr = check_positive(h, "h")
-    ax = as_finite_array(a_x, "a_x")
-    av = as_finite_array(a_v, "a_v")
-    h_arr, ax, av = np.broadcast_arrays(h_arr, ax, av)
+    ax, av = as_finite_array(a_x, "a_x"), as_finite_array(a_v, "a_v")
+    h_arr, ax, av = broadcast_named(h=h_arr, a_x=ax, a_v=av)
     with np.errstate(over="ignore", under="ignore"):
         p = (h_arr * ax) * h_arr
         q = h_arr * av

@@ -39,8 +39,9 @@ from dampstab import _kernels
 from dampstab._validation import (
     InvalidParameterError,
     as_finite_array,
-    broadcast_pair,
+    broadcast_named,
     check_positive,
+    finite_arrays,
 )
 
 __all__ = [
@@ -119,7 +120,8 @@ class Regime(enum.IntEnum):
 
 
 def _pair(a_x: ArrayLike, a_v: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    return broadcast_pair(as_finite_array(a_x, "a_x"), as_finite_array(a_v, "a_v"))
+    ax, av = finite_arrays(a_x=a_x, a_v=a_v)
+    return ax, av
 
 
 def _scaled(
@@ -413,7 +415,7 @@ def natural_frequency(a_x: ArrayLike, a_v: ArrayLike | None = None) -> NDArray[n
     """
     ax = as_finite_array(a_x, "a_x")
     if a_v is not None:
-        ax, _ = np.broadcast_arrays(ax, as_finite_array(a_v, "a_v"))
+        ax, _ = broadcast_named(a_x=ax, a_v=as_finite_array(a_v, "a_v"))
     with np.errstate(invalid="ignore"):
         out = np.where(ax <= 0, np.sqrt(np.abs(ax)), np.nan)
     return out if out.ndim else float(out)
@@ -535,7 +537,7 @@ def propagator(a_x: ArrayLike, a_v: ArrayLike, t: ArrayLike) -> NDArray[np.float
     tt = as_finite_array(t, "t")
     if np.any(tt < 0):
         raise InvalidParameterError(f"t must be >= 0, got {tt[tt < 0].flat[0]}")
-    ax, av, tt = np.broadcast_arrays(ax, av, tt)
+    ax, av, tt = broadcast_named(a_x=ax, a_v=av, t=tt)
     re1, re2, im, real = _eigen_parts(ax, av)
     mu = 0.5 * av
     with np.errstate(over="ignore", under="ignore", invalid="ignore", divide="ignore"):

@@ -18,6 +18,7 @@ import scipy.linalg
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+import dampstab
 from dampstab import (
     Regime,
     classify,
@@ -533,3 +534,21 @@ def test_max_stable_step_near_overflow(method):
     from dampstab.accuracy import max_stable_step
 
     assert float(max_stable_step(method, -1e308, 0.0)) == pytest.approx(2e-154, rel=1e-9, abs=0)
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda: dampstab.classify(np.ones(3), np.ones(4)), "a_x and a_v do not broadcast"),
+        (lambda: dampstab.eigenvalues(-np.ones(3), -np.ones(4)), "a_x and a_v do not broadcast"),
+        (lambda: dampstab.natural_frequency(-np.ones(2), -np.ones(3)), "a_x and a_v"),
+        (lambda: dampstab.propagator(-np.ones(2), -1.0, [0.1, 0.2, 0.3]), "a_x, a_v and t"),
+        (lambda: dampstab.max_stable_step("rk4", -np.ones(3), -np.ones(2)), "a_x and a_v"),
+        (lambda: dampstab.analyze_step("rk4", [0.1, 0.2], -np.ones(3), -1.0), "h, a_x and a_v"),
+        (lambda: dampstab.amplification_matrix("heun", [0.1, 0.2], -np.ones(3), -1.0), "h, a_x"),
+    ],
+)
+def test_inputs_that_do_not_broadcast_are_named_with_their_shapes(call, message):
+    with pytest.raises(InvalidParameterError, match=message) as error:
+        call()
+    assert "shapes (" in str(error.value)
