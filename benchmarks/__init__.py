@@ -28,8 +28,6 @@ for _name in THREAD_VARIABLES:
 
 # dampstab's kernels read OMP_NUM_THREADS when DAMPSTAB_NUM_THREADS is unset; the run
 # measures them as a plain session runs them (every CPU), and on one thread separately
-try:
-    _cpus = len(os.sched_getaffinity(0))
-except (AttributeError, OSError):  # pragma: no cover - not Linux
-    _cpus = os.cpu_count() or 1
-os.environ.setdefault("DAMPSTAB_NUM_THREADS", str(_cpus))
+from dampstab._kernels import _available_cpus  # noqa: E402 - after the thread variables
+
+os.environ.setdefault("DAMPSTAB_NUM_THREADS", str(_available_cpus()))

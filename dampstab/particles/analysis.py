@@ -840,16 +840,23 @@ def _norm(vector: FloatArray) -> float:
     ≈ 1e-160 reads 0. Here the vector is scaled by a power of two (exact) to a largest
     entry in ``[1/2, 1)`` first.
     """
-    largest = float(np.max(np.abs(vector))) if vector.size else 0.0
-    if not (largest > 0.0 and math.isfinite(largest)):
-        return largest
-    exponent = math.frexp(largest)[1]
+    exponent = _unit_scale_exponent(vector)
+    if exponent == 0:  # already at unit scale, or zero, empty or non-finite
+        return float(np.linalg.norm(vector))
     with np.errstate(under="ignore"):  # entries 2^-1022 below the largest: negligible
-        unit = np.ldexp(vector, -exponent)
+        unit = np.ldexp(vector, exponent)
     try:
-        return math.ldexp(float(np.linalg.norm(unit)), exponent)
+        return math.ldexp(float(np.linalg.norm(unit)), -exponent)
     except OverflowError:  # the norm itself is beyond the float range
         return math.inf
+
+
+def _unit_scale_exponent(values: FloatArray) -> int:
+    """The ``e`` for which ``2^e max|values|`` lies in ``[1/2, 1)`` (0 if none is finite > 0)."""
+    largest = float(np.max(np.abs(values))) if values.size else 0.0
+    if not (largest > 0.0 and math.isfinite(largest)):
+        return 0
+    return -math.frexp(largest)[1]
 
 
 def _coupled_coordinates(matrix: sp.csr_matrix) -> NDArray[np.intp] | None:
@@ -1127,10 +1134,7 @@ def _proportional_factor(
 
 def _entry_exponent(matrix: sp.csr_matrix) -> int:
     """The ``e`` for which ``2^e A`` has its largest entry in ``[1/2, 1)`` (0 for ``A = 0``)."""
-    largest = float(np.max(np.abs(matrix.data))) if matrix.nnz else 0.0
-    if not (largest > 0.0 and math.isfinite(largest)):
-        return 0
-    return -math.frexp(largest)[1]
+    return _unit_scale_exponent(matrix.data)
 
 
 def _sparse_modes(
