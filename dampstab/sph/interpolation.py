@@ -74,6 +74,17 @@ def _masses(masses: ArrayLike, n: int) -> FloatArray:
     return m
 
 
+def _inputs(
+    positions: ArrayLike, masses: ArrayLike, h: float, kernel: str | Kernel
+) -> tuple[FloatArray, FloatArray, float, Kernel]:
+    """Validated ``(x (n, d), masses (n,), h, kernel of dimension d)``, in the argument order
+    the errors report (positions first)."""
+    x = as_positions(positions)
+    hh = _smoothing_length(h)
+    w = get_kernel(kernel, x.shape[1])
+    return x, _masses(masses, x.shape[0]), hh, w
+
+
 def _values(values: ArrayLike, n: int) -> FloatArray:
     a = as_finite_array(values, "values")
     if a.ndim == 0 or a.shape[0] != n:
@@ -120,10 +131,7 @@ def density(
     >>> bool(rho[0] / rho[20] < 0.8)               # edge: deficient (boundary deficiency)
     True
     """
-    x = as_positions(positions)
-    hh = _smoothing_length(h)
-    w = get_kernel(kernel, x.shape[1])
-    m = _masses(masses, x.shape[0])
+    x, m, hh, w = _inputs(positions, masses, h, kernel)
     pairs = _pairs(x, w, hh, at)
     weight = w._evaluate(pairs.distance, hh)[0]
     return pairs.sum(m[pairs.source] * weight)
@@ -164,10 +172,7 @@ def interpolate(
     -------
     ndarray, shape (n or m, ...)
     """
-    x = as_positions(positions)
-    hh = _smoothing_length(h)
-    w = get_kernel(kernel, x.shape[1])
-    m = _masses(masses, x.shape[0])
+    x, m, hh, w = _inputs(positions, masses, h, kernel)
     a = _values(values, x.shape[0])
     pairs = _pairs(x, w, hh, at)
     rho = _particle_densities(x, m, hh, w, densities, pairs if at is None else None)
@@ -236,11 +241,8 @@ def gradient(
         raise InvalidParameterError(
             f"gradient form {form!r} needs values at the evaluation points; use at=None"
         )
-    x = as_positions(positions)
+    x, m, hh, w = _inputs(positions, masses, h, kernel)
     dim = x.shape[1]
-    hh = _smoothing_length(h)
-    w = get_kernel(kernel, dim)
-    m = _masses(masses, x.shape[0])
     a = _values(values, x.shape[0])
     pairs = _pairs(x, w, hh, at)
     rho = _particle_densities(x, m, hh, w, densities, pairs if at is None else None)
