@@ -127,7 +127,9 @@ References
 
 from __future__ import annotations
 
+import concurrent.futures
 import math
+import sys
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
@@ -180,6 +182,12 @@ RCM_MIN_SIZE: int = 200_000
 #: Sparse path: accuracy of the lowest eigenvalue, relative to the largest; negative
 #: eigenvalues smaller than twice this read as zero (free), larger ones as ill-posed.
 LANCZOS_LOW_RTOL: float = 1e-4
+#: Memory the Lanczos recurrence may use to store its basis vectors, from which it then
+#: assembles the Ritz vector directly; a run longer than that replays the recurrence
+#: instead (twice the mat-vecs, three vectors of memory).
+LANCZOS_BASIS_BYTES: int = 512 * 2**20
+#: The Lanczos mat-vec is split over threads in row blocks of at least this many entries.
+PARALLEL_MIN_ENTRIES: int = 1 << 18
 
 FloatArray = NDArray[np.float64]
 
@@ -414,8 +422,9 @@ def analyze_scene(
         # so each eigen-solve also scales its own operator to unit size (_extreme_eigenpair):
         # at 1e-160 the tridiagonal eigen-solve returned a top Ritz value 27 % low
         tau = _time_unit(stiffness, damping)
+        # (stiffness and damping are this call's own copies: scaled in place)
         modes = _sparse_modes(
-            _times(_times(stiffness, tau), tau, in_place=True),  # τ² alone may underflow
+            _times(stiffness, tau, tau),
             _times(damping, tau),
             bound,
             zero_rtol,
@@ -477,25 +486,31 @@ def _check_representable(raw: sp.csr_matrix, scaled: sp.csr_matrix, what: str) -
     which would read as NaN modes or as "free" ones: a wrong regime. Individual
     entries negligible next to the largest may underflow harmlessly.
     """
-    if not np.all(np.isfinite(scaled.data)):
+    scaled_max = _abs_max(scaled)
+    if not math.isfinite(scaled_max):
         raise InvalidParameterError(
             f"the scene's {what} overflows the float range: rescale its units "
             "(e.g. masses in other units) so that k/m stays below ~1e308"
         )
-    raw_max = float(abs(raw).max()) if raw.nnz else 0.0
-    scaled_max = float(abs(scaled).max()) if scaled.nnz else 0.0
-    if raw_max > 0 and scaled_max < np.finfo(float).tiny:
+    if _abs_max(raw) > 0 and scaled_max < np.finfo(float).tiny:
         raise InvalidParameterError(
             f"the scene's {what} underflows the float range (below ~2.2e-308): rescale "
             "its units so that k/m stays representable"
         )
 
 
+def _abs_max(matrix: sp.csr_matrix) -> float:
+    """``max |a_ij|`` over the stored entries (0 if none; inf or NaN if one is not finite),
+    from the largest and smallest entry: two reductions, no temporary of the matrix's size."""
+    data = matrix.data
+    if not data.size:
+        return 0.0
+    return float(np.maximum(np.max(data), -np.min(data)))
+
+
 def _time_unit(stiffness: sp.csr_matrix, damping: sp.csr_matrix) -> float:
     """A power of two ``τ`` with ``max|K̃|·τ² ≈ 1`` or ``max|C̃|·τ ≈ 1``, whichever rate is larger."""
-    k_max = float(abs(stiffness).max()) if stiffness.nnz else 0.0
-    c_max = float(abs(damping).max()) if damping.nnz else 0.0
-    rate = max(math.sqrt(k_max), c_max)
+    rate = max(math.sqrt(_abs_max(stiffness)), _abs_max(damping))
     if rate == 0.0:
         return 1.0
     return math.ldexp(1.0, -math.frexp(rate)[1])
@@ -782,7 +797,7 @@ def _extreme_eigenpair(
         tol = LANCZOS_LOW_RTOL
     permutation = _bandwidth_reducing_order(operator)
     if permutation is not None:
-        operator = sp.csr_matrix(operator[permutation][:, permutation])
+        operator = _symmetric_permutation(operator, permutation)
         start = start[permutation]
     # (callers hold _single_blas_thread)
     theta, vector, residual, certified = _lanczos_top(operator, start, tol)
@@ -908,8 +923,11 @@ def _lanczos_top(
     whose residual is ``|β_{k+1} z_k|`` [3]_. No re-orthogonalization is done: in
     floating point the basis loses orthogonality only as a Ritz vector converges,
     and the Ritz value stays accurate (Paige [6]_) -- the run stops at the first
-    convergence. Only three vectors are kept, so the Ritz vector ``ψ = Σ z_j q_j``
-    is assembled in a second pass that replays the recurrence from the stored
+    convergence. The Ritz vector ``ψ = Σ z_j q_j`` is assembled from the basis
+    vectors ``q_j``, which the recurrence stores while they fit
+    ``LANCZOS_BASIS_BYTES`` (a few dozen steps of a random network at 10⁶ springs);
+    a longer run (a large cloth's ≈ 1000 steps) keeps only three vectors and
+    assembles ψ in a second pass that replays the recurrence from the stored
     ``α_j, β_j`` (the same floating-point operations, so the same ``q_j``), up to
     the last ``q_j`` whose coefficients still matter. The explicit residual of ψ
     then decides; should it miss the tolerance, the recurrence restarts from ψ.
@@ -927,13 +945,21 @@ def _lanczos_top(
     steps_cap = max(2000, 20 * math.isqrt(size))
     vector = np.array(start, dtype=float)
     theta = residual = math.nan
+    matrix = _RowSplit(matrix)
     for _ in range(max_restarts + 1):
         vector /= _norm(vector)
-        alphas, betas, ritz, z, floor = _lanczos_first_pass(
-            matrix, vector, tol, steps_cap, daxpy, ddot, dnrm2
+        # untouched rows of np.empty are never committed: only the steps taken cost memory
+        basis = np.empty((min(steps_cap, LANCZOS_BASIS_BYTES // (8 * size)), size))
+        alphas, betas, ritz, z, floor, stored = _lanczos_first_pass(
+            matrix, vector, tol, steps_cap, basis, daxpy, ddot, dnrm2
         )
         residual_tol = tol * max(abs(ritz), floor)
-        vector = _lanczos_ritz_vector(matrix, vector, alphas, betas, z, residual_tol, daxpy)
+        used = _ritz_terms(alphas, betas, z, residual_tol)
+        if stored >= used:
+            vector = z[:used] @ basis[:used]
+        else:
+            vector = _lanczos_ritz_vector(matrix, vector, alphas, betas, z[:used], daxpy)
+        del basis
         vector /= _norm(vector)
         image = matrix @ vector
         theta = float(vector @ image)
@@ -944,18 +970,20 @@ def _lanczos_top(
 
 
 def _lanczos_first_pass(
-    matrix: sp.csr_matrix,
+    matrix: _RowSplit,
     start: FloatArray,
     tol: float,
     steps_cap: int,
+    basis: FloatArray,
     daxpy: Any,
     ddot: Any,
     dnrm2: Any,
-) -> tuple[FloatArray, FloatArray, float, FloatArray, float]:
+) -> tuple[FloatArray, FloatArray, float, FloatArray, float, int]:
     """The recurrence from the unit vector ``start`` until the top Ritz pair's residual
     estimate ``|β_{k+1} z_k|`` is below ``_LANCZOS_MARGIN · tol · max(|θ|, floor)`` (or
-    an invariant subspace is found, or ``steps_cap`` steps): ``(α, β, θ, z, floor)``,
-    ``β[j]`` coupling steps ``j`` and ``j + 1``, ``floor = ZERO_RTOL · ‖T‖_∞``."""
+    an invariant subspace is found, or ``steps_cap`` steps): ``(α, β, θ, z, floor,
+    stored)``, ``β[j]`` coupling steps ``j`` and ``j + 1``, ``floor = ZERO_RTOL · ‖T‖_∞``,
+    and ``q_j`` written to ``basis[j]`` for the first ``stored = min(k, len(basis))``."""
     alphas = np.empty(steps_cap)
     betas = np.empty(steps_cap)
     previous = np.zeros_like(start)
@@ -963,7 +991,10 @@ def _lanczos_first_pass(
     beta = 0.0
     norm_t = 0.0  # ‖T‖_∞, the scale of an exact breakdown β ≈ 0
     theta, z = math.nan, np.ones(1)
+    rows = basis.shape[0]
     for step in range(steps_cap):
+        if step < rows:
+            basis[step] = current
         work = matrix @ current
         if step:
             work = daxpy(previous, work, a=-beta)
@@ -984,25 +1015,18 @@ def _lanczos_first_pass(
             theta, z = float(values[0]), vectors[:, 0]
             allowed = _LANCZOS_MARGIN * tol * max(abs(theta), ZERO_RTOL * norm_t)
             if breakdown or abs(beta_next * z[-1]) <= allowed:
-                return alphas[:count], betas[:count], theta, z, ZERO_RTOL * norm_t
+                floor = ZERO_RTOL * norm_t
+                return alphas[:count], betas[:count], theta, z, floor, min(count, rows)
         work *= 1.0 / beta_next
         previous, current, beta = current, work, beta_next
-    return alphas, betas, theta, z, ZERO_RTOL * norm_t
+    return alphas, betas, theta, z, ZERO_RTOL * norm_t, min(steps_cap, rows)
 
 
-def _lanczos_ritz_vector(
-    matrix: sp.csr_matrix,
-    start: FloatArray,
-    alphas: FloatArray,
-    betas: FloatArray,
-    z: FloatArray,
-    residual_tol: float,
-    daxpy: Any,
-) -> FloatArray:
-    """``Σ_j z_j q_j``, replaying the recurrence with the stored coefficients.
+def _ritz_terms(alphas: FloatArray, betas: FloatArray, z: FloatArray, residual_tol: float) -> int:
+    """How many leading terms of ``ψ = Σ_j z_j q_j`` matter.
 
     The coefficients of a converged top Ritz vector are concentrated in the first
-    steps (the later ``q_j`` are nearly orthogonal to it); the replay stops once the
+    steps (the later ``q_j`` are nearly orthogonal to it); the sum stops once the
     remaining ones hold less than ``0.1 · residual_tol / ‖T‖`` of the norm, which moves
     the residual by at most about a tenth of the tolerance.
     """
@@ -1010,11 +1034,23 @@ def _lanczos_ritz_vector(
     scale = float(np.max(np.abs(alphas[:count]))) + 2.0 * float(np.max(betas[:count]))
     tail = np.sqrt(np.cumsum((z * z)[::-1])[::-1])  # tail[j] = ‖z[j:]‖
     negligible = np.flatnonzero(tail <= 0.1 * residual_tol / max(scale, 1e-300))
-    used = int(negligible[0]) if negligible.size else count
+    return int(negligible[0]) if negligible.size else count
+
+
+def _lanczos_ritz_vector(
+    matrix: _RowSplit,
+    start: FloatArray,
+    alphas: FloatArray,
+    betas: FloatArray,
+    z: FloatArray,
+    daxpy: Any,
+) -> FloatArray:
+    """``Σ_j z_j q_j`` over ``j < len(z)``, replaying the recurrence with the stored
+    coefficients from ``q_0 = start``."""
     vector = z[0] * start
     previous = np.zeros_like(start)
     current = start.copy()
-    for step in range(used - 1):
+    for step in range(z.size - 1):
         work = matrix @ current
         if step:
             work = daxpy(previous, work, a=-betas[step - 1])
@@ -1023,6 +1059,61 @@ def _lanczos_ritz_vector(
         vector = daxpy(work, vector, a=z[step + 1])
         previous, current = current, work
     return vector
+
+
+class _RowSplit:
+    """A CSR matrix whose mat-vec is split by rows over threads.
+
+    scipy's sparse mat-vec releases the GIL, and a large one is memory-bound: on two
+    cores two row blocks take 0.6× the time of one (a 10⁶-spring network's 8·10⁶
+    entries: 12.6 → 7.7 ms). The blocks are views of the matrix (no copy), cut at
+    equal numbers of entries, at least ``PARALLEL_MIN_ENTRIES`` each, one per thread
+    of :func:`dampstab.get_num_threads`; each writes its own rows of the product, so the
+    result is the same, bit for bit, as the serial one's.
+    """
+
+    def __init__(self, matrix: sp.csr_matrix) -> None:
+        from dampstab._kernels import get_num_threads
+
+        self.shape = matrix.shape
+        self._matrix = matrix
+        rows, nnz = matrix.shape[0], matrix.nnz
+        pieces = max(1, min(get_num_threads(), nnz // PARALLEL_MIN_ENTRIES))
+        cuts = np.searchsorted(matrix.indptr, nnz * np.arange(1, pieces) // pieces)
+        bounds = np.unique(np.concatenate([[0], cuts, [rows]]))
+        self._blocks: list[tuple[int, int, sp.csr_matrix]] = []
+        for lo, hi in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
+            first, last = int(matrix.indptr[lo]), int(matrix.indptr[hi])
+            block = sp.csr_matrix(
+                (
+                    matrix.data[first:last],
+                    matrix.indices[first:last],
+                    matrix.indptr[lo : hi + 1] - first,
+                ),
+                shape=(hi - lo, matrix.shape[1]),
+                copy=False,
+            )
+            self._blocks.append((lo, hi, block))
+
+    def __matmul__(self, vector: FloatArray) -> FloatArray:
+        if len(self._blocks) <= 1:
+            return self._matrix @ vector
+        from dampstab._kernels import _executor
+
+        out = np.empty(self.shape[0])
+
+        def piece(lo: int, hi: int, block: sp.csr_matrix) -> None:
+            out[lo:hi] = block @ vector
+
+        pool = _executor(len(self._blocks) - 1)
+        futures = [pool.submit(piece, *item) for item in self._blocks[1:]]
+        try:
+            piece(*self._blocks[0])
+        finally:
+            concurrent.futures.wait(futures)
+        for future in futures:
+            future.result()  # re-raise a worker's exception
+        return out
 
 
 def _arpack_top(
@@ -1077,6 +1168,16 @@ def _bandwidth_reducing_order(matrix: sp.csr_matrix) -> NDArray[np.intp] | None:
     from scipy.sparse.csgraph import reverse_cuthill_mckee
 
     return np.asarray(reverse_cuthill_mckee(matrix, symmetric_mode=True), dtype=np.intp)
+
+
+def _symmetric_permutation(matrix: sp.csr_matrix, permutation: NDArray[np.intp]) -> sp.csr_matrix:
+    """``P A Pᵀ`` (``A[permutation][:, permutation]``) by one row gather and a relabelling
+    of the column indices, which are then unsorted within a row: all the Lanczos needs
+    (mat-vecs), at a third of the cost of the two fancy-indexing passes."""
+    rows = sp.csr_matrix(matrix[permutation])
+    inverse = np.empty(permutation.size, dtype=rows.indices.dtype)
+    inverse[permutation] = np.arange(permutation.size, dtype=rows.indices.dtype)
+    return sp.csr_matrix((rows.data, inverse[rows.indices], rows.indptr), shape=matrix.shape)
 
 
 def _proportional_factor(
@@ -1145,8 +1246,11 @@ def _sparse_modes(
     *,
     semidefinite: bool,
 ) -> _Modes:
-    sym_k = sp.csr_matrix(0.5 * (stiffness + stiffness.T))
-    has_damping = damping.nnz > 0 and float(abs(damping).max()) > 0
+    # every term certified −F_x symmetric (and PSD): K̃ is its own symmetric part, bit for
+    # bit (_mass_scaled), or to a rounding (masses beyond 1e±300) that moves no eigenvalue
+    # by more than ~eps·‖K̃‖; else the symmetric part, a transpose and a sum (~0.5 s at 10⁶)
+    sym_k = stiffness if semidefinite else sp.csr_matrix(0.5 * (stiffness + stiffness.T))
+    has_damping = _abs_max(damping) > 0
     # C̃ = αK̃ implies the same of the symmetric parts (and ‖C̃ − αK̃‖_F bounds their
     # difference): only otherwise is the symmetric part of C̃ formed, a transpose and a sum
     # (~0.5 s at 10^6 springs); quadratic forms ψᵀC̃ψ do not need it
@@ -1417,20 +1521,49 @@ def _sum_sparse(matrices: Any, size: int) -> sp.csr_matrix:
 def _mass_scaled(matrix: sp.csr_matrix, inv_sqrt_mass: FloatArray) -> sp.csr_matrix:
     """``M^{-1/2} (−A) M^{-1/2}``, scaling the stored entries in place of two sparse products.
 
-    Entry ``(i, j)`` becomes ``−(a_ij / √m_i) / √m_j``: the same rounding as the
-    products, in one O(nnz) pass (the products cost ~10 % of a 10⁶-spring analysis).
+    Entry ``(i, j)`` becomes ``−a_ij · (s_i s_j)`` with ``s = 1/√m``: the same factor
+    for ``(i, j)`` and ``(j, i)``, so a symmetric ``A`` stays symmetric bit for bit
+    (the sparse analysis then needs no symmetric part). Should ``s_i s_j`` be able to
+    leave the float range (masses beyond ~1e±300), the entry is ``−(a_ij s_i) s_j``
+    instead. The entries are scaled in blocks of ``_SCALE_BLOCK`` rows' worth, so the
+    temporaries stay in cache (a whole-array expression made five of the size of the
+    matrix, and at 10⁶ springs paid the page faults of each).
     """
     out = sp.csr_matrix(matrix, copy=True)
-    rows = np.repeat(np.arange(out.shape[0]), np.diff(out.indptr))
-    out.data = -((out.data * inv_sqrt_mass[rows]) * inv_sqrt_mass[out.indices])
+    scale = np.asarray(inv_sqrt_mass, dtype=float)
+    paired = bool(scale.size) and 2.0**-500 < float(scale.min()) and float(scale.max()) < 2.0**500
+    indptr, indices, data = out.indptr, out.indices, out.data
+    cuts = np.searchsorted(indptr, np.arange(0, out.nnz, _SCALE_BLOCK), side="right") - 1
+    bounds = np.unique(np.concatenate([cuts, [out.shape[0]]]))
+    for lo, hi in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
+        first, last = int(indptr[lo]), int(indptr[hi])
+        segment = data[first:last]
+        row_scale = np.repeat(scale[lo:hi], np.diff(indptr[lo : hi + 1]))
+        column_scale = scale[indices[first:last]]
+        if paired:
+            row_scale *= column_scale
+            segment *= row_scale
+        else:
+            segment *= row_scale
+            segment *= column_scale
+        np.negative(segment, out=segment)
     return out
 
 
-def _times(matrix: sp.csr_matrix, factor: float, *, in_place: bool = False) -> sp.csr_matrix:
-    """``factor · matrix``, scaling the stored entries (of a copy unless ``in_place``)."""
-    out = matrix if in_place else sp.csr_matrix(matrix, copy=True)
-    out.data *= factor
-    return out
+#: Stored entries per block of :func:`_mass_scaled`.
+_SCALE_BLOCK = 1 << 16
+
+
+def _times(matrix: sp.csr_matrix, *factors: float) -> sp.csr_matrix:
+    """``matrix`` with its stored entries multiplied, in place, by each power-of-two factor
+    in turn -- by their product in one pass when that is a normal number (then the same
+    result: power-of-two products are exact)."""
+    product = math.prod(factors)
+    if sys.float_info.min <= product <= sys.float_info.max:
+        factors = (product,)
+    for factor in factors:
+        matrix.data *= factor
+    return matrix
 
 
 def _readonly(arr: NDArray[Any]) -> NDArray[Any]:

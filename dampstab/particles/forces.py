@@ -633,8 +633,11 @@ def _assemble_on_pattern(pattern: _PairPattern, blocks: FloatArray, sign: float)
             pattern.second, by_entry[entry], minlength=n
         )
         diagonal[:, entry] = total[pattern.paired]
-    values = np.concatenate([-sign * flat, -sign * flat, sign * diagonal])[pattern.order]
-    summed = np.add.reduceat(values, pattern.starts, axis=0) if pattern.starts.size else values
+    off_diagonal = -sign * flat
+    values = np.concatenate([off_diagonal, off_diagonal, sign * diagonal])[pattern.order]
+    # blocks coincide only for repeated pairs (or i = j): otherwise nothing to sum
+    distinct = pattern.starts.size == pattern.order.size
+    summed = values if distinct else np.add.reduceat(values, pattern.starts, axis=0)
     size = n * d
     matrix = sp.bsr_matrix(
         (summed.reshape(-1, d, d), pattern.block_indices.copy(), pattern.block_indptr.copy()),
