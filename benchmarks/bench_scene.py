@@ -22,7 +22,11 @@ Every timing is of a fresh analysis (:func:`~dampstab.particles.analyze_scene`
 with the options ``Scene.stable_step`` uses): ``Scene.analyze`` caches its
 result per scene and state, and a repeated ``stable_step`` is a lookup whose
 cost is hashing the state -- earlier versions of this benchmark timed that
-lookup after one untimed analysis, and reported its O(n) growth.
+lookup after one untimed analysis, and reported its O(n) growth. At every size the
+first analysis is an untimed warm-up (it also decides the repeats: three, or one
+above 2 s): a process's first analysis at 10^6 springs pays the first touch of ~1 GB
+of memory, 30-50 % of its time, and timing that at the largest size only would
+steepen the growth by a process start-up cost.
 
 Sparse against dense: the same scene analyzed with ``dense_limit=0`` (Lanczos)
 and with every mode (dense ``eigh``/``eig``), at the largest size where the
@@ -126,12 +130,16 @@ def _growth(
         probe_start = time.perf_counter()
         step = _fresh_stable_step(scene)
         probe_s = time.perf_counter() - probe_start
-        if probe_s < 2.0:
-            timing = time_call(
-                name, lambda s=scene: _fresh_stable_step(s), items=springs, repeats=3, warmup=False
-            )
-        else:  # one run is enough (and a second would double the largest sizes' cost)
-            timing = Timing(name, springs, probe_s, probe_s, probe_s, 1)
+        # the probe is the warm-up of every size alike: a process's first analysis at 10⁶
+        # springs also pays the first touch of ~1 GB of memory (30-50 % more at 10⁶, little
+        # at 10⁵), which timed at the largest size only would steepen the growth
+        timing = time_call(
+            name,
+            lambda s=scene: _fresh_stable_step(s),
+            items=springs,
+            repeats=3 if probe_s < 2.0 else 1,  # (the largest sizes: one timed run)
+            warmup=False,
+        )
         timings.append(timing)
         measured.append((springs, timing.median_s))
         results[str(springs)] = {

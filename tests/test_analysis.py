@@ -802,3 +802,155 @@ def test_damping_ratio_beyond_the_float_range_is_treated_on_its_own():
             assert result.omega_max == pytest.approx(dense.omega_max, rel=1e-6, abs=0)
             step = result.stable_step["symplectic_euler"]
             assert 0 < step <= dense.stable_step["symplectic_euler"] * (1 + 1e-12)
+
+
+# --------------------------------------------------------------------------------------------
+# the large-scene fast paths: stored Lanczos basis, threaded mat-vec, in-place scalings
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", sorted(_sparse_test_matrices()))
+@pytest.mark.parametrize("budget_rows", [0, 5], ids=["replay", "basis overflows"])
+def test_stored_basis_and_replayed_ritz_vectors_agree(monkeypatch, name, budget_rows):
+    from dampstab.particles import analysis
+
+    matrix = _sparse_test_matrices()[name]
+    start = np.random.default_rng(3).standard_normal(matrix.shape[0])
+    stored = analysis._lanczos_top(matrix, start, analysis.LANCZOS_RTOL)
+    monkeypatch.setattr(analysis, "LANCZOS_BASIS_BYTES", budget_rows * 8 * matrix.shape[0])
+    replayed = analysis._lanczos_top(matrix, start, analysis.LANCZOS_RTOL)
+    assert stored[3] and replayed[3]
+    scale = abs(scipy.linalg.eigvalsh(matrix.toarray())[-1])
+    assert replayed[0] == pytest.approx(stored[0], rel=1e-12, abs=1e-14 * scale)
+    # the same Ritz vector: the same recurrence, summed in another order
+    np.testing.assert_allclose(replayed[1], stored[1], atol=1e-9)
+
+
+@pytest.mark.parametrize("threads", [2, 3])
+def test_row_split_mat_vec_is_the_serial_one_bit_for_bit(monkeypatch, threads):
+    import dampstab
+    from dampstab.particles import analysis
+
+    monkeypatch.setattr(analysis, "PARALLEL_MIN_ENTRIES", 1)
+    previous = dampstab.set_num_threads(threads)
+    try:
+        rng = np.random.default_rng(4)
+        matrix = scipy.sparse.random(501, 501, density=0.03, random_state=rng, format="csr")
+        matrix = scipy.sparse.csr_matrix(matrix.multiply(rng.standard_normal(matrix.shape)))
+        matrix.indptr[:] = np.minimum(matrix.indptr, matrix.indptr[-40])  # 40 empty last rows
+        matrix = scipy.sparse.csr_matrix(
+            (matrix.data[: matrix.indptr[-1]], matrix.indices[: matrix.indptr[-1]], matrix.indptr),
+            shape=matrix.shape,
+        )
+        vector = rng.standard_normal(501)
+        split = analysis._RowSplit(matrix)
+        assert len(split._blocks) == threads
+        np.testing.assert_array_equal(split @ vector, matrix @ vector)
+        empty = scipy.sparse.csr_matrix((7, 7))
+        np.testing.assert_array_equal(analysis._RowSplit(empty) @ np.ones(7), np.zeros(7))
+    finally:
+        dampstab.set_num_threads(previous)
+
+
+@pytest.mark.parametrize("mass_range", [(0.1, 10.0), (1e-305, 1e-300), (1e300, 1e305)])
+def test_mass_scaling_is_exactly_symmetric_and_matches_the_products(monkeypatch, mass_range):
+    from dampstab.particles import analysis
+
+    monkeypatch.setattr(analysis, "_SCALE_BLOCK", 7)  # many blocks, some splitting no row
+    rng = np.random.default_rng(5)
+    base = scipy.sparse.random(60, 60, density=0.1, random_state=rng, format="csr")
+    symmetric = scipy.sparse.csr_matrix(base + base.T + scipy.sparse.identity(60))
+    low, high = np.log10(mass_range[0]), np.log10(mass_range[1])
+    masses = 10.0 ** rng.uniform(low, high, 60)
+    scale = 1.0 / np.sqrt(masses)
+    scaled = analysis._mass_scaled(symmetric, scale)
+    dense = scaled.toarray()
+    # the reference: dense products in the other association, s_i · (a_ij · s_j) -- within
+    # two roundings of −a_ij (s_i s_j), or of −(a_ij s_i) s_j at the extreme masses
+    reference = -(scale[:, None] * (symmetric.toarray() * scale[None, :]))
+    assert np.all(np.isfinite(dense))
+    np.testing.assert_allclose(dense, reference, rtol=4e-16, atol=0)
+    if mass_range == (0.1, 10.0):
+        np.testing.assert_array_equal(dense, dense.T)  # s_i s_j: one factor for both
+    assert scaled.nnz == symmetric.nnz and symmetric.data is not scaled.data  # a copy
+
+
+def test_symmetric_permutation_is_the_fancy_indexed_one():
+    from dampstab.particles.analysis import _symmetric_permutation
+
+    rng = np.random.default_rng(6)
+    matrix = scipy.sparse.random(80, 80, density=0.08, random_state=rng, format="csr")
+    permutation = rng.permutation(80)
+    permuted = _symmetric_permutation(matrix, permutation)
+    np.testing.assert_array_equal(permuted.toarray(), matrix[permutation][:, permutation].toarray())
+    vector = rng.standard_normal(80)
+    np.testing.assert_allclose(
+        permuted @ vector[permutation], (matrix @ vector)[permutation], rtol=1e-14, atol=1e-14
+    )
+
+
+def test_times_scales_by_the_product_or_in_turn():
+    from dampstab.particles.analysis import _times
+
+    matrix = scipy.sparse.csr_matrix(np.array([[3.0, 0.0], [1e300, 2.0**-1000]]))
+    tau = 2.0**-600  # τ² = 2^-1200 is below the float range: two passes, (a·τ)·τ
+    expected = (matrix.toarray() * tau) * tau
+    scaled = _times(scipy.sparse.csr_matrix(matrix, copy=True), tau, tau)
+    np.testing.assert_array_equal(scaled.toarray(), expected)
+    tau = 2.0**-3  # a normal τ²: one pass, the same numbers (powers of two are exact)
+    np.testing.assert_array_equal(
+        _times(scipy.sparse.csr_matrix(matrix, copy=True), tau, tau).toarray(),
+        (matrix.toarray() * tau) * tau,
+    )
+    in_place = scipy.sparse.csr_matrix(matrix, copy=True)
+    assert _times(in_place, 0.5) is in_place
+
+
+def test_difference_norm_in_blocks(monkeypatch):
+    from dampstab.particles import analysis
+
+    monkeypatch.setattr(analysis, "_SCALE_BLOCK", 5)
+    rng = np.random.default_rng(7)
+    k, c = rng.standard_normal(53), rng.standard_normal(53)
+    assert analysis._difference_norm(c, k, 0.3) == pytest.approx(
+        np.linalg.norm(c - 0.3 * k), rel=1e-14
+    )
+
+
+def test_flat_cloth_lanczos_runs_on_its_in_plane_coordinates(monkeypatch):
+    """The flat cloth's Jacobians store its out-of-plane entries as explicit zeros; they
+    are dropped, so its z rows are empty and left out (a regression: without the symmetric
+    part, which had dropped them, the Lanczos ran on every coordinate, 2.25x the entries)."""
+    from dampstab.particles import analysis
+
+    cloth = grid(20, 20, k=100.0, c=0.05, mass=0.01, spacing=0.1, pinned="top-row")
+    sizes = []
+    original = analysis._lanczos_top
+
+    def spy(matrix, start, tol, **kwargs):
+        sizes.append(matrix.shape[0])
+        assert np.all(matrix.data != 0)
+        return original(matrix, start, tol, **kwargs)
+
+    monkeypatch.setattr(analysis, "_lanczos_top", spy)
+    result = analyze_scene(cloth, methods=["symplectic_euler"], dense_limit=0)
+    assert sizes == [cloth.free_dofs.size * 2 // 3]
+    dense = analyze_scene(cloth, methods=["symplectic_euler"])
+    step, exact = result.stable_step["symplectic_euler"], dense.stable_step["symplectic_euler"]
+    assert exact * (1 - 1e-6) <= step <= exact * (1 + 1e-12)
+
+
+def test_certified_scenes_skip_the_symmetric_part_with_the_same_answer(monkeypatch):
+    from dampstab.particles import forces
+
+    block = random_block(600, k=3.0, c=0.02, seed=9, mass_spread=0.4, fixed="boundary")
+    methods = ["symplectic_euler", "rk4", "newmark"]
+    certified = analyze_scene(block, methods=methods, dense_limit=0)
+    monkeypatch.setattr(forces.Springs, "stiffness_is_semidefinite", lambda *args: False)
+    general = analyze_scene(block, methods=methods, dense_limit=0)  # symmetrized, low searched
+    dense = analyze_scene(block, methods=methods)
+    assert certified.omega_max == pytest.approx(general.omega_max, rel=1e-12)
+    for method in methods:
+        assert certified.stable_step[method] == pytest.approx(general.stable_step[method], rel=1e-9)
+        assert certified.stable_step[method] <= dense.stable_step[method] * (1 + 1e-12)
+        assert certified.stable_step[method] >= dense.stable_step[method] * (1 - 1e-6)

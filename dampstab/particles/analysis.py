@@ -186,8 +186,11 @@ LANCZOS_LOW_RTOL: float = 1e-4
 #: assembles the Ritz vector directly; a run longer than that replays the recurrence
 #: instead (twice the mat-vecs, three vectors of memory).
 LANCZOS_BASIS_BYTES: int = 512 * 2**20
-#: The Lanczos mat-vec is split over threads in row blocks of at least this many entries.
-PARALLEL_MIN_ENTRIES: int = 1 << 18
+#: The Lanczos mat-vec is split over threads in row blocks of at least this many entries:
+#: handing a block to a thread costs ~0.2-0.4 ms here, and below ~2·10⁶ entries a serial
+#: mat-vec, cache-resident, is as fast (measured on 2 cores: 0.8·10⁶ entries 0.83×,
+#: 1.6·10⁶ 0.99×, 3.2·10⁶ 1.56×, 6.3·10⁶ 1.70×, 12.6·10⁶ 1.53× with two threads).
+PARALLEL_MIN_ENTRIES: int = 1 << 20
 
 FloatArray = NDArray[np.float64]
 
@@ -422,7 +425,11 @@ def analyze_scene(
         # so each eigen-solve also scales its own operator to unit size (_extreme_eigenpair):
         # at 1e-160 the tridiagonal eigen-solve returned a top Ritz value 27 % low
         tau = _time_unit(stiffness, damping)
-        # (stiffness and damping are this call's own copies: scaled in place)
+        # (stiffness and damping are this call's own copies: edited in place.) Explicit
+        # zeros go (a flat cloth's out-of-plane entries: its z rows are then empty, exact
+        # zero modes left out of the Lanczos, and 5/9 of its entries are not streamed)
+        stiffness.eliminate_zeros()
+        damping.eliminate_zeros()
         modes = _sparse_modes(
             _times(stiffness, tau, tau),
             _times(damping, tau),
@@ -750,8 +757,9 @@ def _extreme_eigenpair(
     Notes
     -----
     Both solvers run on ``2^e A``, scaled exactly (a power of two) to a Gershgorin
-    radius ``max_i Σ_j |a_ij|`` in ``[1/2, 1)`` (:func:`_unit_exponent`), and θ and
-    ``‖r‖`` are scaled back: in floating point the scaling commutes with every
+    radius ``max_i Σ_j |a_ij|`` in ``[1/2, 1)`` (:func:`_unit_exponent`; ``A`` itself
+    when that radius is within ``2^±_SAFE_EXPONENT`` of one), and θ and ``‖r‖`` are
+    scaled back: in floating point the scaling commutes with every
     operation (the same digits) except where a value leaves the normal range, which
     at the scene's own scale it did -- at ``‖A‖ ≈ 1e-160`` the tridiagonal
     eigen-solve (:func:`scipy.linalg.eigh_tridiagonal`, ``select="i"``) returned a
@@ -782,6 +790,8 @@ def _extreme_eigenpair(
             vector[active] = sub_vector
         return value, vector, residual, certified
     exponent = _unit_exponent(matrix)
+    if abs(exponent) <= _SAFE_EXPONENT:
+        exponent = 0  # of unit order already: the exact scaling would change no digit
     if exponent:
         matrix = _ldexp_entries(matrix, exponent)
         if top is not None:
@@ -834,8 +844,18 @@ def _unit_exponent(matrix: sp.csr_matrix) -> int:
     sums to at most the row length, then the exponent of those row sums.
     """
     exponent = _entry_exponent(matrix)
+    if abs(exponent) <= _SAFE_EXPONENT:  # the row sums cannot overflow: no scaled copy
+        exponent = 0
     radius = _abs_row_sum_max(_ldexp_entries(matrix, exponent))
     return exponent - math.frexp(radius)[1] if radius > 0.0 else 0
+
+
+#: Entries whose largest magnitude is within ``2^±_SAFE_EXPONENT`` of one need no exact
+#: rescaling before sums of squares or products: those stay far inside the float range
+#: (``2^±512``, summed over fewer than ``2^31`` terms), and what underflows is negligible
+#: next to the largest either way -- so the scaled copy (a pass and a matrix-sized
+#: allocation) is only made for the extreme scales it exists for (``‖K̃‖τ² ≈ 1e-160``).
+_SAFE_EXPONENT: int = 256
 
 
 def _ldexp_entries(matrix: sp.csr_matrix, exponent: int) -> sp.csr_matrix:
@@ -1066,10 +1086,10 @@ class _RowSplit:
 
     scipy's sparse mat-vec releases the GIL, and a large one is memory-bound: on two
     cores two row blocks take 0.6× the time of one (a 10⁶-spring network's 8·10⁶
-    entries: 12.6 → 7.7 ms). The blocks are views of the matrix (no copy), cut at
-    equal numbers of entries, at least ``PARALLEL_MIN_ENTRIES`` each, one per thread
-    of :func:`dampstab.get_num_threads`; each writes its own rows of the product, so the
-    result is the same, bit for bit, as the serial one's.
+    entries: 12.6 → 7.7 ms), while a small one, cache-resident, is faster serial. The
+    blocks are views of the matrix (no copy), cut at equal numbers of entries, at least
+    ``PARALLEL_MIN_ENTRIES`` each, one per thread of :func:`dampstab.get_num_threads`;
+    each writes its own rows of the product, so the result is the serial one, bit for bit.
     """
 
     def __init__(self, matrix: sp.csr_matrix) -> None:
@@ -1190,10 +1210,14 @@ def _proportional_factor(
     damping; then ``λ_max(C̃) ≤ α λ_max(K̃) + ‖C̃ − αK̃‖₂`` (Weyl), with the same
     eigenvector, and the second Lanczos run is not needed.
     """
-    # computed on copies scaled exactly to a largest entry in [1/2, 1): α and the norms are
-    # sums of products, which underflow at the scales of a heavily damped scene (the squares
-    # of K̃τ² ≈ 1e-160 are 0), and the result is scaled back
-    k_exponent, c_exponent = _entry_exponent(stiffness), _entry_exponent(damping)
+    # α and the norms are sums of products, which underflow at the scales of a heavily
+    # damped scene (the squares of K̃τ² ≈ 1e-160 are 0): a matrix whose largest entry is
+    # beyond 2^±_SAFE_EXPONENT is first copied, scaled exactly to [1/2, 1), and the result
+    # scaled back
+    k_exponent, c_exponent = (
+        exponent if abs(exponent) > _SAFE_EXPONENT else 0
+        for exponent in (_entry_exponent(stiffness), _entry_exponent(damping))
+    )
     stiffness = _ldexp_entries(stiffness, k_exponent)
     damping = _ldexp_entries(damping, c_exponent)
     same_pattern = (
@@ -1213,7 +1237,7 @@ def _proportional_factor(
         alpha = float(k_data @ c_data) / (k_norm * k_norm)
         if not alpha > 0:
             return None
-        difference = float(np.linalg.norm(c_data - alpha * k_data))
+        difference = _difference_norm(c_data, k_data, alpha)
     else:
         k_norm = float(spla.norm(stiffness))
         if k_norm == 0:
@@ -1231,6 +1255,16 @@ def _proportional_factor(
     except OverflowError:  # C̃/K̃ beyond the float range: treat the damping on its own
         return None
     return (alpha, difference) if alpha > 0 else None
+
+
+def _difference_norm(c_data: FloatArray, k_data: FloatArray, alpha: float) -> float:
+    """``‖c − α k‖₂`` in blocks of ``_SCALE_BLOCK`` entries (temporaries in cache)."""
+    total = 0.0
+    for first in range(0, c_data.size, _SCALE_BLOCK):
+        block = k_data[first : first + _SCALE_BLOCK] * -alpha
+        block += c_data[first : first + _SCALE_BLOCK]
+        total += float(block @ block)
+    return math.sqrt(total)
 
 
 def _entry_exponent(matrix: sp.csr_matrix) -> int:
