@@ -191,10 +191,11 @@ def get_num_threads() -> int:
 
     Notes
     -----
-    Only the numba kernels (large float64 arrays in :func:`dampstab.classify`,
-    :func:`dampstab.eigenvalues` and what builds on them) use threads; the numpy
-    path is serial. Arrays shorter than ``PARALLEL_MIN_SIZE`` (131072) elements per
-    thread are not split.
+    The numba kernels (large float64 arrays in :func:`dampstab.classify`,
+    :func:`dampstab.eigenvalues` and what builds on them) use threads, and so do the
+    mat-vecs of the sparse scene analysis (:func:`dampstab.particles.analyze_scene`,
+    matrices of ≥ 2·10⁶ entries); the numpy kernel path is serial. Arrays shorter than
+    ``PARALLEL_MIN_SIZE`` (131072) elements per thread are not split.
 
     Examples
     --------
