@@ -293,6 +293,29 @@ def test_assembly_is_vectorized_and_sums_shared_particles():
     np.testing.assert_allclose(f_x[:2, :2].toarray(), -(n - 1) / 2 * np.eye(2), atol=1e-9)
 
 
+def test_assembled_jacobians_store_no_zeros():
+    """A flat cloth at rest in 3-D: each pair block ``k uuᵀ`` has zero out-of-plane entries,
+    which are not stored (every later pass would stream them); the matrices are the
+    block formula, assembled here entry by entry as the reference."""
+    from dampstab.particles import grid
+
+    cloth = grid(4, 5, k=3.0, c=0.2, spacing=0.5)
+    (springs,) = [term for term in cloth.force_terms if isinstance(term, Springs)]
+    x = cloth.positions
+    f_x, f_v = springs.jacobians(x, np.zeros_like(x), cloth.masses)
+    for matrix, coefficient in ((f_x, springs.k), (f_v, springs.c)):
+        assert matrix.nnz and np.all(matrix.data != 0)
+        reference = np.zeros(matrix.shape)
+        for (i, j), value in zip(springs.pairs, coefficient, strict=True):
+            u = (x[j] - x[i]) / np.linalg.norm(x[j] - x[i])
+            block = value * np.outer(u, u)
+            for a, b, sign in ((i, i, -1.0), (j, j, -1.0), (i, j, 1.0), (j, i, 1.0)):
+                reference[3 * a : 3 * a + 3, 3 * b : 3 * b + 3] += sign * block
+        np.testing.assert_allclose(matrix.toarray(), reference, rtol=1e-14, atol=1e-14)
+        assert matrix.nnz == np.count_nonzero(reference)
+        assert not np.any(reference[2::3]) and np.diff(matrix.indptr)[2::3].max() == 0
+
+
 @pytest.mark.parametrize(
     "kwargs, message",
     [

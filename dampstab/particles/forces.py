@@ -642,8 +642,12 @@ def _assemble_on_pattern(pattern: _PairPattern, blocks: FloatArray, sign: float)
     matrix = sp.bsr_matrix(
         (summed.reshape(-1, d, d), pattern.block_indices.copy(), pattern.block_indptr.copy()),
         shape=(size, size),
-    )
-    return matrix.tocsr()
+    ).tocsr()
+    # entries that are exactly zero are not stored (in place, O(nnz)): a flat cloth in 3-D
+    # has zero out-of-plane components in 5 of the 9 entries of each block at rest, and
+    # every later pass (restriction, scaling, mat-vecs, factorizations) would stream them
+    matrix.eliminate_zeros()
+    return matrix
 
 
 def _scatter_pair_forces(first: IntArray, second: IntArray, f: FloatArray, n: int) -> FloatArray:
