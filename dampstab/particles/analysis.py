@@ -83,13 +83,15 @@ operator exactly (a power of two) to a Gershgorin radius of order one, and norms
 computed from scaled vectors. Should neither the recurrence nor its fallback
 (ARPACK) certify a pair to that tolerance, the result is the Gershgorin box below
 (``method == "gershgorin"``, ``omega_max_bound`` set), never an uncertified value.
-The Lanczos is the plain three-term recurrence without re-orthogonalization [6]_,
-in two passes (the second assembles ψ), keeping three vectors: its cost is its mat-vecs, about
-``c/√gap`` of them for the relative gap below the top of the spectrum -- a few
-dozen for a random network, whose stiffest modes are localized, and ∝ √n for a
-regular cloth, whose top is clustered (gap ∝ 1/n; 980 mat-vecs per pass at 10⁶
-springs). Coordinates whose row is empty (a flat cloth's out-of-plane motion at
-rest) are exact zero modes and are left out of it. Above ``RCM_MIN_SIZE``
+The Lanczos is the plain three-term recurrence without re-orthogonalization [6]_; it
+keeps its basis vectors while they fit ``LANCZOS_BASIS_BYTES`` and assembles ψ from them,
+or else replays itself in a second pass (three vectors of memory). Its cost is its
+mat-vecs (split over threads for large matrices), about ``c/√gap`` of them for the
+relative gap below the top of the spectrum -- a few dozen for a random network, whose
+stiffest modes are localized (40 at 10⁵ springs, 80 at 10⁶, as the top two come closer),
+and growing with n for a regular cloth, whose top is clustered (gap ∝ 1/n; 632 and 1000
+steps at 10⁵ and 10⁶ springs). Coordinates whose row is empty (a flat cloth's
+out-of-plane motion at rest) are exact zero modes and are left out of it. Above ``RCM_MIN_SIZE``
 coordinates a scattered numbering is first reordered by reverse Cuthill-McKee
 [5]_ for cache-local mat-vecs. The stable step is the minimum of
 :func:`max_stable_step` over the candidate modes ``(−ω_max², −ψᵀC̃ψ)`` (the
