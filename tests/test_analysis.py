@@ -810,7 +810,9 @@ def test_damping_ratio_beyond_the_float_range_is_treated_on_its_own():
 
 
 @pytest.mark.parametrize("name", sorted(_sparse_test_matrices()))
-@pytest.mark.parametrize("budget_rows", [0, 5], ids=["replay", "basis overflows"])
+@pytest.mark.parametrize(
+    "budget_rows", [0, 1, 5], ids=["replay", "one row stored", "basis overflows"]
+)
 def test_stored_basis_and_replayed_ritz_vectors_agree(monkeypatch, name, budget_rows):
     from dampstab.particles import analysis
 
@@ -848,6 +850,8 @@ def test_row_split_mat_vec_is_the_serial_one_bit_for_bit(monkeypatch, threads):
         np.testing.assert_array_equal(split @ vector, matrix @ vector)
         empty = scipy.sparse.csr_matrix((7, 7))
         np.testing.assert_array_equal(analysis._RowSplit(empty) @ np.ones(7), np.zeros(7))
+        with pytest.raises(ValueError):  # a worker's error reaches the caller, no hang
+            split @ np.ones(500)
     finally:
         dampstab.set_num_threads(previous)
 
@@ -941,16 +945,85 @@ def test_flat_cloth_lanczos_runs_on_its_in_plane_coordinates(monkeypatch):
 
 
 def test_certified_scenes_skip_the_symmetric_part_with_the_same_answer(monkeypatch):
-    from dampstab.particles import forces
+    from dampstab.particles import analysis, forces
 
     block = random_block(600, k=3.0, c=0.02, seed=9, mass_spread=0.4, fixed="boundary")
     methods = ["symplectic_euler", "rk4", "newmark"]
+    passed, solved = [], []
+    sparse_modes, extreme_eigenpair = analysis._sparse_modes, analysis._extreme_eigenpair
+
+    def spy_modes(stiffness, *args, **kwargs):
+        passed.append(stiffness)
+        return sparse_modes(stiffness, *args, **kwargs)
+
+    def spy_eigenpair(matrix, **kwargs):
+        solved.append(matrix)
+        return extreme_eigenpair(matrix, **kwargs)
+
+    monkeypatch.setattr(analysis, "_sparse_modes", spy_modes)
+    monkeypatch.setattr(analysis, "_extreme_eigenpair", spy_eigenpair)
     certified = analyze_scene(block, methods=methods, dense_limit=0)
+    assert solved[0] is passed[0]  # K̃ itself went to the eigen-solver: no symmetric part
     monkeypatch.setattr(forces.Springs, "stiffness_is_semidefinite", lambda *args: False)
     general = analyze_scene(block, methods=methods, dense_limit=0)  # symmetrized, low searched
+    assert solved[1] is not passed[1]
     dense = analyze_scene(block, methods=methods)
     assert certified.omega_max == pytest.approx(general.omega_max, rel=1e-12)
     for method in methods:
         assert certified.stable_step[method] == pytest.approx(general.stable_step[method], rel=1e-9)
         assert certified.stable_step[method] <= dense.stable_step[method] * (1 + 1e-12)
         assert certified.stable_step[method] >= dense.stable_step[method] * (1 - 1e-6)
+
+
+@pytest.mark.parametrize("exponent", [-200, -100, 0, 100])
+def test_smallest_eigenvalue_below_a_zero_top_at_any_scale(exponent):
+    """``top = 0`` (the empty rows' exact zero is the largest eigenvalue) with a negative
+    definite block of size 2^exponent: the shift of ``σI − A`` must be of the block's own
+    scale -- an absolute 1 rounded a 1e-30 block's spectrum away (a review's finding)."""
+    from dampstab.particles.analysis import LANCZOS_LOW_RTOL, _extreme_eigenpair
+
+    n = 50
+    laplacian = scipy.sparse.diags(
+        [-np.ones(n - 1), 2 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1], format="csr"
+    )
+    matrix = scipy.sparse.csr_matrix(-(2.0**exponent) * laplacian)
+    exact = scipy.linalg.eigvalsh(matrix.toarray())[0]  # independent: LAPACK, dense
+    value, vector, residual, certified = _extreme_eigenpair(matrix, largest=False, top=0.0)
+    assert certified
+    assert value == pytest.approx(exact, rel=2 * LANCZOS_LOW_RTOL)
+    assert residual <= 4 * LANCZOS_LOW_RTOL * abs(exact)
+
+
+def test_tiny_negative_stiffness_reads_ill_posed_in_the_sparse_analysis_too():
+    from dampstab.particles.forces import Force
+
+    class AntiAnchor(Force):
+        """``F_i = +k (x_i − x0_i)`` on the first half of the particles: ill-posed."""
+
+        type_name = "anti_anchor_test"
+
+        def __init__(self, x0, k):
+            self.x0, self.k, self.name = x0, k, "anti"
+
+        def evaluate(self, x, v, masses):
+            force = np.zeros_like(x)
+            half = len(x) // 2
+            force[:half] = self.k * (x[:half] - self.x0[:half])
+            return force
+
+        def jacobians(self, x, v, masses):
+            n, d = x.shape
+            diagonal = np.zeros(n * d)
+            diagonal[: (n // 2) * d] = self.k
+            return scipy.sparse.diags(diagonal, format="csr"), scipy.sparse.csr_matrix((n * d,) * 2)
+
+        @classmethod
+        def from_config(cls, table, *, scene_info):  # pragma: no cover - not in files
+            raise NotImplementedError
+
+    x = np.arange(40, dtype=float)[:, None]
+    scene = Scene(x, 1.0, [AntiAnchor(x.copy(), 1e-30), LinearDrag(k=1.0, name="drag")])
+    sparse = analyze_scene(scene, methods=["symplectic_euler"], dense_limit=0)
+    dense = analyze_scene(scene, methods=["symplectic_euler"])
+    assert dense.ill_posed == 20 and sparse.ill_posed >= 1
+    assert np.max(sparse.a_x) == pytest.approx(1e-30, rel=1e-3)  # the fastest growth, found

@@ -85,7 +85,7 @@ computed from scaled vectors. Should neither the recurrence nor its fallback
 (``method == "gershgorin"``, ``omega_max_bound`` set), never an uncertified value.
 The Lanczos is the plain three-term recurrence without re-orthogonalization [6]_; it
 keeps its basis vectors while they fit ``LANCZOS_BASIS_BYTES`` and assembles ψ from them,
-or else replays itself in a second pass (three vectors of memory). Its cost is its
+replaying in a second pass the steps of a longer run beyond them. Its cost is its
 mat-vecs (split over threads for large matrices), about ``c/√gap`` of them for the
 relative gap below the top of the spectrum -- a few dozen for a random network, whose
 stiffest modes are localized (40 at 10⁵ springs, 80 at 10⁶, as the top two come closer),
@@ -185,8 +185,8 @@ RCM_MIN_SIZE: int = 200_000
 #: eigenvalues smaller than twice this read as zero (free), larger ones as ill-posed.
 LANCZOS_LOW_RTOL: float = 1e-4
 #: Memory the Lanczos recurrence may use to store its basis vectors, from which it then
-#: assembles the Ritz vector directly; a run longer than that replays the recurrence
-#: instead (twice the mat-vecs, three vectors of memory).
+#: assembles the Ritz vector directly; the steps of a longer run beyond it are replayed
+#: (a second mat-vec each). Rows never written are never touched (on Linux, never mapped).
 LANCZOS_BASIS_BYTES: int = 512 * 2**20
 #: The Lanczos mat-vec is split over threads in row blocks of at least this many entries:
 #: handing a block to a thread costs ~0.2-0.4 ms here, and below ~2·10⁶ entries a serial
@@ -746,9 +746,9 @@ def _extreme_eigenpair(
     (for the smallest) is the largest eigenvalue or an upper value of it, if
     already known; else it is computed first.
 
-    The eigenpair comes from :func:`_lanczos_top` (the plain recurrence, two
-    passes); should it not reach the tolerance (it always has on the spring
-    networks and cloths tried), ARPACK's implicitly restarted Lanczos
+    The eigenpair comes from :func:`_lanczos_top` (the plain recurrence); should it not
+    reach the tolerance (it always has on the spring networks and cloths tried), ARPACK's
+    implicitly restarted Lanczos
     (:func:`scipy.sparse.linalg.eigsh`) continues from its best vector, and its
     explicit residual is held to the same tolerance. Should neither certify the pair,
     ``certified`` is False and the residual returned is ``G − θ`` for the Gershgorin
@@ -804,7 +804,10 @@ def _extreme_eigenpair(
     else:
         if top is None:
             top, _, _, _ = _extreme_eigenpair(matrix, largest=True)
-        shift = abs(top) * (1.0 + 1e-3) or 1.0
+        # (when the top is exactly zero, a shift of the matrix's own scale: A is not
+        # necessarily scaled to unit size, _SAFE_EXPONENT, and an absolute 1 would round
+        # a small block's spectrum away in σI − A)
+        shift = abs(top) * (1.0 + 1e-3) or _abs_row_sum_max(matrix) or 1.0
         operator = sp.csr_matrix(shift * sp.identity(size, format="csr") - matrix)
         tol = LANCZOS_LOW_RTOL
     permutation = _bandwidth_reducing_order(operator)
@@ -947,9 +950,9 @@ def _lanczos_top(
     and the Ritz value stays accurate (Paige [6]_) -- the run stops at the first
     convergence. The Ritz vector ``ψ = Σ z_j q_j`` is assembled from the basis
     vectors ``q_j``, which the recurrence stores while they fit
-    ``LANCZOS_BASIS_BYTES`` (a few dozen steps of a random network at 10⁶ springs);
-    a longer run (a large cloth's ≈ 1000 steps) keeps only three vectors and
-    assembles ψ in a second pass that replays the recurrence from the stored
+    ``LANCZOS_BASIS_BYTES`` (a random network's 80 steps at 10⁶ springs); for a
+    longer run (a large cloth's ≈ 1000 steps) the rest of ψ comes from a second pass
+    that replays the recurrence from the last two stored vectors with the stored
     ``α_j, β_j`` (the same floating-point operations, so the same ``q_j``), up to
     the last ``q_j`` whose coefficients still matter. The explicit residual of ψ
     then decides; should it miss the tolerance, the recurrence restarts from ψ.
@@ -977,10 +980,9 @@ def _lanczos_top(
         )
         residual_tol = tol * max(abs(ritz), floor)
         used = _ritz_terms(alphas, betas, z, residual_tol)
-        if stored >= used:
-            vector = z[:used] @ basis[:used]
-        else:
-            vector = _lanczos_ritz_vector(matrix, vector, alphas, betas, z[:used], daxpy)
+        vector = _lanczos_ritz_vector(
+            matrix, basis[:stored], vector, alphas, betas, z[:used], daxpy
+        )
         del basis
         vector /= _norm(vector)
         image = matrix @ vector
@@ -1061,18 +1063,26 @@ def _ritz_terms(alphas: FloatArray, betas: FloatArray, z: FloatArray, residual_t
 
 def _lanczos_ritz_vector(
     matrix: _RowSplit,
+    basis: FloatArray,
     start: FloatArray,
     alphas: FloatArray,
     betas: FloatArray,
     z: FloatArray,
     daxpy: Any,
 ) -> FloatArray:
-    """``Σ_j z_j q_j`` over ``j < len(z)``, replaying the recurrence with the stored
-    coefficients from ``q_0 = start``."""
-    vector = z[0] * start
-    previous = np.zeros_like(start)
-    current = start.copy()
-    for step in range(z.size - 1):
+    """``Σ_j z_j q_j`` over ``j < len(z)``: the stored ``q_j`` from ``basis`` (its rows are
+    the first ``q_j``), the others by replaying the recurrence with the stored
+    coefficients -- from the last two stored vectors, or from ``q_0 = start``."""
+    count, head = z.size, min(basis.shape[0], z.size)
+    vector = z[:head] @ basis[:head] if head else z[0] * start
+    if head == count:
+        return vector
+    if head:  # resume at step head − 1: q_{head−1} and q_{head−2} are stored
+        first, current = head - 1, basis[head - 1]
+        previous = basis[head - 2] if head >= 2 else np.zeros_like(start)
+    else:
+        first, current, previous = 0, start, np.zeros_like(start)
+    for step in range(first, count - 1):
         work = matrix @ current
         if step:
             work = daxpy(previous, work, a=-betas[step - 1])
@@ -1100,7 +1110,10 @@ class _RowSplit:
         self.shape = matrix.shape
         self._matrix = matrix
         rows, nnz = matrix.shape[0], matrix.nnz
-        pieces = max(1, min(get_num_threads(), nnz // PARALLEL_MIN_ENTRIES))
+        # (the thread setting is consulted only when a split is possible, as by the kernels)
+        pieces = 1
+        if nnz >= 2 * PARALLEL_MIN_ENTRIES:
+            pieces = max(1, min(get_num_threads(), nnz // PARALLEL_MIN_ENTRIES))
         cuts = np.searchsorted(matrix.indptr, nnz * np.arange(1, pieces) // pieces)
         bounds = np.unique(np.concatenate([[0], cuts, [rows]]))
         self._blocks: list[tuple[int, int, sp.csr_matrix]] = []

@@ -466,8 +466,12 @@ class Force(abc.ABC):
         """True only if ``−∂F/∂x`` is certainly symmetric positive semidefinite at (x, v).
 
         A cheap certificate that lets the sparse analysis skip its search for
-        negative (ill-posed) stiffness. ``False`` means "not certified", and is
-        always a safe answer (the default).
+        negative (ill-posed) stiffness, and -- when every term certifies it -- use
+        ``−F_x`` as its own symmetric part (no transpose and sum). Its entries should
+        then be symmetric bit for bit (``a_ij == a_ji``, as the built-in forces' are);
+        symmetry to rounding only is a perturbation of that rounding, which the
+        analysis's tolerance absorbs. ``False`` means "not certified", and is always a
+        safe answer (the default).
         """
         return False
 
@@ -575,7 +579,9 @@ def assemble_pair_blocks(
     Returns
     -------
     scipy.sparse.csr_matrix, shape (n·d, n·d)
-        Duplicate entries (a particle in several pairs) are summed.
+        Duplicate entries (a particle in several pairs) are summed; entries that are
+        exactly zero are not stored (so the pattern can depend on the state, e.g. a flat
+        cloth's out-of-plane entries at rest).
     """
     sign = -1.0 if antisymmetric_pair else 1.0
     return _assemble_on_pattern(_pair_pattern(first, second, n, blocks.shape[1]), blocks, sign)
@@ -623,7 +629,8 @@ def _pair_pattern(first: IntArray, second: IntArray, n: int, d: int) -> _PairPat
 
 
 def _assemble_on_pattern(pattern: _PairPattern, blocks: FloatArray, sign: float) -> SparseMatrix:
-    """The pair Jacobian of ``blocks`` (shape (m, d, d)) on ``pattern``, as CSR."""
+    """The pair Jacobian of ``blocks`` (shape (m, d, d)) on ``pattern``, as CSR without its
+    exact zeros."""
     n, d = pattern.n, pattern.d
     flat = blocks.reshape(-1, d * d)
     by_entry = np.ascontiguousarray(flat.T)  # contiguous weights for bincount
