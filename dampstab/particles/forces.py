@@ -1038,17 +1038,17 @@ class Springs(Force):
         stretch = 1.0 - ratio
         if clamp:
             stretch = np.maximum(stretch, 0.0)
-        hooke = self.k[:, None, None] * (uu + stretch[:, None, None] * transverse)
-        damping_x = np.zeros_like(hooke)
+        block_x = self.k[:, None, None] * (uu + stretch[:, None, None] * transverse)
         has_damping = self.c > 0
-        if has_damping.any():
+        # the dashpots' position derivative is c/ℓ [u (Pw)ᵀ + (u·w) P]: exactly zero where the
+        # ends move alike (a scene at rest), and then not formed (five (m, d, d) temporaries)
+        if np.any(w[has_damping]):
             inv_length = np.where(length > 0, 1.0 / np.where(length > 0, length, 1.0), 0.0)
             pw = np.einsum("mab,mb->ma", transverse, w)
             uw = np.einsum("mk,mk->m", u, w)
-            damping_x = (self.c * inv_length)[:, None, None] * (
+            block_x += (self.c * inv_length)[:, None, None] * (
                 u[:, :, None] * pw[:, None, :] + uw[:, None, None] * transverse
             )
-        block_x = hooke + damping_x
         block_v = self.c[:, None, None] * uu
         return block_x, block_v
 
