@@ -105,6 +105,10 @@ class SecondOrderProblem(Protocol):
     solve(x, v, cx, cv, rhs)
         ``y`` solving ``(I − cx·A_x(x, v) − cv·A_v(x, v)) y = rhs`` with
         ``A_x = ∂a/∂x``, ``A_v = ∂a/∂v``; ``cx``, ``cv`` scalars (or broadcastable).
+    factorization(x, v, cx, cv), optional
+        A function ``rhs ↦ y`` doing what ``solve`` does with the matrix at ``(x, v)``
+        factorized once. When a problem has it, :func:`solve_stage` keeps the matrix
+        over Newton iterations that converge fast (``SceneProblem`` has it: a sparse LU).
     """
 
     linear: bool
@@ -164,6 +168,11 @@ def _max_abs(a: Any) -> float:
     return float(np.max(np.abs(a))) if np.size(a) else 0.0
 
 
+#: :func:`solve_stage` keeps a factorized Newton matrix while each update is at most this
+#: fraction of the previous one, and refactorizes at the current iterate otherwise.
+_CHORD_RATE: float = 0.25
+
+
 def solve_stage(
     problem: SecondOrderProblem,
     x_pred: Any,
@@ -208,6 +217,15 @@ def solve_stage(
     -----
     Newton's method on ``R(y) = a(x_pred + cx y, v_pred + cv y) − y`` has the
     iteration matrix ``I − cx A_x − cv A_v``, which is exactly ``problem.solve``.
+    A problem with a ``factorization`` has that matrix factorized at the first iterate
+    and refactorized after each update, except while the updates contract by
+    ``_CHORD_RATE`` (1/4) or more: near the root the matrix is then kept (the chord,
+    or simplified Newton, iteration: a force evaluation and a triangular solve per
+    update, converging linearly at nearly Newton's pace there). An update of the kept
+    matrix that grows is rejected, not applied, and the matrix refactorized where the
+    iterate is; ``max_iterations`` counts the applied updates. Far from the root, where
+    Newton's updates shrink slowly, this is Newton's method. (Hairer and Wanner,
+    "Solving Ordinary Differential Equations II", §IV.8, discuss such reuse.)
     For a linear problem one iteration from ``y₀ = 0`` is exact,
     ``y = (I − cx A_x − cv A_v)⁻¹ a(x_pred, v_pred)``: one force evaluation and
     one solve, and plain arithmetic (so symbolic problems can be stepped).
@@ -224,14 +242,42 @@ def solve_stage(
     abs_cx, abs_cv = _max_abs(cx), _max_abs(cv)
     x_scale = _max_abs(x_pred)
     v_scale = max(_max_abs(v_pred), x_scale * abs_cv / abs_cx if abs_cx else 0.0)
-    size = math.inf
-    for iteration in range(1, max_iterations + 1):
-        x = x_pred + cx * y
-        v = v_pred + cv * y
-        residual = problem.acceleration(x, v) - y
-        dy = problem.solve(x, v, cx, cv, residual)
+    # a problem that can factorize its Newton matrix once (a sparse LU) keeps it over the
+    # iterations while they converge fast (a chord iteration: one force evaluation and two
+    # triangular solves each), and refactorizes at the current iterate when they slow down
+    factorize = getattr(problem, "factorization", None)
+    solver, refreshed, rejected = None, False, None
+    size, previous = math.inf, math.nan  # (no rate before the first update: refactorize)
+    iteration = 0
+    while iteration < max_iterations:  # the accepted updates (a rejected one is not counted)
+        if rejected is None:
+            x = x_pred + cx * y
+            v = v_pred + cv * y
+            residual = problem.acceleration(x, v) - y
+        else:  # the same iterate again, now with a fresh matrix
+            (x, v, residual), rejected = rejected, None
+        if factorize is None:
+            dy = problem.solve(x, v, cx, cv, residual)
+        else:
+            if solver is None:
+                solver = factorize(x, v, cx, cv)
+                refreshed = True
+            dy = solver(residual)
+            if not refreshed and not _max_abs(dy) <= previous:
+                # the frozen matrix's update grows: rejected, and the matrix refactorized
+                # where the iterate is (so at most every other attempt is rejected)
+                solver, rejected = None, (x, v, residual)
+                continue
+            refreshed = False
+        iteration += 1
         y = y + dy
         size = _max_abs(dy)
+        # the matrix is kept while the updates contract by _CHORD_RATE at least (near the
+        # root, where Newton converges fast and a frozen matrix nearly as fast), else it is
+        # refactorized at the new iterate: far from the root this is Newton's method
+        if not size <= _CHORD_RATE * previous:
+            solver = None
+        previous = size
         if not math.isfinite(size):
             raise NewtonConvergenceError(
                 f"Newton iteration of the implicit step diverged (non-finite update at "

@@ -432,6 +432,89 @@ def test_newton_iterates_to_tolerance_and_reports_failure():
     assert not issubclass(NewtonConvergenceError, ValueError)
 
 
+class FactorizedCubic:
+    """``x'' = −k x³``, offering a factorized Newton matrix (counted) besides ``solve``."""
+
+    linear = False
+
+    def __init__(self, k):
+        self.k, self.factorizations = k, 0
+
+    def acceleration(self, x, v):
+        return -self.k * x**3
+
+    def solve(self, x, v, cx, cv, rhs):
+        return rhs / (1 + cx * 3 * self.k * x**2)
+
+    def factorization(self, x, v, cx, cv):
+        self.factorizations += 1
+        pivot = 1 + cx * 3 * self.k * x**2
+        return lambda rhs: rhs / pivot
+
+
+class PlainCubic(FactorizedCubic):
+    factorization = None  # the same problem without it: plain Newton
+
+
+@pytest.mark.parametrize("k, cx", [(1.0, 0.01), (50.0, 0.5), (2000.0, 3.0)])
+def test_frozen_newton_matrix_reaches_the_same_root(k, cx):
+    from scipy.optimize import brentq
+
+    x_pred = np.array([1.3])
+    reference = brentq(lambda y: -k * (x_pred[0] + cx * y) ** 3 - y, -1e9, 1e9, xtol=1e-300)
+    frozen, plain = FactorizedCubic(k), PlainCubic(k)
+    y = solve_stage(frozen, x_pred, np.zeros(1), cx, 0.0)
+    y_plain = solve_stage(plain, x_pred, np.zeros(1), cx, 0.0)
+    assert y[0] == pytest.approx(reference, rel=1e-11, abs=1e-11)
+    assert y_plain[0] == pytest.approx(reference, rel=1e-11, abs=1e-11)
+    assert frozen.factorizations >= 1 and plain.factorizations == 0
+
+
+def test_frozen_newton_matrix_is_kept_near_the_root_and_refreshed_far_from_it():
+    class Counted(FactorizedCubic):
+        def __init__(self, k):
+            super().__init__(k)
+            self.evaluations = 0
+
+        def acceleration(self, x, v):
+            self.evaluations += 1
+            return super().acceleration(x, v)
+
+    near = Counted(1.0)  # quadratic convergence from the start: the matrix is kept
+    solve_stage(near, np.array([1.0]), np.zeros(1), 0.01, 0.0)
+    assert near.factorizations == 2 < near.evaluations  # (no rate before the first update)
+    far = Counted(2000.0)  # Newton's linear phase far from the root: refreshed at each update
+    solve_stage(far, np.array([1.3]), np.zeros(1), 3.0, 0.0)
+    assert far.factorizations > far.evaluations / 2
+
+
+class StaleCubic(FactorizedCubic):
+    """A factorization that is exact on first use and, reused, steps the wrong way (three
+    times too far): the frozen matrix's growing updates must be rejected, not applied."""
+
+    def factorization(self, x, v, cx, cv):
+        exact = super().factorization(x, v, cx, cv)
+        uses = []
+
+        def solve(rhs):
+            uses.append(True)
+            return exact(rhs) if len(uses) == 1 else -3.0 * exact(rhs)
+
+        return solve
+
+
+@pytest.mark.parametrize("k, cx", [(50.0, 0.5), (2000.0, 3.0)])
+def test_growing_updates_of_a_frozen_matrix_are_rejected(k, cx):
+    from scipy.optimize import brentq
+
+    x_pred = np.array([1.3])
+    reference = brentq(lambda y: -k * (x_pred[0] + cx * y) ** 3 - y, -1e9, 1e9, xtol=1e-300)
+    problem = StaleCubic(k)
+    y = solve_stage(problem, x_pred, np.zeros(1), cx, 0.0)
+    assert y[0] == pytest.approx(reference, rel=1e-11, abs=1e-11)
+    assert problem.factorizations >= 3  # refactorized after the rejected updates
+
+
 def test_linear_stage_is_one_solve():
     calls = {"acceleration": 0, "solve": 0}
 

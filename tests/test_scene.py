@@ -175,6 +175,22 @@ def test_linear_problem_reuses_its_factorization_and_stays_exact():
     np.testing.assert_allclose(first, np.linalg.solve(dense, rhs), rtol=1e-13)
 
 
+def test_factorization_is_the_solve_with_its_matrix_factorized_once():
+    scene = grid(5, 4, k=50.0, c=0.3, mass=0.2, spacing=0.5)
+    problem = scene.problem()
+    q, u = problem.initial_state()
+    rng = np.random.default_rng(11)
+    q = q + 0.02 * rng.standard_normal(q.shape)
+    solve = problem.factorization(q, u, 0.04, 0.2)
+    for rhs in (rng.standard_normal(problem.size), rng.standard_normal((problem.size, 3))):
+        np.testing.assert_array_equal(solve(rhs), problem.solve(q, u, 0.04, 0.2, rhs))
+    with pytest.raises(InvalidParameterError, match="rows"):
+        solve(np.ones(problem.size + 1))
+    free = Scene(np.zeros((2, 1)), 1.0).problem()  # no forces: M - 0·F is M, regular
+    identity = free.factorization(*free.initial_state(), 1.0, 1.0)
+    np.testing.assert_array_equal(identity([2.0, 3.0]), [2.0, 3.0])
+
+
 def test_problem_with_every_particle_pinned_is_empty():
     problem = Scene(np.zeros((2, 1)), 1.0, fixed=[0, 1]).problem()
     q, u = problem.initial_state()

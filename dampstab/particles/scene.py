@@ -46,7 +46,7 @@ import os
 import tomllib
 import weakref
 from collections import OrderedDict
-from collections.abc import Hashable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -705,31 +705,56 @@ class SceneProblem:
             If the matrix is singular (e.g. a free body with ``cx = cv = 0`` is
             not singular, but a step that exactly hits an eigenvalue is).
         """
-        rhs = np.asarray(rhs, dtype=float)
-        if rhs.shape[0] != self.size:
-            raise InvalidParameterError(f"rhs must have {self.size} rows, got shape {rhs.shape}")
-        if self.size == 0:
-            return rhs.copy()
-        cx_f, cv_f = float(np.asarray(cx)), float(np.asarray(cv))
-        key = (cx_f, cv_f)
-        factor = self._factor_cache.get(key) if self.linear else None
-        if factor is None:
-            matrix = self.system_matrix(q, u, cx_f, cv_f)
-            try:
-                # The matrix is structurally symmetric (every force couples i and j both
-                # ways), so a minimum-degree ordering of A^T + A fits it: 1.3x faster
-                # steps than splu's default COLAMD on a 40x40 cloth and an SPH block.
-                factor = spla.splu(matrix, permc_spec="MMD_AT_PLUS_A")
-            except RuntimeError as exc:  # "Factor is exactly singular"
+        return self.factorization(q, u, cx, cv)(rhs)
+
+    def factorization(
+        self, q: ArrayLike, u: ArrayLike, cx: float, cv: float
+    ) -> Callable[[ArrayLike], FloatArray]:
+        """The solve of :meth:`solve` with its matrix factorized once at ``(q, u)``.
+
+        Returns a function ``rhs ↦ y``, so that an implicit stage's Newton iteration
+        (:func:`dampstab.integrators.solve_stage`) can reuse one sparse LU factorization
+        over several iterations instead of assembling and factorizing at each.
+
+        Raises
+        ------
+        InvalidParameterError
+            If the matrix is singular.
+        """
+        factor = None
+        if self.size:
+            cx_f, cv_f = float(np.asarray(cx)), float(np.asarray(cv))
+            key = (cx_f, cv_f)
+            factor = self._factor_cache.get(key) if self.linear else None
+            if factor is None:
+                matrix = self.system_matrix(q, u, cx_f, cv_f)
+                try:
+                    # The matrix is structurally symmetric (every force couples i and j
+                    # both ways), so a minimum-degree ordering of A^T + A fits it: 1.3x
+                    # faster steps than splu's default COLAMD on a 40x40 cloth and an SPH
+                    # block.
+                    factor = spla.splu(matrix, permc_spec="MMD_AT_PLUS_A")
+                except RuntimeError as exc:  # "Factor is exactly singular"
+                    raise InvalidParameterError(
+                        f"the implicit system matrix M - {cx_f:g} F_x - {cv_f:g} F_v is singular"
+                    ) from exc
+                if self.linear:
+                    if len(self._factor_cache) >= 4:
+                        self._factor_cache.pop(next(iter(self._factor_cache)))
+                    self._factor_cache[key] = factor
+
+        def solve(rhs: ArrayLike) -> FloatArray:
+            rhs = np.asarray(rhs, dtype=float)
+            if rhs.shape[0] != self.size:
                 raise InvalidParameterError(
-                    f"the implicit system matrix M - {cx_f:g} F_x - {cv_f:g} F_v is singular"
-                ) from exc
-            if self.linear:
-                if len(self._factor_cache) >= 4:
-                    self._factor_cache.pop(next(iter(self._factor_cache)))
-                self._factor_cache[key] = factor
-        scaled = rhs * (self.mass if rhs.ndim == 1 else self.mass[:, None])
-        return factor.solve(scaled)
+                    f"rhs must have {self.size} rows, got shape {rhs.shape}"
+                )
+            if factor is None:
+                return rhs.copy()
+            scaled = rhs * (self.mass if rhs.ndim == 1 else self.mass[:, None])
+            return factor.solve(scaled)
+
+        return solve
 
 
 # --------------------------------------------------------------------------------------------
