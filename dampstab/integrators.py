@@ -107,8 +107,9 @@ class SecondOrderProblem(Protocol):
         ``A_x = ∂a/∂x``, ``A_v = ∂a/∂v``; ``cx``, ``cv`` scalars (or broadcastable).
     factorization(x, v, cx, cv), optional
         A function ``rhs ↦ y`` doing what ``solve`` does with the matrix at ``(x, v)``
-        factorized once. When a problem has it, :func:`solve_stage` keeps the matrix
-        over Newton iterations that converge fast (``SceneProblem`` has it: a sparse LU).
+        factorized once. When a problem has it (callable), :func:`solve_stage` uses it
+        instead of ``solve`` for non-linear stages and keeps the matrix over Newton
+        iterations that converge fast (``SceneProblem`` has it: a sparse LU).
     """
 
     linear: bool
@@ -171,6 +172,10 @@ def _max_abs(a: Any) -> float:
 #: :func:`solve_stage` keeps a factorized Newton matrix while each update is at most this
 #: fraction of the previous one, and refactorizes at the current iterate otherwise.
 _CHORD_RATE: float = 0.25
+#: A kept matrix's error estimate ``θ/(1 − θ)·|dy|`` is held to this fraction of the tolerance
+#: (an estimate from one observed rate: 1.75× the tolerance at worst over 3000 random cubic
+#: stages when held to the tolerance itself; within it, like Newton, with this factor).
+_CHORD_SAFETY: float = 0.1
 
 
 def solve_stage(
@@ -219,13 +224,19 @@ def solve_stage(
     iteration matrix ``I − cx A_x − cv A_v``, which is exactly ``problem.solve``.
     A problem with a ``factorization`` has that matrix factorized at the first iterate
     and refactorized after each update, except while the updates contract by
-    ``_CHORD_RATE`` (1/4) or more: near the root the matrix is then kept (the chord,
-    or simplified Newton, iteration: a force evaluation and a triangular solve per
-    update, converging linearly at nearly Newton's pace there). An update of the kept
-    matrix that grows is rejected, not applied, and the matrix refactorized where the
-    iterate is; ``max_iterations`` counts the applied updates. Far from the root, where
-    Newton's updates shrink slowly, this is Newton's method. (Hairer and Wanner,
-    "Solving Ordinary Differential Equations II", §IV.8, discuss such reuse.)
+    ``_CHORD_RATE`` (1/4) or more and, at the observed rate ``θ``, the iterations left
+    can reach the tolerance: near the root the matrix is then kept (the chord, or
+    simplified Newton, iteration: a force evaluation and the forward and back
+    substitutions of the kept factors per update, converging linearly). Its updates
+    stop on the error estimate ``θ/(1 − θ)·|dy|`` held to ``_CHORD_SAFETY`` (1/10) of
+    the tolerance, in place of ``|dy|`` (Newton's error after an update is far below
+    it); an update of the kept matrix that does not contract is rejected, not applied,
+    and the matrix refactorized where the iterate is; ``max_iterations`` counts the
+    applied updates. Far from the root, where
+    Newton's updates shrink slowly, this is Newton's method. It trades factorizations
+    for force evaluations (on the benchmark cloth: 92 instead of 148 factorizations,
+    217 instead of 168 evaluations over 20 steps). (Hairer and Wanner, "Solving
+    Ordinary Differential Equations II", §IV.8, for the rate and error estimates.)
     For a linear problem one iteration from ``y₀ = 0`` is exact,
     ``y = (I − cx A_x − cv A_v)⁻¹ a(x_pred, v_pred)``: one force evaluation and
     one solve, and plain arithmetic (so symbolic problems can be stepped).
@@ -243,50 +254,57 @@ def solve_stage(
     x_scale = _max_abs(x_pred)
     v_scale = max(_max_abs(v_pred), x_scale * abs_cv / abs_cx if abs_cx else 0.0)
     # a problem that can factorize its Newton matrix once (a sparse LU) keeps it over the
-    # iterations while they converge fast (a chord iteration: one force evaluation and two
-    # triangular solves each), and refactorizes at the current iterate when they slow down
+    # iterations that converge fast, near the root (a chord iteration: a force evaluation and
+    # the triangular solves of the kept factors per update), and refactorizes otherwise
     factorize = getattr(problem, "factorization", None)
-    solver, refreshed, rejected = None, False, None
-    size, previous = math.inf, math.nan  # (no rate before the first update: refactorize)
+    if not callable(factorize):
+        factorize = None
+    solver, rejected = None, None
+    size, previous = math.inf, math.nan
     iteration = 0
-    while iteration < max_iterations:  # the accepted updates (a rejected one is not counted)
+    while iteration < max_iterations:  # the applied updates (a rejected one is not counted)
         if rejected is None:
             x = x_pred + cx * y
             v = v_pred + cv * y
             residual = problem.acceleration(x, v) - y
         else:  # the same iterate again, now with a fresh matrix
             (x, v, residual), rejected = rejected, None
+        kept = solver is not None
         if factorize is None:
             dy = problem.solve(x, v, cx, cv, residual)
         else:
-            if solver is None:
+            if not kept:
                 solver = factorize(x, v, cx, cv)
-                refreshed = True
             dy = solver(residual)
-            if not refreshed and not _max_abs(dy) <= previous:
-                # the frozen matrix's update grows: rejected, and the matrix refactorized
-                # where the iterate is (so at most every other attempt is rejected)
+            if kept and not _max_abs(dy) < previous:
+                # the kept matrix does not contract (or gives NaN): the update is rejected and
+                # the matrix refactorized where the iterate is -- the next attempt is applied
                 solver, rejected = None, (x, v, residual)
                 continue
-            refreshed = False
         iteration += 1
         y = y + dy
         size = _max_abs(dy)
-        # the matrix is kept while the updates contract by _CHORD_RATE at least (near the
-        # root, where Newton converges fast and a frozen matrix nearly as fast), else it is
-        # refactorized at the new iterate: far from the root this is Newton's method
-        if not size <= _CHORD_RATE * previous:
-            solver = None
-        previous = size
         if not math.isfinite(size):
             raise NewtonConvergenceError(
                 f"Newton iteration of the implicit step diverged (non-finite update at "
                 f"iteration {iteration}); reduce the time step"
             )
-        moves_x = abs_cx * size > rtol * x_scale
-        moves_v = abs_cv * size > rtol * v_scale
-        if size <= rtol * _max_abs(y) or not (moves_x or moves_v):
+        rate = size / previous if previous > 0 else math.nan
+        # the error left after the update: far below it for Newton (quadratic convergence),
+        # about rate/(1 − rate) of it for a kept matrix (linear convergence at that rate)
+        error = size * rate / (1.0 - rate) / _CHORD_SAFETY if kept else size
+        moves_x = abs_cx * error > rtol * x_scale
+        moves_v = abs_cv * error > rtol * v_scale
+        if error <= rtol * _max_abs(y) or not (moves_x or moves_v):
             return y
+        if factorize is not None:
+            # keep the matrix while the updates contract by _CHORD_RATE and, at that rate, the
+            # iterations left reach the tolerance; otherwise refactorize at the new iterate
+            left = max_iterations - iteration
+            reaches = rate**left * error <= rtol * _max_abs(y) if rate <= _CHORD_RATE else False
+            if not reaches:
+                solver = None
+        previous = size
     relative = size / max(_max_abs(y), 1e-300)
     raise NewtonConvergenceError(
         f"Newton iteration of the implicit step did not converge in {max_iterations} "

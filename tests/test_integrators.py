@@ -490,7 +490,9 @@ def test_frozen_newton_matrix_is_kept_near_the_root_and_refreshed_far_from_it():
 
 class StaleCubic(FactorizedCubic):
     """A factorization that is exact on first use and, reused, steps the wrong way (three
-    times too far): the frozen matrix's growing updates must be rejected, not applied."""
+    times too far) -- not a fixed linear map, so outside the contract, and it fools the
+    rate estimates; the updates of the kept matrix that do not contract must be rejected
+    (without that guard the stages below stop 4e-3 and 1e-6 off the root)."""
 
     def factorization(self, x, v, cx, cv):
         exact = super().factorization(x, v, cx, cv)
@@ -511,8 +513,52 @@ def test_growing_updates_of_a_frozen_matrix_are_rejected(k, cx):
     reference = brentq(lambda y: -k * (x_pred[0] + cx * y) ** 3 - y, -1e9, 1e9, xtol=1e-300)
     problem = StaleCubic(k)
     y = solve_stage(problem, x_pred, np.zeros(1), cx, 0.0)
-    assert y[0] == pytest.approx(reference, rel=1e-11, abs=1e-11)
+    assert y[0] == pytest.approx(reference, rel=1e-9)
     assert problem.factorizations >= 3  # refactorized after the rejected updates
+
+
+@pytest.mark.parametrize(
+    "k, cx, x0",
+    [
+        # (from a review) Newton converges in 48 evaluations; kept matrices spent the budget
+        (3592.949485292557, 0.7357984211915063, -2.5393015969638792),
+        # (from a review) a kept matrix stopped on |dy|: 1.02 rtol off, Newton 3e-18
+        (165.16194353140654, 7.423448329746601, 0.02474972645951068),
+    ],
+)
+def test_kept_matrix_meets_the_budget_and_the_tolerance_where_newton_does(k, cx, x0):
+    from scipy.optimize import brentq
+
+    def f(y):
+        return -k * (x0 + cx * y) ** 3 - y
+
+    bracketed = brentq(f, -1e12, 1e12, xtol=1e-300)  # f decreases: one root, bracketed
+    with mpmath.workdps(40):  # refined at 40 digits from there
+        root = float(mpmath.findroot(f, mpmath.mpf(bracketed)))
+    assert -k * (x0 + cx * root) ** 3 - root == pytest.approx(0.0, abs=1e-9 * abs(root))
+    y = solve_stage(FactorizedCubic(k), np.array([x0]), np.zeros(1), cx, 0.0)
+    assert abs(cx * (y[0] - root)) <= 1e-12 * abs(x0)  # the documented test: on the state
+
+
+def test_kept_matrix_converges_wherever_newton_does_and_as_accurately():
+    from scipy.optimize import brentq
+
+    rng = np.random.default_rng(12)
+    checked = 0
+    for _ in range(400):
+        k, cx = 10 ** rng.uniform(-1, 4), 10 ** rng.uniform(-3, 1)
+        x0 = rng.choice([-1.0, 1.0]) * 10 ** rng.uniform(-2, 0.5)
+        try:
+            solve_stage(PlainCubic(k), np.array([x0]), np.zeros(1), cx, 0.0)
+        except NewtonConvergenceError:
+            continue
+        root = brentq(
+            lambda y, k=k, x0=x0, cx=cx: -k * (x0 + cx * y) ** 3 - y, -1e12, 1e12, xtol=1e-300
+        )
+        y = solve_stage(FactorizedCubic(k), np.array([x0]), np.zeros(1), cx, 0.0)
+        assert abs(cx * (y[0] - root)) <= 1e-12 * abs(x0), (k, cx, x0)
+        checked += 1
+    assert checked > 350
 
 
 def test_linear_stage_is_one_solve():

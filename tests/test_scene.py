@@ -182,8 +182,17 @@ def test_factorization_is_the_solve_with_its_matrix_factorized_once():
     rng = np.random.default_rng(11)
     q = q + 0.02 * rng.standard_normal(q.shape)
     solve = problem.factorization(q, u, 0.04, 0.2)
+    x, v = problem.positions(q), problem.velocities(u)
+    f_x, f_v = scene.solver_jacobians(x, v)
+    free, mass = scene.free_dofs, problem.mass
+    dense = (
+        np.eye(free.size)
+        - 0.04 * f_x.toarray()[np.ix_(free, free)] / mass[:, None]
+        - 0.2 * f_v.toarray()[np.ix_(free, free)] / mass[:, None]
+    )
     for rhs in (rng.standard_normal(problem.size), rng.standard_normal((problem.size, 3))):
-        np.testing.assert_array_equal(solve(rhs), problem.solve(q, u, 0.04, 0.2, rhs))
+        np.testing.assert_allclose(solve(rhs), np.linalg.solve(dense, rhs), rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(solve(rhs), solve(rhs))  # reusable: the same factors
     with pytest.raises(InvalidParameterError, match="rows"):
         solve(np.ones(problem.size + 1))
     free = Scene(np.zeros((2, 1)), 1.0).problem()  # no forces: M - 0·F is M, regular

@@ -542,17 +542,36 @@ def test_affine_scene_factorizes_once_per_distinct_matrix(method, monkeypatch):
 
 
 @pytest.mark.parametrize("method", SOLVING)
-def test_nonlinear_scene_factorizes_once_per_newton_iteration(method, monkeypatch):
+def test_nonlinear_scene_factorizes_at_most_once_per_newton_iteration(method, monkeypatch):
     scene = free_network()
     steps = 20
     dt = 0.05 / math.sqrt(2 * 8 * 50.0 / 0.5)
     calls = _count_factorizations(monkeypatch)
     simulate(scene, method, dt, steps * dt)
     solves_per_step = integrators.get(method).linear_solves
-    # a mildly non-linear step: Newton converges in <= 3 iterations per implicit stage
+    # a mildly non-linear step: Newton converges in <= 3 iterations per implicit stage, and
+    # near the root the factorization is kept (solve_stage), so fewer factorizations still
     assert calls[0] <= 3 * solves_per_step * (steps + 1), (
         f"{calls[0]} factorizations for {steps} steps"
     )
+
+
+@pytest.mark.parametrize("method", ["backward_euler", "trapezoidal", "bdf2"])
+def test_kept_newton_matrix_gives_the_newton_trajectory_with_fewer_factorizations(
+    method, monkeypatch
+):
+    cloth = grid(8, 8, k=400.0, c=0.2, mass=0.01, spacing=0.05, gravity=[0.0, 0.0, -9.81])
+    dt = 10 * 0.5 * float(cloth.stable_step("symplectic_euler"))  # strongly non-linear steps
+    calls = _count_factorizations(monkeypatch)
+    kept = simulate(cloth, method, dt, 6 * dt)
+    kept_calls = calls[0]
+    monkeypatch.setattr(integrators, "_CHORD_RATE", 0.0)  # never kept: Newton's method
+    newton = simulate(cloth, method, dt, 6 * dt)
+    assert kept_calls < calls[0] - kept_calls  # fewer factorizations than Newton's
+    assert kept.steps == newton.steps == 6 and not (kept.diverged or newton.diverged)
+    scale = float(np.max(np.abs(newton.x)))
+    np.testing.assert_allclose(kept.x, newton.x, rtol=0, atol=1e-10 * scale)
+    np.testing.assert_allclose(kept.v, newton.v, rtol=0, atol=1e-8 * scale / dt)
 
 
 def test_a_state_the_forces_reject_mid_run_is_a_divergence():

@@ -702,9 +702,13 @@ class SceneProblem:
         Raises
         ------
         InvalidParameterError
-            If the matrix is singular (e.g. a free body with ``cx = cv = 0`` is
-            not singular, but a step that exactly hits an eigenvalue is).
+            If ``rhs`` does not have ``size`` rows, or the matrix is singular (e.g. a
+            free body with ``cx = cv = 0`` is not singular, but a step that exactly hits
+            an eigenvalue is).
         """
+        rhs = np.asarray(rhs, dtype=float)
+        if rhs.shape[:1] != (self.size,):
+            raise InvalidParameterError(f"rhs must have {self.size} rows, got shape {rhs.shape}")
         return self.factorization(q, u, cx, cv)(rhs)
 
     def factorization(
@@ -745,7 +749,7 @@ class SceneProblem:
 
         def solve(rhs: ArrayLike) -> FloatArray:
             rhs = np.asarray(rhs, dtype=float)
-            if rhs.shape[0] != self.size:
+            if rhs.shape[:1] != (self.size,):
                 raise InvalidParameterError(
                     f"rhs must have {self.size} rows, got shape {rhs.shape}"
                 )
