@@ -223,19 +223,21 @@ def solve_stage(
     Newton's method on ``R(y) = a(x_pred + cx y, v_pred + cv y) − y`` has the
     iteration matrix ``I − cx A_x − cv A_v``, which is exactly ``problem.solve``.
     A problem with a ``factorization`` has that matrix factorized at the first iterate
-    and refactorized after each update, except while the updates contract by
-    ``_CHORD_RATE`` (1/4) or more and, at the observed rate ``θ``, the iterations left
+    and refactorized after each update, except once two updates in a row have contracted
+    by ``_CHORD_RATE`` (1/4) or more and, at the observed rate ``θ``, the iterations left
     can reach the tolerance: near the root the matrix is then kept (the chord, or
     simplified Newton, iteration: a force evaluation and the forward and back
-    substitutions of the kept factors per update, converging linearly). Its updates
-    stop on the error estimate ``θ/(1 − θ)·|dy|`` held to ``_CHORD_SAFETY`` (1/10) of
-    the tolerance, in place of ``|dy|`` (Newton's error after an update is far below
-    it); an update of the kept matrix that does not contract is rejected, not applied,
+    substitutions of the kept factors per update, converging linearly). From its second
+    update on it stops on the error estimate ``θ/(1 − θ)·|dy|`` held to
+    ``_CHORD_SAFETY`` (1/10) of the tolerance, ``θ`` the ratio of two of its updates,
+    in place of ``|dy|`` (Newton's error after an update is far below it; the first
+    kept update stops like Newton's); an update of the kept matrix that does not
+    contract is rejected, not applied,
     and the matrix refactorized where the iterate is; ``max_iterations`` counts the
     applied updates. Far from the root, where
     Newton's updates shrink slowly, this is Newton's method. It trades factorizations
-    for force evaluations (on the benchmark cloth: 92 instead of 148 factorizations,
-    217 instead of 168 evaluations over 20 steps). (Hairer and Wanner, "Solving
+    for force evaluations (on the benchmark cloth: 112 instead of 148 factorizations,
+    170 instead of 168 evaluations over 20 steps). (Hairer and Wanner, "Solving
     Ordinary Differential Equations II", §IV.8, for the rate and error estimates.)
     For a linear problem one iteration from ``y₀ = 0`` is exact,
     ``y = (I − cx A_x − cv A_v)⁻¹ a(x_pred, v_pred)``: one force evaluation and
@@ -261,7 +263,8 @@ def solve_stage(
         factorize = None
     solver, rejected = None, None
     size, previous = math.inf, math.nan
-    iteration = 0
+    iteration = streak = 0  # streak: consecutive updates that contracted by _CHORD_RATE
+    previous_kept = False  # whether the last applied update came from a kept matrix
     while iteration < max_iterations:  # the applied updates (a rejected one is not counted)
         if rejected is None:
             x = x_pred + cx * y
@@ -291,19 +294,24 @@ def solve_stage(
             )
         rate = size / previous if previous > 0 else math.nan
         # the error left after the update: far below it for Newton (quadratic convergence),
-        # about rate/(1 − rate) of it for a kept matrix (linear convergence at that rate)
-        error = size * rate / (1.0 - rate) / _CHORD_SAFETY if kept else size
+        # about rate/(1 − rate) of it for a kept matrix (linear convergence at that rate) --
+        # a rate measured between two of its updates: the first one's ratio to a Newton
+        # update says how fast Newton went, not the kept matrix, and it stops like Newton
+        chord = kept and previous_kept
+        error = size * rate / (1.0 - rate) / _CHORD_SAFETY if chord else size
         moves_x = abs_cx * error > rtol * x_scale
         moves_v = abs_cv * error > rtol * v_scale
         if error <= rtol * _max_abs(y) or not (moves_x or moves_v):
             return y
+        streak = streak + 1 if rate <= _CHORD_RATE else 0
         if factorize is not None:
-            # keep the matrix while the updates contract by _CHORD_RATE and, at that rate, the
+            # keep the matrix after two updates in a row that contracted by _CHORD_RATE (one
+            # lucky ratio far from the root is not enough) while, at that rate, the
             # iterations left reach the tolerance; otherwise refactorize at the new iterate
             left = max_iterations - iteration
-            reaches = rate**left * error <= rtol * _max_abs(y) if rate <= _CHORD_RATE else False
-            if not reaches:
+            if not (streak >= 2 and rate**left * error <= rtol * _max_abs(y)):
                 solver = None
+        previous_kept = kept
         previous = size
     relative = size / max(_max_abs(y), 1e-300)
     raise NewtonConvergenceError(

@@ -482,7 +482,8 @@ def test_frozen_newton_matrix_is_kept_near_the_root_and_refreshed_far_from_it():
 
     near = Counted(1.0)  # quadratic convergence from the start: the matrix is kept
     solve_stage(near, np.array([1.0]), np.zeros(1), 0.01, 0.0)
-    assert near.factorizations == 2 < near.evaluations  # (no rate before the first update)
+    # (kept after two updates in a row contracted by 4×: the third factorization is kept)
+    assert near.factorizations == 3 < near.evaluations
     far = Counted(2000.0)  # Newton's linear phase far from the root: refreshed at each update
     solve_stage(far, np.array([1.3]), np.zeros(1), 3.0, 0.0)
     assert far.factorizations > far.evaluations / 2
@@ -513,8 +514,66 @@ def test_growing_updates_of_a_frozen_matrix_are_rejected(k, cx):
     reference = brentq(lambda y: -k * (x_pred[0] + cx * y) ** 3 - y, -1e9, 1e9, xtol=1e-300)
     problem = StaleCubic(k)
     y = solve_stage(problem, x_pred, np.zeros(1), cx, 0.0)
-    assert y[0] == pytest.approx(reference, rel=1e-9)
+    assert abs(cx * (y[0] - reference)) <= 1e-12 * abs(x_pred[0])  # the documented test
     assert problem.factorizations >= 3  # refactorized after the rejected updates
+
+
+class _Scalar:
+    """A scalar stage problem from an acceleration and its slope, with a factorization."""
+
+    linear = False
+
+    def __init__(self, accel, slope, factorized=True):
+        self.accel, self.slope = accel, slope
+        if not factorized:
+            self.factorization = None
+
+    def acceleration(self, x, v):
+        return self.accel(x)
+
+    def solve(self, x, v, cx, cv, rhs):
+        return rhs / (1 - cx * self.slope(x))
+
+    def factorization(self, x, v, cx, cv):
+        pivot = 1 - cx * self.slope(x)
+        return lambda rhs: rhs / pivot
+
+
+def test_first_kept_update_stops_like_newton_across_a_kink():
+    """(From a review) slopes −1e4, −1000 and −0.001 with the root 1e-6 past the kink at
+    x = 1: the ratio of the first kept update to the Newton update before it said nothing
+    about the kept matrix, and the stage stopped 1e6·rtol off the root."""
+    offset = 0.5 + 1e-6 * 1.001
+
+    def accel(x):
+        return np.where(
+            x > 1,
+            offset - 0.001 * (x - 1),
+            np.where(x > -1, offset - 1000 * (x - 1), offset + 2000 - 1e4 * (x + 1)),
+        )
+
+    def slope(x):
+        return np.where(x > 1, -0.001, np.where(x > -1, -1000.0, -1e4))
+
+    root = 0.5 + 1e-6  # y = a(0.5 + y): on the soft side, x = 1 + 1e-6
+    assert accel(np.array([0.5 + root]))[0] == pytest.approx(root, rel=1e-12)
+    for factorized in (True, False):
+        problem = _Scalar(accel, slope, factorized)
+        y = solve_stage(problem, np.array([0.5]), np.zeros(1), 1.0, 0.0, guess=np.array([-100.0]))
+        assert abs(y[0] - root) <= 1e-12 * 1.0
+
+
+def test_one_lucky_rate_far_from_the_root_does_not_keep_the_matrix():
+    """(From a review) a = −k sin x: a Newton ratio of 0.23 at the second update, far from
+    the root, kept the matrix and the stage failed (or found another root) where Newton
+    converges in 12 evaluations."""
+    k, cx, x0 = 7.644740515133426, 0.5846813769558022, -7.060448569377218
+    plain = _Scalar(lambda x: -k * np.sin(x), lambda x: -k * np.cos(x), factorized=False)
+    kept = _Scalar(lambda x: -k * np.sin(x), lambda x: -k * np.cos(x))
+    y_plain = solve_stage(plain, np.array([x0]), np.zeros(1), cx, 0.0)
+    y = solve_stage(kept, np.array([x0]), np.zeros(1), cx, 0.0)
+    assert y[0] == pytest.approx(y_plain[0], rel=1e-11)
+    assert y[0] == pytest.approx(-k * math.sin(x0 + cx * y[0]), rel=1e-11)  # a root
 
 
 @pytest.mark.parametrize(
