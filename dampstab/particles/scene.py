@@ -706,10 +706,14 @@ class SceneProblem:
             free body with ``cx = cv = 0`` is not singular, but a step that exactly hits
             an eigenvalue is).
         """
+        rhs = self._checked_rhs(rhs)  # before factorizing: a wrong shape costs nothing
+        return self.factorization(q, u, cx, cv)(rhs)
+
+    def _checked_rhs(self, rhs: ArrayLike) -> FloatArray:
         rhs = np.asarray(rhs, dtype=float)
         if rhs.shape[:1] != (self.size,):
             raise InvalidParameterError(f"rhs must have {self.size} rows, got shape {rhs.shape}")
-        return self.factorization(q, u, cx, cv)(rhs)
+        return rhs
 
     def factorization(
         self, q: ArrayLike, u: ArrayLike, cx: float, cv: float
@@ -748,11 +752,7 @@ class SceneProblem:
                     self._factor_cache[key] = factor
 
         def solve(rhs: ArrayLike) -> FloatArray:
-            rhs = np.asarray(rhs, dtype=float)
-            if rhs.shape[:1] != (self.size,):
-                raise InvalidParameterError(
-                    f"rhs must have {self.size} rows, got shape {rhs.shape}"
-                )
+            rhs = self._checked_rhs(rhs)
             if factor is None:
                 return rhs.copy()
             scaled = rhs * (self.mass if rhs.ndim == 1 else self.mass[:, None])
