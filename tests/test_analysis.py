@@ -29,6 +29,17 @@ from dampstab.regimes import Regime, eigenvalues
 METHODS = sorted(integrators.METHODS)
 
 
+def assert_step_within_lanczos_tolerance(
+    sparse: float, dense: float, label: str, *, below: float = 2e-6
+) -> None:
+    """A sparse (Lanczos) stable step against the dense analysis's: never above it (to
+    round-off), at most ``below`` relative under it; a zero or infinite dense step exactly."""
+    if dense == 0 or math.isinf(dense):
+        assert sparse == dense, label
+        return
+    assert dense * (1 - below) <= sparse <= dense * (1 + 1e-12), label
+
+
 def chain_frequencies(n: int, k: float, m: float) -> np.ndarray:
     """ω_j = 2√(k/m) sin(jπ/(2(n+1))) of the fixed-fixed chain.
 
@@ -400,12 +411,10 @@ def test_sparse_step_never_exceeds_the_dense_limit_on_a_cloth(c, drag):
     # the candidate modes carry an upper value of ω_max², never a lower one
     assert -sparse.a_x.min() >= top * (1 + 1e-14)
     for method in METHODS:
-        exact, estimate = dense.stable_step[method], sparse.stable_step[method]
-        if exact == 0 or math.isinf(exact):
-            assert estimate == exact, method
-            continue
         # never above the true limit (to round-off), and within Lanczos's tolerance of it
-        assert exact * (1 - 2e-6) <= estimate <= exact * (1 + 1e-12), method
+        assert_step_within_lanczos_tolerance(
+            sparse.stable_step[method], dense.stable_step[method], method
+        )
 
 
 def test_stiffness_proportional_damping_is_recognized_and_nothing_else():
@@ -646,11 +655,9 @@ def test_sparse_estimate_of_a_chain_far_from_unit_scale(k, c):
     # the candidate modes carry an upper value of ω_max², never a lower one
     assert -sparse.a_x.min() >= exact**2 * (1 - 1e-14)
     for method in methods:
-        reference, estimate = dense.stable_step[method], sparse.stable_step[method]
-        if reference == 0 or math.isinf(reference):
-            assert estimate == reference, method
-            continue
-        assert reference * (1 - 2e-6) <= estimate <= reference * (1 + 1e-12), method
+        assert_step_within_lanczos_tolerance(
+            sparse.stable_step[method], dense.stable_step[method], method
+        )
 
 
 def _failing_lanczos(matrix, start, tol, **_):
@@ -687,8 +694,9 @@ def test_arpack_fallback_is_held_to_the_lanczos_tolerance(monkeypatch, k):
     exact = chain_frequencies(400, k, 1.0)[-1]
     assert sparse.omega_max == pytest.approx(exact, rel=1e-9, abs=0)
     for method in methods:
-        reference, estimate = dense.stable_step[method], sparse.stable_step[method]
-        assert reference * (1 - 2e-6) <= estimate <= reference * (1 + 1e-12), method
+        assert_step_within_lanczos_tolerance(
+            sparse.stable_step[method], dense.stable_step[method], method
+        )
 
 
 def _rayleigh_of_start(matrix, start, tol, *, largest):
@@ -940,8 +948,12 @@ def test_flat_cloth_lanczos_runs_on_its_in_plane_coordinates(monkeypatch):
     result = analyze_scene(cloth, methods=["symplectic_euler"], dense_limit=0)
     assert sizes == [cloth.free_dofs.size * 2 // 3]
     dense = analyze_scene(cloth, methods=["symplectic_euler"])
-    step, exact = result.stable_step["symplectic_euler"], dense.stable_step["symplectic_euler"]
-    assert exact * (1 - 1e-6) <= step <= exact * (1 + 1e-12)
+    assert_step_within_lanczos_tolerance(
+        result.stable_step["symplectic_euler"],
+        dense.stable_step["symplectic_euler"],
+        "symplectic_euler",
+        below=1e-6,
+    )
 
 
 def test_certified_scenes_skip_the_symmetric_part_with_the_same_answer(monkeypatch):
@@ -971,8 +983,9 @@ def test_certified_scenes_skip_the_symmetric_part_with_the_same_answer(monkeypat
     assert certified.omega_max == pytest.approx(general.omega_max, rel=1e-12)
     for method in methods:
         assert certified.stable_step[method] == pytest.approx(general.stable_step[method], rel=1e-9)
-        assert certified.stable_step[method] <= dense.stable_step[method] * (1 + 1e-12)
-        assert certified.stable_step[method] >= dense.stable_step[method] * (1 - 1e-6)
+        assert_step_within_lanczos_tolerance(
+            certified.stable_step[method], dense.stable_step[method], method, below=1e-6
+        )
 
 
 @pytest.mark.parametrize("exponent", [-200, -100, 0, 100])
