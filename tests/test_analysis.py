@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import mmap
 
 import numpy as np
 import pytest
@@ -834,6 +835,49 @@ def test_stored_basis_and_replayed_ritz_vectors_agree(monkeypatch, name, budget_
     assert replayed[0] == pytest.approx(stored[0], rel=1e-12, abs=1e-14 * scale)
     # the same Ritz vector: the same recurrence, summed in another order
     np.testing.assert_allclose(replayed[1], stored[1], atol=1e-9)
+
+
+def _mapping_flags(address: int) -> set[str] | None:
+    """The VmFlags of the mapping holding ``address`` (Linux /proc/self/smaps), else None."""
+    try:
+        text = open("/proc/self/smaps").read()
+    except OSError:
+        return None
+    inside = False
+    for line in text.splitlines():
+        head = line.split()[0]
+        if "-" in head and ":" not in head:  # a mapping's header line: "lo-hi perms ..."
+            lo, hi = (int(part, 16) for part in head.split("-"))
+            inside = lo <= address < hi
+        elif inside and line.startswith("VmFlags:"):
+            return set(line.split()[1:])
+    return None
+
+
+@pytest.mark.parametrize("rows", [0, 1, 3])
+def test_the_lanczos_basis_is_lazily_committed_in_base_pages(rows):
+    from dampstab.particles import analysis
+
+    size = 300_000  # 2.4 MB a row, beyond numpy's own huge-page threshold
+    basis = analysis._lazy_rows(rows, size)
+    assert basis.shape == (rows, size) and basis.dtype == np.float64
+    assert basis.flags.c_contiguous and basis.flags.writeable
+    if rows == 0:
+        return
+    basis[-1] = np.arange(size, dtype=float)  # written like the recurrence writes its rows
+    np.testing.assert_array_equal(basis[-1], np.arange(size, dtype=float))
+    if rows > 1:
+        assert not basis[0].any()  # untouched anonymous memory reads as zeros
+    flags = _mapping_flags(basis.__array_interface__["data"][0])
+    if flags is None or not hasattr(mmap, "MADV_NOHUGEPAGE"):
+        pytest.skip("no /proc/self/smaps or no MADV_NOHUGEPAGE on this platform")
+    # "nh": advised against huge pages; "hg" would be numpy's own MADV_HUGEPAGE
+    assert "nh" in flags and "hg" not in flags
+    # the reference: a numpy array of the same size is advised for huge pages where numpy
+    # does so (it checks the kernel), so the test tells the two allocations apart
+    plain = np.ones(rows * size)
+    plain_flags = _mapping_flags(plain.__array_interface__["data"][0])
+    assert plain_flags is not None and "nh" not in plain_flags
 
 
 @pytest.mark.parametrize("threads", [2, 3])

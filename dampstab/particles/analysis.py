@@ -131,6 +131,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import math
+import mmap
 import sys
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
@@ -186,7 +187,8 @@ RCM_MIN_SIZE: int = 200_000
 LANCZOS_LOW_RTOL: float = 1e-4
 #: Memory the Lanczos recurrence may use to store its basis vectors, from which it then
 #: assembles the Ritz vector directly; the steps of a longer run beyond it are replayed
-#: (a second mat-vec each). Rows never written are never touched (on Linux, never mapped).
+#: (a second mat-vec each). Rows never written are never touched (never mapped), and the
+#: rows written are mapped in base pages, not huge pages (:func:`_lazy_rows`).
 LANCZOS_BASIS_BYTES: int = 512 * 2**20
 #: The Lanczos mat-vec is split over threads in row blocks of at least this many entries:
 #: handing a block to a thread costs ~0.2-0.4 ms here, and below ~2·10⁶ entries a serial
@@ -973,8 +975,8 @@ def _lanczos_top(
     matrix = _RowSplit(matrix)
     for _ in range(max_restarts + 1):
         vector /= _norm(vector)
-        # untouched rows of np.empty are never committed: only the steps taken cost memory
-        basis = np.empty((min(steps_cap, LANCZOS_BASIS_BYTES // (8 * size)), size))
+        # untouched rows are never committed: only the steps taken cost memory
+        basis = _lazy_rows(min(steps_cap, LANCZOS_BASIS_BYTES // (8 * size)), size)
         alphas, betas, ritz, z, floor, stored = _lanczos_first_pass(
             matrix, vector, tol, steps_cap, basis, daxpy, ddot, dnrm2
         )
@@ -991,6 +993,29 @@ def _lanczos_top(
         if residual <= tol * max(abs(theta), floor):
             return theta, vector, residual, True
     return theta, vector, residual, False
+
+
+def _lazy_rows(rows: int, size: int) -> FloatArray:
+    """An uninitialized ``(rows, size)`` float64 array (zeros, in fact) whose memory is
+    committed page by page as it is written, in base pages rather than huge pages.
+
+    For the Lanczos basis, written once and read once, both in order. numpy asks Linux
+    for transparent huge pages on every large array (``madvise(MADV_HUGEPAGE)``), and
+    with the common ``defrag=madvise`` setting the first write to each 2 MiB page may
+    stall on memory compaction: writing the basis of a 10⁶-spring network (80 rows of
+    4 MB) cost 10 ms a row that way here, a mat-vec and a half, against ≈ 2 ms in base
+    pages, and the whole analysis 4.6 s against 3.4 s. Huge pages save TLB misses on
+    scattered reads (the mat-vec's gathers, which keep them); a sequential stream gains
+    nothing from them. An anonymous ``mmap`` is not advised for huge pages (and is advised
+    against them where the platform has ``MADV_NOHUGEPAGE``, in case THP is ``always``);
+    it is unmapped when the array is freed.
+    """
+    if rows * size == 0:
+        return np.empty((rows, size))
+    buffer = mmap.mmap(-1, rows * size * 8)
+    if hasattr(mmap, "MADV_NOHUGEPAGE"):  # pragma: no branch - Linux
+        buffer.madvise(mmap.MADV_NOHUGEPAGE)
+    return np.frombuffer(buffer, dtype=np.float64).reshape(rows, size)
 
 
 def _lanczos_first_pass(
