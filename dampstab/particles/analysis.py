@@ -895,7 +895,9 @@ def _norm(vector: FloatArray) -> float:
 
 def _unit_scale_exponent(values: FloatArray) -> int:
     """The ``e`` for which ``2^e max|values|`` lies in ``[1/2, 1)`` (0 if none is finite > 0)."""
-    largest = float(np.max(np.abs(values))) if values.size else 0.0
+    # (the largest and the smallest value, two reductions: no temporary |values|, which at
+    # 10⁶ springs is 64 MB of fresh memory per call)
+    largest = float(np.maximum(np.max(values), -np.min(values))) if values.size else 0.0
     if not (largest > 0.0 and math.isfinite(largest)):
         return 0
     return -math.frexp(largest)[1]
