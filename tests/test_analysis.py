@@ -837,6 +837,33 @@ def test_stored_basis_and_replayed_ritz_vectors_agree(monkeypatch, name, budget_
     np.testing.assert_allclose(replayed[1], stored[1], atol=1e-9)
 
 
+@pytest.mark.parametrize(
+    "values",
+    [
+        [-3.0, 1.0],  # the largest magnitude is the smallest value
+        [0.5, -0.25],
+        [-1e-310],  # subnormal
+        [1e308, -1.7e308],
+        [2.0**-1074, -(2.0**-1074)],
+        [-0.0, 0.0],
+        [np.nan, 1.0],
+        [1.0, -np.inf],
+        [],
+    ],
+)
+def test_unit_scale_exponent_brings_the_largest_magnitude_to_one_half_or_more(values):
+    from dampstab.particles import analysis
+
+    values = np.array(values, dtype=float)
+    exponent = analysis._unit_scale_exponent(values)
+    with np.errstate(invalid="ignore"):
+        largest = float(np.max(np.abs(values))) if values.size else 0.0
+    if not (math.isfinite(largest) and largest > 0):
+        assert exponent == 0
+    else:  # the reference: |values| formed explicitly, and frexp's exact power of two
+        assert 0.5 <= math.ldexp(largest, exponent) < 1.0
+
+
 def _mapping_flags(address: int) -> set[str] | None:
     """The VmFlags of the mapping holding ``address`` (Linux /proc/self/smaps), else None."""
     try:
