@@ -1006,11 +1006,11 @@ def _lazy_rows(rows: int, size: int) -> FloatArray:
     with the common ``defrag=madvise`` setting the first write to each 2 MiB page may
     stall on memory compaction: writing the basis of a 10⁶-spring network (80 rows of
     4 MB) cost 10 ms a row that way here, a mat-vec and a half, against ≈ 2 ms in base
-    pages, and the whole analysis 4.6 s against 3.4 s. Huge pages save TLB misses on
-    scattered reads (the mat-vec's gathers, which keep them); a sequential stream gains
-    nothing from them. An anonymous ``mmap`` is not advised for huge pages (and is advised
-    against them where the platform has ``MADV_NOHUGEPAGE``, in case THP is ``always``);
-    it is unmapped when the array is freed.
+    pages, and the whole analysis 4.6 s against 3.8 s (medians of six interleaved pairs).
+    Huge pages save TLB misses on scattered reads (the mat-vec's gathers, which keep
+    them); a sequential stream gains nothing from them. An anonymous ``mmap`` is not
+    advised for huge pages (and is advised against them where the platform has
+    ``MADV_NOHUGEPAGE``, in case THP is ``always``); it is unmapped when the array is freed.
     """
     if rows * size == 0:
         return np.empty((rows, size))
