@@ -849,62 +849,95 @@ def test_stored_basis_and_replayed_ritz_vectors_agree(monkeypatch, name, budget_
         [np.nan, 1.0],
         [1.0, -np.inf],
         [],
+        np.array([1, 2], dtype=np.uint8),  # −min wraps for unsigned integers
+        np.array([-128, 3], dtype=np.int8),
+        np.array([True, False]),
     ],
 )
 def test_unit_scale_exponent_brings_the_largest_magnitude_to_one_half_or_more(values):
     from dampstab.particles import analysis
 
-    values = np.array(values, dtype=float)
+    values = np.asarray(values, dtype=None if isinstance(values, np.ndarray) else float)
     exponent = analysis._unit_scale_exponent(values)
     with np.errstate(invalid="ignore"):
-        largest = float(np.max(np.abs(values))) if values.size else 0.0
+        largest = float(np.max(np.abs(values.astype(float)))) if values.size else 0.0
     if not (math.isfinite(largest) and largest > 0):
         assert exponent == 0
     else:  # the reference: |values| formed explicitly, and frexp's exact power of two
         assert 0.5 <= math.ldexp(largest, exponent) < 1.0
 
 
-def _mapping_flags(address: int) -> set[str] | None:
-    """The VmFlags of the mapping holding ``address`` (Linux /proc/self/smaps), else None."""
+def _mapping_fields(address: int) -> dict[str, str] | None:
+    """The smaps fields (``Rss``, ``VmFlags``, ...) of the mapping holding ``address``
+    (Linux /proc/self/smaps), else None."""
     try:
-        text = open("/proc/self/smaps").read()
+        with open("/proc/self/smaps") as smaps:
+            text = smaps.read()
     except OSError:
         return None
-    inside = False
+    fields: dict[str, str] | None = None
     for line in text.splitlines():
         head = line.split()[0]
         if "-" in head and ":" not in head:  # a mapping's header line: "lo-hi perms ..."
+            if fields is not None:
+                break
             lo, hi = (int(part, 16) for part in head.split("-"))
-            inside = lo <= address < hi
-        elif inside and line.startswith("VmFlags:"):
-            return set(line.split()[1:])
-    return None
+            if lo <= address < hi:
+                fields = {}
+        elif fields is not None and ":" in head:
+            fields[head.rstrip(":")] = line.split(":", 1)[1].strip()
+    return fields
 
 
 @pytest.mark.parametrize("rows", [0, 1, 3])
 def test_the_lanczos_basis_is_lazily_committed_in_base_pages(rows):
     from dampstab.particles import analysis
 
-    size = 300_000  # 2.4 MB a row, beyond numpy's own huge-page threshold
+    size = 300_000  # 2.4 MB a row
     basis = analysis._lazy_rows(rows, size)
     assert basis.shape == (rows, size) and basis.dtype == np.float64
     assert basis.flags.c_contiguous and basis.flags.writeable
     if rows == 0:
         return
     basis[-1] = np.arange(size, dtype=float)  # written like the recurrence writes its rows
+    fields = _mapping_fields(basis.__array_interface__["data"][0])
+    if fields is not None and "Rss" in fields:
+        # only the row written is resident (and a page at either end of it)
+        resident = int(fields["Rss"].split()[0]) * 1024
+        assert resident <= basis[-1].nbytes + 2 * mmap.PAGESIZE
     np.testing.assert_array_equal(basis[-1], np.arange(size, dtype=float))
     if rows > 1:
         assert not basis[0].any()  # untouched anonymous memory reads as zeros
-    flags = _mapping_flags(basis.__array_interface__["data"][0])
-    if flags is None or not hasattr(mmap, "MADV_NOHUGEPAGE"):
-        pytest.skip("no /proc/self/smaps or no MADV_NOHUGEPAGE on this platform")
-    # "nh": advised against huge pages; "hg" would be numpy's own MADV_HUGEPAGE
-    assert "nh" in flags and "hg" not in flags
-    # the reference: a numpy array of the same size is advised for huge pages where numpy
-    # does so (it checks the kernel), so the test tells the two allocations apart
-    plain = np.ones(rows * size)
-    plain_flags = _mapping_flags(plain.__array_interface__["data"][0])
-    assert plain_flags is not None and "nh" not in plain_flags
+    if fields is None or "VmFlags" not in fields or not hasattr(mmap, "MADV_NOHUGEPAGE"):
+        pytest.skip("no /proc/self/smaps VmFlags or no MADV_NOHUGEPAGE on this platform")
+    flags = set(fields["VmFlags"].split())
+    # "nh": advised against huge pages; "sh" would be a shared mapping (Python's mmap default)
+    assert "nh" in flags and "sh" not in flags
+
+
+def test_the_lanczos_basis_survives_a_kernel_refusing_the_advice_and_names_a_refusal(monkeypatch):
+    import errno
+    import types
+
+    from dampstab.particles import analysis
+
+    class Refusing(mmap.mmap):  # a kernel built without THP answers EINVAL to the advice
+        def madvise(self, *args):
+            raise OSError(errno.EINVAL, "Invalid argument")
+
+    platform = {name: getattr(mmap, name) for name in ("MAP_PRIVATE",) if hasattr(mmap, name)}
+    fake = types.SimpleNamespace(mmap=Refusing, MADV_NOHUGEPAGE=14, **platform)
+    monkeypatch.setattr(analysis, "mmap", fake)
+    basis = analysis._lazy_rows(2, 1000)
+    basis[1] = 1.0
+    assert basis.shape == (2, 1000) and basis[1].sum() == 1000.0 and not basis[0].any()
+
+    def no_memory(*args, **kwargs):
+        raise OSError(errno.ENOMEM, "Cannot allocate memory")
+
+    monkeypatch.setattr(fake, "mmap", no_memory)
+    with pytest.raises(MemoryError, match="Lanczos basis"):
+        analysis._lazy_rows(2, 1000)
 
 
 @pytest.mark.parametrize("threads", [2, 3])

@@ -134,7 +134,7 @@ import math
 import mmap
 import sys
 from collections.abc import Iterator, Mapping
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
@@ -187,8 +187,8 @@ RCM_MIN_SIZE: int = 200_000
 LANCZOS_LOW_RTOL: float = 1e-4
 #: Memory the Lanczos recurrence may use to store its basis vectors, from which it then
 #: assembles the Ritz vector directly; the steps of a longer run beyond it are replayed
-#: (a second mat-vec each). Rows never written are never touched (never mapped), and the
-#: rows written are mapped in base pages, not huge pages (:func:`_lazy_rows`).
+#: (a second mat-vec each). Rows never written are never faulted in (Linux, macOS), and the
+#: rows written are in base pages, not transparent huge pages (:func:`_lazy_rows`).
 LANCZOS_BASIS_BYTES: int = 512 * 2**20
 #: The Lanczos mat-vec is split over threads in row blocks of at least this many entries:
 #: handing a block to a thread costs ~0.2-0.4 ms here, and below ~2·10⁶ entries a serial
@@ -895,9 +895,15 @@ def _norm(vector: FloatArray) -> float:
 
 def _unit_scale_exponent(values: FloatArray) -> int:
     """The ``e`` for which ``2^e max|values|`` lies in ``[1/2, 1)`` (0 if none is finite > 0)."""
-    # (the largest and the smallest value, two reductions: no temporary |values|, which at
-    # 10⁶ springs is 64 MB of fresh memory per call)
-    largest = float(np.maximum(np.max(values), -np.min(values))) if values.size else 0.0
+    if not values.size:
+        return 0
+    if values.dtype.kind == "f":
+        # the largest and the smallest value, two reductions: no temporary |values|, which
+        # at 10⁶ springs is 64 MB of fresh memory per call
+        largest = float(np.maximum(np.max(values), -np.min(values)))
+    else:  # integers (whose −min and |min| can wrap) and booleans as floats; complex moduli
+        values = values if values.dtype.kind == "c" else values.astype(np.float64)
+        largest = float(np.max(np.abs(values)))
     if not (largest > 0.0 and math.isfinite(largest)):
         return 0
     return -math.frexp(largest)[1]
@@ -998,25 +1004,39 @@ def _lanczos_top(
 
 
 def _lazy_rows(rows: int, size: int) -> FloatArray:
-    """An uninitialized ``(rows, size)`` float64 array (zeros, in fact) whose memory is
-    committed page by page as it is written, in base pages rather than huge pages.
+    """An uninitialized ``(rows, size)`` float64 array (zeros, in fact) whose pages are
+    faulted in as it is written (Linux, macOS; Windows commits the whole buffer, as
+    ``np.empty`` does), in base pages rather than transparent huge pages.
 
     For the Lanczos basis, written once and read once, both in order. numpy asks Linux
-    for transparent huge pages on every large array (``madvise(MADV_HUGEPAGE)``), and
-    with the common ``defrag=madvise`` setting the first write to each 2 MiB page may
-    stall on memory compaction: writing the basis of a 10⁶-spring network (80 rows of
-    4 MB) cost 10 ms a row that way here, a mat-vec and a half, against ≈ 2 ms in base
-    pages, and the whole analysis 4.6 s against 3.8 s (medians of six interleaved pairs).
-    Huge pages save TLB misses on scattered reads (the mat-vec's gathers, which keep
-    them); a sequential stream gains nothing from them. An anonymous ``mmap`` is not
-    advised for huge pages (and is advised against them where the platform has
-    ``MADV_NOHUGEPAGE``, in case THP is ``always``); it is unmapped when the array is freed.
+    for transparent huge pages on every array of 4 MiB or more (``MADV_HUGEPAGE``),
+    and with the common ``defrag=madvise`` setting the first write to each 2 MiB page
+    may stall on memory compaction: writing the basis of a 10⁶-spring network (80 rows
+    of 4 MB) cost 10 ms a row that way here, a mat-vec and a half, against ≈ 2 ms in
+    base pages, and the whole analysis 4.6 s against 3.8 s (medians of six interleaved
+    pairs). A trade: when a huge page is free without compaction its first write is
+    cheaper (≈ 1 ms a row here), but the stalls dominated, and a sequential stream has
+    no TLB misses for huge pages to save (the mat-vec's scattered gathers do, and keep
+    numpy's). The buffer is a private anonymous ``mmap`` (``MAP_PRIVATE`` where the
+    platform has it; Python's default is a shared mapping), advised ``MADV_NOHUGEPAGE``
+    where that exists, in case THP is ``always`` -- advice only: a kernel without THP
+    refuses it (``EINVAL``), and the buffer is used as it is. It is unmapped when the
+    array is freed. An allocation the system refuses raises :class:`MemoryError`, as
+    ``np.empty`` would.
     """
     if rows * size == 0:
         return np.empty((rows, size))
-    buffer = mmap.mmap(-1, rows * size * 8)
+    nbytes = rows * size * 8
+    try:
+        if hasattr(mmap, "MAP_PRIVATE"):  # pragma: no branch - POSIX
+            buffer = mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE)
+        else:  # pragma: no cover - Windows: no flags argument
+            buffer = mmap.mmap(-1, nbytes)
+    except OSError as exc:
+        raise MemoryError(f"cannot allocate {nbytes} bytes for the Lanczos basis: {exc}") from exc
     if hasattr(mmap, "MADV_NOHUGEPAGE"):  # pragma: no branch - Linux
-        buffer.madvise(mmap.MADV_NOHUGEPAGE)
+        with suppress(OSError):
+            buffer.madvise(mmap.MADV_NOHUGEPAGE)
     return np.frombuffer(buffer, dtype=np.float64).reshape(rows, size)
 
 
