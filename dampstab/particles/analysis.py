@@ -86,7 +86,8 @@ computed from scaled vectors. Should neither the recurrence nor its fallback
 The Lanczos is the plain three-term recurrence without re-orthogonalization [6]_; it
 keeps its basis vectors while they fit ``LANCZOS_BASIS_BYTES`` and assembles ψ from them,
 replaying in a second pass the steps of a longer run beyond them. Its cost is its
-mat-vecs (split over threads for large matrices), about ``c/√gap`` of them for the
+mat-vecs (split over threads for large matrices, and there, with numba, formed from the
+upper triangle alone: half the bytes), about ``c/√gap`` of them for the
 relative gap below the top of the spectrum -- a few dozen for a random network, whose
 stiffest modes are localized (40 at 10⁵ springs, 80 at 10⁶, as the top two come closer),
 and growing with n for a regular cloth, whose top is clustered (gap ∝ 1/n; 632 and 1000
@@ -146,6 +147,8 @@ import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
 
 from dampstab._validation import InvalidParameterError, check_choice
+from dampstab.particles import _symmetric
+from dampstab.particles._symmetric import SymmetricSplit
 
 if TYPE_CHECKING:
     from dampstab.particles.scene import Scene
@@ -193,7 +196,9 @@ LANCZOS_BASIS_BYTES: int = 512 * 2**20
 #: The Lanczos mat-vec is split over threads in row blocks of at least this many entries:
 #: handing a block to a thread costs ~0.2-0.4 ms here, and below ~2·10⁶ entries a serial
 #: mat-vec, cache-resident, is as fast (measured on 2 cores: 0.8·10⁶ entries 0.83×,
-#: 1.6·10⁶ 0.99×, 3.2·10⁶ 1.56×, 6.3·10⁶ 1.70×, 12.6·10⁶ 1.53× with two threads).
+#: 1.6·10⁶ 0.99×, 3.2·10⁶ 1.56×, 6.3·10⁶ 1.70×, 12.6·10⁶ 1.53× with two threads). From
+#: ``2 · PARALLEL_MIN_ENTRIES`` entries on, with numba, it is the upper-triangle product
+#: (:mod:`dampstab.particles._symmetric`).
 PARALLEL_MIN_ENTRIES: int = 1 << 20
 
 FloatArray = NDArray[np.float64]
@@ -980,7 +985,7 @@ def _lanczos_top(
     steps_cap = max(2000, 20 * math.isqrt(size))
     vector = np.array(start, dtype=float)
     theta = residual = math.nan
-    matrix = _RowSplit(matrix)
+    matrix = _lanczos_operator(matrix)
     for _ in range(max_restarts + 1):
         vector /= _norm(vector)
         # untouched rows are never committed: only the steps taken cost memory
@@ -1041,7 +1046,7 @@ def _lazy_rows(rows: int, size: int) -> FloatArray:
 
 
 def _lanczos_first_pass(
-    matrix: _RowSplit,
+    matrix: _RowSplit | SymmetricSplit,
     start: FloatArray,
     tol: float,
     steps_cap: int,
@@ -1109,7 +1114,7 @@ def _ritz_terms(alphas: FloatArray, betas: FloatArray, z: FloatArray, residual_t
 
 
 def _lanczos_ritz_vector(
-    matrix: _RowSplit,
+    matrix: _RowSplit | SymmetricSplit,
     basis: FloatArray,
     start: FloatArray,
     alphas: FloatArray,
@@ -1140,6 +1145,37 @@ def _lanczos_ritz_vector(
     return vector
 
 
+def _split_pieces(nnz: int) -> int:
+    """Row blocks for a mat-vec with ``nnz`` entries: one per thread of
+    :func:`dampstab.get_num_threads`, each of at least ``PARALLEL_MIN_ENTRIES`` entries,
+    and a single block below ``2 · PARALLEL_MIN_ENTRIES``."""
+    from dampstab._kernels import get_num_threads
+
+    # (the thread setting is consulted only when a split is possible, as by the kernels)
+    if nnz < 2 * PARALLEL_MIN_ENTRIES:
+        return 1
+    return max(1, min(get_num_threads(), nnz // PARALLEL_MIN_ENTRIES))
+
+
+def _lanczos_operator(matrix: sp.csr_matrix) -> _RowSplit | SymmetricSplit:
+    """The mat-vec of :func:`_lanczos_top` for the symmetric ``matrix``.
+
+    From the diagonal and upper triangle alone (:class:`SymmetricSplit`, numba) for a
+    banded matrix of ``2 · PARALLEL_MIN_ENTRIES`` entries or more -- half the bytes
+    streamed per mat-vec, 1.6-1.7× the split scipy product at 10⁶ springs (random network
+    7.9 → 4.9 ms, cloth 4.4 → 2.6 ms) --, else scipy's CSR product split by rows
+    (:class:`_RowSplit`). Both give the same bits whatever the number of threads (the two
+    differ from each other by rounding), and one object serves the whole recurrence, so
+    every mat-vec of a run (the first pass, the replay, the explicit residual) is the same
+    sequence of operations.
+    """
+    if _symmetric.wanted(matrix, 2 * PARALLEL_MIN_ENTRIES):
+        split = SymmetricSplit.build(matrix, _split_pieces(matrix.nnz))
+        if split is not None:
+            return split
+    return _RowSplit(matrix)
+
+
 class _RowSplit:
     """A CSR matrix whose mat-vec is split by rows over threads.
 
@@ -1152,15 +1188,10 @@ class _RowSplit:
     """
 
     def __init__(self, matrix: sp.csr_matrix) -> None:
-        from dampstab._kernels import get_num_threads
-
         self.shape = matrix.shape
         self._matrix = matrix
         rows, nnz = matrix.shape[0], matrix.nnz
-        # (the thread setting is consulted only when a split is possible, as by the kernels)
-        pieces = 1
-        if nnz >= 2 * PARALLEL_MIN_ENTRIES:
-            pieces = max(1, min(get_num_threads(), nnz // PARALLEL_MIN_ENTRIES))
+        pieces = _split_pieces(nnz)
         cuts = np.searchsorted(matrix.indptr, nnz * np.arange(1, pieces) // pieces)
         bounds = np.unique(np.concatenate([[0], cuts, [rows]]))
         self._blocks: list[tuple[int, int, sp.csr_matrix]] = []

@@ -1,0 +1,203 @@
+"""The mat-vec of a large symmetric matrix from its upper triangle (optional numba).
+
+The Lanczos recurrence of the sparse scene analysis (:mod:`dampstab.particles.analysis`)
+is a sequence of mat-vecs with one symmetric matrix, and at 10⁶ springs each one streams
+the matrix from memory (70-100 MB). :class:`SymmetricSplit` streams only its diagonal and
+strict upper triangle -- half the bytes -- and forms ``y = (D + U + Uᵀ) x`` (each entry
+``u_ij`` used twice: ``y_i += u_ij x_j`` and ``y_j += u_ij x_i``), split by rows over
+threads. The scatters from one row block into a later one (for a banded matrix, a
+bandwidth's worth of rows at each cut) are summed first, serially and in row order, into
+a small buffer from which the later block starts its rows; every block then writes its
+own rows only. So every entry of ``y`` is summed in the serial product's order: the
+result is the same, bit for bit, whatever the number of threads, and call after call
+(the replay of the Lanczos recurrence depends on the latter). It differs from scipy's
+CSR product by rounding (the terms of a row are added in another order), and from it
+otherwise only for a matrix that is not exactly symmetric: the lower triangle is never
+read, so the product is that of the symmetric matrix with the same upper triangle.
+
+Measured on 2 cores (medians of interleaved runs, 10⁶-spring scenes): 1.6-1.7× the
+row-split scipy product (random network 7.9 → 4.9 ms, cloth 4.4 → 2.6 ms); building the
+triangle costs ≈ 10-20 such mat-vecs (serial, 50-70 ms at 8·10⁶ entries), and holds
+≈ 60 % of the matrix's memory besides it. Used only when numba is importable (and not
+disabled with ``DAMPSTAB_DISABLE_NUMBA=1``), for float64 matrices of at least
+``2 · PARALLEL_MIN_ENTRIES`` entries whose entries lie near the diagonal (banded, as a
+cloth or an RCM-renumbered network: at most 1/64 of them farther than n/64 columns,
+else the serial cross-block sum would grow); numba is imported on the first such call,
+never by ``import dampstab``.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import importlib
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from .._kernels import _numba_wanted
+
+__all__ = ["AVAILABLE", "SymmetricSplit", "wanted"]
+
+#: True when the loops can be used (numba installed, not disabled).
+AVAILABLE: bool = _numba_wanted()
+
+_compiled_module: Any = None
+
+
+def _loops() -> Any:
+    """The jitted loops (:mod:`dampstab.particles._symmetric_numba`), imported on first use."""
+    global _compiled_module
+    if _compiled_module is None:
+        module = importlib.import_module("dampstab.particles._symmetric_numba")
+        if module.numba is None:
+            raise ImportError("numba could not be imported")
+        _compiled_module = module
+    return _compiled_module
+
+
+def wanted(matrix: sp.csr_matrix, min_entries: int) -> bool:
+    """Whether the loops are there for ``matrix`` (square float64 CSR, ``min_entries``
+    entries or more); :meth:`SymmetricSplit.build` then decides on its band."""
+    global AVAILABLE
+    if (
+        not AVAILABLE
+        or matrix.nnz < min_entries
+        or matrix.shape[0] != matrix.shape[1]
+        or matrix.dtype != np.float64
+    ):
+        return False
+    try:
+        _loops()
+    except ImportError:  # pragma: no cover - numba found but broken: stay with scipy
+        AVAILABLE = False
+        return False
+    return True
+
+
+#: A matrix takes :class:`SymmetricSplit` when at most this fraction of its upper entries
+#: lies farther than ``n · BAND_FRACTION`` columns from the diagonal.
+BAND_FRACTION: float = 1.0 / 64.0
+
+
+class SymmetricSplit:
+    """``y = A x`` for a symmetric CSR matrix ``A``, from its diagonal and upper triangle.
+
+    Parameters
+    ----------
+    matrix : scipy.sparse.csr_matrix, shape (n, n)
+        Square, float64 and symmetric (its lower triangle is not read). Column indices
+        need not be sorted; repeated entries are summed.
+    pieces : int
+        Row blocks, one per thread (cut at equal numbers of upper-triangle entries plus
+        rows); 1 computes in the calling thread. The result does not depend on it.
+
+    Notes
+    -----
+    Row ``i`` of block ``[lo, hi)`` adds ``d_i x_i + Σ_j u_ij x_j`` to ``y_i`` and
+    ``u_ij x_i`` to ``y_j`` for each ``j > i`` with ``j < hi``; the entries with
+    ``j ≥ hi`` are summed before the blocks run (in row order, from zero) and start the
+    rows of the later blocks, as the serial product would have added them first. The
+    rows of a block whose entries all stay below ``hi`` run without that test. One
+    instance must not be used by two threads at once (its buffer is shared).
+    """
+
+    def __init__(self, matrix: sp.csr_matrix, pieces: int) -> None:
+        parts = self._parts_of(matrix)
+        self._setup(matrix.shape, parts[:5], pieces)
+
+    @classmethod
+    def build(cls, matrix: sp.csr_matrix, pieces: int) -> SymmetricSplit | None:
+        """The split of ``matrix``, or None when it is not banded (see ``BAND_FRACTION``)."""
+        parts = cls._parts_of(matrix)
+        uptr, far = parts[1], parts[5]
+        if far > BAND_FRACTION * int(uptr[-1]):
+            return None
+        split = cls.__new__(cls)
+        split._setup(matrix.shape, parts[:5], pieces)
+        return split
+
+    @staticmethod
+    def _parts_of(matrix: sp.csr_matrix) -> tuple[Any, ...]:
+        if matrix.shape[0] != matrix.shape[1]:
+            raise ValueError(f"SymmetricSplit needs a square matrix, got shape {matrix.shape}")
+        n = matrix.shape[0]
+        indices = matrix.indices
+        if indices.dtype not in (np.int32, np.int64):  # pragma: no cover - scipy's own types
+            indices = indices.astype(np.int64)
+        data = np.asarray(matrix.data, dtype=np.float64)
+        near = max(int(n * BAND_FRACTION), 1)
+        return _loops().upper_part(matrix.indptr, indices, data, n, near)
+
+    def _setup(self, shape: tuple[int, int], parts: tuple[Any, ...], pieces: int) -> None:
+        n = shape[0]
+        self.shape = shape
+        diag, uptr, uind, udat, reach = parts
+        if uptr[-1] < np.iinfo(np.int32).max:
+            uptr = uptr.astype(np.int32)
+        self._parts = (diag, uptr, uind, udat)
+        work = uptr.astype(np.int64) + np.arange(n + 1)  # entries and rows before each row
+        pieces = max(1, min(int(pieces), n))
+        cuts = np.searchsorted(work, work[-1] * np.arange(1, pieces) // pieces)
+        bounds = np.unique(np.concatenate([[0], cuts, [n]])).tolist() if n else []
+        cross_rows: list[NDArray[np.int64]] = []
+        cross_positions: list[NDArray[np.int64]] = []
+        spans: list[tuple[int, int, int]] = []
+        for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+            crossing = np.flatnonzero(reach[lo:hi] >= hi)
+            safe = lo + int(crossing[0]) if crossing.size else hi
+            first, last = int(uptr[safe]), int(uptr[hi])
+            columns = uind[first:last]
+            where = np.flatnonzero(columns >= hi)  # (in row order, then stored order)
+            rows = np.repeat(np.arange(safe, hi), np.diff(uptr[safe : hi + 1]))
+            cross_rows.append(rows[where])
+            cross_positions.append(first + where)
+            spans.append((lo, safe, hi))
+        positions = np.concatenate(cross_positions) if spans else np.zeros(0, np.int64)
+        self._cross_rows = np.concatenate(cross_rows) if spans else np.zeros(0, np.int64)
+        self._cross_positions = positions.astype(np.int64)
+        targets, slots = np.unique(uind[self._cross_positions], return_inverse=True)
+        self._cross_slots = slots.astype(np.int64).reshape(-1)
+        self._buffer = np.empty(targets.size)
+        self._blocks: list[tuple[int, int, int, NDArray[np.int64], NDArray[np.int64]]] = []
+        for lo, safe, hi in spans:
+            a, b = np.searchsorted(targets, [lo, hi])
+            mine = np.arange(a, b, dtype=np.int64)
+            self._blocks.append((lo, safe, hi, targets[a:b].astype(np.int64), mine))
+
+    def __matmul__(self, vector: NDArray[np.float64]) -> NDArray[np.float64]:
+        vector = np.ascontiguousarray(vector, dtype=np.float64)
+        if vector.shape != (self.shape[1],):
+            raise ValueError(
+                f"dimension mismatch: a vector of shape {vector.shape} for a matrix of "
+                f"shape {self.shape}"
+            )
+        loops = _loops()
+        kernel = loops.upper_rows_matvec
+        diag, uptr, uind, udat = self._parts
+        out = np.empty(self.shape[0])
+        if not self._blocks:
+            return out
+        buffer = self._buffer
+        loops.cross_scatter(
+            self._cross_rows, self._cross_positions, self._cross_slots, udat, vector, buffer
+        )
+
+        def piece(lo: int, safe: int, hi: int, targets: Any, slots: Any) -> None:
+            kernel(diag, uptr, uind, udat, vector, out, lo, safe, hi, targets, slots, buffer)
+
+        if len(self._blocks) == 1:
+            piece(*self._blocks[0])
+        else:
+            from .._kernels import _executor
+
+            pool = _executor(len(self._blocks) - 1)
+            futures = [pool.submit(piece, *block) for block in self._blocks[1:]]
+            try:
+                piece(*self._blocks[0])
+            finally:
+                concurrent.futures.wait(futures)
+            for future in futures:
+                future.result()  # re-raise a worker's exception
+        return out
