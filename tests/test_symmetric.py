@@ -155,6 +155,47 @@ def test_a_matrix_far_from_banded_is_left_to_scipy():
     np.testing.assert_array_equal(split @ x, _symmetric.SymmetricSplit(tethered, 1) @ x)
 
 
+def _with_far(n: int, far: int, special: int) -> scipy.sparse.csr_matrix:
+    """Tridiagonal plus ``special`` couplings: ``far`` of them n/64 + 1 columns off the
+    diagonal (far), the others n/64 (near)."""
+    near = n // 64
+    rows = np.arange(special) * 3
+    offsets = np.where(np.arange(special) < far, near + 1, near)
+    r = np.r_[np.arange(n - 1), rows]
+    c = np.r_[np.arange(1, n), rows + offsets]
+    upper = scipy.sparse.coo_matrix((np.linspace(0.5, 1.5, r.size), (r, c)), shape=(n, n))
+    return scipy.sparse.csr_matrix(upper + upper.T + scipy.sparse.diags(np.full(n, 4.0)))
+
+
+@needs_numba
+def test_the_band_gate_is_at_its_documented_limit_for_any_split():
+    n, special = 6400, 600
+    limit = int(_symmetric.BAND_FRACTION * (n - 1 + special))  # far entries allowed
+    for pieces in (1, 2, 3, 64):
+        assert _symmetric.SymmetricSplit.build(_with_far(n, limit, special), pieces) is not None
+        assert _symmetric.SymmetricSplit.build(_with_far(n, limit + 1, special), pieces) is None
+
+
+@needs_numba
+def test_the_lanczos_operator_leaves_a_scattered_matrix_to_scipy_on_any_threads(monkeypatch):
+    import dampstab
+    from dampstab.particles import analysis
+
+    monkeypatch.setattr(analysis, "PARALLEL_MIN_ENTRIES", 1)
+    rng = np.random.default_rng(3)
+    base = scipy.sparse.random(2000, 2000, density=0.005, random_state=rng)
+    scattered = scipy.sparse.csr_matrix(base + base.T)
+    previous = dampstab.get_num_threads()
+    try:
+        for threads in (1, 2, 3):
+            dampstab.set_num_threads(threads)
+            assert isinstance(analysis._lanczos_operator(scattered), analysis._RowSplit)
+            banded = analysis._lanczos_operator(_with_far(6400, 0, 600))
+            assert isinstance(banded, _symmetric.SymmetricSplit)
+    finally:
+        dampstab.set_num_threads(previous)
+
+
 @needs_numba
 def test_a_vector_of_the_wrong_shape_is_refused():
     operator = _symmetric.SymmetricSplit(_symmetric_matrices()["banded"], 2)

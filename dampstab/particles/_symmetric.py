@@ -99,7 +99,7 @@ class SymmetricSplit:
     ``u_ij x_i`` to ``y_j`` for each ``j > i`` with ``j < hi``; the entries with
     ``j ≥ hi`` are summed before the blocks run (in row order, from zero) and start the
     rows of the later blocks, as the serial product would have added them first. The
-    rows of a block whose entries all stay below ``hi`` run without that test. One
+    leading rows of a block, up to its first row reaching ``hi``, run without that test. One
     instance must not be used by two threads at once (its buffer is shared).
     """
 

@@ -3,8 +3,8 @@
 :func:`upper_part` splits a CSR matrix into its diagonal and its strict upper triangle;
 :func:`cross_scatter` sums, serially, the few scatters that cross from one row block into
 a later one; :func:`upper_rows_matvec` computes the rows ``[lo, hi)`` of
-``y = (D + U + Uᵀ) x``. All release the GIL, so that row blocks run on threads. Indices
-are cast to unsigned (``uintp``) before indexing: numba then leaves out the wrap-around
+``y = (D + U + Uᵀ) x``. All release the GIL, so that row blocks run on threads. In the
+mat-vec loops indices are cast to unsigned (``uintp``): numba then leaves out the wrap-around
 of negative indices, which cost 2.5× in this memory-bound loop. No ``fastmath``: every
 sum is formed in the serial product's order, so the result does not depend on the split
 or on timing (bit for bit).
