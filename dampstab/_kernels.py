@@ -77,7 +77,7 @@ import concurrent.futures
 import importlib.util
 import os
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -266,6 +266,21 @@ def _executor(workers: int) -> concurrent.futures.ThreadPoolExecutor:
         return _pool
 
 
+def _run_pieces(piece: Callable[..., Any], items: Sequence[Sequence[Any]]) -> list[Any]:
+    """``[piece(*item) for item in items]``, concurrently: the first item in the calling
+    thread, the others on the shared pool. Every piece has finished when this returns or
+    raises; a worker's exception is re-raised (the caller's own first)."""
+    if len(items) == 1:
+        return [piece(*items[0])]
+    pool = _executor(len(items) - 1)
+    futures = [pool.submit(piece, *item) for item in items[1:]]
+    try:
+        first = piece(*items[0])
+    finally:
+        concurrent.futures.wait(futures)
+    return [first] + [future.result() for future in futures]
+
+
 def _piece_bounds(n: int) -> list[tuple[int, int]]:
     """Contiguous pieces of ``range(n)``, one per thread, each at least PARALLEL_MIN_SIZE long."""
     pieces = max(1, min(get_num_threads(), n // PARALLEL_MIN_SIZE))
@@ -294,16 +309,7 @@ def _run(
         args += [out[lo:hi].reshape(-1) for out in outputs]
         return not (fast(*args) and exact(*args) >= 0)
 
-    bounds = _piece_bounds(inputs[0].shape[0])
-    if len(bounds) == 1:
-        return piece(*bounds[0])
-    pool = _executor(len(bounds) - 1)
-    futures = [pool.submit(piece, lo, hi) for lo, hi in bounds[1:]]
-    try:
-        finite = piece(*bounds[0])
-    finally:
-        concurrent.futures.wait(futures)
-    return all([future.result() for future in futures]) and finite
+    return all(_run_pieces(piece, _piece_bounds(inputs[0].shape[0])))
 
 
 def _flat_pair(

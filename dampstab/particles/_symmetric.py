@@ -28,7 +28,6 @@ never by ``import dampstab``.
 
 from __future__ import annotations
 
-import concurrent.futures
 import importlib
 from typing import Any
 
@@ -36,7 +35,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from .._kernels import _numba_wanted
+from .._kernels import _numba_wanted, _run_pieces
 
 __all__ = ["AVAILABLE", "SymmetricSplit", "wanted"]
 
@@ -187,17 +186,5 @@ class SymmetricSplit:
         def piece(lo: int, safe: int, hi: int, targets: Any, slots: Any) -> None:
             kernel(diag, uptr, uind, udat, vector, out, lo, safe, hi, targets, slots, buffer)
 
-        if len(self._blocks) == 1:
-            piece(*self._blocks[0])
-        else:
-            from .._kernels import _executor
-
-            pool = _executor(len(self._blocks) - 1)
-            futures = [pool.submit(piece, *block) for block in self._blocks[1:]]
-            try:
-                piece(*self._blocks[0])
-            finally:
-                concurrent.futures.wait(futures)
-            for future in futures:
-                future.result()  # re-raise a worker's exception
+        _run_pieces(piece, self._blocks)
         return out

@@ -130,7 +130,6 @@ References
 
 from __future__ import annotations
 
-import concurrent.futures
 import math
 import mmap
 import sys
@@ -1211,21 +1210,14 @@ class _RowSplit:
     def __matmul__(self, vector: FloatArray) -> FloatArray:
         if len(self._blocks) <= 1:
             return self._matrix @ vector
-        from dampstab._kernels import _executor
+        from dampstab._kernels import _run_pieces
 
         out = np.empty(self.shape[0])
 
         def piece(lo: int, hi: int, block: sp.csr_matrix) -> None:
             out[lo:hi] = block @ vector
 
-        pool = _executor(len(self._blocks) - 1)
-        futures = [pool.submit(piece, *item) for item in self._blocks[1:]]
-        try:
-            piece(*self._blocks[0])
-        finally:
-            concurrent.futures.wait(futures)
-        for future in futures:
-            future.result()  # re-raise a worker's exception
+        _run_pieces(piece, self._blocks)
         return out
 
 
