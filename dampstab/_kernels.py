@@ -106,7 +106,6 @@ PARALLEL_MIN_SIZE: int = 1 << 17
 
 _ALIGN = 64  # piece boundaries fall on multiples of 64 elements (whole cache lines of output)
 
-_kernels_module: Any = None
 _thread_setting: int | None = None  # set_num_threads; None: the environment or the CPU count
 _pool: concurrent.futures.ThreadPoolExecutor | None = None
 _pool_workers = 0  # how many workers _pool has
@@ -134,16 +133,19 @@ def _numba_wanted() -> bool:
 AVAILABLE: bool = _numba_wanted()
 
 
+def _numba_module(name: str) -> Any:
+    """The module ``name`` of jitted code, imported on first use (then from
+    ``sys.modules``); ImportError if numba itself could not be imported there (such a
+    module imports without numba, with ``numba = None``)."""
+    module = importlib.import_module(name)
+    if module.numba is None:
+        raise ImportError("numba could not be imported")
+    return module
+
+
 def _compiled() -> Any:
     """The jitted kernels (:mod:`dampstab._kernels_numba`), imported on the first large call."""
-    global _kernels_module
-    if _kernels_module is None:
-        from dampstab import _kernels_numba
-
-        if _kernels_numba.numba is None:
-            raise ImportError("numba could not be imported")
-        _kernels_module = _kernels_numba
-    return _kernels_module
+    return _numba_module("dampstab._kernels_numba")
 
 
 def _available_cpus() -> int:

@@ -28,32 +28,22 @@ never by ``import dampstab``.
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from .._kernels import _numba_wanted, _run_pieces
+from .._kernels import _numba_module, _numba_wanted, _run_pieces
 
 __all__ = ["AVAILABLE", "SymmetricSplit", "wanted"]
 
 #: True when the loops can be used (numba installed, not disabled).
 AVAILABLE: bool = _numba_wanted()
 
-_compiled_module: Any = None
-
-
 def _loops() -> Any:
     """The jitted loops (:mod:`dampstab.particles._symmetric_numba`), imported on first use."""
-    global _compiled_module
-    if _compiled_module is None:
-        module = importlib.import_module("dampstab.particles._symmetric_numba")
-        if module.numba is None:
-            raise ImportError("numba could not be imported")
-        _compiled_module = module
-    return _compiled_module
+    return _numba_module("dampstab.particles._symmetric_numba")
 
 
 def wanted(matrix: sp.csr_matrix, min_entries: int) -> bool:

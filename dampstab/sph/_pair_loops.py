@@ -30,13 +30,12 @@ agree to round-off (a few ulps) for the other kernels, whose numpy shapes use
 
 from __future__ import annotations
 
-import importlib
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .._kernels import _numba_wanted
+from .._kernels import _numba_module, _numba_wanted
 
 __all__ = ["AVAILABLE", "MIN_PARTICLES", "KERNEL_IDS", "geometry", "pair_forces", "wanted"]
 
@@ -53,9 +52,6 @@ KERNEL_IDS: dict[str, int] = {"cubic_spline": 0, "wendland_c2": 1, "poly6": 2, "
 #: True when the loops can be used (numba installed, not disabled).
 AVAILABLE: bool = _numba_wanted()
 
-_compiled_module: Any = None
-
-
 def wanted(n_particles: int, kernel_name: str) -> bool:
     """Whether the loops should take the pair passes of ``n_particles`` SPH particles."""
     global AVAILABLE
@@ -71,13 +67,7 @@ def wanted(n_particles: int, kernel_name: str) -> bool:
 
 def _loops() -> Any:
     """The jitted loops (:mod:`dampstab.sph._pair_loops_numba`), imported on the first call."""
-    global _compiled_module
-    if _compiled_module is None:
-        module = importlib.import_module("dampstab.sph._pair_loops_numba")
-        if module.numba is None:
-            raise ImportError("numba could not be imported")
-        _compiled_module = module
-    return _compiled_module
+    return _numba_module("dampstab.sph._pair_loops_numba")
 
 
 def geometry(
