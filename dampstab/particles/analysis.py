@@ -515,12 +515,21 @@ def _check_representable(raw: sp.csr_matrix, scaled: sp.csr_matrix, what: str) -
 
 
 def _abs_max(matrix: sp.csr_matrix) -> float:
-    """``max |a_ij|`` over the stored entries (0 if none; inf or NaN if one is not finite),
-    from the largest and smallest entry: two reductions, no temporary of the matrix's size."""
-    data = matrix.data
-    if not data.size:
+    """``max |a_ij|`` over the stored entries (0 if none; inf or NaN if one is not finite)."""
+    return _largest_magnitude(matrix.data)
+
+
+def _largest_magnitude(values: NDArray[Any]) -> float:
+    """``max |values|`` (0 if empty; inf or NaN if one is not finite). For floats from the
+    largest and the smallest value, two reductions: no temporary ``|values|`` (64 MB of
+    fresh memory per call at 10⁶ springs). Integers (whose −min and |min| can wrap) and
+    booleans are taken as floats; complex values by their moduli."""
+    if not values.size:
         return 0.0
-    return float(np.maximum(np.max(data), -np.min(data)))
+    if values.dtype.kind == "f":
+        return float(np.maximum(np.max(values), -np.min(values)))
+    values = values if values.dtype.kind == "c" else values.astype(np.float64)
+    return float(np.max(np.abs(values)))
 
 
 def _time_unit(stiffness: sp.csr_matrix, damping: sp.csr_matrix) -> float:
@@ -899,15 +908,7 @@ def _norm(vector: FloatArray) -> float:
 
 def _unit_scale_exponent(values: FloatArray) -> int:
     """The ``e`` for which ``2^e max|values|`` lies in ``[1/2, 1)`` (0 if none is finite > 0)."""
-    if not values.size:
-        return 0
-    if values.dtype.kind == "f":
-        # the largest and the smallest value, two reductions: no temporary |values|, which
-        # at 10⁶ springs is 64 MB of fresh memory per call
-        largest = float(np.maximum(np.max(values), -np.min(values)))
-    else:  # integers (whose −min and |min| can wrap) and booleans as floats; complex moduli
-        values = values if values.dtype.kind == "c" else values.astype(np.float64)
-        largest = float(np.max(np.abs(values)))
+    largest = _largest_magnitude(values)
     if not (largest > 0.0 and math.isfinite(largest)):
         return 0
     return -math.frexp(largest)[1]
