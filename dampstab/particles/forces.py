@@ -43,6 +43,7 @@ References
 from __future__ import annotations
 
 import abc
+import functools
 import importlib
 import math
 import reprlib
@@ -56,6 +57,8 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
 from dampstab._validation import InvalidParameterError, SceneError, UnknownMethodError
+
+from . import _assembly
 
 __all__ = [
     "FORCE_TYPES",
@@ -608,6 +611,19 @@ class _PairPattern:
     block_indices: IntArray  # block-sparse (BSR) column of each distinct block
     block_indptr: IntArray
 
+    @property
+    def distinct(self) -> bool:
+        """No two blocks coincide (no repeated pair, no ``i = j``): nothing to sum."""
+        return self.starts.size == self.order.size
+
+    @functools.cached_property
+    def slots(self) -> NDArray[np.intp]:
+        """The block receiving each of ``[(i, j)…, (j, i)…, (p, p)…]`` (distinct blocks:
+        the inverse of ``order``)."""
+        slots = np.empty_like(self.order)
+        slots[self.order] = np.arange(self.order.size)
+        return slots
+
 
 def _pair_pattern(first: IntArray, second: IntArray, n: int, d: int) -> _PairPattern:
     first = np.asarray(first, dtype=np.int64)
@@ -632,6 +648,22 @@ def _assemble_on_pattern(pattern: _PairPattern, blocks: FloatArray, sign: float)
     """The pair Jacobian of ``blocks`` (shape (m, d, d)) on ``pattern``, as CSR without its
     exact zeros."""
     n, d = pattern.n, pattern.d
+    size = n * d
+    if pattern.distinct and _assembly.wanted(pattern.first.size):
+        data, indices, indptr = _assembly.pair_csr(
+            pattern.first,
+            pattern.second,
+            pattern.paired,
+            pattern.slots,
+            pattern.block_indptr,
+            pattern.block_indices,
+            blocks,
+            sign,
+        )
+        matrix = sp.csr_matrix((data, indices, indptr), shape=(size, size))
+        matrix.has_sorted_indices = True
+        matrix.eliminate_zeros()
+        return matrix
     flat = blocks.reshape(-1, d * d)
     by_entry = np.ascontiguousarray(flat.T)  # contiguous weights for bincount
     diagonal = np.empty((pattern.paired.size, d * d))
@@ -643,9 +675,7 @@ def _assemble_on_pattern(pattern: _PairPattern, blocks: FloatArray, sign: float)
     off_diagonal = -sign * flat
     values = np.concatenate([off_diagonal, off_diagonal, sign * diagonal])[pattern.order]
     # blocks coincide only for repeated pairs (or i = j): otherwise nothing to sum
-    distinct = pattern.starts.size == pattern.order.size
-    summed = values if distinct else np.add.reduceat(values, pattern.starts, axis=0)
-    size = n * d
+    summed = values if pattern.distinct else np.add.reduceat(values, pattern.starts, axis=0)
     matrix = sp.bsr_matrix(
         (summed.reshape(-1, d, d), pattern.block_indices.copy(), pattern.block_indptr.copy()),
         shape=(size, size),
@@ -1038,7 +1068,11 @@ class Springs(Force):
         stretch = 1.0 - ratio
         if clamp:
             stretch = np.maximum(stretch, 0.0)
-        block_x = self.k[:, None, None] * (uu + stretch[:, None, None] * transverse)
+        # k (uuᵀ + s P), formed in place: each (m, d, d) temporary is fresh memory (72 MB at
+        # 10⁶ springs in 3-D), and the same products and sums in any order of operands
+        block_x = stretch[:, None, None] * transverse
+        block_x += uu
+        block_x *= self.k[:, None, None]
         has_damping = self.c > 0
         # the dashpots' position derivative is c/ℓ [u (Pw)ᵀ + (u·w) P]: exactly zero where the
         # ends move alike (a scene at rest), and then not formed (five (m, d, d) temporaries)
@@ -1049,7 +1083,7 @@ class Springs(Force):
             block_x += (self.c * inv_length)[:, None, None] * (
                 u[:, :, None] * pw[:, None, :] + uw[:, None, None] * transverse
             )
-        block_v = self.c[:, None, None] * uu
+        block_v = np.multiply(uu, self.c[:, None, None], out=uu)  # (uu is not needed again)
         return block_x, block_v
 
     def jacobians(

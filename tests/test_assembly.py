@@ -1,0 +1,169 @@
+"""The one-pass CSR assembly of pair Jacobians (dampstab.particles._assembly, numba).
+
+References: a dense matrix summed block by block in plain loops (an independent code path),
+and the numpy assembly of the same pattern, which the numba path must match bit for bit
+(values, column indices, row pointers and their dtype).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dampstab.particles import _assembly, forces
+
+needs_numba = pytest.mark.skipif(not _assembly.AVAILABLE, reason="numba is not installed")
+
+
+def _pairs(rng: np.random.Generator, n: int, m: int) -> np.ndarray:
+    """``m`` distinct unordered pairs of distinct particles among ``n`` (either order)."""
+    keys = rng.choice(n * (n - 1) // 2, size=m, replace=False)
+    i, j = np.triu_indices(n, 1)
+    pairs = np.stack([i[keys], j[keys]], axis=1)
+    flip = rng.random(m) < 0.5
+    pairs[flip] = pairs[flip, ::-1]
+    return pairs
+
+
+def _dense(first, second, blocks, n, sign):
+    d = blocks.shape[1]
+    out = np.zeros((n * d, n * d))
+    for e, (i, j) in enumerate(zip(first, second, strict=True)):
+        b = blocks[e]
+        for r, c, s in ((i, j, -sign), (j, i, -sign), (i, i, sign), (j, j, sign)):
+            out[r * d : (r + 1) * d, c * d : (c + 1) * d] += s * b
+    return out
+
+
+def _both_paths(monkeypatch, first, second, blocks, n, antisymmetric):
+    monkeypatch.setattr(_assembly, "MIN_PAIRS", 10**12)
+    reference = forces.assemble_pair_blocks(
+        first, second, blocks, n, antisymmetric_pair=antisymmetric
+    )
+    monkeypatch.setattr(_assembly, "MIN_PAIRS", 0)
+    calls = []
+    kernel = _assembly.pair_csr
+    monkeypatch.setattr(_assembly, "pair_csr", lambda *a: calls.append(1) or kernel(*a))
+    fast = forces.assemble_pair_blocks(first, second, blocks, n, antisymmetric_pair=antisymmetric)
+    assert calls == [1]  # the numba path did run
+    return reference, fast
+
+
+def _assert_same_csr(a, b):
+    assert a.shape == b.shape
+    assert a.indices.dtype == b.indices.dtype and a.indptr.dtype == b.indptr.dtype
+    np.testing.assert_array_equal(a.indptr, b.indptr)
+    np.testing.assert_array_equal(a.indices, b.indices)
+    assert a.data.tobytes() == b.data.tobytes()  # bit for bit, signed zeros included
+    assert a.has_sorted_indices and b.has_sorted_indices
+
+
+@needs_numba
+@pytest.mark.parametrize("d", [1, 2, 3])
+@pytest.mark.parametrize("antisymmetric", [True, False])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_numba_assembly_matches_the_numpy_path_bit_for_bit_and_the_dense_sum(
+    monkeypatch, d, antisymmetric, seed
+):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(5, 60))
+    m = int(rng.integers(1, min(200, n * (n - 1) // 2)))
+    pairs = _pairs(rng, n, m)
+    blocks = rng.standard_normal((m, d, d)) * 10.0 ** rng.integers(-200, 200, size=(m, 1, 1))
+    blocks[rng.random((m, d, d)) < 0.3] = 0.0  # exact zeros: not stored
+    reference, fast = _both_paths(monkeypatch, pairs[:, 0], pairs[:, 1], blocks, n, antisymmetric)
+    _assert_same_csr(fast, reference)
+    dense = _dense(pairs[:, 0], pairs[:, 1], blocks, n, -1.0 if antisymmetric else 1.0)
+    scale = np.abs(dense).max(initial=0.0)
+    np.testing.assert_allclose(fast.toarray(), dense, rtol=1e-15, atol=1e-15 * scale)
+    assert not np.any(fast.data == 0.0)
+
+
+@needs_numba
+def test_numba_assembly_keeps_particles_without_pairs_and_empty_blocks(monkeypatch):
+    # particles 0, 3 and 7 are in no pair (empty block rows); one block is all zeros
+    pairs = np.array([[1, 2], [4, 6], [2, 5], [6, 1]])
+    blocks = np.arange(4 * 9, dtype=float).reshape(4, 3, 3) - 5.0
+    blocks[2] = 0.0
+    reference, fast = _both_paths(monkeypatch, pairs[:, 0], pairs[:, 1], blocks, 8, True)
+    _assert_same_csr(fast, reference)
+    np.testing.assert_array_equal(fast.toarray(), _dense(pairs[:, 0], pairs[:, 1], blocks, 8, -1.0))
+    assert np.diff(fast.indptr)[[0, 1, 2, 9, 10, 11, 21, 22, 23]].sum() == 0
+
+
+@needs_numba
+def test_numba_assembly_takes_int64_patterns(monkeypatch):
+    rng = np.random.default_rng(5)
+    pairs = _pairs(rng, 30, 80)
+    blocks = rng.standard_normal((80, 2, 2))
+    pattern = forces._pair_pattern(pairs[:, 0], pairs[:, 1], 30, 2)
+    wide = forces._PairPattern(
+        pattern.n,
+        pattern.d,
+        pattern.first,
+        pattern.second,
+        pattern.paired,
+        pattern.order,
+        pattern.starts,
+        pattern.block_indices.astype(np.int64),
+        pattern.block_indptr.astype(np.int64),
+    )
+    arrays = []
+    for p in (pattern, wide):
+        arrays.append(
+            _assembly.pair_csr(
+                p.first, p.second, p.paired, p.slots, p.block_indptr, p.block_indices, blocks, -1.0
+            )
+        )
+    (data, indices, indptr), (wide_data, wide_indices, wide_indptr) = arrays
+    assert indices.dtype == np.int32 and indptr.dtype == np.int32
+    assert wide_indices.dtype == np.int64 and wide_indptr.dtype == np.int64
+    np.testing.assert_array_equal(wide_indices, indices)
+    np.testing.assert_array_equal(wide_indptr, indptr)
+    assert wide_data.tobytes() == data.tobytes()
+    monkeypatch.setattr(_assembly, "MIN_PAIRS", 0)
+    matrix = forces._assemble_on_pattern(wide, blocks, -1.0)  # scipy may narrow the indices
+    narrow = forces._assemble_on_pattern(pattern, blocks, -1.0)
+    np.testing.assert_array_equal(matrix.toarray(), narrow.toarray())
+
+
+def test_coinciding_blocks_take_the_numpy_path_and_are_summed(monkeypatch):
+    # a repeated pair (either order) and a pair i = j: blocks coincide, reduceat sums them
+    first = np.array([0, 1, 2, 3, 3])
+    second = np.array([1, 0, 2, 4, 4])
+    blocks = np.random.default_rng(2).standard_normal((5, 2, 2))
+    called = []
+    monkeypatch.setattr(_assembly, "MIN_PAIRS", 0)
+    monkeypatch.setattr(_assembly, "pair_csr", lambda *a: called.append(a))
+    matrix = forces.assemble_pair_blocks(first, second, blocks, 5)
+    assert not called
+    np.testing.assert_allclose(matrix.toarray(), _dense(first, second, blocks, 5, -1.0), atol=1e-15)
+
+
+def test_small_patterns_do_not_use_numba(monkeypatch):
+    rng = np.random.default_rng(3)
+    pairs = _pairs(rng, 40, _assembly.MIN_PAIRS // 1000 + 10)
+    called = []
+    monkeypatch.setattr(_assembly, "pair_csr", lambda *a: called.append(a))
+    blocks = rng.standard_normal((len(pairs), 2, 2))
+    forces.assemble_pair_blocks(pairs[:, 0], pairs[:, 1], blocks, 40)
+    assert not called
+    monkeypatch.setattr(_assembly, "AVAILABLE", False)
+    assert not _assembly.wanted(10**9)
+
+
+@needs_numba
+@pytest.mark.parametrize("moving", [False, True])
+def test_spring_jacobians_are_the_same_bits_on_either_path(monkeypatch, moving):
+    from dampstab.particles import grid
+
+    scene = grid(12, 9, k=50.0, c=0.3, mass=0.02, spacing=0.1, pinned="top-row")
+    term = next(t for t in scene.force_terms if hasattr(t, "n_springs"))
+    x = scene.positions + 0.01 * np.random.default_rng(4).standard_normal(scene.positions.shape)
+    v = np.random.default_rng(5).standard_normal(x.shape) if moving else np.zeros_like(x)
+    monkeypatch.setattr(_assembly, "MIN_PAIRS", 10**12)
+    reference = term.jacobians(x, v, scene.masses)
+    monkeypatch.setattr(_assembly, "MIN_PAIRS", 0)
+    fast = term.jacobians(x, v, scene.masses)
+    for a, b in zip(fast, reference, strict=True):
+        _assert_same_csr(a, b)
