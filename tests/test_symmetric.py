@@ -77,7 +77,9 @@ def test_the_upper_triangle_product_is_the_matrix_product(name, pieces):
 
 
 @needs_numba
-def test_the_split_never_changes_the_bits_of_random_matrices():
+@pytest.mark.parametrize("shift", [0, 6])  # blocks cut at any row, or at multiples of 64
+def test_the_split_never_changes_the_bits_of_random_matrices(monkeypatch, shift):
+    monkeypatch.setattr(_symmetric, "CHUNK_SHIFT", shift)
     rng = np.random.default_rng(15)
     for _ in range(40):
         n = int(rng.integers(1, 250))
@@ -272,3 +274,95 @@ def test_without_numba_the_lanczos_uses_the_scipy_product(monkeypatch):
     monkeypatch.setattr(_symmetric, "AVAILABLE", False)
     operator = analysis._lanczos_operator(_symmetric_matrices()["banded"])
     assert isinstance(operator, analysis._RowSplit)
+
+
+# -- the Lanczos step's vector work, fused into the product ---------------------------------
+
+
+def _step_case(n=300, seed=21):
+    rng = np.random.default_rng(seed)
+    base = scipy.sparse.random(n, n, density=0.03, random_state=rng)
+    matrix = scipy.sparse.csr_matrix(base + base.T + scipy.sparse.diags(rng.random(n)))
+    q, p = rng.standard_normal(n), rng.standard_normal(n)
+    return matrix, q / np.linalg.norm(q), p / np.linalg.norm(p)
+
+
+@needs_numba
+@pytest.mark.parametrize("shift", [0, 3, 6])
+def test_the_fused_lanczos_product_is_the_reference_step_on_any_split(monkeypatch, shift):
+    monkeypatch.setattr(_symmetric, "CHUNK_SHIFT", shift)
+    matrix, q, p = _step_case()
+    beta = 0.37
+    dense = matrix.toarray()
+    reference = dense @ q - beta * p  # numpy, dense: an independent code path
+    runs = []
+    for pieces in (1, 2, 3, 7, 64):
+        operator = _symmetric.SymmetricSplit(matrix, pieces)
+        starts = [block[0] for block in operator._blocks]
+        assert all(lo % (1 << shift) == 0 for lo in starts)  # every partial sum one block's
+        assert len(starts) > 1 or pieces == 1
+        runs.append(operator.lanczos_product(q, p, beta))
+    u, alpha = runs[0]
+    bound = 2 * 40 * EPS * (np.abs(dense) @ np.abs(q) + beta * np.abs(p))
+    np.testing.assert_array_less(np.abs(u - reference), bound)
+    assert alpha == pytest.approx(float(q @ reference), rel=0, abs=1e-13)
+    for other_u, other_alpha in runs[1:]:  # the same bits, whatever the split
+        np.testing.assert_array_equal(other_u, u)
+        assert other_alpha == alpha
+    # with β = 0 and no previous vector, u is the product itself, bit for bit
+    operator = _symmetric.SymmetricSplit(matrix, 3)
+    u0, alpha0 = operator.lanczos_product(q, np.zeros_like(q), 0.0)
+    np.testing.assert_array_equal(u0, operator @ q)
+
+
+@needs_numba
+def test_orthogonalize_and_normalize_round_each_operation_as_numpy_does():
+    # w = u − α q with α q rounded first (no fused multiply-add): the replay relies on
+    # the first pass's and its own loop rounding alike
+    rng = np.random.default_rng(22)
+    u, q = rng.standard_normal(1001), rng.standard_normal(1001)
+    alpha = 0.123456789
+    expected = u - alpha * q
+    w, norm = _symmetric.SymmetricSplit.orthogonalize(u.copy(), q, alpha)
+    np.testing.assert_array_equal(w, expected)
+    assert norm == pytest.approx(np.linalg.norm(expected), rel=4 * EPS)
+    row = np.full(1001, np.nan)
+    scaled = _symmetric.SymmetricSplit.normalize(w.copy(), 1.0 / norm, row)
+    np.testing.assert_array_equal(scaled, expected * (1.0 / norm))
+    np.testing.assert_array_equal(row, scaled)
+    np.testing.assert_array_equal(
+        _symmetric.SymmetricSplit.normalize(w.copy(), 0.5, None), expected * 0.5
+    )
+    # squares that underflow (or overflow) are left to dnrm2, which scales
+    for scale in (1e-200, 1e200):
+        tiny, norm = _symmetric.SymmetricSplit.orthogonalize(scale * u, scale * q, alpha)
+        assert np.isfinite(norm) and norm > 0
+        assert norm == pytest.approx(scale * np.linalg.norm(expected), rel=1e-13)
+
+
+@needs_numba
+@pytest.mark.parametrize("operator_kind", ["symmetric", "row split"])
+def test_the_replay_reproduces_the_first_pass_vectors_bit_for_bit(monkeypatch, operator_kind):
+    from dampstab.particles import analysis
+
+    matrix, q, _ = _step_case(n=400, seed=23)
+    operator = (
+        _symmetric.SymmetricSplit(matrix, 3)
+        if operator_kind == "symmetric"
+        else analysis._RowSplit(matrix)
+    )
+    steps = 60
+    basis = np.empty((steps + 1, matrix.shape[0]))
+    alphas, betas, *_ = analysis._lanczos_first_pass(operator, q, 1e-300, steps, basis)
+    assert alphas.size == steps  # (a tolerance no run reaches: every step taken)
+    z = np.random.default_rng(24).standard_normal(steps)
+    psi = z[0] * q
+    current, previous = q, np.zeros_like(q)
+    for step in range(steps - 1):
+        beta = betas[step - 1] if step else 0.0
+        work = operator.replay_product(
+            current, previous, beta, alphas[step], 1.0 / betas[step], z[step + 1], psi
+        )
+        np.testing.assert_array_equal(work, basis[step + 1])  # q_{j+1}, bit for bit
+        previous, current = current, work
+    np.testing.assert_allclose(psi, z @ basis[:steps], rtol=0, atol=1e-12)

@@ -15,8 +15,22 @@ CSR product by rounding (the terms of a row are added in another order), and fro
 otherwise only for a matrix that is not exactly symmetric: the lower triangle is never
 read, so the product is that of the symmetric matrix with the same upper triangle.
 
+The Lanczos recurrence's vector work is done in the same row loop, on each row as it
+completes (every scatter into row ``i`` comes from an earlier row): the first pass's
+``u = A q − β p`` and the partial sums of ``α = qᵀu`` (:meth:`SymmetricSplit.lanczos_product`;
+per ``2^CHUNK_SHIFT`` rows, the blocks cut at multiples of it, so the same bits on any
+number of threads), then ``w = u − α q`` with ``‖w‖²`` and ``q' = w/β'`` in two plain
+loops (:meth:`~SymmetricSplit.orthogonalize`, :meth:`~SymmetricSplit.normalize`) -- where
+the BLAS path makes five passes over the vectors -- and the replay's whole step
+``w = ((A q − β p) − α q)(1/β')``, ``ψ += z w`` (:meth:`~SymmetricSplit.replay_product`)
+with no pass of its own, rounding each operation as the first pass does (no fused
+multiply-add: numba without ``fastmath``), so the replayed ``q_j`` are the first pass's
+bit for bit.
+
 Measured on 2 cores (medians of interleaved runs, 10⁶-spring scenes): 1.6-1.7× the
-row-split scipy product (random network 7.9 → 4.9 ms, cloth 4.4 → 2.6 ms); building the
+row-split scipy product (random network 7.9 → 4.9 ms, cloth 4.4 → 2.6 ms), and with
+the fused vector work the whole Lanczos run 1.5× the same product with BLAS-1 vector
+work (cloth: 7.9 → 5.3 s for its 1868 mat-vecs; random network 0.90 → 0.70 s); building the
 triangle costs ≈ 10-20 such mat-vecs (serial, 50-70 ms at 8·10⁶ entries), and holds
 ≈ 60 % of the matrix's memory besides it. Used only when numba is importable (and not
 disabled with ``DAMPSTAB_DISABLE_NUMBA=1``), for float64 matrices of at least
@@ -28,6 +42,7 @@ never by ``import dampstab``.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -64,6 +79,11 @@ def wanted(matrix: sp.csr_matrix, min_entries: int) -> bool:
         return False
     return True
 
+
+#: The rows of one partial sum of :meth:`SymmetricSplit.lanczos_product`'s ``α`` (its
+#: order does not depend on the number of threads): ``2**CHUNK_SHIFT`` rows, and the row
+#: blocks are cut at multiples of it.
+CHUNK_SHIFT: int = 6
 
 #: A matrix takes :class:`SymmetricSplit` when at most this fraction of its upper entries
 #: lies farther than ``n · BAND_FRACTION`` columns from the diagonal.
@@ -129,6 +149,9 @@ class SymmetricSplit:
         work = uptr.astype(np.int64) + np.arange(n + 1)  # entries and rows before each row
         pieces = max(1, min(int(pieces), n))
         cuts = np.searchsorted(work, work[-1] * np.arange(1, pieces) // pieces)
+        # at multiples of 2^CHUNK_SHIFT rows: each partial sum of lanczos_product is one block's
+        self._shift = CHUNK_SHIFT
+        cuts = (cuts >> self._shift) << self._shift
         bounds = np.unique(np.concatenate([[0], cuts, [n]])).tolist() if n else []
         cross_rows: list[NDArray[np.int64]] = []
         cross_positions: list[NDArray[np.int64]] = []
@@ -156,12 +179,75 @@ class SymmetricSplit:
             self._blocks.append((lo, safe, hi, targets[a:b].astype(np.int64), mine))
 
     def __matmul__(self, vector: NDArray[np.float64]) -> NDArray[np.float64]:
+        return self._product(self._checked(vector), (0, _NONE, 0.0, 0.0, 0.0, 0.0, _NONE, _NONE, 0))
+
+    # -- the Lanczos recurrence's vector work, done in the product's row loop --------------
+    #
+    # The first pass's step is u = A q − β p, α = qᵀu (in the row loop, as each row of A q
+    # is complete), w = u − α q with ‖w‖ (lanczos_orthogonalize), then q' = w / β'
+    # (lanczos_normalize); the replay's is the same operations on each entry in one loop,
+    # so it reproduces q' bit for bit. These replace five BLAS-1 passes over 4 MB vectors
+    # per step (10⁶ springs) by two, and the replay's four by none.
+
+    def lanczos_product(
+        self, current: NDArray[np.float64], previous: NDArray[np.float64], beta: float
+    ) -> tuple[NDArray[np.float64], float]:
+        """``(u, α)`` with ``u = A q − β p`` and ``α = qᵀu`` for ``q = current``,
+        ``p = previous``: ``α`` summed per ``2^CHUNK_SHIFT`` rows, in row order, then over
+        those partial sums in order -- the same bits whatever the number of threads."""
+        current = self._checked(current)
+        partials = np.zeros(-(-self.shape[0] >> self._shift))
+        p = np.ascontiguousarray(previous, dtype=np.float64)
+        u = self._product(current, (1, p, float(beta), 0.0, 0.0, 0.0, _NONE, partials, self._shift))
+        return u, float(np.sum(partials))
+
+    def replay_product(
+        self,
+        current: NDArray[np.float64],
+        previous: NDArray[np.float64],
+        beta: float,
+        alpha: float,
+        inverse_beta: float,
+        z: float,
+        psi: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """``w = ((A q − β p) − α q) · (1/β')`` -- the next Lanczos vector, bit for bit as
+        :meth:`lanczos_product`, :meth:`orthogonalize` and :meth:`normalize` form it --
+        and ``ψ += z w`` in place."""
+        p = np.ascontiguousarray(previous, dtype=np.float64)
+        step = (2, p, float(beta), float(alpha), float(inverse_beta), float(z), psi, _NONE, 0)
+        return self._product(self._checked(current), step)
+
+    @staticmethod
+    def orthogonalize(
+        u: NDArray[np.float64], current: NDArray[np.float64], alpha: float
+    ) -> tuple[NDArray[np.float64], float]:
+        """``(w, ‖w‖)`` with ``w = u − α q`` formed in ``u``."""
+        squares = _loops().lanczos_orthogonalize(u, current, float(alpha))
+        if not 1e-280 < squares < 1e280:  # (squares that may have underflowed: dnrm2 scales)
+            from scipy.linalg.blas import dnrm2
+
+            return u, float(dnrm2(u))
+        return u, math.sqrt(squares)
+
+    @staticmethod
+    def normalize(
+        w: NDArray[np.float64], inverse_beta: float, row: NDArray[np.float64] | None
+    ) -> NDArray[np.float64]:
+        """``w · (1/β)`` in place, and copied into ``row`` when given."""
+        _loops().lanczos_normalize(w, float(inverse_beta), _NONE if row is None else row)
+        return w
+
+    def _checked(self, vector: NDArray[np.float64]) -> NDArray[np.float64]:
         vector = np.ascontiguousarray(vector, dtype=np.float64)
         if vector.shape != (self.shape[1],):
             raise ValueError(
                 f"dimension mismatch: a vector of shape {vector.shape} for a matrix of "
                 f"shape {self.shape}"
             )
+        return vector
+
+    def _product(self, vector: NDArray[np.float64], step: tuple[Any, ...]) -> NDArray[np.float64]:
         loops = _loops()
         kernel = loops.upper_rows_matvec
         diag, uptr, uind, udat = self._parts
@@ -174,7 +260,10 @@ class SymmetricSplit:
         )
 
         def piece(lo: int, safe: int, hi: int, targets: Any, slots: Any) -> None:
-            kernel(diag, uptr, uind, udat, vector, out, lo, safe, hi, targets, slots, buffer)
+            kernel(diag, uptr, uind, udat, vector, out, lo, safe, hi, targets, slots, buffer, step)
 
         _run_pieces(piece, self._blocks)
         return out
+
+
+_NONE = np.empty(0)  # an unused array argument of the loops

@@ -74,36 +74,50 @@ if numba is not None:  # pragma: no branch - everything below needs numba
     @_jit
     def _rows(
         diag: Any, uptr: Any, uind: Any, udat: Any, x: Any, y: Any,
-        lo: int, hi: int, end: int, checked: bool,
+        lo: int, hi: int, end: int, checked: bool, step: Any,
     ) -> None:  # fmt: skip
         # row i: y[i] += d_i x_i + Σ_j u_ij x_j (a gather) and y[j] += u_ij x_i (a scatter,
         # j > i); a scatter to row `end` or beyond (checked rows only) is left out: the
-        # caller has summed those beforehand (cross_scatter)
+        # caller has summed those beforehand (cross_scatter). Row i is then complete (every
+        # scatter into it comes from an earlier row), and the Lanczos step's vector work
+        # for it is done while it is at hand (see upper_rows_matvec)
         stop = _u(end)
+        mode, p, beta, alpha, inv, z, psi, partials, shift = step
         for i in range(_u(lo), _u(hi)):
             xi = x[i]
             total = diag[i] * xi
             if checked:
-                for p in range(_u(uptr[i]), _u(uptr[i + _u(1)])):
-                    j = _u(uind[p])
-                    a = udat[p]
+                for q in range(_u(uptr[i]), _u(uptr[i + _u(1)])):
+                    j = _u(uind[q])
+                    a = udat[q]
                     total += a * x[j]
                     if j < stop:
                         y[j] += a * xi
             else:
-                for p in range(_u(uptr[i]), _u(uptr[i + _u(1)])):
-                    j = _u(uind[p])
-                    a = udat[p]
+                for q in range(_u(uptr[i]), _u(uptr[i + _u(1)])):
+                    j = _u(uind[q])
+                    a = udat[q]
                     total += a * x[j]
                     y[j] += a * xi
-            y[i] += total
+            value = y[i] + total
+            if mode == 0:
+                y[i] = value
+            elif mode == 1:
+                u = value - beta * p[i]
+                y[i] = u
+                partials[i >> shift] += xi * u
+            else:
+                w = ((value - beta * p[i]) - alpha * xi) * inv
+                y[i] = w
+                psi[i] += z * w
 
     @_jit
     def upper_rows_matvec(
         diag: Any, uptr: Any, uind: Any, udat: Any, x: Any, y: Any,
-        lo: int, safe: int, hi: int, targets: Any, slots: Any, buf: Any,
+        lo: int, safe: int, hi: int, targets: Any, slots: Any, buf: Any, step: Any,
     ) -> None:  # fmt: skip
-        """Rows ``[lo, hi)`` of ``y = (D + U + Uᵀ) x``, bit for bit the serial product's.
+        """Rows ``[lo, hi)`` of ``y = (D + U + Uᵀ) x``, bit for bit the serial product's,
+        and of a Lanczos step's vector work on them.
 
         ``y[lo:hi]`` starts from zero, or from ``buf[slots[k]]`` for its rows
         ``targets[k]``: the scatters into them from rows before ``lo``, summed in row
@@ -111,10 +125,53 @@ if numba is not None:  # pragma: no branch - everything below needs numba
         product adds there, in its order. Then the block's own rows run in order, leaving
         out their scatters past ``hi`` (summed beforehand for the later blocks). Rows
         ``[lo, safe)`` reach no row at or beyond ``hi`` (no test there).
+
+        ``step = (mode, p, β, α, 1/β', z, ψ, partials, shift)``: mode 0 is the product;
+        mode 1 (the first pass) stores ``u = y − β p`` and adds ``x_i u_i`` to
+        ``partials[i >> shift]`` (the caller zeroes them; ``lo`` is a multiple of
+        ``2^shift``, so every partial sum is one block's, in row order); mode 2 (the
+        replay) stores ``w = ((y − β p) − α x) · (1/β')`` -- each operation as the first
+        pass and :func:`lanczos_orthogonalize`, :func:`lanczos_normalize` round it -- and
+        adds ``z w`` to ``ψ``.
         """
         for k in range(_u(lo), _u(hi)):
             y[k] = 0.0
         for k in range(targets.size):
             y[_u(targets[k])] = buf[_u(slots[k])]
-        _rows(diag, uptr, uind, udat, x, y, lo, safe, hi, False)
-        _rows(diag, uptr, uind, udat, x, y, safe, hi, hi, True)
+        _rows(diag, uptr, uind, udat, x, y, lo, safe, hi, False, step)
+        _rows(diag, uptr, uind, udat, x, y, safe, hi, hi, True, step)
+
+    @_jit
+    def lanczos_orthogonalize(u: Any, x: Any, alpha: float) -> float:
+        """``u ← u − α x`` in place; returns ``‖u‖²`` (four interleaved partial sums, a
+        fixed order)."""
+        s0 = s1 = s2 = s3 = 0.0
+        n = u.size
+        body = n - n % 4
+        for i in range(0, body, 4):
+            w0 = u[i] - alpha * x[i]
+            w1 = u[i + 1] - alpha * x[i + 1]
+            w2 = u[i + 2] - alpha * x[i + 2]
+            w3 = u[i + 3] - alpha * x[i + 3]
+            u[i], u[i + 1], u[i + 2], u[i + 3] = w0, w1, w2, w3
+            s0 += w0 * w0
+            s1 += w1 * w1
+            s2 += w2 * w2
+            s3 += w3 * w3
+        for i in range(body, n):
+            w0 = u[i] - alpha * x[i]
+            u[i] = w0
+            s0 += w0 * w0
+        return (s0 + s1) + (s2 + s3)
+
+    @_jit
+    def lanczos_normalize(w: Any, inv: float, row: Any) -> None:
+        """``w ← w · inv`` in place, and into ``row`` too unless it is empty."""
+        if row.size:
+            for i in range(w.size):
+                t = w[i] * inv
+                w[i] = t
+                row[i] = t
+        else:
+            for i in range(w.size):
+                w[i] = w[i] * inv
