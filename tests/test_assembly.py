@@ -167,3 +167,56 @@ def test_spring_jacobians_are_the_same_bits_on_either_path(monkeypatch, moving):
     fast = term.jacobians(x, v, scene.masses)
     for a, b in zip(fast, reference, strict=True):
         _assert_same_csr(a, b)
+
+
+def _patterns(monkeypatch, first, second, n, d=2):
+    monkeypatch.setattr(_assembly, "MIN_PAIRS", 10**12)
+    reference = forces._pair_pattern(first, second, n, d)
+    monkeypatch.setattr(_assembly, "MIN_PAIRS", 0)
+    calls = []
+    sorter = _assembly.pair_pattern
+    monkeypatch.setattr(_assembly, "pair_pattern", lambda *a: calls.append(1) or sorter(*a))
+    fast = forces._pair_pattern(first, second, n, d)
+    assert calls == [1]  # the counting sort did run
+    return reference, fast
+
+
+@needs_numba
+@pytest.mark.parametrize("case", ["distinct", "repeated and self pairs", "a hub", "empty"])
+def test_the_counting_sort_pattern_is_the_stable_argsort_one(monkeypatch, case):
+    rng = np.random.default_rng(7)
+    n = 50
+    if case == "distinct":
+        pairs = _pairs(rng, n, 300)
+    elif case == "repeated and self pairs":
+        pairs = rng.integers(0, n, size=(400, 2))  # repeats in either order, and i = j
+        assert np.any(pairs[:, 0] == pairs[:, 1])
+    elif case == "a hub":  # one particle in 45 pairs: its row sorted by the merge sort
+        others = rng.permutation(np.arange(1, n))[:45]
+        pairs = np.stack([np.zeros(45, dtype=int), others], axis=1)
+        pairs[::3] = pairs[::3, ::-1]
+        pairs = np.concatenate([pairs, _pairs(rng, n, 40)])
+    else:
+        pairs = np.zeros((0, 2), dtype=int)
+    reference, fast = _patterns(monkeypatch, pairs[:, 0], pairs[:, 1], n)
+    for field in ("paired", "order", "starts", "block_indices", "block_indptr"):
+        expected, got = getattr(reference, field), getattr(fast, field)
+        assert got.dtype == expected.dtype, field
+        np.testing.assert_array_equal(got, expected, err_msg=field)
+    assert fast.distinct == reference.distinct
+    assert reference.distinct == (case != "repeated and self pairs") or case == "a hub"
+    if case == "a hub":
+        assert np.diff(fast.block_indptr).max() > 32  # the row the merge sort takes
+    if pairs.size:  # and the assembled matrix: the same bits on either pattern
+        blocks = rng.standard_normal((len(pairs), 2, 2))
+        _assert_same_csr(
+            forces._assemble_on_pattern(fast, blocks, -1.0),
+            forces._assemble_on_pattern(reference, blocks, -1.0),
+        )
+
+
+@pytest.mark.parametrize("bad", [[[0, 5]], [[-1, 2]]])
+def test_pair_indices_outside_the_particles_are_refused(bad):
+    pairs = np.array(bad)
+    with pytest.raises(ValueError, match=r"pair particles .* must be in \[0, 5\)"):
+        forces.assemble_pair_blocks(pairs[:, 0], pairs[:, 1], np.ones((1, 2, 2)), 5)

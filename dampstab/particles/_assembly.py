@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from .._kernels import _numba_module, _numba_wanted
 
-__all__ = ["AVAILABLE", "MIN_PAIRS", "pair_csr", "wanted"]
+__all__ = ["AVAILABLE", "MIN_PAIRS", "pair_csr", "pair_pattern", "wanted"]
 
 #: Below this many pairs the numpy path takes a millisecond or less, and small problems
 #: (tests, the quick benchmark) never import numba for it.
@@ -49,6 +49,15 @@ def wanted(pairs: int) -> bool:
         AVAILABLE = False
         return False
     return True
+
+
+def pair_pattern(first: NDArray[np.int64], second: NDArray[np.int64], n: int) -> tuple[Any, ...]:
+    """``(paired, order, starts, block_indices, block_indptr)`` of the pairs' blocks, as
+    :func:`dampstab.particles.forces._pair_pattern` defines them (the same arrays; the
+    block pattern in int64), in O(m): a counting sort by row, then each row by column.
+    Every index must be in ``[0, n)`` (the caller checks)."""
+    paired, order, starts, block_indices, block_indptr = _loops().pair_pattern(first, second, n)
+    return paired, order, starts.astype(np.intp, copy=False), block_indices, block_indptr
 
 
 def pair_csr(

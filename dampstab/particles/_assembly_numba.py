@@ -1,5 +1,9 @@
 """The numba side of :mod:`dampstab.particles._assembly` (imported on first use only).
 
+:func:`pair_pattern` sorts a pair Jacobian's blocks by (row, column) -- a counting sort by
+row, then each row's few blocks by column (insertion sort; a stable merge sort for a row
+of more than ``_SHORT_ROW`` blocks) -- the order a stable sort of ``row · n + column``
+gives, in O(m) instead of O(m log m).
 :func:`pair_csr` writes the CSR arrays of a pair Jacobian straight from its ``(m, d·d)``
 blocks: the row pointers and column indices from the block pattern, the off-diagonal
 blocks each to its one place, the diagonal ones as ``Σ_first + Σ_second`` over each
@@ -99,3 +103,68 @@ if numba is not None:  # pragma: no branch - everything below needs numba
                     k = a * d + b
                     total = by_first[row, k] + by_second[row, k]
                     data[at + _u(a) * length + _u(b)] = sign * total
+
+
+    _SHORT_ROW = 32
+
+    @_jit
+    def pair_pattern(first: Any, second: Any, n: int) -> tuple[Any, ...]:
+        """``(paired, order, starts, block_indices, block_indptr)`` of the pairs' blocks
+        ``[(i, j)…, (j, i)…, (p, p)…]``: the particles in some pair (ascending), the
+        blocks' stable order by (row, column), the first of each run of coinciding blocks
+        in that order, and the block-sparse pattern (int64)."""
+        m = first.size
+        touched = np.zeros(n, dtype=np.bool_)
+        for e in range(m):
+            touched[first[e]] = True
+            touched[second[e]] = True
+        paired = np.flatnonzero(touched)
+        total = 2 * m + paired.size
+        rows = np.empty(total, dtype=np.int64)
+        columns = np.empty(total, dtype=np.int64)
+        for e in range(m):
+            rows[e], columns[e] = first[e], second[e]
+            rows[m + e], columns[m + e] = second[e], first[e]
+        for t in range(paired.size):
+            rows[2 * m + t] = columns[2 * m + t] = paired[t]
+        row_start = np.zeros(n + 1, dtype=np.int64)
+        for c in range(total):
+            row_start[rows[c] + 1] += 1
+        for r in range(n):
+            row_start[r + 1] += row_start[r]
+        fill = row_start[:n].copy()
+        order = np.empty(total, dtype=np.intp)
+        for c in range(total):  # stable: in the blocks' own order within a row
+            order[fill[rows[c]]] = c
+            fill[rows[c]] += 1
+        for r in range(n):
+            lo, hi = row_start[r], row_start[r + 1]
+            if hi - lo > _SHORT_ROW:
+                segment = order[lo:hi].copy()
+                keys = columns[segment]
+                order[lo:hi] = segment[np.argsort(keys, kind="mergesort")]
+                continue
+            for k in range(lo + 1, hi):  # insertion sort: stable, the rows are short
+                c = order[k]
+                key = columns[c]
+                q = k - 1
+                while q >= lo and columns[order[q]] > key:
+                    order[q + 1] = order[q]
+                    q -= 1
+                order[q + 1] = c
+        new = np.empty(total, dtype=np.bool_)
+        block_indptr = np.zeros(n + 1, dtype=np.int64)
+        for k in range(total):
+            c = order[k]
+            new[k] = (
+                k == 0 or rows[order[k - 1]] != rows[c] or columns[order[k - 1]] != columns[c]
+            )
+            if new[k]:
+                block_indptr[rows[c] + 1] += 1
+        for r in range(n):
+            block_indptr[r + 1] += block_indptr[r]
+        starts = np.flatnonzero(new)
+        block_indices = np.empty(starts.size, dtype=np.int64)
+        for b in range(starts.size):
+            block_indices[b] = columns[order[starts[b]]]
+        return paired, order, starts, block_indices, block_indptr

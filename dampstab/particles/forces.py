@@ -628,7 +628,23 @@ class _PairPattern:
 def _pair_pattern(first: IntArray, second: IntArray, n: int, d: int) -> _PairPattern:
     first = np.asarray(first, dtype=np.int64)
     second = np.asarray(second, dtype=np.int64)
+    for side, name in ((first, "first"), (second, "second")):
+        if side.size and (int(side.min()) < 0 or int(side.max()) >= n):
+            raise InvalidParameterError(f"pair particles ({name}) must be in [0, {n})")
     index_dtype = np.int32 if n * d < 2**31 - 1 else np.int64
+    if _assembly.wanted(first.size):  # the same arrays by a counting sort, O(m)
+        paired, order, starts, block_cols, block_indptr = _assembly.pair_pattern(first, second, n)
+        return _PairPattern(
+            n,
+            d,
+            first,
+            second,
+            paired,
+            order,
+            starts,
+            block_cols.astype(index_dtype),
+            block_indptr.astype(index_dtype),
+        )
     paired = np.flatnonzero(np.bincount(first, minlength=n) + np.bincount(second, minlength=n))
     block_rows = np.concatenate([first, second, paired])
     block_cols = np.concatenate([second, first, paired])
