@@ -220,3 +220,82 @@ def test_pair_indices_outside_the_particles_are_refused(bad):
     pairs = np.array(bad)
     with pytest.raises(ValueError, match=r"pair particles .* must be in \[0, 5\)"):
         forces.assemble_pair_blocks(pairs[:, 0], pairs[:, 1], np.ones((1, 2, 2)), 5)
+
+
+# -- the restriction to free coordinates and the mass scaling -------------------------------
+
+
+def _random_csr(rng, n, density=0.1, unsorted=False, wide=False):
+    import scipy.sparse
+
+    matrix = scipy.sparse.random(n, n, density=density, random_state=rng, format="csr")
+    matrix.data[rng.random(matrix.nnz) < 0.1] = 0.0  # explicit zeros are kept
+    if unsorted:  # reverse each row's entries
+        for i in range(n):
+            lo, hi = matrix.indptr[i], matrix.indptr[i + 1]
+            matrix.indices[lo:hi] = matrix.indices[lo:hi][::-1].copy()
+            matrix.data[lo:hi] = matrix.data[lo:hi][::-1].copy()
+        matrix.has_sorted_indices = False
+    if wide:
+        matrix.indices = matrix.indices.astype(np.int64)
+        matrix.indptr = matrix.indptr.astype(np.int64)
+    return matrix
+
+
+def _scipy_and_fast(monkeypatch, call):
+    monkeypatch.setattr(_assembly, "MIN_ENTRIES", 10**12)
+    reference = call()
+    monkeypatch.setattr(_assembly, "MIN_ENTRIES", 0)
+    return reference, call()
+
+
+@needs_numba
+@pytest.mark.parametrize("layout", ["sorted", "unsorted", "int64"])
+def test_the_one_pass_restriction_is_scipys_fancy_indexing(monkeypatch, layout):
+    from dampstab.particles import Scene
+
+    rng = np.random.default_rng(8)
+    n_particles, d = 40, 3
+    fixed = rng.random(n_particles) < 0.3
+    scene = Scene(rng.standard_normal((n_particles, d)), np.ones(n_particles), fixed=fixed)
+    problem = scene.problem()
+    layout_options = {"unsorted": layout == "unsorted", "wide": layout == "int64"}
+    matrix = _random_csr(rng, n_particles * d, **layout_options)
+    calls = []
+    kernel = _assembly.restricted
+    monkeypatch.setattr(_assembly, "restricted", lambda *a: calls.append(1) or kernel(*a))
+    reference, fast = _scipy_and_fast(monkeypatch, lambda: problem.restrict(matrix))
+    assert calls == [1]
+    assert fast.shape == reference.shape == (problem.size, problem.size)
+    np.testing.assert_array_equal(fast.indptr, reference.indptr)
+    np.testing.assert_array_equal(fast.indices, reference.indices)
+    assert fast.data.tobytes() == reference.data.tobytes()
+    assert fast.has_sorted_indices == (layout != "unsorted")
+    dense = matrix.toarray()[np.ix_(scene.free_dofs, scene.free_dofs)]
+    np.testing.assert_array_equal(fast.toarray(), dense)
+
+
+@needs_numba
+@pytest.mark.parametrize("masses", ["ordinary", "beyond 1e300"])
+def test_the_one_pass_mass_scaling_rounds_as_the_numpy_path(monkeypatch, masses):
+    from dampstab.particles import analysis
+
+    rng = np.random.default_rng(9)
+    matrix = _random_csr(rng, 120, density=0.2)
+    if masses == "ordinary":
+        scale = 1.0 / np.sqrt(rng.uniform(0.1, 10.0, 120))
+    else:  # s_i s_j would leave the float range: scaled one factor at a time
+        scale = 10.0 ** rng.choice([-160.0, 0.0, 160.0], 120)
+    calls = []
+    kernel = _assembly.mass_scaled
+    monkeypatch.setattr(_assembly, "mass_scaled", lambda *a: calls.append(a[2]) or kernel(*a))
+    with np.errstate(over="ignore", under="ignore"):  # (as analyze_scene calls it)
+        reference, fast = _scipy_and_fast(monkeypatch, lambda: analysis._mass_scaled(matrix, scale))
+        expected = -(scale[:, None] * matrix.toarray() * scale[None, :])
+    assert calls == [masses == "ordinary"]  # paired products only where they are safe
+    np.testing.assert_array_equal(fast.indptr, reference.indptr)
+    np.testing.assert_array_equal(fast.indices, reference.indices)
+    assert fast.data.tobytes() == reference.data.tobytes()
+    assert fast.indices is not matrix.indices  # the input is left alone
+    finite = np.isfinite(expected) & (np.abs(expected) > 1e-290)
+    np.testing.assert_allclose(fast.toarray()[finite], expected[finite], rtol=4e-16)

@@ -1,15 +1,22 @@
-"""The CSR arrays of a pair Jacobian written in one pass (optional numba).
+"""The sparse matrices of the scene analysis in single passes (optional numba).
 
-:func:`dampstab.particles.forces.assemble_pair_blocks` and the spring Jacobians sort the
-blocks of each pair -- ``(i, j)``, ``(j, i)`` and the diagonal ``(i, i)``, ``(j, j)`` --
-once into a block pattern; the numpy path then gathers the ``(2m + n, d, d)`` block values
-into that order and converts the block matrix to CSR, two passes over 20 value arrays of
-the matrix's size with fresh memory each (at 10⁶ springs in 3-D, 162 MB each). With numba,
-:func:`pair_csr` writes the CSR row pointers, column indices and values directly, each
-value to its place, and sums the diagonal blocks as ``numpy.bincount`` does (the same
-bits as the numpy path). Used for patterns whose blocks are distinct (no repeated pair,
-no ``i = j``: always for :class:`~dampstab.particles.Springs`) with at least
-:data:`MIN_PAIRS` pairs, when numba is importable and not disabled
+- :func:`pair_pattern`: the block pattern of a pair Jacobian -- its blocks ``(i, j)``,
+  ``(j, i)`` and the diagonal ``(i, i)``, ``(j, j)`` sorted by (row, column) -- by a
+  counting sort, O(m), where numpy sorts ``2m + n`` keys (random 10⁶-spring network:
+  0.30 → 0.10 s).
+- :func:`pair_csr`: the CSR row pointers, column indices and values of a pair Jacobian
+  written directly, each value to its place, the diagonal blocks summed as
+  ``numpy.bincount`` sums them, where numpy gathers the ``(2m + n, d, d)`` block values
+  into the pattern's order and converts the block matrix to CSR -- two passes over arrays
+  of the matrix's size, fresh memory each (162 MB for 10⁶ springs in 3-D).
+- :func:`restricted`: the free-free block of a matrix in one pass (scipy: a row and a
+  column fancy-indexing pass).
+- :func:`mass_scaled`: ``−M^{-1/2} A M^{-1/2}`` in one pass over the stored entries.
+
+Each gives the numpy path's arrays bit for bit (tested). Used from :data:`MIN_PAIRS`
+pairs or :data:`MIN_ENTRIES` stored entries, the pair assembly for patterns whose blocks
+are distinct (no repeated pair, no ``i = j``: always for
+:class:`~dampstab.particles.Springs`), when numba is importable and not disabled
 (``DAMPSTAB_DISABLE_NUMBA=1``); numba is imported on the first such call, never by
 ``import dampstab``.
 """
@@ -19,15 +26,29 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from .._kernels import _numba_module, _numba_wanted
 
-__all__ = ["AVAILABLE", "MIN_PAIRS", "pair_csr", "pair_pattern", "wanted"]
+__all__ = [
+    "AVAILABLE",
+    "MIN_ENTRIES",
+    "MIN_PAIRS",
+    "mass_scaled",
+    "pair_csr",
+    "pair_pattern",
+    "restricted",
+    "wanted",
+]
 
 #: Below this many pairs the numpy path takes a millisecond or less, and small problems
 #: (tests, the quick benchmark) never import numba for it.
 MIN_PAIRS: int = 20_000
+
+#: Below this many stored entries the restriction and the mass scaling stay with numpy
+#: and scipy (as for :data:`MIN_PAIRS`).
+MIN_ENTRIES: int = 200_000
 
 #: True when the loop can be used (numba installed, not disabled).
 AVAILABLE: bool = _numba_wanted()
@@ -38,10 +59,11 @@ def _loops() -> Any:
     return _numba_module("dampstab.particles._assembly_numba")
 
 
-def wanted(pairs: int) -> bool:
-    """Whether :func:`pair_csr` should assemble a pattern of ``pairs`` distinct pairs."""
+def wanted(pairs: int, minimum: int | None = None) -> bool:
+    """Whether the loops should take a pattern of ``pairs`` pairs (or, with ``minimum``, a
+    matrix of ``pairs`` entries: ``wanted(nnz, MIN_ENTRIES)``)."""
     global AVAILABLE
-    if not AVAILABLE or pairs < MIN_PAIRS:
+    if not AVAILABLE or pairs < (MIN_PAIRS if minimum is None else minimum):
         return False
     try:
         _loops()
@@ -110,3 +132,27 @@ def pair_csr(
         data, indices, indptr,
     )
     return data, indices, indptr
+
+
+def restricted(
+    matrix: sp.csr_matrix, keep: NDArray[np.intp], new_index: NDArray[np.int64]
+) -> sp.csr_matrix:
+    """``matrix[keep][:, kept columns]`` in one pass: the columns ``j`` with
+    ``new_index[j] >= 0``, renumbered to it (ascending with ``j``, as ``keep`` is): the
+    arrays scipy's two fancy-indexing passes give, entry for entry."""
+    indptr, indices, data = _loops().csr_restrict(
+        matrix.indptr, matrix.indices, matrix.data, keep, new_index
+    )
+    size = int(np.count_nonzero(new_index >= 0))
+    out = sp.csr_matrix((data, indices, indptr), shape=(keep.size, size))
+    out.has_sorted_indices = matrix.has_sorted_indices
+    return out
+
+
+def mass_scaled(matrix: sp.csr_matrix, scale: NDArray[np.float64], paired: bool) -> sp.csr_matrix:
+    """``−s_i a_ij s_j`` for every stored entry, as ``analysis._mass_scaled`` rounds it:
+    ``−a_ij (s_i s_j)`` when ``paired``, else ``−(a_ij s_i) s_j``."""
+    data = _loops().csr_mass_scale(matrix.indptr, matrix.indices, matrix.data, scale, paired)
+    out = sp.csr_matrix((data, matrix.indices.copy(), matrix.indptr.copy()), shape=matrix.shape)
+    out.has_sorted_indices = matrix.has_sorted_indices
+    return out

@@ -168,3 +168,44 @@ if numba is not None:  # pragma: no branch - everything below needs numba
         for b in range(starts.size):
             block_indices[b] = columns[order[starts[b]]]
         return paired, order, starts, block_indices, block_indptr
+
+    @_jit
+    def csr_restrict(indptr: Any, indices: Any, data: Any, keep: Any, new_index: Any) -> tuple:
+        """The rows ``keep`` and the columns with ``new_index[j] >= 0`` of a CSR matrix, the
+        columns renumbered to ``new_index[j]``: each kept row's kept entries in their
+        stored order (explicit zeros and repeated entries included)."""
+        rows = keep.size
+        out_indptr = np.zeros(rows + 1, dtype=np.int64)
+        for k in range(rows):
+            r = _u(keep[k])
+            count = 0
+            for p in range(_u(indptr[r]), _u(indptr[r + _u(1)])):
+                if new_index[_u(indices[p])] >= 0:
+                    count += 1
+            out_indptr[k + 1] = out_indptr[k] + count
+        out_indices = np.empty(out_indptr[rows], dtype=indices.dtype)
+        out_data = np.empty(out_indptr[rows], dtype=data.dtype)
+        for k in range(rows):
+            r = _u(keep[k])
+            q = out_indptr[k]
+            for p in range(_u(indptr[r]), _u(indptr[r + _u(1)])):
+                j = new_index[_u(indices[p])]
+                if j >= 0:
+                    out_indices[q] = j
+                    out_data[q] = data[p]
+                    q += 1
+        return out_indptr, out_indices, out_data
+
+    @_jit
+    def csr_mass_scale(indptr: Any, indices: Any, data: Any, scale: Any, paired: bool) -> Any:
+        """``−a_ij (s_i s_j)`` (``paired``) or ``−(a_ij s_i) s_j`` for every stored entry."""
+        out = np.empty_like(data)
+        for i in range(indptr.size - 1):
+            si = scale[i]
+            for p in range(_u(indptr[i]), _u(indptr[i + 1])):
+                sj = scale[_u(indices[p])]
+                if paired:
+                    out[p] = -(data[p] * (si * sj))
+                else:
+                    out[p] = -((data[p] * si) * sj)
+        return out

@@ -146,7 +146,7 @@ import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
 
 from dampstab._validation import InvalidParameterError, check_choice
-from dampstab.particles import _symmetric
+from dampstab.particles import _assembly, _symmetric
 from dampstab.particles._symmetric import SymmetricSplit
 
 if TYPE_CHECKING:
@@ -1695,9 +1695,11 @@ def _mass_scaled(matrix: sp.csr_matrix, inv_sqrt_mass: FloatArray) -> sp.csr_mat
     temporaries stay in cache (a whole-array expression made five of the size of the
     matrix, and at 10⁶ springs paid the page faults of each).
     """
-    out = sp.csr_matrix(matrix, copy=True)
     scale = np.asarray(inv_sqrt_mass, dtype=float)
     paired = bool(scale.size) and 2.0**-500 < float(scale.min()) and float(scale.max()) < 2.0**500
+    if _assembly.wanted(matrix.nnz, _assembly.MIN_ENTRIES):  # one pass, the same bits
+        return _assembly.mass_scaled(sp.csr_matrix(matrix), scale, paired)
+    out = sp.csr_matrix(matrix, copy=True)
     indptr, indices, data = out.indptr, out.indices, out.data
     cuts = np.searchsorted(indptr, np.arange(0, out.nnz, _SCALE_BLOCK), side="right") - 1
     bounds = np.unique(np.concatenate([cuts, [out.shape[0]]]))
