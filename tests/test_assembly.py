@@ -195,7 +195,7 @@ def test_the_counting_sort_pattern_is_the_stable_argsort_one(monkeypatch, case):
         others = rng.permutation(np.arange(1, n))[:45]
         pairs = np.stack([np.zeros(45, dtype=int), others], axis=1)
         pairs[::3] = pairs[::3, ::-1]
-        pairs = np.concatenate([pairs, _pairs(rng, n, 40)])
+        pairs = np.concatenate([pairs, 1 + _pairs(rng, n - 1, 40)])  # (none with the hub)
     else:
         pairs = np.zeros((0, 2), dtype=int)
     reference, fast = _patterns(monkeypatch, pairs[:, 0], pairs[:, 1], n)
@@ -204,7 +204,7 @@ def test_the_counting_sort_pattern_is_the_stable_argsort_one(monkeypatch, case):
         assert got.dtype == expected.dtype, field
         np.testing.assert_array_equal(got, expected, err_msg=field)
     assert fast.distinct == reference.distinct
-    assert reference.distinct == (case != "repeated and self pairs") or case == "a hub"
+    assert reference.distinct == (case != "repeated and self pairs")
     if case == "a hub":
         assert np.diff(fast.block_indptr).max() > 32  # the row the merge sort takes
     if pairs.size:  # and the assembled matrix: the same bits on either pattern
@@ -242,6 +242,13 @@ def _random_csr(rng, n, density=0.1, unsorted=False, wide=False):
     return matrix
 
 
+def _assert_same_arrays(a, b):
+    for name in ("indptr", "indices", "data"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.dtype == y.dtype and x.shape == y.shape, name
+        assert x.tobytes() == y.tobytes(), name  # bit for bit, signed zeros included
+
+
 def _scipy_and_fast(monkeypatch, call):
     monkeypatch.setattr(_assembly, "MIN_ENTRIES", 10**12)
     reference = call()
@@ -267,9 +274,7 @@ def test_the_one_pass_restriction_is_scipys_fancy_indexing(monkeypatch, layout):
     reference, fast = _scipy_and_fast(monkeypatch, lambda: problem.restrict(matrix))
     assert calls == [1]
     assert fast.shape == reference.shape == (problem.size, problem.size)
-    np.testing.assert_array_equal(fast.indptr, reference.indptr)
-    np.testing.assert_array_equal(fast.indices, reference.indices)
-    assert fast.data.tobytes() == reference.data.tobytes()
+    _assert_same_arrays(fast, reference)
     assert fast.has_sorted_indices == (layout != "unsorted")
     dense = matrix.toarray()[np.ix_(scene.free_dofs, scene.free_dofs)]
     np.testing.assert_array_equal(fast.toarray(), dense)
@@ -293,9 +298,47 @@ def test_the_one_pass_mass_scaling_rounds_as_the_numpy_path(monkeypatch, masses)
         reference, fast = _scipy_and_fast(monkeypatch, lambda: analysis._mass_scaled(matrix, scale))
         expected = -(scale[:, None] * matrix.toarray() * scale[None, :])
     assert calls == [masses == "ordinary"]  # paired products only where they are safe
-    np.testing.assert_array_equal(fast.indptr, reference.indptr)
-    np.testing.assert_array_equal(fast.indices, reference.indices)
-    assert fast.data.tobytes() == reference.data.tobytes()
+    _assert_same_arrays(fast, reference)
     assert fast.indices is not matrix.indices  # the input is left alone
     finite = np.isfinite(expected) & (np.abs(expected) > 1e-290)
     np.testing.assert_allclose(fast.toarray()[finite], expected[finite], rtol=4e-16)
+
+
+@pytest.mark.parametrize("fast", [False, True])
+def test_mismatched_pair_and_block_shapes_are_refused_on_either_path(monkeypatch, fast):
+    # (the numba loops do not check bounds: the shapes are checked before either path)
+    monkeypatch.setattr(_assembly, "MIN_PAIRS", 0 if fast else 10**12)
+    pairs = _pairs(np.random.default_rng(10), 20, 30)
+    with pytest.raises(ValueError, match=r"blocks must have shape \(30, 2, 2\)"):
+        forces.assemble_pair_blocks(pairs[:, 0], pairs[:, 1], np.ones((25, 2, 2)), 20)
+    with pytest.raises(ValueError, match="one first and one second particle each"):
+        forces.assemble_pair_blocks(pairs[:, 0], pairs[5:, 1], np.ones((30, 2, 2)), 20)
+
+
+@pytest.mark.parametrize("fast", [False, True])
+@pytest.mark.parametrize("shape", [(60, 60), (200, 200), (120, 119)])
+def test_restricting_a_matrix_of_the_wrong_shape_is_refused(monkeypatch, fast, shape):
+    import scipy.sparse
+
+    from dampstab.particles import Scene
+
+    monkeypatch.setattr(_assembly, "MIN_ENTRIES", 0 if fast else 10**12)
+    fixed = np.zeros(40, dtype=bool)
+    fixed[:5] = True
+    problem = Scene(
+        np.random.default_rng(11).standard_normal((40, 3)), np.ones(40), fixed=fixed
+    ).problem()
+    matrix = scipy.sparse.random(*shape, density=0.1, random_state=12, format="csr")
+    with pytest.raises(ValueError, match=r"restrict needs an \(120, 120\) matrix"):
+        problem.restrict(matrix)
+
+
+def test_non_float64_entries_are_scaled_by_numpy(monkeypatch):
+    from dampstab.particles import analysis
+
+    monkeypatch.setattr(_assembly, "MIN_ENTRIES", 0)
+    called = []
+    monkeypatch.setattr(_assembly, "mass_scaled", lambda *a: called.append(a))
+    matrix = _random_csr(np.random.default_rng(13), 50).astype(np.float32)
+    analysis._mass_scaled(matrix, np.full(50, 0.5))
+    assert not called

@@ -312,7 +312,7 @@ def test_the_fused_lanczos_product_is_the_reference_step_on_any_split(monkeypatc
     # with β = 0 and no previous vector, u is the product itself, bit for bit
     operator = _symmetric.SymmetricSplit(matrix, 3)
     u0, alpha0 = operator.lanczos_product(q, np.zeros_like(q), 0.0)
-    np.testing.assert_array_equal(u0, operator @ q)
+    assert u0.tobytes() == (operator @ q).tobytes()
 
 
 @needs_numba
@@ -340,10 +340,12 @@ def test_orthogonalize_and_normalize_round_each_operation_as_numpy_does():
         assert norm == pytest.approx(scale * np.linalg.norm(expected), rel=1e-13)
 
 
-@needs_numba
 @pytest.mark.parametrize("operator_kind", ["symmetric", "row split"])
 def test_the_replay_reproduces_the_first_pass_vectors_bit_for_bit(monkeypatch, operator_kind):
     from dampstab.particles import analysis
+
+    if operator_kind == "symmetric" and not _symmetric.AVAILABLE:
+        pytest.skip("numba is not installed")
 
     matrix, q, _ = _step_case(n=400, seed=23)
     operator = (
@@ -363,6 +365,21 @@ def test_the_replay_reproduces_the_first_pass_vectors_bit_for_bit(monkeypatch, o
         work = operator.replay_product(
             current, previous, beta, alphas[step], 1.0 / betas[step], z[step + 1], psi
         )
-        np.testing.assert_array_equal(work, basis[step + 1])  # q_{j+1}, bit for bit
+        assert work.tobytes() == basis[step + 1].tobytes()  # q_{j+1}, bit for bit
         previous, current = current, work
     np.testing.assert_allclose(psi, z @ basis[:steps], rtol=0, atol=1e-12)
+
+
+@needs_numba
+def test_the_lanczos_vectors_must_match_the_operator():
+    matrix, q, p = _step_case()
+    operator = _symmetric.SymmetricSplit(matrix, 2)
+    short = np.zeros(3)
+    with pytest.raises(ValueError, match="dimension mismatch"):
+        operator.lanczos_product(q, short, 0.5)
+    with pytest.raises(ValueError, match="psi must be a contiguous float64 vector"):
+        operator.replay_product(q, p, 0.5, 0.1, 2.0, 0.3, short)
+    with pytest.raises(ValueError, match="contiguous float64 of one shape"):
+        _symmetric.SymmetricSplit.orthogonalize(q.copy(), short, 0.1)
+    with pytest.raises(ValueError, match="contiguous float64 of one shape"):
+        _symmetric.SymmetricSplit.normalize(q.copy(), 2.0, short)

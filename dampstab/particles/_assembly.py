@@ -2,11 +2,12 @@
 
 - :func:`pair_pattern`: the block pattern of a pair Jacobian -- its blocks ``(i, j)``,
   ``(j, i)`` and the diagonal ``(i, i)``, ``(j, j)`` sorted by (row, column) -- by a
-  counting sort, O(m), where numpy sorts ``2m + n`` keys (random 10⁶-spring network:
+  counting sort, O(n + m) (a row of more than 32 blocks by a merge sort), where numpy
+  sorts ``2m + p`` keys for the ``p`` particles in some pair (random 10⁶-spring network:
   0.30 → 0.10 s).
 - :func:`pair_csr`: the CSR row pointers, column indices and values of a pair Jacobian
   written directly, each value to its place, the diagonal blocks summed as
-  ``numpy.bincount`` sums them, where numpy gathers the ``(2m + n, d, d)`` block values
+  ``numpy.bincount`` sums them, where numpy gathers the ``(2m + p, d, d)`` block values
   into the pattern's order and converts the block matrix to CSR -- two passes over arrays
   of the matrix's size, fresh memory each (162 MB for 10⁶ springs in 3-D).
 - :func:`restricted`: the free-free block of a matrix in one pass (scipy: a row and a
@@ -76,7 +77,7 @@ def wanted(pairs: int, minimum: int | None = None) -> bool:
 def pair_pattern(first: NDArray[np.int64], second: NDArray[np.int64], n: int) -> tuple[Any, ...]:
     """``(paired, order, starts, block_indices, block_indptr)`` of the pairs' blocks, as
     :func:`dampstab.particles.forces._pair_pattern` defines them (the same arrays; the
-    block pattern in int64), in O(m): a counting sort by row, then each row by column.
+    block pattern in int64), in O(n + m): a counting sort by row, then each row by column.
     Every index must be in ``[0, n)`` (the caller checks)."""
     paired, order, starts, block_indices, block_indptr = _loops().pair_pattern(first, second, n)
     return paired, order, starts.astype(np.intp, copy=False), block_indices, block_indptr
@@ -128,8 +129,18 @@ def pair_csr(
     indptr = np.empty(n * d + 1, dtype=index_dtype)
     flat = np.ascontiguousarray(blocks, dtype=np.float64).reshape(m, d * d)
     _loops().pair_csr(
-        first, second, paired, slots, block_indptr, block_indices, flat, float(sign), d,
-        data, indices, indptr,
+        first,
+        second,
+        paired,
+        slots,
+        block_indptr,
+        block_indices,
+        flat,
+        float(sign),
+        d,
+        data,
+        indices,
+        indptr,
     )
     return data, indices, indptr
 

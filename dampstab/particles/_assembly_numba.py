@@ -3,7 +3,9 @@
 :func:`pair_pattern` sorts a pair Jacobian's blocks by (row, column) -- a counting sort by
 row, then each row's few blocks by column (insertion sort; a stable merge sort for a row
 of more than ``_SHORT_ROW`` blocks) -- the order a stable sort of ``row · n + column``
-gives, in O(m) instead of O(m log m).
+gives, in O(n + m) instead of O(m log m). :func:`csr_restrict` takes a matrix's free-free
+block in one pass, :func:`csr_mass_scale` forms ``−s_i a_ij s_j``; their callers check the
+shapes (no bounds checks here).
 :func:`pair_csr` writes the CSR arrays of a pair Jacobian straight from its ``(m, d·d)``
 blocks: the row pointers and column indices from the block pattern, the off-diagonal
 blocks each to its one place, the diagonal ones as ``Σ_first + Σ_second`` over each
@@ -104,7 +106,6 @@ if numba is not None:  # pragma: no branch - everything below needs numba
                     total = by_first[row, k] + by_second[row, k]
                     data[at + _u(a) * length + _u(b)] = sign * total
 
-
     _SHORT_ROW = 32
 
     @_jit
@@ -156,9 +157,7 @@ if numba is not None:  # pragma: no branch - everything below needs numba
         block_indptr = np.zeros(n + 1, dtype=np.int64)
         for k in range(total):
             c = order[k]
-            new[k] = (
-                k == 0 or rows[order[k - 1]] != rows[c] or columns[order[k - 1]] != columns[c]
-            )
+            new[k] = k == 0 or rows[order[k - 1]] != rows[c] or columns[order[k - 1]] != columns[c]
             if new[k]:
                 block_indptr[rows[c] + 1] += 1
         for r in range(n):

@@ -100,7 +100,8 @@ class SymmetricSplit:
         need not be sorted; repeated entries are summed.
     pieces : int
         Row blocks, one per thread (cut at equal numbers of upper-triangle entries plus
-        rows); 1 computes in the calling thread. The result does not depend on it.
+        rows, rounded down to multiples of ``2**CHUNK_SHIFT`` rows: fewer blocks for a
+        small matrix); 1 computes in the calling thread. The result does not depend on it.
 
     Notes
     -----
@@ -193,11 +194,12 @@ class SymmetricSplit:
         self, current: NDArray[np.float64], previous: NDArray[np.float64], beta: float
     ) -> tuple[NDArray[np.float64], float]:
         """``(u, α)`` with ``u = A q − β p`` and ``α = qᵀu`` for ``q = current``,
-        ``p = previous``: ``α`` summed per ``2^CHUNK_SHIFT`` rows, in row order, then over
-        those partial sums in order -- the same bits whatever the number of threads."""
+        ``p = previous``: ``α`` summed per ``2^CHUNK_SHIFT`` rows, in row order, then the
+        partial sums by ``numpy.sum`` -- the same array, so the same bits, whatever the
+        number of threads."""
         current = self._checked(current)
         partials = np.zeros(-(-self.shape[0] >> self._shift))
-        p = np.ascontiguousarray(previous, dtype=np.float64)
+        p = self._checked(previous)
         u = self._product(current, (1, p, float(beta), 0.0, 0.0, 0.0, _NONE, partials, self._shift))
         return u, float(np.sum(partials))
 
@@ -214,7 +216,9 @@ class SymmetricSplit:
         """``w = ((A q − β p) − α q) · (1/β')`` -- the next Lanczos vector, bit for bit as
         :meth:`lanczos_product`, :meth:`orthogonalize` and :meth:`normalize` form it --
         and ``ψ += z w`` in place."""
-        p = np.ascontiguousarray(previous, dtype=np.float64)
+        p = self._checked(previous)
+        if psi.dtype != np.float64 or psi.shape != (self.shape[0],) or not psi.flags.c_contiguous:
+            raise ValueError(f"psi must be a contiguous float64 vector of {self.shape[0]}")
         step = (2, p, float(beta), float(alpha), float(inverse_beta), float(z), psi, _NONE, 0)
         return self._product(self._checked(current), step)
 
@@ -223,6 +227,7 @@ class SymmetricSplit:
         u: NDArray[np.float64], current: NDArray[np.float64], alpha: float
     ) -> tuple[NDArray[np.float64], float]:
         """``(w, ‖w‖)`` with ``w = u − α q`` formed in ``u``."""
+        _same_vectors(u, current)
         squares = _loops().lanczos_orthogonalize(u, current, float(alpha))
         if not 1e-280 < squares < 1e280:  # (squares that may have underflowed: dnrm2 scales)
             from scipy.linalg.blas import dnrm2
@@ -235,6 +240,7 @@ class SymmetricSplit:
         w: NDArray[np.float64], inverse_beta: float, row: NDArray[np.float64] | None
     ) -> NDArray[np.float64]:
         """``w · (1/β)`` in place, and copied into ``row`` when given."""
+        _same_vectors(w, w if row is None else row)
         _loops().lanczos_normalize(w, float(inverse_beta), _NONE if row is None else row)
         return w
 
@@ -267,3 +273,14 @@ class SymmetricSplit:
 
 
 _NONE = np.empty(0)  # an unused array argument of the loops
+
+
+def _same_vectors(*vectors: NDArray[Any]) -> None:
+    """The loops read and write without bounds checks: contiguous float64 of one length."""
+    size = vectors[0].shape
+    for vector in vectors:
+        if vector.dtype != np.float64 or vector.shape != size or not vector.flags.c_contiguous:
+            raise ValueError(
+                f"the Lanczos vectors must be contiguous float64 of one shape, got "
+                f"{[(v.dtype.name, v.shape) for v in vectors]}"
+            )

@@ -1223,7 +1223,7 @@ class _RowSplit:
         from scipy.linalg.blas import daxpy, ddot
 
         work = self @ current
-        if beta:
+        if beta:  # (β = 0 only at the first step: a zero β' later ends the run as a breakdown)
             work = daxpy(previous, work, a=-beta)
         return work, float(ddot(current, work))
 
@@ -1693,12 +1693,14 @@ def _mass_scaled(matrix: sp.csr_matrix, inv_sqrt_mass: FloatArray) -> sp.csr_mat
     leave the float range (masses beyond ~1e±300), the entry is ``−(a_ij s_i) s_j``
     instead. The entries are scaled in blocks of ``_SCALE_BLOCK`` rows' worth, so the
     temporaries stay in cache (a whole-array expression made five of the size of the
-    matrix, and at 10⁶ springs paid the page faults of each).
+    matrix, and at 10⁶ springs paid the page faults of each); with numba, from
+    ``_assembly.MIN_ENTRIES`` float64 entries, in one pass (:func:`_assembly.mass_scaled`:
+    the same operations on each entry, so the same bits).
     """
     scale = np.asarray(inv_sqrt_mass, dtype=float)
     paired = bool(scale.size) and 2.0**-500 < float(scale.min()) and float(scale.max()) < 2.0**500
-    if _assembly.wanted(matrix.nnz, _assembly.MIN_ENTRIES):  # one pass, the same bits
-        return _assembly.mass_scaled(sp.csr_matrix(matrix), scale, paired)
+    if matrix.dtype == np.float64 and _assembly.wanted(matrix.nnz, _assembly.MIN_ENTRIES):
+        return _assembly.mass_scaled(sp.csr_matrix(matrix), scale, paired)  # one pass, same bits
     out = sp.csr_matrix(matrix, copy=True)
     indptr, indices, data = out.indptr, out.indices, out.data
     cuts = np.searchsorted(indptr, np.arange(0, out.nnz, _SCALE_BLOCK), side="right") - 1

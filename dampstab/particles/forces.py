@@ -628,6 +628,11 @@ class _PairPattern:
 def _pair_pattern(first: IntArray, second: IntArray, n: int, d: int) -> _PairPattern:
     first = np.asarray(first, dtype=np.int64)
     second = np.asarray(second, dtype=np.int64)
+    if first.shape != second.shape or first.ndim != 1:
+        raise InvalidParameterError(
+            f"pairs need one first and one second particle each, got shapes {first.shape} "
+            f"and {second.shape}"
+        )
     for side, name in ((first, "first"), (second, "second")):
         if side.size and (int(side.min()) < 0 or int(side.max()) >= n):
             raise InvalidParameterError(f"pair particles ({name}) must be in [0, {n})")
@@ -665,6 +670,11 @@ def _assemble_on_pattern(pattern: _PairPattern, blocks: FloatArray, sign: float)
     exact zeros."""
     n, d = pattern.n, pattern.d
     size = n * d
+    if blocks.shape != (pattern.first.size, d, d):
+        raise InvalidParameterError(
+            f"blocks must have shape ({pattern.first.size}, {d}, {d}), one per pair, "
+            f"got {blocks.shape}"
+        )
     if pattern.distinct and _assembly.wanted(pattern.first.size):
         data, indices, indptr = _assembly.pair_csr(
             pattern.first,

@@ -674,6 +674,12 @@ class SceneProblem:
     def restrict(self, matrix: sp.spmatrix) -> sp.csr_matrix:
         """The free-free block of an (n·d, n·d) matrix."""
         matrix = sp.csr_matrix(matrix)
+        full = self.scene.positions.size
+        if matrix.shape != (full, full):
+            raise InvalidParameterError(
+                f"restrict needs an ({full}, {full}) matrix (n·d rows and columns), "
+                f"got shape {matrix.shape}"
+            )
         if self._all_free:
             return matrix
         if _assembly.wanted(matrix.nnz, _assembly.MIN_ENTRIES):  # one pass (the same arrays)
