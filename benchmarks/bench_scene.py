@@ -23,10 +23,10 @@ with the options ``Scene.stable_step`` uses): ``Scene.analyze`` caches its
 result per scene and state, and a repeated ``stable_step`` is a lookup whose
 cost is hashing the state -- earlier versions of this benchmark timed that
 lookup after one untimed analysis, and reported its O(n) growth. At every size the
-first analysis is an untimed warm-up (it also decides the repeats: three, or one
-above 2 s): a process's first analysis at 10^6 springs pays the first touch of ~1 GB
-of memory, 30-50 % of its time, and timing that at the largest size only would
-steepen the growth by a process start-up cost.
+first analysis is an untimed warm-up (it also decides the repeats: the median of
+three, or one run above 20 s): a process's first analysis at 10^6 springs pays the
+first touch of ~1 GB of memory, 30-50 % of its time, and timing that at the largest
+size only would steepen the growth by a process start-up cost.
 
 Sparse against dense: the same scene analyzed with ``dense_limit=0`` (Lanczos)
 and with every mode (dense ``eigh``/``eig``), at the largest size where the
@@ -137,7 +137,9 @@ def _growth(
             name,
             lambda s=scene: _fresh_stable_step(s),
             items=springs,
-            repeats=3 if probe_s < 2.0 else 1,  # (the largest sizes: one timed run)
+            # the median of three at every size up to 10⁶ springs (≈ 10 s each at most): a
+            # single run there moved the last-decade exponent by ±0.1 between full runs
+            repeats=3 if probe_s < 20.0 else 1,
             warmup=False,
         )
         timings.append(timing)

@@ -408,8 +408,8 @@ def analyze_scene(
     with np.errstate(over="ignore", under="ignore", invalid="ignore"):
         stiffness = _mass_scaled(f_x, inv_sqrt_mass)
         damping = _mass_scaled(f_v, inv_sqrt_mass)
-    _check_representable(f_x, stiffness, "stiffness per unit mass (omega^2 = k/m)")
-    _check_representable(f_v, damping, "damping per unit mass (c/m)")
+    stiffness_max = _check_representable(f_x, stiffness, "stiffness per unit mass (omega^2 = k/m)")
+    damping_max = _check_representable(f_v, damping, "damping per unit mass (c/m)")
 
     modes: _Modes | None = None
     if size == 0:
@@ -417,7 +417,7 @@ def analyze_scene(
     elif size <= dense_limit and bound == "lanczos":
         # measure time in units τ = 2^e (exact) so that ‖K̃‖τ² and ‖C̃‖τ are O(1): products
         # and the eigen-solvers can neither overflow nor underflow (k from 1e-300 to 1e300)
-        tau = _time_unit(stiffness, damping)
+        tau = _time_unit(stiffness_max, damping_max)
         # (K̃·τ)·τ: τ² alone underflows for rates above ~1e154
         dense_k, dense_c = (stiffness.toarray() * tau) * tau, damping.toarray() * tau
         if _is_modal(dense_k, dense_c, modal_rtol):
@@ -432,7 +432,7 @@ def analyze_scene(
         # ‖C̃‖τ is O(1); the other may be far from it (k = 1e-160 with c = 1: ‖K̃‖τ² ≈ 1e-160),
         # so each eigen-solve also scales its own operator to unit size (_extreme_eigenpair):
         # at 1e-160 the tridiagonal eigen-solve returned a top Ritz value 27 % low
-        tau = _time_unit(stiffness, damping)
+        tau = _time_unit(stiffness_max, damping_max)
         # (stiffness and damping are this call's own copies: edited in place.) Explicit
         # zeros go (a flat cloth's out-of-plane entries: its z rows are then empty, exact
         # zero modes left out of the Lanczos, and 5/9 of its entries are not streamed)
@@ -494,8 +494,9 @@ class _Modes:
         )
 
 
-def _check_representable(raw: sp.csr_matrix, scaled: sp.csr_matrix, what: str) -> None:
-    """Refuse mass-scaled rates beyond the float range instead of analyzing inf or 0.
+def _check_representable(raw: sp.csr_matrix, scaled: sp.csr_matrix, what: str) -> float:
+    """Refuse mass-scaled rates beyond the float range instead of analyzing inf or 0;
+    returns ``max |scaled|``.
 
     ``ω² = k/m`` (or ``c/m``) of 1e600 overflows and of 1e-600 underflows to 0,
     which would read as NaN modes or as "free" ones: a wrong regime. Individual
@@ -507,11 +508,12 @@ def _check_representable(raw: sp.csr_matrix, scaled: sp.csr_matrix, what: str) -
             f"the scene's {what} overflows the float range: rescale its units "
             "(e.g. masses in other units) so that k/m stays below ~1e308"
         )
-    if _abs_max(raw) > 0 and scaled_max < np.finfo(float).tiny:
+    if scaled_max < np.finfo(float).tiny and _abs_max(raw) > 0:
         raise InvalidParameterError(
             f"the scene's {what} underflows the float range (below ~2.2e-308): rescale "
             "its units so that k/m stays representable"
         )
+    return scaled_max
 
 
 def _abs_max(matrix: sp.csr_matrix) -> float:
@@ -532,9 +534,10 @@ def _largest_magnitude(values: NDArray[Any]) -> float:
     return float(np.max(np.abs(values)))
 
 
-def _time_unit(stiffness: sp.csr_matrix, damping: sp.csr_matrix) -> float:
-    """A power of two ``τ`` with ``max|K̃|·τ² ≈ 1`` or ``max|C̃|·τ ≈ 1``, whichever rate is larger."""
-    rate = max(math.sqrt(_abs_max(stiffness)), _abs_max(damping))
+def _time_unit(stiffness_max: float, damping_max: float) -> float:
+    """A power of two ``τ`` with ``max|K̃|·τ² ≈ 1`` or ``max|C̃|·τ ≈ 1``, whichever rate is
+    larger, from ``max|K̃|`` and ``max|C̃|``."""
+    rate = max(math.sqrt(stiffness_max), damping_max)
     if rate == 0.0:
         return 1.0
     return math.ldexp(1.0, -math.frexp(rate)[1])
