@@ -1,16 +1,21 @@
 """The numba side of :mod:`dampstab.particles._assembly` (imported on first use only).
 
-:func:`pair_pattern` sorts a pair Jacobian's blocks by (row, column) -- a counting sort by
-row, then each row's few blocks by column (insertion sort; a stable merge sort for a row
-of more than ``_SHORT_ROW`` blocks) -- the order a stable sort of ``row · n + column``
-gives, in O(n + m) instead of O(m log m). :func:`csr_restrict` takes a matrix's free-free
-block in one pass, :func:`csr_mass_scale` forms ``−s_i a_ij s_j``; their callers check the
-shapes (no bounds checks here).
-:func:`pair_csr` writes the CSR arrays of a pair Jacobian straight from its ``(m, d·d)``
-blocks: the row pointers and column indices from the block pattern, the off-diagonal
-blocks each to its one place, the diagonal ones as ``Σ_first + Σ_second`` over each
-particle's pairs -- the sums ``numpy.bincount`` forms, in its order, so the result is the
-numpy path's, bit for bit. No ``fastmath``.
+- :func:`pair_pattern` sorts a pair Jacobian's blocks by (row, column) -- a counting sort
+  by row, then each row's few blocks by column (insertion sort; a stable merge sort for a
+  row of more than ``_SHORT_ROW`` blocks) -- the order a stable sort of
+  ``row · n + column`` gives, in O(n + m) instead of O(m log m).
+- :func:`pair_csr` writes the CSR arrays of a pair Jacobian straight from its
+  ``(m, d·d)`` blocks: the row pointers and column indices from the block pattern, the
+  off-diagonal blocks each to its one place, the diagonal ones as ``Σ_first + Σ_second``
+  over each particle's pairs -- the sums ``numpy.bincount`` forms, in its order, so the
+  result is the numpy path's, bit for bit. (Writing the structure once for ``F_x`` and
+  ``F_v`` was tried: all four arrays then live at once, fresh memory, and the pair took
+  0.43-1.7 s at 10⁶ springs against a steady 0.46-0.59 s for two calls, each matrix
+  compacted before the next is built.)
+- :func:`csr_restrict` takes a matrix's free-free block in one pass, and
+  :func:`csr_mass_scale` forms ``−s_i a_ij s_j``.
+
+No ``fastmath``. No bounds checks either: the callers check the shapes.
 """
 
 from __future__ import annotations
