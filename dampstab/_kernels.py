@@ -74,6 +74,7 @@ of compilation).
 from __future__ import annotations
 
 import concurrent.futures
+import functools
 import importlib.util
 import os
 import threading
@@ -141,6 +142,18 @@ def _numba_module(name: str) -> Any:
     if module.numba is None:
         raise ImportError("numba could not be imported")
     return module
+
+
+@functools.cache
+def _numba_importable(name: str) -> bool:
+    """Whether the module ``name`` of jitted code imports (:func:`_numba_module`); a numba
+    that is found but broken makes it False, remembered: its callers stay on the numpy
+    path. For the ``wanted`` gates of the optional loops, after their size tests."""
+    try:
+        _numba_module(name)
+    except ImportError:  # pragma: no cover - numba found but broken
+        return False
+    return True
 
 
 def _compiled() -> Any:

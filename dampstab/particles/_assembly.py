@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from .._kernels import _numba_module, _numba_wanted
+from .._kernels import _numba_importable, _numba_module, _numba_wanted
 
 __all__ = [
     "AVAILABLE",
@@ -63,15 +63,9 @@ def _loops() -> Any:
 def wanted(pairs: int, minimum: int | None = None) -> bool:
     """Whether the loops should take a pattern of ``pairs`` pairs (or, with ``minimum``, a
     matrix of ``pairs`` entries: ``wanted(nnz, MIN_ENTRIES)``)."""
-    global AVAILABLE
     if not AVAILABLE or pairs < (MIN_PAIRS if minimum is None else minimum):
         return False
-    try:
-        _loops()
-    except ImportError:  # pragma: no cover - numba found but broken: stay on the numpy path
-        AVAILABLE = False
-        return False
-    return True
+    return _numba_importable("dampstab.particles._assembly_numba")
 
 
 def pair_pattern(first: NDArray[np.int64], second: NDArray[np.int64], n: int) -> tuple[Any, ...]:

@@ -49,7 +49,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from .._kernels import _numba_module, _numba_wanted, _run_pieces
+from .._kernels import _numba_importable, _numba_module, _numba_wanted, _run_pieces
 
 __all__ = ["AVAILABLE", "SymmetricSplit", "wanted"]
 
@@ -64,7 +64,6 @@ def _loops() -> Any:
 def wanted(matrix: sp.csr_matrix, min_entries: int) -> bool:
     """Whether the loops are there for ``matrix`` (square float64 CSR, ``min_entries``
     entries or more); :meth:`SymmetricSplit.build` then decides on its band."""
-    global AVAILABLE
     if (
         not AVAILABLE
         or matrix.nnz < min_entries
@@ -72,12 +71,7 @@ def wanted(matrix: sp.csr_matrix, min_entries: int) -> bool:
         or matrix.dtype != np.float64
     ):
         return False
-    try:
-        _loops()
-    except ImportError:  # pragma: no cover - numba found but broken: stay with scipy
-        AVAILABLE = False
-        return False
-    return True
+    return _numba_importable("dampstab.particles._symmetric_numba")
 
 
 #: The rows of one partial sum of :meth:`SymmetricSplit.lanczos_product`'s ``α`` (its

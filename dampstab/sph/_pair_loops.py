@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .._kernels import _numba_module, _numba_wanted
+from .._kernels import _numba_importable, _numba_module, _numba_wanted
 
 __all__ = ["AVAILABLE", "MIN_PARTICLES", "KERNEL_IDS", "geometry", "pair_forces", "wanted"]
 
@@ -54,15 +54,9 @@ AVAILABLE: bool = _numba_wanted()
 
 def wanted(n_particles: int, kernel_name: str) -> bool:
     """Whether the loops should take the pair passes of ``n_particles`` SPH particles."""
-    global AVAILABLE
     if not AVAILABLE or n_particles < MIN_PARTICLES or kernel_name not in KERNEL_IDS:
         return False
-    try:
-        _loops()
-    except ImportError:  # pragma: no cover - numba found but broken: stay on the numpy path
-        AVAILABLE = False
-        return False
-    return True
+    return _numba_importable("dampstab.sph._pair_loops_numba")
 
 
 def _loops() -> Any:
