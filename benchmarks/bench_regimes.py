@@ -14,8 +14,11 @@ dampstab is timed three ways when it can be: the public functions as a user
 calls them (whatever path :mod:`dampstab.regimes` takes: the fused numba kernels
 of :mod:`dampstab._kernels`, on :func:`dampstab.get_num_threads` threads), the same
 on one thread, and the numpy path (kernels switched off);
-plus the pure-numpy chunked fusion of :mod:`benchmarks.numpy_fusion`. Each
-variant is checked to return exactly the public result before it is timed.
+plus the pure-numpy chunked fusion of :mod:`benchmarks.numpy_fusion`. Against
+stacked eigvals, "classify + eigenvalues" is also timed as one call
+(:func:`dampstab.spectrum`, one pass over the inputs) and into preallocated
+results (``out=``). Each variant is checked to return exactly the public result
+before it is timed.
 """
 
 from __future__ import annotations
@@ -85,6 +88,13 @@ def run(quick: bool) -> AreaResult:
 
     reference_class = dampstab.classify(a_x, a_v)
     reference_eig = dampstab.eigenvalues(a_x, a_v)
+    one_call = dampstab.spectrum(a_x, a_v)
+    if not (
+        np.array_equal(one_call.regime, reference_class)
+        and np.array_equal(one_call.eigenvalues.view(np.uint64), reference_eig.view(np.uint64))
+    ):
+        raise AssertionError("dampstab.spectrum differs from dampstab.classify/eigenvalues")
+    del one_call
     dispatches = False
     if _kernels.AVAILABLE:
         fused_class = _kernels.classify(a_x, a_v, rtol)
@@ -226,6 +236,22 @@ def run(quick: bool) -> AreaResult:
         )
         timings += [t_ours, t_lapack]
         figures.append(fig)
+    # the same in one call (dampstab.spectrum): one pass over the inputs instead of two
+    t_ours, t_lapack, fig = compare(
+        (
+            "classify + eigenvalues [public, one call: spectrum]",
+            lambda: dampstab.spectrum(a_x, a_v),
+            n,
+        ),
+        ("numpy.linalg.eigvals, stacked (N, 2, 2)", lambda s=stack: np.linalg.eigvals(s), n),
+        repeats=slow_repeats,
+        warmup=False,
+        figure="classify + eigenvalues [public, one call: spectrum] vs stacked eigvals",
+        target=100.0,
+        note="eigvals time / spectrum time: both results fresh, the inputs read once",
+    )
+    timings += [t_ours, t_lapack]
+    figures.append(fig)
     # the same with the results written into arrays the caller keeps between calls
     # (out=): no allocation, no page faults of a fresh 330 MB result
     out_class = np.zeros(n, dtype=np.int8)

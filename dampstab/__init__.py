@@ -23,6 +23,8 @@ _EXPORTS: dict[str, str] = {
     "Regime": "regimes",
     "classify": "regimes",
     "eigenvalues": "regimes",
+    "spectrum": "regimes",
+    "Spectrum": "regimes",
     "discriminant": "regimes",
     "damping_ratio": "regimes",
     "natural_frequency": "regimes",

@@ -6,7 +6,9 @@ The numpy path of :func:`dampstab.regimes.classify` and
 ``np.where``): about twenty passes and as many temporaries of the input's size.
 The kernels here do the same arithmetic, operation for operation, in *one* pass
 per element, including the finiteness check, so they run at (or above) the
-speed of copying the inputs. They are used only when numba is importable and
+speed of copying the inputs; :func:`spectrum` (behind
+:func:`dampstab.regimes.spectrum`) does both in one pass, reading each input
+pair once. They are used only when numba is importable and
 the input is large enough to amortize the call (:data:`MIN_SIZE`); otherwise
 :mod:`dampstab.regimes` keeps its numpy path. numba itself (~1 s to import) and
 the jitted code (:mod:`dampstab._kernels_numba`) are imported on the first
@@ -92,9 +94,11 @@ __all__ = [
     "eigenvalues",
     "get_num_threads",
     "set_num_threads",
+    "spectrum",
     "try_classify",
     "try_eigen_parts",
     "try_eigenvalues",
+    "try_spectrum",
 ]
 
 #: Below this many elements the numpy path is as fast (the kernels' call overhead
@@ -434,6 +438,43 @@ def eigenvalues(
     return _delivered(result.reshape(shape + (2,)), out, copy)
 
 
+def spectrum(
+    ax: NDArray[Any],
+    av: NDArray[Any],
+    rtol: float,
+    out_regime: NDArray[np.int8] | None = None,
+    out_eigenvalues: NDArray[np.complex128] | None = None,
+) -> tuple[NDArray[np.int8], NDArray[np.complex128]]:
+    """Fused :func:`dampstab.regimes.spectrum`: :func:`classify` and :func:`eigenvalues`
+    in one pass over the inputs.
+
+    Parameters
+    ----------
+    ax, av : ndarray of float64, shape (...)
+        Broadcast against each other; finiteness is checked in the same pass.
+    rtol : float
+        Already validated.
+    out_regime : ndarray of int8, shape (...), optional
+    out_eigenvalues : ndarray of complex128, shape (..., 2), optional
+        Already validated (dtype, shape, no overlap); written in place.
+
+    Returns
+    -------
+    (ndarray of int8, shape (...), ndarray of complex128, shape (..., 2))
+        Identical, bit for bit, to :func:`classify` and :func:`eigenvalues` (the ``out``
+        arrays where given).
+    """
+    fx, fv, shape = _flat_pair(ax, av)
+    regime, copy_regime = _output(out_regime, fx.size, np.int8)
+    lam, copy_lam = _output(out_eigenvalues, fx.size, np.complex128, 2)
+    if not _run("spectrum", (fx, fv), (float(rtol),), (regime, lam.view(np.float64))):
+        _raise_not_finite(ax, av)
+    return (
+        _delivered(regime.reshape(shape), out_regime, copy_regime),
+        _delivered(lam.reshape(shape + (2,)), out_eigenvalues, copy_lam),
+    )
+
+
 def eigen_parts(
     ax: NDArray[Any], av: NDArray[Any]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
@@ -484,6 +525,19 @@ def try_eigenvalues(
 ) -> NDArray[np.complex128] | None:
     """:func:`eigenvalues` if the kernels take this call, else None."""
     return eigenvalues(a_x, a_v, out) if _accepts(a_x, a_v) else None
+
+
+def try_spectrum(
+    a_x: Any,
+    a_v: Any,
+    rtol: float,
+    out_regime: NDArray[np.int8] | None = None,
+    out_eigenvalues: NDArray[np.complex128] | None = None,
+) -> tuple[NDArray[np.int8], NDArray[np.complex128]] | None:
+    """:func:`spectrum` if the kernels take this call, else None."""
+    if not _accepts(a_x, a_v):
+        return None
+    return spectrum(a_x, a_v, rtol, out_regime, out_eigenvalues)
 
 
 def try_eigen_parts(

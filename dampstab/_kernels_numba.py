@@ -244,6 +244,39 @@ if numba is not None:  # pragma: no branch - everything below needs numba
         return -1
 
     @_jit
+    def _spectrum_fast(ax: Any, av: Any, rtol: float, regime: Any, out: Any) -> int:
+        # _classify_fast and _eigenvalues_fast in one pass over the inputs: the regime into
+        # ``regime`` (int8, (n,)), the eigenvalues into ``out`` (the flat float64 view (4n,)).
+        # The two share the scaled pair, and LLVM the scaled discriminant.
+        n_special = 0
+        for i in range(ax.size):
+            x = ax[i]
+            v = av[i]
+            k = _fast_exponent(x, v)
+            x_s = x * _bits_float((1023 - 2 * k) << 52)
+            v_s = v * _bits_float((1023 - k) << 52)
+            regime[i] = _classify_one(x, v, x_s, v_s, rtol)
+            re1, re2, im, _ = _eigen_fast_one(x, v, k)
+            _store_complex_pair(out, i, re1, re2, im)
+            n_special += not _is_ordinary(k)
+        return n_special
+
+    @_jit
+    def _spectrum_exact(ax: Any, av: Any, rtol: float, regime: Any, out: Any) -> int:
+        for i in range(ax.size):
+            x = ax[i]
+            v = av[i]
+            if _is_ordinary(_fast_exponent(x, v)):
+                continue
+            if not (math.isfinite(x) and math.isfinite(v)):
+                return i
+            x_s, v_s, _ = _scaled(x, v)
+            regime[i] = _classify_one(x, v, x_s, v_s, rtol)
+            re1, re2, im, _ = _eigen_exact_one(x, v)
+            _store_complex_pair(out, i, re1, re2, im)
+        return -1
+
+    @_jit
     def _eigen_parts_fast(ax: Any, av: Any, re1: Any, re2: Any, im: Any, real: Any) -> int:
         n_special = 0
         for i in range(ax.size):

@@ -30,7 +30,7 @@ References
 from __future__ import annotations
 
 import enum
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -47,6 +47,7 @@ from dampstab._validation import (
 __all__ = [
     "DEFAULT_CRITICAL_RTOL",
     "Regime",
+    "Spectrum",
     "classify",
     "damping_ratio",
     "discriminant",
@@ -54,6 +55,7 @@ __all__ = [
     "from_mkc",
     "natural_frequency",
     "propagator",
+    "spectrum",
     "to_statespace",
 ]
 
@@ -391,6 +393,108 @@ def eigenvalues(
     result[..., 0] = re1 + 1j * im
     result[..., 1] = re2 - 1j * im
     return out if out is not None else result
+
+
+class Spectrum(NamedTuple):
+    """The regime and the eigenvalues of ``[[0, 1], [a_x, a_v]]``, from :func:`spectrum`.
+
+    A named tuple: ``regime, lam = spectrum(a_x, a_v)`` unpacks it.
+
+    Attributes
+    ----------
+    regime : Regime or ndarray of int8, shape (...)
+        As returned by :func:`classify`.
+    eigenvalues : ndarray of complex128, shape (..., 2)
+        As returned by :func:`eigenvalues`.
+    """
+
+    regime: Regime | NDArray[np.int8]
+    eigenvalues: NDArray[np.complex128]
+
+
+def spectrum(
+    a_x: ArrayLike,
+    a_v: ArrayLike,
+    rtol: float = DEFAULT_CRITICAL_RTOL,
+    *,
+    out: tuple[NDArray[np.int8] | None, NDArray[np.complex128] | None] | None = None,
+) -> Spectrum:
+    """The regime and the eigenvalues of ``x'' = a_x x + a_v v`` in one call.
+
+    The same values, bit for bit, as :func:`classify` and :func:`eigenvalues`
+    called one after the other -- in one pass over the inputs where those take
+    two, for large arrays.
+
+    Parameters
+    ----------
+    a_x, a_v : array_like, shape (...)
+        Broadcast against each other.
+    rtol : float, optional
+        The critical-damping tolerance of :func:`classify`.
+    out : tuple of (ndarray of int8, shape (...), ndarray of complex128, shape (..., 2)), optional
+        Where to write the regimes and the eigenvalues, as the ``out`` of
+        :func:`classify` and :func:`eigenvalues`; either entry may be None (a
+        fresh array). The two must not share memory with each other or with an
+        input.
+
+    Returns
+    -------
+    Spectrum
+        ``(regime, eigenvalues)``; ``regime`` is a :class:`Regime` for scalar
+        inputs (unless ``out`` gives its array).
+
+    Raises
+    ------
+    InvalidParameterError
+        As :func:`classify` and :func:`eigenvalues` do, or if ``out`` is not a pair
+        or its two arrays overlap. The contents of ``out`` are unspecified after
+        an error (a non-finite entry is found in the pass that writes them).
+
+    Notes
+    -----
+    With numba installed, float64 arrays of 4096 elements or more take one fused,
+    threaded pass (:mod:`dampstab._kernels`) that reads each ``(a_x, a_v)`` once
+    and writes both results: on 10⁷ pairs about 1.2× the two separate calls,
+    which read the 160 MB of inputs twice. What remains is mostly the writing of
+    the 330 MB of results -- and, for fresh arrays, the operating system's zeroing
+    of their pages, which ``out`` avoids when the arrays are reused across calls.
+
+    Examples
+    --------
+    >>> regime, lam = spectrum(-4.0, -1.0)
+    >>> regime.label
+    'under-damped'
+    >>> lam
+    array([-0.5+1.93649167j, -0.5-1.93649167j])
+    >>> spectrum([-4.0, -4.0], [-4.0, -10.0]).regime
+    array([4, 5], dtype=int8)
+    """
+    rtol_arr = as_finite_array(rtol, "rtol")
+    if rtol_arr.ndim or rtol_arr < 0:
+        raise InvalidParameterError(f"rtol must be a scalar >= 0, got {rtol!r}")
+    if out is None:
+        out_regime = out_lam = None
+    elif isinstance(out, tuple) and len(out) == 2:
+        out_regime, out_lam = out
+    else:
+        raise InvalidParameterError(
+            f"out must be a pair (regimes, eigenvalues) of arrays or None, got {out!r:.80}"
+        )
+    regime_target = _checked_out(out_regime, a_x, a_v, np.int8)
+    lam_target = _checked_out(out_lam, a_x, a_v, np.complex128, (2,))
+    if regime_target is not None and lam_target is not None and _overlap(regime_target, lam_target):
+        raise InvalidParameterError("the two arrays of out must not share memory")
+    fused = _kernels.try_spectrum(a_x, a_v, float(rtol_arr), regime_target, lam_target)
+    if fused is not None:
+        return Spectrum(
+            out_regime if out_regime is not None else fused[0],
+            out_lam if out_lam is not None else fused[1],
+        )
+    # (everything is validated: the two calls below cannot fail half-way)
+    return Spectrum(
+        classify(a_x, a_v, float(rtol_arr), out=out_regime),
+        eigenvalues(a_x, a_v, out=out_lam),
+    )
 
 
 def natural_frequency(a_x: ArrayLike, a_v: ArrayLike | None = None) -> NDArray[np.float64] | float:

@@ -238,6 +238,9 @@ def test_any_finite_input_matches_bitwise(a_x, a_v, rtol):
     np.testing.assert_array_equal(_kernels.classify(a_x, a_v, rtol), expected_class)
     got = _kernels.eigenvalues(a_x, a_v)
     np.testing.assert_array_equal(_bits(got.view(np.float64)), _bits(expected_eig.view(np.float64)))
+    regime, lam = _kernels.spectrum(a_x, a_v, rtol)
+    np.testing.assert_array_equal(regime, expected_class)
+    np.testing.assert_array_equal(_bits(lam.view(np.float64)), _bits(expected_eig.view(np.float64)))
 
 
 @pytest.mark.skipif(
@@ -458,3 +461,121 @@ def test_out_subclasses_and_disjoint_fields(n):
 def test_ragged_input_with_out_names_the_argument():
     with pytest.raises(InvalidParameterError, match="a_x"):
         regimes.classify([[-1.0], [-1.0, -2.0]], -1.0, out=np.zeros(2, dtype=np.int8))
+
+
+# -- spectrum: classify and eigenvalues in one pass ---------------------------------------
+
+
+def _assert_spectrum_is(got, a_x, a_v, rtol, numpy_path):
+    """``got`` (regime, eigenvalues) is bit for bit the numpy path's two separate calls."""
+    expected_regime = numpy_path(regimes.classify, a_x, a_v, rtol)
+    expected_lam = numpy_path(regimes.eigenvalues, a_x, a_v)
+    regime, lam = got
+    assert regime.dtype == np.int8 and regime.shape == expected_regime.shape
+    np.testing.assert_array_equal(regime, expected_regime)
+    assert lam.dtype == np.complex128 and lam.shape == expected_lam.shape
+    np.testing.assert_array_equal(
+        _bits(np.ascontiguousarray(lam).view(np.float64)), _bits(expected_lam.view(np.float64))
+    )
+
+
+@pytest.mark.parametrize("rtol", [0.0, regimes.DEFAULT_CRITICAL_RTOL, 0.5])
+def test_spectrum_is_bitwise_the_two_numpy_calls(pairs, numpy_path, rtol):
+    a_x, a_v = pairs  # every regime and scale, ordinary and rare lanes
+    _assert_spectrum_is(_kernels.spectrum(a_x, a_v, rtol), a_x, a_v, rtol, numpy_path)
+    got = regimes.spectrum(a_x, a_v, rtol)  # the public function dispatches to the kernel
+    assert isinstance(got, regimes.Spectrum)
+    _assert_spectrum_is(got, a_x, a_v, rtol, numpy_path)
+    # and its numpy path is the same two calls
+    _assert_spectrum_is(numpy_path(regimes.spectrum, a_x, a_v, rtol), a_x, a_v, rtol, numpy_path)
+
+
+def test_spectrum_takes_one_pass_and_counts_the_rare_lanes(pairs, numpy_path):
+    a_x, a_v = pairs
+    regime = np.empty(a_x.size, np.int8)
+    lam = np.empty(4 * a_x.size)
+    compiled = _kernels._compiled()
+    n_special = compiled._spectrum_fast(a_x, a_v, 1e-12, regime, lam)
+    assert n_special == compiled._classify_fast(a_x, a_v, 1e-12, np.empty_like(regime)) > 0
+    assert compiled._spectrum_exact(a_x, a_v, 1e-12, regime, lam) == -1
+    got = (regime, lam.view(np.complex128).reshape(-1, 2))
+    _assert_spectrum_is(got, a_x, a_v, 1e-12, numpy_path)
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3])
+def test_spectrum_pieces_on_threads_are_bitwise_one_pass(pairs, numpy_path, small_pieces, threads):
+    a_x, a_v = pairs
+    _kernels.set_num_threads(threads)
+    _assert_spectrum_is(_kernels.spectrum(a_x, a_v, 1e-12), a_x, a_v, 1e-12, numpy_path)
+
+
+def test_spectrum_broadcasts_and_keeps_shapes(numpy_path):
+    rng = np.random.default_rng(3)
+    a_x = -rng.lognormal(0, 2, (70, 80))
+    a_v = -rng.lognormal(0, 2, (80,))
+    got = regimes.spectrum(a_x, a_v)
+    assert got.regime.shape == (70, 80) and got.eigenvalues.shape == (70, 80, 2)
+    _assert_spectrum_is(got, a_x, a_v, regimes.DEFAULT_CRITICAL_RTOL, numpy_path)
+    _assert_spectrum_is(regimes.spectrum(a_x.T, a_v[:70]), a_x.T, a_v[:70], 1e-12, numpy_path)
+
+
+@pytest.mark.parametrize("position", [10, 2500, 4999])
+@pytest.mark.parametrize("which", ["a_x", "a_v"])
+def test_spectrum_raises_the_numpy_paths_error(numpy_path, small_pieces, position, which):
+    _kernels.set_num_threads(3)
+    a_x, a_v = -np.ones(5000), -np.ones(5000)
+    (a_x if which == "a_x" else a_v)[position] = np.inf
+    with pytest.raises(InvalidParameterError) as expected:
+        numpy_path(regimes.spectrum, a_x, a_v)
+    with pytest.raises(InvalidParameterError) as got:
+        regimes.spectrum(a_x, a_v)
+    assert str(got.value) == str(expected.value)
+    assert which in str(got.value) and str(position) in str(got.value)
+
+
+@pytest.mark.parametrize("n", [50, 5000])  # the numpy path and the kernel
+@pytest.mark.parametrize("contiguous", [True, False])
+def test_spectrum_out_receives_exactly_the_fresh_result(n, contiguous):
+    rng = np.random.default_rng(4)
+    a_x, a_v = -rng.lognormal(0, 3, n), -rng.lognormal(0, 3, n)
+    expected = regimes.spectrum(a_x, a_v)
+    step = 1 if contiguous else 2  # every other element: written through a temporary
+    out_regime = np.full(step * n, 99, dtype=np.int8)[::step]
+    out_lam = np.full((step * n, 2), np.nan, dtype=np.complex128)[::step]
+    got = regimes.spectrum(a_x, a_v, out=(out_regime, out_lam))
+    assert got.regime is out_regime and got.eigenvalues is out_lam
+    np.testing.assert_array_equal(out_regime, expected.regime)
+    np.testing.assert_array_equal(
+        _bits(np.ascontiguousarray(out_lam).view(np.float64)),
+        _bits(expected.eigenvalues.view(np.float64)),
+    )
+    # either entry may be None: a fresh array for that one
+    only_lam = np.zeros((n, 2), dtype=np.complex128)
+    got = regimes.spectrum(a_x, a_v, out=(None, only_lam))
+    assert got.eigenvalues is only_lam
+    np.testing.assert_array_equal(got.regime, expected.regime)
+    only_regime = np.zeros(n, dtype=np.int8)
+    got = regimes.spectrum(a_x, a_v, out=(only_regime, None))
+    assert got.regime is only_regime
+    np.testing.assert_array_equal(got.eigenvalues, expected.eigenvalues)
+
+
+@pytest.mark.parametrize("n", [50, 5000])
+def test_spectrum_refuses_a_bad_out_before_writing(n):
+    a_x, a_v = -np.linspace(1.0, 2.0, n), np.full(n, -0.3)
+    regime = np.full(n, 99, dtype=np.int8)
+    with pytest.raises(InvalidParameterError, match="pair"):
+        regimes.spectrum(a_x, a_v, out=regime)
+    with pytest.raises(InvalidParameterError, match="pair"):
+        regimes.spectrum(a_x, a_v, out=(regime,))
+    with pytest.raises(InvalidParameterError, match="complex128"):
+        regimes.spectrum(a_x, a_v, out=(regime, np.zeros((n, 2))))
+    assert (regime == 99).all()  # the second array was refused before the first was written
+    # the two arrays in one buffer
+    buffer = np.zeros((n, 2), dtype=np.complex128)
+    with pytest.raises(InvalidParameterError, match="two arrays of out must not share memory"):
+        regimes.spectrum(a_x, a_v, out=(buffer.reshape(-1).view(np.int8)[:n], buffer))
+    with pytest.raises(InvalidParameterError, match="share memory with a_x"):
+        regimes.spectrum(a_x, a_v, out=(a_x.view(np.int8)[:n], None))
+    with pytest.raises(InvalidParameterError, match="rtol"):
+        regimes.spectrum(a_x, a_v, -1.0)

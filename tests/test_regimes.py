@@ -25,6 +25,7 @@ from dampstab import (
     from_mkc,
     natural_frequency,
     propagator,
+    regimes,
     to_statespace,
 )
 
@@ -510,3 +511,36 @@ def test_public_api_is_reexported():
         assert getattr(dampstab, name) is getattr(dampstab.regimes, name)
     with pytest.raises(AttributeError):
         _ = dampstab.no_such_thing
+
+
+# -- spectrum: the regime and the eigenvalues in one call ---------------------------------
+
+
+def test_spectrum_of_a_scalar_pair_is_a_regime_and_two_eigenvalues():
+    regime, lam = regimes.spectrum(-4.0, -4.0)
+    assert regime is Regime.CRITICAL
+    np.testing.assert_array_equal(lam, [-2.0, -2.0])
+    result = regimes.spectrum(-1.0, 0.0)
+    assert result.regime is Regime.UNDAMPED
+    np.testing.assert_array_equal(result.eigenvalues, [1j, -1j])
+
+
+@pytest.mark.parametrize("rtol", [0.0, 1e-12, 0.1])
+def test_spectrum_equals_classify_and_eigenvalues_on_small_arrays(rtol):
+    # below the kernels' size: the numpy path, which is exactly the two calls
+    a_x = [-4.0, -4.0 * (1 + 1e-13), 0.0, 1.0, -1e-300, -1e300, 0.0]
+    a_v = [-4.0, -4.0, -1.0, -1.0, -1e-150, -1e150, 0.0]
+    regime, lam = regimes.spectrum(a_x, a_v, rtol)
+    np.testing.assert_array_equal(regime, regimes.classify(a_x, a_v, rtol))
+    expected = regimes.eigenvalues(a_x, a_v)
+    np.testing.assert_array_equal(lam.view(np.uint64), expected.view(np.uint64))
+    out = (np.zeros(7, np.int8), np.zeros((7, 2), complex))
+    got = regimes.spectrum(a_x, a_v, rtol, out=out)
+    assert got.regime is out[0] and got.eigenvalues is out[1]
+    np.testing.assert_array_equal(out[0], regime)
+    np.testing.assert_array_equal(out[1], lam)
+
+
+def test_spectrum_rejects_non_finite_input_naming_it():
+    with pytest.raises(InvalidParameterError, match="a_v"):
+        regimes.spectrum([-1.0, -2.0], [-1.0, np.nan])

@@ -57,9 +57,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _record(a_x: float, a_v: float, rtol: float) -> dict[str, Any]:
     from dampstab import regimes
 
-    lam = regimes.eigenvalues(a_x, a_v)
+    regime, lam = regimes.spectrum(a_x, a_v, rtol=rtol)
     return {
-        "regime": regimes.classify(a_x, a_v, rtol=rtol).label,
+        "regime": regime.label,
         "a_x": a_x,
         "a_v": a_v,
         "eigenvalues": [[float(z.real), float(z.imag)] for z in lam],
@@ -217,8 +217,7 @@ def _batch(args: argparse.Namespace, rtol: float) -> int:
     arr = np.array(values, dtype=float).reshape(-1, 2)
     a_x, a_v = arr[:, 0], arr[:, 1]
     # one vectorized pass over all valid rows
-    reg = regimes.classify(a_x, a_v, rtol=rtol)
-    lam = regimes.eigenvalues(a_x, a_v)
+    reg, lam = regimes.spectrum(a_x, a_v, rtol=rtol)
     zeta = regimes.damping_ratio(a_x, a_v)
     omega = regimes.natural_frequency(a_x, a_v)
     labels = [r.label for r in regimes.Regime]
