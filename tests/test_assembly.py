@@ -112,7 +112,7 @@ def test_numba_assembly_takes_int64_patterns(monkeypatch):
     for p in (pattern, wide):
         arrays.append(
             _assembly.pair_csr(
-                p.first, p.second, p.paired, p.slots, p.block_indptr, p.block_indices, blocks, -1.0
+                p.first, p.second, p.paired, p.order, p.block_indptr, p.block_indices, blocks, -1.0
             )
         )
     (data, indices, indptr), (wide_data, wide_indices, wide_indptr) = arrays
@@ -342,3 +342,31 @@ def test_non_float64_entries_are_scaled_by_numpy(monkeypatch):
     matrix = _random_csr(np.random.default_rng(13), 50).astype(np.float32)
     analysis._mass_scaled(matrix, np.full(50, 0.5))
     assert not called
+
+
+@needs_numba
+def test_entries_that_are_or_sum_to_zero_are_not_stored_on_either_path(monkeypatch):
+    # a flat cloth in 3-D: in-plane unit vectors, so 5 of each block's 9 entries are zero;
+    # +0.0 and -0.0 entries; and particle 0's diagonal block cancelling exactly
+    rng = np.random.default_rng(7)
+    pairs = _pairs(rng, 40, 120)
+    pairs = pairs[(pairs != 0).all(axis=1)]
+    pairs = np.concatenate([[[0, 1], [2, 0]], pairs])
+    m = pairs.shape[0]
+    u = np.zeros((m, 3))
+    u[:, :2] = rng.standard_normal((m, 2))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    blocks = u[:, :, None] * u[:, None, :]
+    blocks[0] = np.diag([1.0, 2.0, 0.0])
+    blocks[1] = -blocks[0]  # particle 0's two pairs: Σ B = 0 exactly
+    blocks[5, 2, 2] = -0.0
+    for antisymmetric in (False, True):
+        reference, fast = _both_paths(
+            monkeypatch, pairs[:, 0], pairs[:, 1], blocks, 40, antisymmetric
+        )
+        _assert_same_csr(fast, reference)
+        assert not np.any(fast.data == 0.0)
+        assert fast.nnz < 9 * (2 * m + 40) / 2  # the zeros were never stored
+        assert fast[0:3, 0:3].nnz == 0  # the cancelled diagonal block
+        dense = _dense(pairs[:, 0], pairs[:, 1], blocks, 40, -1.0 if antisymmetric else 1.0)
+        np.testing.assert_allclose(fast.toarray(), dense, rtol=1e-15, atol=1e-15)

@@ -5,11 +5,13 @@
   counting sort, O(n + m) (a row of more than 32 blocks by a merge sort), where numpy
   sorts ``2m + p`` keys for the ``p`` particles in some pair (random 10⁶-spring network:
   0.30 → 0.10 s).
-- :func:`pair_csr`: the CSR row pointers, column indices and values of a pair Jacobian
-  written directly, each value to its place, the diagonal blocks summed as
-  ``numpy.bincount`` sums them, where numpy gathers the ``(2m + p, d, d)`` block values
-  into the pattern's order and converts the block matrix to CSR -- two passes over arrays
-  of the matrix's size, fresh memory each (162 MB for 10⁶ springs in 3-D).
+- :func:`pair_csr`: the CSR row pointers, column indices and nonzero values of a pair
+  Jacobian written directly, row by row, each block's entries gathered from its pair and
+  exact zeros skipped, the diagonal blocks summed as ``numpy.bincount`` sums them, where
+  numpy gathers the ``(2m + p, d, d)`` block values into the pattern's order, converts
+  the block matrix to CSR and drops its zeros -- three passes over arrays of the full
+  pattern's size, fresh memory each (162 MB for 10⁶ springs in 3-D, of which a flat
+  cloth at rest keeps 4/9).
 - :func:`restricted`: the free-free block of a matrix in one pass (scipy: a row and a
   column fancy-indexing pass).
 - :func:`mass_scaled`: ``−M^{-1/2} A M^{-1/2}`` in one pass over the stored entries.
@@ -81,13 +83,14 @@ def pair_csr(
     first: NDArray[np.int64],
     second: NDArray[np.int64],
     paired: NDArray[np.int64],
-    slots: NDArray[np.intp],
+    order: NDArray[np.intp],
     block_indptr: NDArray[Any],
     block_indices: NDArray[Any],
     blocks: NDArray[np.float64],
     sign: float,
 ) -> tuple[NDArray[np.float64], NDArray[Any], NDArray[Any]]:
-    """``(data, indices, indptr)`` of the pair Jacobian of ``blocks``, shape (m, d, d).
+    """``(data, indices, indptr)`` of the pair Jacobian of ``blocks``, shape (m, d, d),
+    without its exact zeros.
 
     Parameters
     ----------
@@ -95,8 +98,8 @@ def pair_csr(
         The pairs' particles.
     paired : ndarray of int, shape (p,)
         The particles in some pair, ascending (those with a diagonal block).
-    slots : ndarray of int, shape (2m + p,)
-        The block (index into ``block_indices``) receiving each of the blocks
+    order : ndarray of int, shape (2m + p,)
+        The source of each block of the pattern (in ``block_indices`` order) among
         ``[(i, j) per pair, (j, i) per pair, (q, q) per paired particle]``: a permutation.
     block_indptr, block_indices : ndarray of int, shape (n + 1,) and (2m + p,)
         The block-sparse (BSR) pattern, each block row's columns ascending.
@@ -108,34 +111,28 @@ def pair_csr(
 
     Returns
     -------
-    data : ndarray, shape (d²(2m + p),)
-    indices : ndarray of int, shape (d²(2m + p),)
+    data : ndarray, shape (nnz,)
+    indices : ndarray of int, shape (nnz,)
     indptr : ndarray of int, shape (n·d + 1,)
-        Sorted column indices; the index type is ``block_indices``' when it holds the
-        entry count, else int64.
+        The nonzero entries, row by row, columns ascending; the index type is
+        ``block_indices``' when it holds the full pattern's entry count, else int64 (as the
+        numpy path's, whose full pattern ``eliminate_zeros`` then compacts).
     """
     m, d = blocks.shape[0], blocks.shape[1]
     n = block_indptr.size - 1
-    nnz = d * d * int(block_indptr[-1])
-    index_dtype = block_indices.dtype if max(nnz, n * d) < np.iinfo(np.int32).max else np.int64
+    full = d * d * int(block_indptr[-1])
+    index_dtype = block_indices.dtype if max(full, n * d) < np.iinfo(np.int32).max else np.int64
+    flat = np.ascontiguousarray(blocks, dtype=np.float64).reshape(m, d * d)
+    loops = _loops()
+    diagonal, nnz = loops.pair_diagonal_count(first, second, paired, flat, float(sign), n, d)
     data = np.empty(nnz)
     indices = np.empty(nnz, dtype=index_dtype)
     indptr = np.empty(n * d + 1, dtype=index_dtype)
-    flat = np.ascontiguousarray(blocks, dtype=np.float64).reshape(m, d * d)
-    _loops().pair_csr(
-        first,
-        second,
-        paired,
-        slots,
-        block_indptr,
-        block_indices,
-        flat,
-        float(sign),
-        d,
-        data,
-        indices,
-        indptr,
+    written = loops.pair_csr(
+        order, block_indptr, block_indices, flat, diagonal, float(sign), d, data, indices, indptr
     )
+    if written != nnz:  # pragma: no cover - the two loops test each entry alike
+        raise RuntimeError(f"pair_csr wrote {written} entries of the {nnz} it counted")
     return data, indices, indptr
 
 

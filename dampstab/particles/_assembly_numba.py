@@ -4,14 +4,19 @@
   by row, then each row's few blocks by column (insertion sort; a stable merge sort for a
   row of more than ``_SHORT_ROW`` blocks) -- the order a stable sort of
   ``row · n + column`` gives, in O(n + m) instead of O(m log m).
-- :func:`pair_csr` writes the CSR arrays of a pair Jacobian straight from its
-  ``(m, d·d)`` blocks: the row pointers and column indices from the block pattern, the
-  off-diagonal blocks each to its one place, the diagonal ones as ``Σ_first + Σ_second``
-  over each particle's pairs -- the sums ``numpy.bincount`` forms, in its order, so the
-  result is the numpy path's, bit for bit. (Writing the structure once for ``F_x`` and
-  ``F_v`` was tried: all four arrays then live at once, fresh memory, and the pair took
-  0.43-1.7 s at 10⁶ springs against a steady 0.46-0.59 s for two calls, each matrix
-  compacted before the next is built.)
+- :func:`pair_diagonal_count` and :func:`pair_csr` write the CSR arrays of a pair
+  Jacobian straight from its ``(m, d·d)`` blocks: the diagonal blocks as ``Σ_first +
+  Σ_second`` over each particle's pairs -- the sums ``numpy.bincount`` forms, in its
+  order -- and the count of nonzero entries, then every row in order, gathering each
+  block's entries from its pair and skipping exact zeros, so the result is the numpy
+  path's after ``eliminate_zeros``, bit for bit. (Writing the full pattern, each pair's
+  blocks scattered to their places, and compacting it afterwards took 3.2x as long on
+  a 10⁶-spring cloth, five of whose nine entries per block are zero at rest: 0.21
+  against 0.066 s per matrix, medians of seven interleaved pairs; on a 2-D random
+  network, with no zeros, the two are within 5 %. Writing the structure once for
+  ``F_x`` and ``F_v`` was tried too: all four arrays then live at once, fresh memory,
+  and the pair took 0.43-1.7 s at 10⁶ springs against a steady 0.46-0.59 s for two
+  calls, each matrix compacted before the next is built.)
 - :func:`csr_restrict` takes a matrix's free-free block in one pass, and
   :func:`csr_mass_scale` forms ``−s_i a_ij s_j``.
 
@@ -42,74 +47,86 @@ if numba is not None:  # pragma: no branch - everything below needs numba
         return _u(d * d) * b0 + (block - b0) * _u(d)
 
     @_jit
+    def pair_diagonal_count(
+        first: Any, second: Any, paired: Any, flat: Any, sign: float, n: int, d: int
+    ) -> tuple[Any, int]:
+        """The diagonal blocks' sums ``Σ_first B + Σ_second B`` per particle, shape (n, d²)
+        -- two sums, each in pair order, as ``numpy.bincount`` forms them -- and the number
+        of nonzero entries of the whole pair Jacobian (its off-diagonal blocks are
+        ``-sign · B``, twice per pair, its diagonal ones ``sign · Σ B``)."""
+        m = first.size
+        dd = d * d
+        by_first = np.zeros((n, dd))
+        by_second = np.zeros((n, dd))
+        off = -sign
+        nonzero = 0
+        for e in range(m):
+            i = _u(first[e])
+            j = _u(second[e])
+            for k in range(dd):
+                value = flat[e, k]
+                by_first[i, k] += value
+                by_second[j, k] += value
+                nonzero += 2 * ((off * value) != 0.0)
+        for t in range(paired.size):
+            p = _u(paired[t])
+            for k in range(dd):
+                by_first[p, k] = by_first[p, k] + by_second[p, k]
+                nonzero += (sign * by_first[p, k]) != 0.0
+        return by_first, nonzero
+
+    @_jit
     def pair_csr(
-        first: Any,
-        second: Any,
-        paired: Any,
-        slots: Any,
+        order: Any,
         block_indptr: Any,
         block_indices: Any,
         flat: Any,
+        diagonal: Any,
         sign: float,
         d: int,
         data: Any,
         indices: Any,
         indptr: Any,
-    ) -> None:
-        """Fill ``data``, ``indices`` and ``indptr`` (the CSR arrays, each row's blocks in
-        column order, ``d`` entries per block) of the pair Jacobian.
+    ) -> int:
+        """Fill ``data``, ``indices`` and ``indptr`` (CSR, each row's blocks in column order)
+        with the nonzero entries of the pair Jacobian, row by row; return how many.
 
-        ``slots[c]`` is the block (its index in ``block_indices``) of the ``c``-th of the
-        blocks ``[(i, j) per pair, (j, i) per pair, (p, p) per paired particle]``, each
-        block receiving exactly one of them; the off-diagonal ones are ``-sign · B``, the
-        diagonal ones ``sign · Σ B``."""
+        ``order[b]`` is the source of block ``b`` (in ``block_indices`` order, i.e. row by
+        row): ``c < m`` the pair ``c``'s ``(i, j)`` block, ``m ≤ c < 2m`` pair ``c - m``'s
+        ``(j, i)`` block (both ``-sign · B``), else the diagonal block of the block row
+        (``sign ·`` its row of ``diagonal``, :func:`pair_diagonal_count`). The entries are
+        written in order -- a gather from ``flat``, not a scatter into ``data`` -- and an
+        entry that is exactly zero is skipped: the arrays that ``eliminate_zeros`` leaves of
+        the full pattern, without writing the full pattern first."""
         n = block_indptr.size - 1
-        m = first.size
-        dd = d * d
+        m = flat.shape[0]
+        off = -sign
+        at = 0
         for p in range(n):
             b0 = block_indptr[p]
-            count = block_indptr[p + 1] - b0
-            base = dd * b0
+            b1 = block_indptr[p + 1]
             for a in range(d):
-                start = base + a * d * count
-                indptr[p * d + a] = start
-                for s in range(count):
-                    column = block_indices[b0 + s] * d
-                    for b in range(d):
-                        indices[start + s * d + b] = column + b
-        indptr[n * d] = dd * block_indptr[n]
-        # the diagonal blocks as bincount(first) + bincount(second): two sums, each in pair order
-        by_first = np.zeros((n, dd))
-        by_second = np.zeros((n, dd))
-        for e in range(m):
-            i = _u(first[e])
-            j = _u(second[e])
-            for k in range(dd):
-                by_first[i, k] += flat[e, k]
-                by_second[j, k] += flat[e, k]
-        off = -sign
-        for e in range(m):
-            row = _u(first[e])
-            at = _block_start(block_indptr, row, _u(slots[e]), d)
-            length = _u(d * (block_indptr[row + 1] - block_indptr[row]))
-            for a in range(d):
-                for b in range(d):
-                    data[at + _u(a) * length + _u(b)] = off * flat[e, a * d + b]
-            row = _u(second[e])
-            at = _block_start(block_indptr, row, _u(slots[m + e]), d)
-            length = _u(d * (block_indptr[row + 1] - block_indptr[row]))
-            for a in range(d):
-                for b in range(d):
-                    data[at + _u(a) * length + _u(b)] = off * flat[e, a * d + b]
-        for t in range(paired.size):
-            row = _u(paired[t])
-            at = _block_start(block_indptr, row, _u(slots[2 * m + t]), d)
-            length = _u(d * (block_indptr[row + 1] - block_indptr[row]))
-            for a in range(d):
-                for b in range(d):
-                    k = a * d + b
-                    total = by_first[row, k] + by_second[row, k]
-                    data[at + _u(a) * length + _u(b)] = sign * total
+                indptr[p * d + a] = at
+                for b in range(b0, b1):
+                    c = order[b]
+                    column = block_indices[b] * d
+                    if c < 2 * m:
+                        e = _u(c if c < m else c - m)
+                        for k in range(d):
+                            value = off * flat[e, a * d + k]
+                            if value != 0.0:
+                                data[at] = value
+                                indices[at] = column + k
+                                at += 1
+                    else:
+                        for k in range(d):
+                            value = sign * diagonal[p, a * d + k]
+                            if value != 0.0:
+                                data[at] = value
+                                indices[at] = column + k
+                                at += 1
+        indptr[n * d] = at
+        return at
 
     _SHORT_ROW = 32
 

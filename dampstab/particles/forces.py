@@ -43,7 +43,6 @@ References
 from __future__ import annotations
 
 import abc
-import functools
 import importlib
 import math
 import reprlib
@@ -616,14 +615,6 @@ class _PairPattern:
         """No two blocks coincide (no repeated pair, no ``i = j``): nothing to sum."""
         return self.starts.size == self.order.size
 
-    @functools.cached_property
-    def slots(self) -> NDArray[np.intp]:
-        """The block receiving each of ``[(i, j)…, (j, i)…, (p, p)…]`` (distinct blocks:
-        the inverse of ``order``)."""
-        slots = np.empty_like(self.order)
-        slots[self.order] = np.arange(self.order.size)
-        return slots
-
 
 def _pair_pattern(first: IntArray, second: IntArray, n: int, d: int) -> _PairPattern:
     first = np.asarray(first, dtype=np.int64)
@@ -680,15 +671,14 @@ def _assemble_on_pattern(pattern: _PairPattern, blocks: FloatArray, sign: float)
             pattern.first,
             pattern.second,
             pattern.paired,
-            pattern.slots,
+            pattern.order,
             pattern.block_indptr,
             pattern.block_indices,
             blocks,
             sign,
         )
         matrix = sp.csr_matrix((data, indices, indptr), shape=(size, size))
-        matrix.has_sorted_indices = True
-        matrix.eliminate_zeros()
+        matrix.has_sorted_indices = True  # (and no exact zeros: not written)
         return matrix
     flat = blocks.reshape(-1, d * d)
     by_entry = np.ascontiguousarray(flat.T)  # contiguous weights for bincount
