@@ -478,6 +478,24 @@ def test_only_scattered_large_matrices_are_reordered(monkeypatch):
     assert analysis._bandwidth_reducing_order(scattered) is None  # small: not worth it
 
 
+def test_the_sampled_mean_distance_is_the_mean_over_the_sampled_rows():
+    from dampstab.particles import analysis
+
+    matrix = scipy.sparse.random(3000, 3000, density=0.002, format="csr", random_state=4)
+    rows = np.ones(3000)
+    rows[5:40] = 0.0  # empty rows among the sampled ones
+    matrix = scipy.sparse.csr_matrix(scipy.sparse.diags(rows) @ matrix)
+    matrix.eliminate_zeros()
+    coo = matrix.tocoo()
+    exact = np.mean(np.abs(coo.row.astype(np.int64) - coo.col))
+    assert analysis._mean_distance(matrix, 1) == pytest.approx(exact, rel=1e-12)
+    stride = 7
+    kept = coo.row % stride == 0
+    sampled = np.mean(np.abs(coo.row[kept].astype(np.int64) - coo.col[kept]))
+    assert analysis._mean_distance(matrix, stride) == pytest.approx(sampled, rel=1e-12)
+    assert math.isnan(analysis._mean_distance(scipy.sparse.csr_matrix((50, 50)), 3))
+
+
 def test_step_for_matches_a_fresh_analysis():
     scene = chain(6, k=2.0, c=0.3, mass=0.5)
     analysis = analyze_scene(scene, methods=[])

@@ -1312,17 +1312,35 @@ def _bandwidth_reducing_order(matrix: sp.csr_matrix) -> NDArray[np.intp] | None:
     gather misses the cache. Reordering by RCM [5]_ (O(nnz)) makes the gathers
     local: 10.2 s → 8.8 s for the whole analysis of a 10⁶-spring random network.
     Matrices that are already banded (grids, chains: a mean ``|i − j|`` below
-    1 % of the size or 1024 entries, i.e. 8 KiB of ``x``) are left alone.
+    1 % of the size or 1024 entries, i.e. 8 KiB of ``x``) are left alone. The mean
+    is taken over the entries of every ``⌈size/4096⌉``-th row (:func:`_mean_distance`):
+    a pass over all the entries cost as much as the reordering itself (0.17 s at 10⁶
+    springs, where RCM takes 0.14 s).
     """
     size = matrix.shape[0]
     if size < RCM_MIN_SIZE:
         return None
-    coo = matrix.tocoo()
-    if coo.nnz == 0 or float(np.mean(np.abs(coo.row - coo.col))) < max(0.01 * size, 1024.0):
+    distance = _mean_distance(matrix, max(1, -(-size // 4096)))
+    if not distance >= max(0.01 * size, 1024.0):  # (NaN for a matrix without entries)
         return None
     from scipy.sparse.csgraph import reverse_cuthill_mckee
 
     return np.asarray(reverse_cuthill_mckee(matrix, symmetric_mode=True), dtype=np.intp)
+
+
+def _mean_distance(matrix: sp.csr_matrix, stride: int) -> float:
+    """The mean ``|i − j|`` over the stored entries of rows ``0, stride, 2·stride, …``
+    (NaN if they hold none)."""
+    rows = np.arange(0, matrix.shape[0], stride)
+    starts = matrix.indptr[rows].astype(np.intp)
+    lengths = matrix.indptr[rows + 1].astype(np.intp) - starts
+    total = int(lengths.sum())
+    if total == 0:
+        return math.nan
+    # the positions of the sampled rows' entries: each row's run start..start+length
+    offsets = np.repeat(starts - (np.cumsum(lengths) - lengths), lengths)
+    columns = matrix.indices[offsets + np.arange(total)]
+    return float(np.mean(np.abs(np.repeat(rows, lengths) - columns)))
 
 
 def _symmetric_permutation(matrix: sp.csr_matrix, permutation: NDArray[np.intp]) -> sp.csr_matrix:
