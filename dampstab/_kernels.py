@@ -460,9 +460,16 @@ def spectrum(
 
     Returns
     -------
-    (ndarray of int8, shape (...), ndarray of complex128, shape (..., 2))
-        Identical, bit for bit, to :func:`classify` and :func:`eigenvalues` (the ``out``
-        arrays where given).
+    regime : ndarray of int8, shape (...)
+        Identical, bit for bit, to :func:`classify` (``out_regime`` if given).
+    eigenvalues : ndarray of complex128, shape (..., 2)
+        Identical, bit for bit, to :func:`eigenvalues` (``out_eigenvalues`` if given).
+
+    Raises
+    ------
+    InvalidParameterError
+        With the numpy path's message, if an entry is not finite (the outputs' contents
+        are then unspecified).
     """
     fx, fv, shape = _flat_pair(ax, av)
     regime, copy_regime = _output(out_regime, fx.size, np.int8)

@@ -370,3 +370,44 @@ def test_entries_that_are_or_sum_to_zero_are_not_stored_on_either_path(monkeypat
         assert fast[0:3, 0:3].nnz == 0  # the cancelled diagonal block
         dense = _dense(pairs[:, 0], pairs[:, 1], blocks, 40, -1.0 if antisymmetric else 1.0)
         np.testing.assert_allclose(fast.toarray(), dense, rtol=1e-15, atol=1e-15)
+
+
+@needs_numba
+def test_the_loops_refuse_a_pattern_of_coinciding_blocks_or_mismatched_shapes():
+    # the loops have no bounds checks: a repeated pair's pattern has fewer blocks than
+    # sources, and would be written past the arrays
+    first, second = np.array([0, 1, 2, 3, 3]), np.array([1, 0, 2, 4, 4])
+    blocks = np.ones((5, 2, 2))
+    p = forces._pair_pattern(first, second, 5, 2)
+    assert not p.distinct
+    with pytest.raises(ValueError, match="distinct block pattern"):
+        _assembly.pair_csr(
+            p.first, p.second, p.paired, p.order, p.block_indptr, p.block_indices, blocks, -1.0
+        )
+    q = forces._pair_pattern(np.array([0, 1]), np.array([1, 2]), 3, 2)
+    for wrong in (np.ones((3, 2, 2)), np.ones((2, 2, 3)), np.ones((2, 4))):
+        with pytest.raises(ValueError, match="one \\(d, d\\) block per pair"):
+            _assembly.pair_csr(
+                q.first, q.second, q.paired, q.order, q.block_indptr, q.block_indices, wrong, 1.0
+            )
+
+
+@needs_numba
+def test_index_arrays_keep_the_type_of_the_full_patterns_count(monkeypatch):
+    # the numpy path's CSR of a pattern with >= 2^31 entries before its zeros are dropped
+    # keeps int64 indices; scipy's constructor would narrow the compacted arrays to int32
+    rng = np.random.default_rng(9)
+    pairs = _pairs(rng, 30, 60)
+    blocks = rng.standard_normal((60, 3, 3))
+    blocks[:, 2, :] = blocks[:, :, 2] = 0.0  # most entries zero: the compacted count is small
+    monkeypatch.setattr(_assembly, "MIN_PAIRS", 0)
+    monkeypatch.setattr(_assembly, "INT32_LIMIT", 1000)  # 9 · (2·60 + 30) = 1350 entries
+    matrix = forces.assemble_pair_blocks(pairs[:, 0], pairs[:, 1], blocks, 30)
+    assert matrix.nnz < 1000
+    assert matrix.indices.dtype == np.int64 and matrix.indptr.dtype == np.int64
+    monkeypatch.setattr(_assembly, "INT32_LIMIT", 2**31 - 1)
+    narrow = forces.assemble_pair_blocks(pairs[:, 0], pairs[:, 1], blocks, 30)
+    assert narrow.indices.dtype == np.int32
+    np.testing.assert_array_equal(matrix.indices, narrow.indices)
+    np.testing.assert_array_equal(matrix.indptr, narrow.indptr)
+    assert matrix.data.tobytes() == narrow.data.tobytes()

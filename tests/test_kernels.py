@@ -480,17 +480,21 @@ def _assert_spectrum_is(got, a_x, a_v, rtol, numpy_path):
 
 
 @pytest.mark.parametrize("rtol", [0.0, regimes.DEFAULT_CRITICAL_RTOL, 0.5])
-def test_spectrum_is_bitwise_the_two_numpy_calls(pairs, numpy_path, rtol):
+def test_spectrum_is_bitwise_the_two_numpy_calls(pairs, numpy_path, monkeypatch, rtol):
     a_x, a_v = pairs  # every regime and scale, ordinary and rare lanes
     _assert_spectrum_is(_kernels.spectrum(a_x, a_v, rtol), a_x, a_v, rtol, numpy_path)
-    got = regimes.spectrum(a_x, a_v, rtol)  # the public function dispatches to the kernel
+    fused = []
+    kernel = _kernels.spectrum
+    monkeypatch.setattr(_kernels, "spectrum", lambda *a: fused.append(1) or kernel(*a))
+    got = regimes.spectrum(a_x, a_v, rtol)
+    assert fused == [1]  # the public function took the one-pass kernel
     assert isinstance(got, regimes.Spectrum)
     _assert_spectrum_is(got, a_x, a_v, rtol, numpy_path)
     # and its numpy path is the same two calls
     _assert_spectrum_is(numpy_path(regimes.spectrum, a_x, a_v, rtol), a_x, a_v, rtol, numpy_path)
 
 
-def test_spectrum_takes_one_pass_and_counts_the_rare_lanes(pairs, numpy_path):
+def test_spectrum_loops_count_and_redo_the_rare_lanes_as_classify_does(pairs, numpy_path):
     a_x, a_v = pairs
     regime = np.empty(a_x.size, np.int8)
     lam = np.empty(4 * a_x.size)
@@ -506,6 +510,7 @@ def test_spectrum_takes_one_pass_and_counts_the_rare_lanes(pairs, numpy_path):
 def test_spectrum_pieces_on_threads_are_bitwise_one_pass(pairs, numpy_path, small_pieces, threads):
     a_x, a_v = pairs
     _kernels.set_num_threads(threads)
+    assert len(_kernels._piece_bounds(a_x.size)) == threads  # (the pairs make >= 3 pieces)
     _assert_spectrum_is(_kernels.spectrum(a_x, a_v, 1e-12), a_x, a_v, 1e-12, numpy_path)
 
 
@@ -571,11 +576,19 @@ def test_spectrum_refuses_a_bad_out_before_writing(n):
     with pytest.raises(InvalidParameterError, match="complex128"):
         regimes.spectrum(a_x, a_v, out=(regime, np.zeros((n, 2))))
     assert (regime == 99).all()  # the second array was refused before the first was written
-    # the two arrays in one buffer
-    buffer = np.zeros((n, 2), dtype=np.complex128)
+    lam = np.full((n, 2), 7.0 + 7.0j)
+    with pytest.raises(InvalidParameterError, match="int8"):
+        regimes.spectrum(a_x, a_v, out=(np.zeros(n), lam))
+    assert (lam == 7.0 + 7.0j).all()  # nor the second when the first was refused
+    with pytest.raises(InvalidParameterError, match="rtol"):
+        regimes.spectrum(a_x, a_v, -1.0, out=(regime, lam))
+    assert (regime == 99).all() and (lam == 7.0 + 7.0j).all()
+    # the two arrays in one buffer, or one sharing an input's memory
+    buffer = np.full((n, 2), 7.0 + 7.0j)
     with pytest.raises(InvalidParameterError, match="two arrays of out must not share memory"):
         regimes.spectrum(a_x, a_v, out=(buffer.reshape(-1).view(np.int8)[:n], buffer))
+    assert (buffer == 7.0 + 7.0j).all()
+    before = a_x.copy()
     with pytest.raises(InvalidParameterError, match="share memory with a_x"):
         regimes.spectrum(a_x, a_v, out=(a_x.view(np.int8)[:n], None))
-    with pytest.raises(InvalidParameterError, match="rtol"):
-        regimes.spectrum(a_x, a_v, -1.0)
+    assert a_x.tobytes() == before.tobytes()

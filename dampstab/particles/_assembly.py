@@ -53,6 +53,10 @@ MIN_PAIRS: int = 20_000
 #: and scipy (as for :data:`MIN_PAIRS`).
 MIN_ENTRIES: int = 200_000
 
+#: Index arrays hold int32 while the full pattern's entry count and the order stay below
+#: this (scipy's rule for the numpy path's BSR → CSR conversion).
+INT32_LIMIT: int = int(np.iinfo(np.int32).max)
+
 #: True when the loop can be used (numba installed, not disabled).
 AVAILABLE: bool = _numba_wanted()
 
@@ -115,13 +119,35 @@ def pair_csr(
     indices : ndarray of int, shape (nnz,)
     indptr : ndarray of int, shape (n·d + 1,)
         The nonzero entries, row by row, columns ascending; the index type is
-        ``block_indices``' when it holds the full pattern's entry count, else int64 (as the
-        numpy path's, whose full pattern ``eliminate_zeros`` then compacts).
+        ``block_indices``' when it holds the full pattern's entry count (below
+        :data:`INT32_LIMIT` for int32), else int64: the numpy path's, whose full pattern
+        ``eliminate_zeros`` then compacts in place. (scipy's constructor narrows int64
+        arrays whose values fit int32; the caller keeps these as they are.)
+
+    Raises
+    ------
+    ValueError
+        If the pattern's blocks are not distinct (a block with more than one source), or
+        the shapes of the pairs, blocks and pattern disagree.
     """
     m, d = blocks.shape[0], blocks.shape[1]
     n = block_indptr.size - 1
+    # the loops read and write without bounds checks: a pattern of distinct blocks (one
+    # source each), a block per pair
+    if not (
+        blocks.ndim == 3
+        and blocks.shape[2] == d
+        and first.shape == second.shape == (m,)
+        and order.shape == block_indices.shape == (int(block_indptr[-1]),)
+        and order.size == 2 * m + paired.size
+    ):
+        raise ValueError(
+            "pair_csr needs a distinct block pattern (one source per block) and one (d, d) "
+            f"block per pair: {m} blocks of shape {blocks.shape[1:]}, {first.size} and "
+            f"{second.size} pair ends, {order.size} sources for {int(block_indptr[-1])} blocks"
+        )
     full = d * d * int(block_indptr[-1])
-    index_dtype = block_indices.dtype if max(full, n * d) < np.iinfo(np.int32).max else np.int64
+    index_dtype = block_indices.dtype if max(full, n * d) < INT32_LIMIT else np.int64
     flat = np.ascontiguousarray(blocks, dtype=np.float64).reshape(m, d * d)
     loops = _loops()
     diagonal, nnz = loops.pair_diagonal_count(first, second, paired, flat, float(sign), n, d)
@@ -132,7 +158,7 @@ def pair_csr(
         order, block_indptr, block_indices, flat, diagonal, float(sign), d, data, indices, indptr
     )
     if written != nnz:  # pragma: no cover - the two loops test each entry alike
-        raise RuntimeError(f"pair_csr wrote {written} entries of the {nnz} it counted")
+        raise RuntimeError(f"pair_csr found {written} entries where it counted {nnz}")
     return data, indices, indptr
 
 

@@ -38,14 +38,6 @@ if numba is not None:  # pragma: no branch - everything below needs numba
     _jit = numba.njit(cache=True, nogil=True)
     _u = numba.uintp
 
-    @numba.njit(inline="always")
-    def _block_start(block_indptr: Any, row: Any, block: Any, d: int) -> Any:
-        """Where block ``block`` of block row ``row`` starts in the CSR data (its entry
-        (0, 0)): the rows before hold ``d²`` entries per block, and within the block
-        row the blocks before it ``d`` entries each (unsigned arithmetic throughout)."""
-        b0 = _u(block_indptr[row])
-        return _u(d * d) * b0 + (block - b0) * _u(d)
-
     @_jit
     def pair_diagonal_count(
         first: Any, second: Any, paired: Any, flat: Any, sign: float, n: int, d: int
@@ -89,7 +81,8 @@ if numba is not None:  # pragma: no branch - everything below needs numba
         indptr: Any,
     ) -> int:
         """Fill ``data``, ``indices`` and ``indptr`` (CSR, each row's blocks in column order)
-        with the nonzero entries of the pair Jacobian, row by row; return how many.
+        with the nonzero entries of the pair Jacobian, row by row; return how many (-1,
+        having stopped, if there are more than ``data`` holds).
 
         ``order[b]`` is the source of block ``b`` (in ``block_indices`` order, i.e. row by
         row): ``c < m`` the pair ``c``'s ``(i, j)`` block, ``m ≤ c < 2m`` pair ``c - m``'s
@@ -115,6 +108,8 @@ if numba is not None:  # pragma: no branch - everything below needs numba
                         for k in range(d):
                             value = off * flat[e, a * d + k]
                             if value != 0.0:
+                                if at == data.size:  # (more than counted: not a distinct pattern)
+                                    return -1
                                 data[at] = value
                                 indices[at] = column + k
                                 at += 1
@@ -122,6 +117,8 @@ if numba is not None:  # pragma: no branch - everything below needs numba
                         for k in range(d):
                             value = sign * diagonal[p, a * d + k]
                             if value != 0.0:
+                                if at == data.size:
+                                    return -1
                                 data[at] = value
                                 indices[at] = column + k
                                 at += 1

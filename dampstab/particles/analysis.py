@@ -1321,7 +1321,9 @@ def _bandwidth_reducing_order(matrix: sp.csr_matrix) -> NDArray[np.intp] | None:
     if size < RCM_MIN_SIZE:
         return None
     distance = _mean_distance(matrix, max(1, -(-size // 4096)))
-    if not distance >= max(0.01 * size, 1024.0):  # (NaN for a matrix without entries)
+    # (NaN when the sampled rows hold no entry -- a matrix that is almost all empty rows,
+    # left alone as an empty one is)
+    if not distance >= max(0.01 * size, 1024.0):
         return None
     from scipy.sparse.csgraph import reverse_cuthill_mckee
 

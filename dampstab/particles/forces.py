@@ -678,6 +678,10 @@ def _assemble_on_pattern(pattern: _PairPattern, blocks: FloatArray, sign: float)
             sign,
         )
         matrix = sp.csr_matrix((data, indices, indptr), shape=(size, size))
+        if matrix.indices.dtype != indices.dtype:
+            # scipy narrowed int64 arrays whose values fit int32; the numpy path's keep the
+            # type of its full pattern's count (≥ 2³¹ entries before the zeros are dropped)
+            matrix.indices, matrix.indptr = indices, indptr
         matrix.has_sorted_indices = True  # (and no exact zeros: not written)
         return matrix
     flat = blocks.reshape(-1, d * d)
