@@ -411,3 +411,15 @@ def test_index_arrays_keep_the_type_of_the_full_patterns_count(monkeypatch):
     np.testing.assert_array_equal(matrix.indices, narrow.indices)
     np.testing.assert_array_equal(matrix.indptr, narrow.indptr)
     assert matrix.data.tobytes() == narrow.data.tobytes()
+
+
+def test_as_csr_keeps_a_csr_matrix_and_converts_anything_else():
+    import scipy.sparse as sp
+
+    matrix = sp.csr_matrix(np.array([[1.0, 0.0], [2.0, 3.0]]))
+    matrix.has_sorted_indices = True
+    assert _assembly.as_csr(matrix) is matrix  # what scipy knows of it is kept
+    for other in (sp.csr_array(matrix), matrix.tocoo(), matrix.toarray()):
+        converted = _assembly.as_csr(other)
+        assert type(converted) is sp.csr_matrix
+        np.testing.assert_array_equal(converted.toarray(), matrix.toarray())

@@ -36,6 +36,7 @@ from .._kernels import _numba_importable, _numba_module, _numba_wanted
 
 __all__ = [
     "AVAILABLE",
+    "as_csr",
     "MIN_ENTRIES",
     "MIN_PAIRS",
     "mass_scaled",
@@ -64,6 +65,16 @@ AVAILABLE: bool = _numba_wanted()
 def _loops() -> Any:
     """The jitted loop (:mod:`dampstab.particles._assembly_numba`), imported on first use."""
     return _numba_module("dampstab.particles._assembly_numba")
+
+
+def as_csr(matrix: Any) -> sp.csr_matrix:
+    """``matrix`` itself when it is a :class:`scipy.sparse.csr_matrix`, else its conversion.
+
+    ``sp.csr_matrix(A)`` of a CSR ``A`` is a new wrapper of the same arrays that forgets
+    what scipy knows of them (sorted indices, canonical format), so that the next pass
+    needing it scans the indices again: 10 ms per matrix of a 10⁶-spring network.
+    """
+    return matrix if type(matrix) is sp.csr_matrix else sp.csr_matrix(matrix)
 
 
 def wanted(pairs: int, minimum: int | None = None) -> bool:

@@ -1704,7 +1704,7 @@ def _sum_sparse(matrices: Any, size: int) -> sp.csr_matrix:
     total = terms[0]
     for matrix in terms[1:]:
         total = total + matrix
-    return sp.csr_matrix(total)
+    return _assembly.as_csr(total)
 
 
 def _mass_scaled(matrix: sp.csr_matrix, inv_sqrt_mass: FloatArray) -> sp.csr_matrix:
@@ -1723,7 +1723,7 @@ def _mass_scaled(matrix: sp.csr_matrix, inv_sqrt_mass: FloatArray) -> sp.csr_mat
     scale = np.asarray(inv_sqrt_mass, dtype=float)
     paired = bool(scale.size) and 2.0**-500 < float(scale.min()) and float(scale.max()) < 2.0**500
     if matrix.dtype == np.float64 and _assembly.wanted(matrix.nnz, _assembly.MIN_ENTRIES):
-        return _assembly.mass_scaled(sp.csr_matrix(matrix), scale, paired)  # one pass, same bits
+        return _assembly.mass_scaled(_assembly.as_csr(matrix), scale, paired)  # same bits
     out = sp.csr_matrix(matrix, copy=True)
     indptr, indices, data = out.indptr, out.indices, out.data
     cuts = np.searchsorted(indptr, np.arange(0, out.nnz, _SCALE_BLOCK), side="right") - 1

@@ -338,10 +338,11 @@ class Scene:
     ) -> dict[str, tuple[sp.csr_matrix, sp.csr_matrix]]:
         """Exact ``(F_x, F_v)`` of each force term, keyed by the term's name (in scene order)."""
         xs, vs = self._state(x, v)
-        return {
-            term.name: tuple(sp.csr_matrix(a) for a in _term_jacobians(term, xs, vs, self.masses))  # type: ignore[misc]
-            for term in self.force_terms
-        }
+        result = {}
+        for term in self.force_terms:
+            f_x, f_v = _term_jacobians(term, xs, vs, self.masses)
+            result[term.name] = (_assembly.as_csr(f_x), _assembly.as_csr(f_v))
+        return result
 
     # -- energy and momentum ----------------------------------------------------------------
 
@@ -673,7 +674,7 @@ class SceneProblem:
 
     def restrict(self, matrix: sp.spmatrix) -> sp.csr_matrix:
         """The free-free block of an (n·d, n·d) matrix."""
-        matrix = sp.csr_matrix(matrix)
+        matrix = _assembly.as_csr(matrix)  # (what scipy knows of a CSR matrix kept)
         full = self.scene.positions.size
         if matrix.shape != (full, full):
             raise InvalidParameterError(
