@@ -455,7 +455,7 @@ def spectrum(
     With numba installed, float64 arrays of 4096 elements or more take one fused,
     threaded pass (:mod:`dampstab._kernels`) that reads each ``(a_x, a_v)`` once
     and writes both results, where the two separate calls read the 160 MB of
-    inputs of 10⁷ pairs twice: 1.15-1.3× their speed with fresh results, 1.3-1.9×
+    inputs of 10⁷ pairs twice: 1.05-1.3× their speed with fresh results, 1.3-1.9×
     with ``out`` (measured on two cores). With fresh results most of the time is
     the operating system's zeroing of the 330 MB of new pages, which ``out``
     avoids when the arrays are reused across calls.
