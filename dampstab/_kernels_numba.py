@@ -131,6 +131,18 @@ if numba is not None:  # pragma: no branch - everything below needs numba
         r = _ILL_POSED if (x > 0.0) | (v > 0.0) else r
         return r
 
+    @numba.njit(inline="always")
+    def _classify_fast_one(x: float, v: float, k: int, rtol: float) -> int:
+        # k ordinary: the scaled pair by products with normal powers of two.
+        x_s = x * _bits_float((1023 - 2 * k) << 52)
+        v_s = v * _bits_float((1023 - k) << 52)
+        return _classify_one(x, v, x_s, v_s, rtol)
+
+    @numba.njit(inline="always")
+    def _classify_exact_one(x: float, v: float, rtol: float) -> int:
+        x_s, v_s, _ = _scaled(x, v)
+        return _classify_one(x, v, x_s, v_s, rtol)
+
     @_jit
     def _classify_fast(ax: Any, av: Any, rtol: float, out: Any) -> int:
         # Branch-free so that LLVM vectorizes it; lanes outside the ordinary range get a
@@ -143,9 +155,7 @@ if numba is not None:  # pragma: no branch - everything below needs numba
             x = ax[i]
             v = av[i]
             k = _fast_exponent(x, v)
-            x_s = x * _bits_float((1023 - 2 * k) << 52)
-            v_s = v * _bits_float((1023 - k) << 52)
-            out[i] = _classify_one(x, v, x_s, v_s, rtol)
+            out[i] = _classify_fast_one(x, v, k, rtol)
             n_special += not _is_ordinary(k)
         return n_special
 
@@ -159,8 +169,7 @@ if numba is not None:  # pragma: no branch - everything below needs numba
                 continue
             if not (math.isfinite(x) and math.isfinite(v)):
                 return i
-            x_s, v_s, _ = _scaled(x, v)
-            out[i] = _classify_one(x, v, x_s, v_s, rtol)
+            out[i] = _classify_exact_one(x, v, rtol)
         return -1
 
     @numba.njit(inline="always")
@@ -247,15 +256,13 @@ if numba is not None:  # pragma: no branch - everything below needs numba
     def _spectrum_fast(ax: Any, av: Any, rtol: float, regime: Any, out: Any) -> int:
         # _classify_fast and _eigenvalues_fast in one pass over the inputs: the regime into
         # ``regime`` (int8, (n,)), the eigenvalues into ``out`` (the flat float64 view (4n,)).
-        # The two share the scaled pair, and LLVM the scaled discriminant.
+        # (Inlined, the two lanes' scaled pair and discriminant are one computation to LLVM.)
         n_special = 0
         for i in range(ax.size):
             x = ax[i]
             v = av[i]
             k = _fast_exponent(x, v)
-            x_s = x * _bits_float((1023 - 2 * k) << 52)
-            v_s = v * _bits_float((1023 - k) << 52)
-            regime[i] = _classify_one(x, v, x_s, v_s, rtol)
+            regime[i] = _classify_fast_one(x, v, k, rtol)
             re1, re2, im, _ = _eigen_fast_one(x, v, k)
             _store_complex_pair(out, i, re1, re2, im)
             n_special += not _is_ordinary(k)
@@ -270,8 +277,7 @@ if numba is not None:  # pragma: no branch - everything below needs numba
                 continue
             if not (math.isfinite(x) and math.isfinite(v)):
                 return i
-            x_s, v_s, _ = _scaled(x, v)
-            regime[i] = _classify_one(x, v, x_s, v_s, rtol)
+            regime[i] = _classify_exact_one(x, v, rtol)
             re1, re2, im, _ = _eigen_exact_one(x, v)
             _store_complex_pair(out, i, re1, re2, im)
         return -1
