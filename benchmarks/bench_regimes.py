@@ -224,57 +224,46 @@ def run(quick: bool) -> AreaResult:
     stack[:, 0, 1] = 1.0
     stack[:, 1, 0] = a_x
     stack[:, 1, 1] = a_v
-    for label, classify, eigen in variants:
+    eigvals = ("numpy.linalg.eigvals, stacked (N, 2, 2)", lambda s=stack: np.linalg.eigvals(s), n)
+
+    def against_eigvals(label: str, call: Any, note: str, baseline: Any = eigvals) -> None:
         t_ours, t_lapack, fig = compare(
-            (f"classify + eigenvalues [{label}]", lambda c=classify, e=eigen: (c(), e()), n),
-            ("numpy.linalg.eigvals, stacked (N, 2, 2)", lambda s=stack: np.linalg.eigvals(s), n),
+            (f"classify + eigenvalues [{label}]", call, n),
+            baseline,
             repeats=slow_repeats,
             warmup=False,
             figure=f"classify + eigenvalues [{label}] vs stacked eigvals",
             target=100.0,
-            note="eigvals time / (classify + eigenvalues) time, same N; stack built beforehand",
+            note=note,
         )
-        timings += [t_ours, t_lapack]
+        timings.extend([t_ours, t_lapack])
         figures.append(fig)
+
+    for label, classify, eigen in variants:
+        against_eigvals(
+            label,
+            lambda c=classify, e=eigen: (c(), e()),
+            "eigvals time / (classify + eigenvalues) time, same N; stack built beforehand",
+        )
     # the same in one call (dampstab.spectrum): one pass over the inputs instead of two
-    t_ours, t_lapack, fig = compare(
-        (
-            "classify + eigenvalues [public, one call: spectrum]",
-            lambda: dampstab.spectrum(a_x, a_v),
-            n,
-        ),
-        ("numpy.linalg.eigvals, stacked (N, 2, 2)", lambda s=stack: np.linalg.eigvals(s), n),
-        repeats=slow_repeats,
-        warmup=False,
-        figure="classify + eigenvalues [public, one call: spectrum] vs stacked eigvals",
-        target=100.0,
-        note="eigvals time / spectrum time: both results fresh, the inputs read once",
+    against_eigvals(
+        "public, one call: spectrum",
+        lambda: dampstab.spectrum(a_x, a_v),
+        "eigvals time / spectrum time: both results fresh, the inputs read once",
     )
-    timings += [t_ours, t_lapack]
-    figures.append(fig)
     # the same with the results written into arrays the caller keeps between calls
     # (out=): no allocation, no page faults of a fresh 330 MB result
     out_class = np.zeros(n, dtype=np.int8)
     out_eig = np.zeros((n, 2), dtype=np.complex128)
-    t_ours, t_lapack, fig = compare(
-        (
-            "classify + eigenvalues [public, out=]",
-            lambda c=out_class, e=out_eig: (
-                dampstab.classify(a_x, a_v, out=c),
-                dampstab.eigenvalues(a_x, a_v, out=e),
-            ),
-            n,
+    against_eigvals(
+        "public, out=",
+        lambda c=out_class, e=out_eig: (
+            dampstab.classify(a_x, a_v, out=c),
+            dampstab.eigenvalues(a_x, a_v, out=e),
         ),
-        ("numpy.linalg.eigvals, stacked (N, 2, 2)", lambda s=stack: np.linalg.eigvals(s), n),
-        repeats=slow_repeats,
-        warmup=False,
-        figure="classify + eigenvalues [public, out=] vs stacked eigvals",
-        target=100.0,
-        note="into preallocated results (classify(out=), eigenvalues(out=)); eigvals allocates",
+        "into preallocated results (classify(out=), eigenvalues(out=)); eigvals allocates",
     )
-    timings += [t_ours, t_lapack]
-    figures.append(fig)
-    del stack, out_class, out_eig
+    del stack, eigvals, against_eigvals, out_class, out_eig
 
     # -- against a loop over python-control
     subset = slice(0, n_damp)
