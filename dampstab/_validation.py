@@ -69,7 +69,9 @@ def as_finite_array(value: ArrayLike, name: str, *, dtype: Any = float) -> NDArr
     Raises
     ------
     InvalidParameterError
-        If ``value`` is not numeric, or has a NaN or infinite entry.
+        If ``value`` is not numeric, is complex (a complex array too: numpy
+        would silently drop the imaginary part), has a NaN or infinite entry,
+        or does not fit the float range (a Python integer such as ``10**400``).
 
     Examples
     --------
@@ -82,10 +84,20 @@ def as_finite_array(value: ArrayLike, name: str, *, dtype: Any = float) -> NDArr
     """
     if isinstance(value, (str, bytes)):
         raise InvalidParameterError(f"{name} must be a number, got {value!r}")
+    if not np.issubdtype(np.dtype(dtype), np.complexfloating) and np.iscomplexobj(value):
+        # numpy would drop the imaginary part behind a ComplexWarning
+        raise InvalidParameterError(
+            f"{name} must be real, got a complex value{_complex_example(value)}"
+        )
     try:
         arr = np.asarray(value, dtype=dtype)
+    except OverflowError as exc:
+        raise InvalidParameterError(
+            f"{name} must be finite and within the float range (|value| <= {_FLOAT_MAX:.4g}), "
+            f"got {_short(value)}"
+        ) from exc
     except (TypeError, ValueError) as exc:
-        raise InvalidParameterError(f"{name} must be numeric, got {value!r}") from exc
+        raise InvalidParameterError(f"{name} must be numeric, got {_short(value)}") from exc
     if np.issubdtype(arr.dtype, np.inexact):
         bad = ~np.isfinite(arr)
         if bad.any():
@@ -93,6 +105,32 @@ def as_finite_array(value: ArrayLike, name: str, *, dtype: Any = float) -> NDArr
             example = arr[bad].flat[0] if arr.ndim else arr[()]
             raise InvalidParameterError(f"{name} must be finite, got {example}{where}")
     return arr
+
+
+_FLOAT_MAX = float(np.finfo(float).max)
+
+
+def _short(value: Any, limit: int = 80) -> str:
+    """``repr(value)`` cut to ``limit`` characters (a 400-digit integer is not quoted whole)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 256:
+        # repr() of a huge int is itself quadratic; its size is what matters
+        return f"an integer of about 10**{int(value.bit_length() * 0.30103)}"
+    try:
+        text = repr(value)
+    except Exception:  # noqa: BLE001 - only for the message
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _complex_example(value: Any) -> str:
+    try:
+        arr = np.asarray(value)
+        bad = arr.imag != 0
+        if arr.ndim and bad.any():
+            return f" ({arr[bad].flat[0]}{_first_bad_index(bad)})"
+        return f" ({arr.flat[0]})" if arr.size else ""
+    except Exception:  # noqa: BLE001 - only for the message
+        return ""
 
 
 def _listing(items: list[str]) -> str:
@@ -127,10 +165,17 @@ def as_finite_float(value: Any, name: str) -> float:
     """Convert a scalar to a finite Python float, or raise naming ``name``."""
     if isinstance(value, bool) or isinstance(value, (str, bytes)):
         raise InvalidParameterError(f"{name} must be a number, got {value!r}")
+    if isinstance(value, complex) or np.iscomplexobj(value):
+        raise InvalidParameterError(f"{name} must be real, got {_short(value)}")
     try:
         out = float(value)
+    except OverflowError as exc:
+        raise InvalidParameterError(
+            f"{name} must be finite and within the float range (|value| <= {_FLOAT_MAX:.4g}), "
+            f"got {_short(value)}"
+        ) from exc
     except (TypeError, ValueError) as exc:
-        raise InvalidParameterError(f"{name} must be a number, got {value!r}") from exc
+        raise InvalidParameterError(f"{name} must be a number, got {_short(value)}") from exc
     if not math.isfinite(out):
         raise InvalidParameterError(f"{name} must be finite, got {out}")
     return out

@@ -73,11 +73,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from dampstab._validation import finite_arrays
+from dampstab._validation import InvalidParameterError, finite_arrays
 from dampstab.integrators import Integrator, dimensionless_step, get, numeric
 from dampstab.regimes import DEFAULT_CRITICAL_RTOL, Regime, classify, eigenvalues
 
 __all__ = [
+    "MAX_CONTINUATION_SOLVES",
     "STEP_RINGING",
     "StepAnalysis",
     "analyze_matrix",
@@ -244,6 +245,11 @@ _CONTINUATION_START = 1e-3
 _CONTINUATION_GROWTH = 1.02
 #: matrices per stacked ``eigvals`` call in the continuation (bounds the memory)
 _EIGVALS_BATCH = 1 << 16
+#: most 3×3 eigenvalue solves one :func:`analyze_step` call of a k = 3 method (HHT,
+#: generalized-α) may spend on the continuation, summed over its points (about 2 µs
+#: each, so some 10 s): a point at ``ωh`` needs ``log(ωh/1e-3)/log(1.02)`` of them
+#: (350 at ωh = 1e3, 17 800 at ωh = 1e150)
+MAX_CONTINUATION_SOLVES = 5_000_000
 
 
 def _continuation_steps(t0: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
@@ -257,10 +263,11 @@ def _continuation_steps(t0: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDAr
     if t0.size == 0 or not np.any(t0 < 1):
         return np.zeros(t0.shape, dtype=np.intp), np.ones(0)
     log_growth = math.log(_CONTINUATION_GROWTH)
-    n_max = int(math.ceil(math.log(1.0 / float(np.min(t0))) / log_growth)) + 2
+    # -log(t0), not log(1/t0): 1/t0 overflows for a subnormal t0 (ωh ≳ 1e305)
+    n_max = int(math.ceil(-math.log(float(np.min(t0))) / log_growth)) + 2
     factors = np.array([_CONTINUATION_GROWTH**j for j in range(1, n_max + 1)])
     with np.errstate(divide="ignore"):
-        n = np.ceil(np.log(1.0 / t0) / log_growth).astype(np.intp)
+        n = np.ceil(-np.log(t0) / log_growth).astype(np.intp)
     n = np.clip(n, 1, n_max)
     # the estimate from logarithms can be off by one against the products themselves
     for _ in range(4):
@@ -272,6 +279,22 @@ def _continuation_steps(t0: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDAr
             break
     n = np.where(t0 < 1.0, n, 0)
     return n, factors[: int(np.max(n))]
+
+
+def _check_continuation_work(t0: NDArray[np.float64]) -> None:
+    """Refuse a continuation of more than :data:`MAX_CONTINUATION_SOLVES` eigenvalue solves."""
+    moving = t0[t0 < 1.0]
+    if moving.size == 0:
+        return
+    with np.errstate(divide="ignore"):
+        solves = float(np.sum(np.ceil(-np.log(moving) / math.log(_CONTINUATION_GROWTH))))
+    if solves > MAX_CONTINUATION_SOLVES:
+        raise InvalidParameterError(
+            f"h: following the principal roots of this k = 3 method to these steps would take "
+            f"about {solves:.3g} eigenvalue solves (a point at ωh needs "
+            f"log(ωh/1e-3)/log(1.02)), more than the limit {MAX_CONTINUATION_SOLVES:,}; "
+            "pass fewer or smaller steps (|λ|h)"
+        )
 
 
 def _continued_roots(
@@ -312,8 +335,12 @@ def _continued_roots(
     nu = np.max(np.abs(z), axis=-1)
     with np.errstate(all="ignore"):
         roots_final = _balanced_eigvals(integrator, p, q, nu)
-    # (|λh| overflowed: no continuation is possible; the roots are those of the final matrix)
-    t0 = np.minimum(1.0, _CONTINUATION_START / np.where((nu > 0) & np.isfinite(nu), nu, 1.0))
+    # (|λh| overflowed: no continuation is possible; the roots are those of the final matrix;
+    # likewise where h²a_x or h a_v overflowed: the step matrix is not representable and
+    # _spectrum reports NaN there)
+    followed = (nu > 0) & np.isfinite(nu) & np.isfinite(p) & np.isfinite(q)
+    t0 = np.minimum(1.0, _CONTINUATION_START / np.where(followed, nu, 1.0))
+    _check_continuation_work(t0)
     with np.errstate(all="ignore"):
         start = _balanced_eigvals(integrator, t0 * t0 * p, t0 * q, t0 * nu)
         target = np.exp(t0[..., None] * z)
