@@ -56,6 +56,14 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
 
+from dampstab._io import (
+    SCENE_MAX_BYTES,
+    TOML_MAX_DEPTH,
+    InputFileError,
+    atomic_write_text,
+    check_toml_depth,
+    read_limited,
+)
 from dampstab._validation import DampstabError, InvalidParameterError, SceneError, check_choice
 from dampstab.particles import _assembly
 from dampstab.particles.forces import (
@@ -394,9 +402,13 @@ class Scene:
         return "\n".join(lines) + "\n"
 
     def save(self, path: str | os.PathLike[str]) -> None:
-        """Write :meth:`to_toml` to ``path`` (atomically)."""
-        from dampstab._io import atomic_write_text
+        """Write :meth:`to_toml` to ``path`` (atomically; only as a regular file).
 
+        Raises
+        ------
+        dampstab._io.OutputPathError
+            If ``path`` is a device, FIFO, socket or directory (or a link to one).
+        """
         atomic_write_text(path, self.to_toml())
 
     # -- analysis and simulation ------------------------------------------------------------
@@ -508,10 +520,47 @@ def _toml_value(value: Any) -> str:
             raise InvalidParameterError(f"cannot write the non-finite value {text} to TOML")
         return text
     if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return _toml_string(value)
     if isinstance(value, (list, tuple, np.ndarray)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     raise InvalidParameterError(f"cannot write {type(value).__name__} to TOML")
+
+
+#: TOML basic-string escapes with a short form; other control characters are written \uXXXX
+_TOML_ESCAPES = {
+    "\\": "\\\\",
+    '"': '\\"',
+    "\b": "\\b",
+    "\t": "\\t",
+    "\n": "\\n",
+    "\f": "\\f",
+    "\r": "\\r",
+}
+
+
+def _toml_string(text: str) -> str:
+    r"""A TOML basic string holding exactly ``text`` (every control character escaped).
+
+    Examples
+    --------
+    >>> print(_toml_string('a"b\\c\n\x00\x1b\x7f'))
+    "a\"b\\c\n\u0000\u001b\u007f"
+    """
+    out = []
+    for ch in text:
+        code = ord(ch)
+        if ch in _TOML_ESCAPES:
+            out.append(_TOML_ESCAPES[ch])
+        elif code < 0x20 or code == 0x7F:
+            out.append(f"\\u{code:04x}")
+        elif 0xD800 <= code <= 0xDFFF:
+            raise InvalidParameterError(
+                f"cannot write the string {_short_repr(text)} to TOML: it holds a lone surrogate "
+                f"U+{code:04X}, which is not a character"
+            )
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
 
 
 def _require_finite(values: NDArray[Any], subject: str) -> NDArray[Any]:
@@ -743,13 +792,97 @@ class SceneProblem:
         InvalidParameterError
             If the matrix is singular.
         """
+        return self._factorized(q, u, cx, cv, None)
+
+    def linearization(
+        self, q: ArrayLike, u: ArrayLike, cx: float, cv: float
+    ) -> tuple[Callable[[ArrayLike, ArrayLike], FloatArray], Callable[[ArrayLike], FloatArray]]:
+        """The implicit stage linearized at ``(q, u)``, from one assembly of the Jacobians.
+
+        Returns ``(product, solve)``: ``product(dq, du) = M⁻¹(F_x dq + F_v du)`` and
+        ``solve`` as :meth:`factorization` returns it, both with the solver's Jacobians
+        at ``(q, u)``. :func:`dampstab.integrators.solve_stage` starts Newton from the
+        step linearized at its starting state with them.
+
+        Raises
+        ------
+        InvalidParameterError
+            If the matrix is singular.
+        """
+        jacobians = self.jacobians(q, u)
+        f_x, f_v = jacobians
+
+        def product(dq: ArrayLike, du: ArrayLike) -> FloatArray:
+            dq, du = np.asarray(dq, dtype=float), np.asarray(du, dtype=float)
+            if not self.size:
+                return np.zeros(0)
+            return (f_x @ dq + f_v @ du) / self.mass
+
+        return product, self._factorized(q, u, cx, cv, jacobians)
+
+    def stage_rejection(
+        self,
+        start: tuple[ArrayLike, ArrayLike],
+        linearized: tuple[ArrayLike, ArrayLike],
+        root: tuple[ArrayLike, ArrayLike],
+    ) -> str | None:
+        """Why the root of an implicit stage is not the continuation of its linearized step.
+
+        Each argument is a free-coordinate state ``(q, u)``: the step's start, the
+        stage linearized there, and the root Newton converged to. A spring with a rest
+        length whose direction at the root points against (a negative dot product) its
+        direction at the start or in the linearized stage has been passed through
+        itself, or turned by more than 90° within one step: the root is another branch
+        of the step equations (in 1-D a reversed spring pulls ``k L`` the other way, and
+        such roots exist at every large step), not the motion. Zero-rest-length springs
+        are affine and have no orientation to lose.
+
+        Returns
+        -------
+        str or None
+            A sentence naming the first such spring, or None if there is none.
+        """
+        springs = force_type("springs")
+        states = (start, linearized, root)
+        x_start, x_linear, x_root = (self.positions(state[0]) for state in states)
+        for term in self.scene.force_terms:
+            if not isinstance(term, springs) or not term.pairs.size:
+                continue
+            i, j = term.pairs[:, 0], term.pairs[:, 1]
+            d_start, d_linear, d_root = (x[j] - x[i] for x in (x_start, x_linear, x_root))
+            against_start = np.einsum("mk,mk->m", d_start, d_root) < 0
+            against_linear = np.einsum("mk,mk->m", d_linear, d_root) < 0
+            oriented = np.broadcast_to(np.asarray(term.rest_length) > 0, against_start.shape)
+            reversed_ = oriented & (against_start | against_linear)
+            if reversed_.any():
+                s = int(np.flatnonzero(reversed_)[0])
+                reference = "the start of the step" if against_start[s] else "the linearized step"
+                return (
+                    f"spring {s} of {term.name!r} (particles {int(i[s])}, {int(j[s])}) points "
+                    f"against its direction at {reference} (length {np.linalg.norm(d_root[s]):.3g})"
+                )
+        return None
+
+    def _factorized(
+        self,
+        q: ArrayLike,
+        u: ArrayLike,
+        cx: float,
+        cv: float,
+        jacobians: tuple[sp.csr_matrix, sp.csr_matrix] | None,
+    ) -> Callable[[ArrayLike], FloatArray]:
+        """:meth:`factorization`, with the Jacobians at ``(q, u)`` when already assembled."""
         factor = None
         if self.size:
             cx_f, cv_f = float(np.asarray(cx)), float(np.asarray(cv))
             key = (cx_f, cv_f)
             factor = self._factor_cache.get(key) if self.linear else None
             if factor is None:
-                matrix = self.system_matrix(q, u, cx_f, cv_f)
+                if jacobians is None:
+                    matrix = self.system_matrix(q, u, cx_f, cv_f)
+                else:
+                    f_x, f_v = jacobians
+                    matrix = sp.csc_matrix(sp.diags(self.mass) - cx_f * f_x - cv_f * f_v)
                 try:
                     # The matrix is structurally symmetric (every force couples i and j
                     # both ways), so a minimum-degree ordering of A^T + A fits it: 1.3x
@@ -785,6 +918,10 @@ _TOP_LEVEL_KEYS = ("dimension", "particles", "forces", "integrator")
 def load_scene(path: str | os.PathLike[str]) -> Scene:
     """Read a scene file (TOML).
 
+    The file must be a regular file of at most :data:`dampstab._io.SCENE_MAX_BYTES`
+    (64 MiB) of UTF-8 text (a leading byte order mark is accepted), with arrays
+    and inline tables nested at most :data:`dampstab._io.TOML_MAX_DEPTH` (64) deep.
+
     Parameters
     ----------
     path : path-like
@@ -797,19 +934,32 @@ def load_scene(path: str | os.PathLike[str]) -> Scene:
     Raises
     ------
     SceneError
-        For invalid TOML or any bad key; the message names the file and the key.
+        For invalid TOML or any bad key; the message names the file and the key. Also
+        for a file that is not a regular file (``/dev/zero``, a FIFO), too large, or
+        nested too deeply (the message states the limit).
     OSError
-        If the file cannot be read.
+        If the file cannot be opened.
     """
     path = Path(path)
-    with open(path, "rb") as fh:
-        raw = fh.read()
     label = str(path)
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
+        raw = read_limited(path, SCENE_MAX_BYTES, "scene file")
+    except InputFileError as exc:
+        raise SceneError(str(exc)) from None
+    try:
+        # utf-8-sig: a byte order mark (as some editors write) is not part of the TOML
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise SceneError(f"{label}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    try:
+        check_toml_depth(text, TOML_MAX_DEPTH, label)
+        data = tomllib.loads(text)
+    except InputFileError as exc:
+        raise SceneError(str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{label}: invalid TOML: {exc}") from None
+    except (ValueError, RecursionError) as exc:
+        # e.g. an integer of more than sys.get_int_max_str_digits() digits
         raise SceneError(f"{label}: invalid TOML: {exc}") from None
     return scene_from_dict(data, source=label, path=path)
 
