@@ -24,8 +24,15 @@ from ..particles.forces import ConfigTable, Force, SceneInfo, assemble_pair_bloc
 from . import _pair_loops
 from .kernels import KERNELS, Kernel
 from .kernels import kernel as get_kernel
+from .neighbours import check_pair_count
 
-__all__ = ["SPHForce", "EQUATIONS_OF_STATE", "VISCOSITY_MODELS"]
+__all__ = [
+    "SPHForce",
+    "EQUATIONS_OF_STATE",
+    "H_RANGE",
+    "MAX_JACOBIAN_COUPLINGS",
+    "VISCOSITY_MODELS",
+]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -40,6 +47,32 @@ VISCOSITY_MODELS = {
     "laminar": "Monaghan's Π_ij on every pair: a kinematic viscosity ν = αhc/(2(d+2))",
     "artificial": "Monaghan (1992) Π_ij on approaching pairs only (v_ij·x_ij < 0), with β μ²",
 }
+
+
+#: ``h`` is kept where ``h^±5`` are normal floats: the kernel and its derivatives scale
+#: as ``h^-d`` … ``h^-(d+2)`` (d ≤ 3), which then neither overflow nor underflow
+H_RANGE = (1e-60, 1e60)
+#: most ``Σ_i n_i²`` (``n_i`` the neighbours of particle ``i`` in the support) that
+#: :meth:`SPHForce.jacobians` accepts: the density part of ``∂F/∂x`` couples every two
+#: neighbours of a particle, so its cost is that sum (2,000 particles in one support
+#: are 8·10⁹)
+MAX_JACOBIAN_COUPLINGS = 1_000_000_000
+
+
+def _representable(name: str, value: float, what: str) -> float:
+    if not (math.isfinite(value) and value > 0 and value >= np.finfo(float).tiny):
+        raise InvalidParameterError(
+            f"{name} gives {what} = {value:g}, outside the float range "
+            f"({np.finfo(float).tiny:.3g} .. {np.finfo(float).max:.3g})"
+        )
+    return value
+
+
+def _stiffness_from_sound_speed(rest_density: float, sound_speed: float, gamma: float) -> float:
+    """``B = ρ0 c²/γ``, or an error naming ``sound_speed`` where it is not a float."""
+    with np.errstate(all="ignore"):
+        value = float(np.float64(rest_density) * np.float64(sound_speed) ** 2 / gamma)
+    return _representable(f"sound_speed = {sound_speed:g}", value, "the stiffness ρ0 c²/γ")
 
 
 @dataclass(frozen=True)
@@ -263,6 +296,22 @@ class SPHForce(Force):
         for field_name in ("viscosity", "viscosity_beta"):
             value = _number(getattr(self, field_name), field_name, allow_zero=True)
             object.__setattr__(self, field_name, value)
+        low, high = H_RANGE
+        if not low <= self.h <= high:
+            raise InvalidParameterError(
+                f"h must be in [{low:g}, {high:g}] (the kernel scales as h^-(d+2)), got {self.h:g}"
+            )
+        with np.errstate(all="ignore"):
+            c2 = float(np.float64(self.exponent) * self.stiffness / self.rest_density)
+            eps_h2 = float(np.float64(self.epsilon) * self.h * self.h)
+        _representable("stiffness, rest_density and exponent", c2, "the squared sound speed γB/ρ0")
+        _representable(f"epsilon = {self.epsilon:g}", eps_h2, "ε h²")
+        with np.errstate(all="ignore"):
+            damping = float(np.float64(self.viscosity) * math.sqrt(c2) * self.h)
+        if not math.isfinite(damping):
+            raise InvalidParameterError(
+                f"viscosity = {self.viscosity:g} gives α c h = {damping:g}, beyond the float range"
+            )
         check_choice(self.kernel, "kernel", KERNELS)
         check_choice(self.eos, "eos", EQUATIONS_OF_STATE)
         check_choice(self.viscosity_model, "viscosity_model", VISCOSITY_MODELS)
@@ -300,7 +349,8 @@ class SPHForce(Force):
         gamma = 1.0 if eos == "linear" else _number(options.get("exponent", 7.0), "exponent")
         density0 = _number(rest_density, "rest_density")
         speed = _number(sound_speed, "sound_speed")
-        return cls(h=h, rest_density=density0, stiffness=density0 * speed**2 / gamma, **options)
+        stiffness = _stiffness_from_sound_speed(density0, speed, gamma)
+        return cls(h=h, rest_density=density0, stiffness=stiffness, **options)
 
     @classmethod
     def from_config(cls, table: Mapping[str, Any], *, scene_info: SceneInfo) -> SPHForce:
@@ -333,7 +383,13 @@ class SPHForce(Force):
         if stiffness is None and sound_speed is None:
             raise SceneError(f"{cfg.where}: missing required key 'stiffness' (or 'sound_speed')")
         if stiffness is None:
-            stiffness = rest_density * sound_speed**2 / gamma
+            try:
+                stiffness = _stiffness_from_sound_speed(rest_density, sound_speed, gamma)
+            except InvalidParameterError:
+                raise cfg.key_error(
+                    "sound_speed",
+                    f"= {sound_speed:g} makes the stiffness ρ0 c²/γ overflow the float range",
+                ) from None
         viscosity = cfg.take_float("viscosity", 0.0, nonnegative=True)
         model = cfg.take_str("viscosity_model", "laminar", choices=VISCOSITY_MODELS)
         beta = cfg.take_float("viscosity_beta", 0.0, nonnegative=True)
@@ -413,7 +469,7 @@ class SPHForce(Force):
                 geo.distance,
                 geo.mass_product,
                 geo.over_r,
-                self._pressure(rho) / (rho * rho),
+                self._pressure_term(self._pressure(rho), rho),
                 rho,
                 self._fluid(v),
                 self.h,
@@ -439,6 +495,7 @@ class SPHForce(Force):
         """Analytic ``(∂F/∂x, ∂F/∂v)``, CSR of shape (n·d, n·d) (see the class Notes)."""
         x, v, masses = self._check(x, v, masses)
         st = self._pair_state(x, v, masses)
+        self._check_jacobian_work(st)
         n, d = x.shape
         gi, gj = st.index[st.first], st.index[st.second]
         mm = st.masses[st.first] * st.masses[st.second]
@@ -539,12 +596,19 @@ class SPHForce(Force):
         ).density
         delta = (rho - self.rest_density) / self.rest_density
         gamma = self.exponent
-        log_ratio = np.log1p(delta)
-        if gamma == 1.0:
-            compression = log_ratio
-        else:
-            compression = np.expm1((gamma - 1.0) * log_ratio) / (gamma - 1.0)
-        u = (self.stiffness / self.rest_density) * (compression - delta / (1.0 + delta))
+        log_ratio = _log_density_ratio(rho, self.rest_density)
+        with np.errstate(over="ignore"):
+            if gamma == 1.0:
+                compression = log_ratio
+            else:
+                compression = np.expm1((gamma - 1.0) * log_ratio) / (gamma - 1.0)
+            # δ/(1 + δ) = (ρ − ρ0)/ρ, from ρ itself where 1 + δ has lost its digits
+            near = delta >= -0.5
+            ratio = np.where(
+                near, delta / np.where(near, 1.0 + delta, 1.0), (rho - self.rest_density) / rho
+            )
+            u = (self.stiffness / self.rest_density) * (compression - ratio)
+        self._check_finite(u, "the internal energy per mass u(ρ)", rho)
         if self.clamp_negative_pressure:
             u = np.where(rho < self.rest_density, 0.0, u)
         return float(np.sum(masses[idx] * u))
@@ -604,6 +668,7 @@ class SPHForce(Force):
             # `not <=` rebuilds on NaN too (positions are checked finite before this point)
             if largest <= (_REBUILD_AT * skin) ** 2:
                 return cached.first, cached.second
+        check_pair_count(xs, support + skin, what=f"SPH force {self.name!r}")
         pairs = cKDTree(xs).query_pairs(support + skin, output_type="ndarray")
         # a canonical order, (first, second) ascending, so that the sums over pairs do not
         # depend on which list they came from; sorting one int64 key is 10x faster than lexsort
@@ -690,7 +755,7 @@ class SPHForce(Force):
         if cached is not None and cached.geometry is geo and cached.n == n:
             return cached
         rho = geo.density
-        pressure_term = self._pressure(rho) / (rho * rho)
+        pressure_term = self._pressure_term(self._pressure(rho), rho)
         mm_over_r = -(geo.mass_product * geo.over_r)
         pressure = mm_over_r * (pressure_term.take(geo.first) + pressure_term.take(geo.second))
         h_over_denominator = self.h / (geo.distance * geo.distance + self.epsilon * self.h**2)
@@ -756,14 +821,48 @@ class SPHForce(Force):
             p = self.stiffness * delta
             dp = np.full_like(rho, self.stiffness / self.rest_density)
         else:
-            log_ratio = np.log1p(delta)
-            p = self.stiffness * np.expm1(gamma * log_ratio)
-            dp = (gamma * self.stiffness / self.rest_density) * np.exp((gamma - 1.0) * log_ratio)
+            log_ratio = _log_density_ratio(rho, self.rest_density)
+            with np.errstate(over="ignore"):
+                p = self.stiffness * np.expm1(gamma * log_ratio)
+                dp = (gamma * self.stiffness / self.rest_density) * np.exp(
+                    (gamma - 1.0) * log_ratio
+                )
         if self.clamp_negative_pressure:
             tension = p < 0
             p = np.where(tension, 0.0, p)
             dp = np.where(tension, 0.0, dp)
         return p, dp
+
+    def _check_jacobian_work(self, st: _PairState) -> None:
+        """Refuse a Jacobian of more than :data:`MAX_JACOBIAN_COUPLINGS` neighbour couplings."""
+        k = st.density.size
+        degree = np.bincount(st.first, minlength=k) + np.bincount(st.second, minlength=k)
+        couplings = float(np.dot(degree.astype(float), degree))
+        if couplings > MAX_JACOBIAN_COUPLINGS:
+            raise InvalidParameterError(
+                f"SPH force {self.name!r}: the Jacobian couples {couplings:.3g} neighbour pairs "
+                f"(Σ n_i² over the {k} particles, up to {int(degree.max())} neighbours each), "
+                f"more than the limit {MAX_JACOBIAN_COUPLINGS:.3g}: too many particles inside "
+                "one support radius"
+            )
+
+    def _check_finite(self, values: FloatArray, what: str, rho: FloatArray) -> None:
+        """Raise, naming the densities, where ``values`` (per particle) left the float range."""
+        bad = ~np.isfinite(values)
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise InvalidParameterError(
+                f"SPH force {self.name!r}: {what} is not a finite float at the summation density "
+                f"ρ = {rho[i]:.3g} (fluid particle {i}; rest_density {self.rest_density:g}): the "
+                "masses, h and the stiffness give densities or pressures beyond the float range"
+            )
+
+    def _pressure_term(self, p: FloatArray, rho: FloatArray) -> FloatArray:
+        """``P = p/ρ²`` as ``(p/ρ)/ρ`` (ρ² underflows before P overflows), checked finite."""
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            term = (p / rho) / rho
+        self._check_finite(term, "p/ρ²", rho)
+        return term
 
     def _pair_state(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> _PairState:
         n, d = x.shape
@@ -777,8 +876,10 @@ class SPHForce(Force):
         _, _, second_derivative, over_r = w._evaluate(r, self.h)
         rho = geo.density
         p, dp = self._eos(rho)
-        pressure_term = p / rho**2
-        pressure_term_derivative = dp / rho**2 - 2.0 * p / rho**3
+        pressure_term = self._pressure_term(p, rho)
+        with np.errstate(over="ignore", invalid="ignore"):
+            pressure_term_derivative = (dp / rho) / rho - 2.0 * (pressure_term / rho)
+        self._check_finite(pressure_term_derivative, "dP/dρ", rho)
         grad = over_r[:, None] * displacement
         relative_velocity = vs[first] - vs[second]
         vx = np.einsum("pk,pk->p", relative_velocity, displacement)
@@ -813,6 +914,15 @@ class SPHForce(Force):
             vx=vx,
             denom=denom,
         )
+
+
+def _log_density_ratio(rho: FloatArray, rest_density: float) -> FloatArray:
+    """``ln(ρ/ρ0)``: ``log1p(δ)`` near ``ρ0`` (no cancellation), ``log(ρ/ρ0)`` far below
+    it, where ``δ = ρ/ρ0 − 1`` rounds to −1 for a tiny ρ (``log1p(−1) = −∞``)."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        delta = (rho - rest_density) / rest_density
+        far = np.log(rho / rest_density)
+        return np.where(delta < -0.5, far, np.log1p(np.maximum(delta, -0.5)))
 
 
 def _number(value: Any, name: str, *, allow_zero: bool = False) -> float:
