@@ -68,6 +68,7 @@ __all__ = [
     "NewmarkLinear",
     "NewtonConvergenceError",
     "RK4",
+    "RejectedRootError",
     "SecondOrderProblem",
     "SymplecticEuler",
     "SymplecticEulerImplicitDamping",
@@ -110,6 +111,17 @@ class SecondOrderProblem(Protocol):
         factorized once. When a problem has it (callable), :func:`solve_stage` uses it
         instead of ``solve`` for non-linear stages and keeps the matrix over Newton
         iterations that converge fast (``SceneProblem`` has it: a sparse LU).
+    linearization(x, v, cx, cv), optional
+        A pair ``(product, solve)`` at ``(x, v)``: ``product(dx, dv) = A_x dx + A_v dv``
+        and ``solve(rhs)`` as ``factorization`` does, from one evaluation of the
+        Jacobians. :func:`solve_stage` starts Newton from the stage linearized at the
+        step's starting state with them (without it: ``product`` by a central
+        difference of ``acceleration``, ``solve`` by ``factorization`` or ``solve``).
+    stage_rejection(start, linearized, root), optional
+        Why a converged root of a stage is not the continuation of the linearized step,
+        or None: each argument is a stage's ``(x, v)`` (the step's starting state, the
+        linearized stage, the root). ``SceneProblem`` reports a spring whose orientation
+        the root reverses.
     """
 
     linear: bool
@@ -176,6 +188,96 @@ _CHORD_RATE: float = 0.25
 #: (an estimate from one observed rate: 1.75× the tolerance at worst over 3000 random cubic
 #: stages when held to the tolerance itself; within it, like Newton, with this factor).
 _CHORD_SAFETY: float = 0.1
+#: Armijo's constant of the line search: an update is accepted when it lowers ``½|R|²`` by
+#: at least this fraction of the decrease the linearization predicts (``λ|R|²``); the usual
+#: 1e-4 (Dennis and Schnabel, "Numerical Methods for Unconstrained Optimization", §6.3).
+_ARMIJO: float = 1e-4
+#: The line search halves the Newton step at most down to this fraction of it.
+_MIN_STEP_FRACTION: float = 2.0**-20
+#: A residual within this many ulps of the forces it balances is round-off: no line search
+#: (its decrease cannot be measured there, and an update of that size is converged anyway).
+_RESIDUAL_NOISE_ULPS: float = 1e3
+#: The step of the central difference that stands in for ``A_x dx + A_v dv`` on a problem
+#: without ``linearization``, relative to the state: ``eps^(1/3)`` balances the O(t²)
+#: truncation against the O(eps/t) round-off. Only the Newton start depends on it.
+_DIFFERENCE_STEP: float = float(np.finfo(float).eps) ** (1.0 / 3.0)
+#: The root of a stage started at the linearized step is rejected when it lies farther from
+#: that start than this many times the first Newton correction: where Newton converges, its
+#: iterates stay within twice that correction (Kantorovich's theorem, Ortega and Rheinboldt,
+#: "Iterative Solution of Nonlinear Equations in Several Variables", 12.6.2); a root much
+#: farther was reached by a path the linearization does not explain (a line search or a jump
+#: across a kink of the force law into another branch). The measured ratio stays below 1.1
+#: on every converging non-linear stage of the test suite (cloth at 10× its explicit limit).
+_ROOT_REGION: float = 8.0
+
+
+class RejectedRootError(NewtonConvergenceError):
+    """Newton converged on an implicit stage, but to a root the step cannot accept.
+
+    The root is not the continuation of the stage linearized at the step's starting
+    state (for instance it reverses a spring): another branch of the step equations,
+    not the step. Like :class:`NewtonConvergenceError` a failure of the step (reduce it).
+    """
+
+
+def _norm(a: Any) -> float:
+    """Euclidean norm (inf where non-finite), for the line search."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        value = float(np.sqrt(np.sum(np.square(np.abs(a))))) if np.size(a) else 0.0
+    return value if math.isfinite(value) else math.inf
+
+
+def _linearized_stage(
+    problem: SecondOrderProblem,
+    start: tuple[Any, ...],
+    x_pred: Any,
+    v_pred: Any,
+    cx: Any,
+    cv: Any,
+    factorize: Any,
+) -> tuple[Any, Any, float]:
+    """The stage linearized at the start ``(x₀, v₀[, a(x₀, v₀)])``; returns ``(y_lin, solve, Δ)``.
+
+    ``a(x_pred + cx y, v_pred + cv y) ≈ a₀ + A_x (x_pred + cx y − x₀) + A_v (v_pred + cv y − v₀)``
+    with the Jacobians at the start, so ``y_lin`` solves ``(I − cx A_x − cv A_v) y =
+    a₀ + A_x (x_pred − x₀) + A_v (v_pred − v₀)``: the exact stage of an affine force. ``solve``
+    is the solve with that matrix (None when the problem has neither ``linearization`` nor
+    ``factorization``) and ``Δ = |y_lin − a₀|`` the change of the stage the linearization
+    explains (the size a first correction of it must stay below to be kept).
+    """
+    x0, v0 = start[0], start[1]
+    a0 = start[2] if len(start) > 2 else problem.acceleration(x0, v0)
+    dx, dv = x_pred - x0, v_pred - v0
+    linearization = getattr(problem, "linearization", None)
+    if callable(linearization):
+        product, solver = linearization(x0, v0, cx, cv)
+        change = product(dx, dv)
+    else:
+        change = _directional_difference(problem, x0, v0, dx, dv)
+        if factorize is not None:
+            solver = factorize(x0, v0, cx, cv)
+        else:
+            solver = None
+            y = problem.solve(x0, v0, cx, cv, a0 + change)
+            return y, None, _max_abs(y - a0)
+    y = solver(a0 + change)
+    return y, solver, _max_abs(y - a0)
+
+
+def _directional_difference(problem: SecondOrderProblem, x0: Any, v0: Any, dx: Any, dv: Any) -> Any:
+    """``A_x dx + A_v dv`` at ``(x₀, v₀)`` by a central difference of ``a`` along ``(dx, dv)``."""
+    size_x, size_v = _max_abs(dx), _max_abs(dv)
+    if size_x == 0 and size_v == 0:
+        return 0 * dx
+    # the step moves the larger of the two relative to its own scale by _DIFFERENCE_STEP
+    relative = max(
+        size_x / max(_max_abs(x0), size_x) if size_x else 0.0,
+        size_v / max(_max_abs(v0), size_v) if size_v else 0.0,
+    )
+    t = _DIFFERENCE_STEP / relative
+    ahead = problem.acceleration(x0 + t * dx, v0 + t * dv)
+    behind = problem.acceleration(x0 - t * dx, v0 - t * dv)
+    return (ahead - behind) / (2 * t)
 
 
 def solve_stage(
@@ -186,6 +288,7 @@ def solve_stage(
     cv: Any,
     *,
     guess: Any = None,
+    linearize_at: tuple[Any, ...] | None = None,
     rtol: float = 1e-12,
     max_iterations: int = 50,
 ) -> Any:
@@ -202,7 +305,12 @@ def solve_stage(
     cx, cv : scalar
         How ``y`` enters them (``cx`` has units of time², ``cv`` of time).
     guess : array_like, optional
-        Starting value for non-linear problems (default: ``a(x_pred, v_pred)``).
+        Starting value for non-linear problems (default: ``a(x_pred, v_pred)``);
+        ignored with ``linearize_at``.
+    linearize_at : tuple, optional
+        ``(x₀, v₀)`` or ``(x₀, v₀, a(x₀, v₀))``: the state the step starts from. Non-linear
+        problems then start Newton from the stage linearized there (see Notes), and a
+        root that is not its continuation is rejected. The implicit integrators pass it.
     rtol : float, optional
         Non-linear problems: stop when the Newton update ``dy`` is below ``rtol``
         times ``|y|``, or no longer moves the new state: ``|cx dy| ≤ rtol |x|``
@@ -216,17 +324,43 @@ def solve_stage(
     Raises
     ------
     NewtonConvergenceError
-        If a non-linear iteration does not converge or produces non-finite values.
+        If a non-linear iteration does not converge, produces non-finite values, or
+        its line search finds no decrease of the residual.
+    RejectedRootError
+        (A :class:`NewtonConvergenceError`.) With ``linearize_at``: if the iteration
+        converges to a root that is not the continuation of the linearized stage.
 
     Notes
     -----
     Newton's method on ``R(y) = a(x_pred + cx y, v_pred + cv y) − y`` has the
     iteration matrix ``I − cx A_x − cv A_v``, which is exactly ``problem.solve``.
-    A problem with a ``factorization`` has that matrix factorized at the first iterate
-    and refactorized after each update, except once two updates in a row have contracted
-    by ``_CHORD_RATE`` (1/4) or more and, at the observed rate ``θ``, the iterations left
-    can reach the tolerance: near the root the matrix is then kept (the chord, or
-    simplified Newton, iteration: a force evaluation and the forward and back
+
+    **Start.** With ``linearize_at`` the first iterate is the linearized step: ``a``
+    replaced by its linearization at the step's starting state ``(x₀, v₀)``, one solve
+    with the Jacobians there (exact for an affine force). The default start
+    ``a(x_pred, v_pred)`` linearizes at the explicit prediction instead, which at large
+    steps lies far outside the region of the true step (a 1-D chain at 6× its explicit
+    limit: springs already reversed there, and Newton converged to a root with reversed
+    springs and 600 times the energy). The first correction uses the matrix factorized at
+    the start as a kept matrix (below).
+
+    **Globalization.** An update from a fresh matrix is damped by backtracking (halving)
+    until ``|R|²`` falls by Armijo's fraction ``_ARMIJO`` of the predicted decrease, down
+    to ``_MIN_STEP_FRACTION`` of the update; an update of a kept matrix that does not lower
+    ``|R|`` is undone and the matrix refactorized. Residuals at the round-off level of the
+    forces are not tested.
+
+    **Rejection.** With ``linearize_at``, a converged root is rejected
+    (:class:`RejectedRootError`) when it lies farther from the linearized step than
+    ``_ROOT_REGION`` (8) times the first Newton correction from it, or when the problem's
+    ``stage_rejection`` objects (a spring reversed relative to the linearized step or the
+    start, for ``SceneProblem``).
+
+    **Kept matrix.** A problem with a ``factorization`` has that matrix factorized at the
+    first iterate and refactorized after each update, except once two updates in a row have
+    contracted by ``_CHORD_RATE`` (1/4) or more and, at the observed rate ``θ``, the
+    iterations left can reach the tolerance: near the root the matrix is then kept (the
+    chord, or simplified Newton, iteration: a force evaluation and the forward and back
     substitutions of the kept factors per update, converging linearly). From its second
     update on it stops on the error estimate ``θ/(1 − θ)·|dy|`` held to
     ``_CHORD_SAFETY`` (1/10) of the tolerance, ``θ`` the ratio of two of its updates,
@@ -239,16 +373,17 @@ def solve_stage(
     for force evaluations (on the benchmark cloth: 112 instead of 148 factorizations,
     170 instead of 168 evaluations over 20 steps). (Hairer and Wanner, "Solving
     Ordinary Differential Equations II", §IV.8, for the rate and error estimates.)
+
     For a linear problem one iteration from ``y₀ = 0`` is exact,
     ``y = (I − cx A_x − cv A_v)⁻¹ a(x_pred, v_pred)``: one force evaluation and
-    one solve, and plain arithmetic (so symbolic problems can be stepped).
+    one solve, and plain arithmetic (so symbolic problems can be stepped); ``guess``
+    and ``linearize_at`` change nothing there.
     With ``cx = cv = 0`` the stage is explicit and no solve is made.
     """
     if _is_zero(cx) and _is_zero(cv):
         return problem.acceleration(x_pred, v_pred)
     if problem.linear:
         return problem.solve(x_pred, v_pred, cx, cv, problem.acceleration(x_pred, v_pred))
-    y = problem.acceleration(x_pred, v_pred) if guess is None else guess
     # Stop when the update no longer moves the new state: |cx·dy| below rtol of the
     # position scale and |cv·dy| below rtol of the velocity scale. A test on y alone
     # fails at equilibrium, where y is round-off next to the balancing forces.
@@ -262,29 +397,63 @@ def solve_stage(
     if not callable(factorize):
         factorize = None
     solver, rejected = None, None
-    size, previous = math.inf, math.nan
+    previous = math.nan
+    if linearize_at is not None:
+        # the matrix at the start is the first (kept) matrix: its correction of the
+        # linearized step must stay below the change the linearization explains
+        y, solver, previous = _linearized_stage(
+            problem, linearize_at, x_pred, v_pred, cx, cv, factorize
+        )
+        y_linear = y
+    else:
+        y = problem.acceleration(x_pred, v_pred) if guess is None else guess
+    first_correction = math.nan  # the first applied update (the Newton region's radius)
+    size = math.inf
     iteration = streak = 0  # streak: consecutive updates that contracted by _CHORD_RATE
     previous_kept = False  # whether the last applied update came from a kept matrix
+    # the line search: the iterate an update started from, with what it needs to be damped
+    # or undone -- (y, x, v, residual, |residual|, dy, step fraction, from a fresh matrix)
+    base: tuple[Any, ...] | None = None
     while iteration < max_iterations:  # the applied updates (a rejected one is not counted)
         if rejected is None:
             x = x_pred + cx * y
             v = v_pred + cv * y
             residual = problem.acceleration(x, v) - y
+            norm = _norm(residual)
+            if base is not None and not _decreased(norm, base, residual + y, y):
+                y_base, x_base, v_base, r_base, norm_base, dy_base, fraction, fresh = base
+                if fresh:  # Newton's direction descends |R|²: a shorter step along it
+                    fraction /= 2
+                    if fraction < _MIN_STEP_FRACTION:
+                        raise NewtonConvergenceError(
+                            "the line search of the implicit step found no decrease of the "
+                            f"step residual along the Newton direction (|R| = {norm_base:.3g}, "
+                            f"iteration {iteration}); reduce the time step"
+                        )
+                    y = y_base + fraction * dy_base
+                    base = (y_base, x_base, v_base, r_base, norm_base, dy_base, fraction, True)
+                else:  # a kept matrix's update: undone, the matrix refactorized there
+                    y, rejected, base = y_base, (x_base, v_base, r_base, norm_base), None
+                # the rates and the streak measured Newton's full steps, not these
+                solver, previous, streak, previous_kept = None, math.nan, 0, False
+                continue
         else:  # the same iterate again, now with a fresh matrix
-            (x, v, residual), rejected = rejected, None
+            (x, v, residual, norm), rejected = rejected, None
         kept = solver is not None
-        if factorize is None:
+        if factorize is None and not kept:
             dy = problem.solve(x, v, cx, cv, residual)
         else:
             if not kept:
                 solver = factorize(x, v, cx, cv)
             dy = solver(residual)
-            if kept and not _max_abs(dy) < previous:
+            change = _max_abs(dy)
+            if kept and not (change < previous or change == 0):
                 # the kept matrix does not contract (or gives NaN): the update is rejected and
                 # the matrix refactorized where the iterate is -- the next attempt is applied
-                solver, rejected = None, (x, v, residual)
+                solver, rejected = None, (x, v, residual, norm)
                 continue
         iteration += 1
+        base = (y, x, v, residual, norm, dy, 1.0, not kept)
         y = y + dy
         size = _max_abs(dy)
         if not math.isfinite(size):
@@ -292,6 +461,8 @@ def solve_stage(
                 f"Newton iteration of the implicit step diverged (non-finite update at "
                 f"iteration {iteration}); reduce the time step"
             )
+        if math.isnan(first_correction):
+            first_correction = size
         rate = size / previous if previous > 0 else math.nan
         # the error left after the update: far below it for Newton (quadratic convergence),
         # about rate/(1 − rate) of it for a kept matrix (linear convergence at that rate) --
@@ -302,6 +473,9 @@ def solve_stage(
         moves_x = abs_cx * error > rtol * x_scale
         moves_v = abs_cv * error > rtol * v_scale
         if error <= rtol * _max_abs(y) or not (moves_x or moves_v):
+            if linearize_at is not None:
+                _check_root(problem, linearize_at, x_pred, v_pred, cx, cv, y_linear, y,
+                            first_correction)
             return y
         streak = streak + 1 if rate <= _CHORD_RATE else 0
         if factorize is not None:
@@ -311,6 +485,8 @@ def solve_stage(
             left = max_iterations - iteration
             if not (streak >= 2 and rate**left * error <= rtol * _max_abs(y)):
                 solver = None
+        else:
+            solver = None  # (the start's matrix serves the first correction only)
         previous_kept = kept
         previous = size
     relative = size / max(_max_abs(y), 1e-300)
@@ -319,6 +495,50 @@ def solve_stage(
         f"iterations (last relative update {relative:.3g}, tolerance {rtol:g}); "
         "reduce the time step"
     )
+
+
+def _decreased(norm: float, base: tuple[Any, ...], forces: Any, y: Any) -> bool:
+    """Armijo's test of the residual after an update, or True at the round-off level."""
+    norm_base, fraction = base[4], base[6]
+    if not math.isfinite(norm):
+        return False
+    noise = _RESIDUAL_NOISE_ULPS * float(np.finfo(float).eps) * (_norm(forces) + _norm(y))
+    if norm <= noise or norm_base <= noise:
+        return True
+    return norm * norm <= (1.0 - 2.0 * _ARMIJO * fraction) * norm_base * norm_base
+
+
+def _check_root(
+    problem: SecondOrderProblem,
+    start: tuple[Any, ...],
+    x_pred: Any,
+    v_pred: Any,
+    cx: Any,
+    cv: Any,
+    y_linear: Any,
+    y: Any,
+    first_correction: float,
+) -> None:
+    """Raise :class:`RejectedRootError` if the root ``y`` does not continue ``y_linear``."""
+    distance = _max_abs(y - y_linear)
+    if distance > _ROOT_REGION * first_correction:
+        raise RejectedRootError(
+            f"Newton converged to a root of the implicit step {distance / first_correction:.3g} "
+            f"times farther from the linearized step than its first correction (more than "
+            f"{_ROOT_REGION:g}): not the continuation of the step; reduce the time step"
+        )
+    judge = getattr(problem, "stage_rejection", None)
+    if callable(judge):
+        reason = judge(
+            (start[0], start[1]),
+            (x_pred + cx * y_linear, v_pred + cv * y_linear),
+            (x_pred + cx * y, v_pred + cv * y),
+        )
+        if reason:
+            raise RejectedRootError(
+                f"Newton converged to a root of the implicit step that is not the "
+                f"continuation of the linearized step: {reason}; reduce the time step"
+            )
 
 
 # ---------------------------------------------------------------- the base class
@@ -686,7 +906,7 @@ class BackwardEuler(Integrator):
     def step(self, problem, state, h):
         x, v = state
         x_pred = x + h * v
-        y = solve_stage(problem, x_pred, v, h * h, h)
+        y = solve_stage(problem, x_pred, v, h * h, h, linearize_at=(x, v))
         v1 = v + h * y
         return (x + h * v1, v1)
 
@@ -849,6 +1069,8 @@ def _alpha_core(
     gamma: Any,
     alpha_m: Any,
     alpha_f: Any,
+    *,
+    consistent: bool = False,
 ) -> tuple[Any, Any, Any]:
     """One step of the generalized-α family from ``(x, v, a)``; returns ``(x₁, v₁, a₁)``.
 
@@ -857,21 +1079,29 @@ def _alpha_core(
     ``(1 − α_m) a₁ + α_m a = a((1 − α_f) x₁ + α_f x, (1 − α_f) v₁ + α_f v)``.
     The unknown ``z = (1 − α_m) a₁ + α_m a`` satisfies the stage equation
     ``z = a(x̃ + cx z, ṽ + cv z)`` with ``cx = κβh²``, ``cv = κγh``,
-    ``κ = (1 − α_f)/(1 − α_m)``.
+    ``κ = (1 − α_f)/(1 − α_m)``. Newton starts from the stage linearized at ``(x, v)``
+    (with ``a`` as ``a(x, v)`` when ``consistent``; HHT's ``a`` is algorithmic).
     """
     h2 = h * h
     x_hat = x + h * v + (h2 * (1 - 2 * beta) / 2) * a
     v_hat = v + (h * (1 - gamma)) * a
     # β = 0 (central difference) is explicit in x: cx is exactly 0, even where h² overflows
     beta_h2 = 0 if _is_zero(beta) else beta * h2
+    # central difference (β = 0) is explicit in position: its stage solves for the velocity
+    # at the known new position, which the solve cannot move across a spring; it keeps the
+    # plain start (and stays an explicit method: no linearization, no extra factorization)
+    start = None if _is_zero(beta) else ((x, v, a) if consistent else (x, v))
     if _is_zero(alpha_m) and _is_zero(alpha_f):  # Newmark: z = a₁
-        a1 = solve_stage(problem, x_hat, v_hat, beta_h2, gamma * h, guess=a)
+        a1 = solve_stage(problem, x_hat, v_hat, beta_h2, gamma * h, guess=a, linearize_at=start)
     else:
         kappa = (1 - alpha_f) / (1 - alpha_m)
         shift = alpha_m / (1 - alpha_m)
         x_tilde = (1 - alpha_f) * (x_hat - (beta * h2 * shift) * a) + alpha_f * x
         v_tilde = (1 - alpha_f) * (v_hat - (gamma * h * shift) * a) + alpha_f * v
-        z = solve_stage(problem, x_tilde, v_tilde, kappa * beta * h2, kappa * gamma * h, guess=a)
+        z = solve_stage(
+            problem, x_tilde, v_tilde, kappa * beta * h2, kappa * gamma * h, guess=a,
+            linearize_at=start,
+        )
         a1 = (z - alpha_m * a) / (1 - alpha_m)
     return (x_hat + beta_h2 * a1, v_hat + (gamma * h) * a1, a1)
 
@@ -936,7 +1166,9 @@ class Newmark(Integrator):
     def step(self, problem, state, h):
         x, v = state
         a = problem.acceleration(x, v)
-        x1, v1, _ = _alpha_core(problem, x, v, a, h, self.beta, self.gamma, 0, 0)
+        x1, v1, _ = _alpha_core(
+            problem, x, v, a, h, self.beta, self.gamma, 0, 0, consistent=True
+        )
         return (x1, v1)
 
     def unit_step_matrix(self, p, q):
@@ -1108,7 +1340,7 @@ class ImplicitMidpoint(Integrator):
 
     def step(self, problem, state, h):
         x, v = state
-        y = solve_stage(problem, x + (h / 2) * v, v, h * h / 4, h / 2)
+        y = solve_stage(problem, x + (h / 2) * v, v, h * h / 4, h / 2, linearize_at=(x, v))
         return (x + h * v + (h * h / 2) * y, v + h * y)
 
     def stability_function(self, z):
@@ -1636,7 +1868,7 @@ class BDF2(Integrator):
     linear_solves: ClassVar[int] = 1
 
     def start(self, problem, x0, v0, h):
-        y = solve_stage(problem, x0 + h * v0, v0, h * h, h)
+        y = solve_stage(problem, x0 + h * v0, v0, h * h, h, linearize_at=(x0, v0))
         v1 = v0 + h * y
         return (x0, v0, x0 - h * v1, v0 - h * y)
 
@@ -1646,7 +1878,7 @@ class BDF2(Integrator):
         x_hist = (4 * x - x_old) / 3
         v_hist = (4 * v - v_old) / 3
         x_pred = x_hist + c * v_hist
-        y = solve_stage(problem, x_pred, v_hist, c * c, c)
+        y = solve_stage(problem, x_pred, v_hist, c * c, c, linearize_at=(x, v))
         return (x_pred + (c * c) * y, v_hist + c * y, x, v)
 
     def multistep_roots(
