@@ -35,6 +35,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "DEFAULT_MAX_ENERGY_GROWTH",
+    "DEFAULT_MAX_STEPS",
     "SimulationDiverged",
     "Trajectory",
     "number_of_steps",
@@ -52,6 +53,11 @@ DEFAULT_MAX_ENERGY_GROWTH = 1e6
 
 #: Relative tolerance under which duration/dt counts as a whole number of steps.
 _WHOLE_STEPS_RTOL = 1e-9
+
+#: Default cap on the number of steps of one run (:func:`simulate`'s ``max_steps``): a
+#: duration/dt typed wrong by a few orders of magnitude is refused before the loop starts
+#: instead of running for days (10^7 steps of a small scene take minutes).
+DEFAULT_MAX_STEPS = 10_000_000
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -136,9 +142,12 @@ class SimulationDiverged(RuntimeError):
     """A simulation diverged: a non-finite state, runaway energy, or a failed step.
 
     A failed step is an implicit step whose Newton iteration did not converge
-    (:class:`~dampstab.integrators.NewtonConvergenceError`) or a state the scene
-    rejects (e.g. a spring collapsed to zero length). The message names the
-    step, its time and the stable step the linear analysis predicts.
+    (:class:`~dampstab.integrators.NewtonConvergenceError`), converged to a root that
+    is not the continuation of the linearized step
+    (:class:`~dampstab.integrators.RejectedRootError`, e.g. one that reverses a
+    spring), or a state the scene rejects (e.g. a spring collapsed to zero length).
+    The message names the step, its time, the cause and the stable step the linear
+    analysis predicts.
 
     Attributes
     ----------
@@ -385,6 +394,19 @@ def number_of_steps(duration: float, dt: float) -> int:
     return max(1, math.ceil(ratio))
 
 
+def _check_max_steps(steps: int, max_steps: int) -> None:
+    """Refuse a run of more than ``max_steps`` steps (and a ``max_steps`` that is no count)."""
+    if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer):
+        raise InvalidParameterError(f"max_steps must be an integer >= 1, got {max_steps!r}")
+    if max_steps < 1:
+        raise InvalidParameterError(f"max_steps must be >= 1, got {max_steps}")
+    if steps > max_steps:
+        raise InvalidParameterError(
+            f"the run needs {steps} steps (duration/dt), more than max_steps = {int(max_steps)}; "
+            "raise dt or max_steps, or shorten the duration"
+        )
+
+
 def _frame_steps(steps: int, record_every: int) -> NDArray[np.int64]:
     recorded = np.arange(0, steps + 1, record_every, dtype=np.int64)
     if recorded[-1] != steps:
@@ -421,6 +443,7 @@ def simulate(
     max_energy_growth: float | None = DEFAULT_MAX_ENERGY_GROWTH,
     raise_on_divergence: bool = True,
     progress: Callable[[Iterable[int]], Iterable[int]] | None = None,
+    max_steps: int = DEFAULT_MAX_STEPS,
 ) -> Trajectory:
     """Step a scene in time with an integrator of the registry.
 
@@ -452,6 +475,10 @@ def simulate(
     progress : callable, optional
         Wraps the iterable of step indices, e.g. ``tqdm.tqdm``; it is iterated
         once, and closed (if it has ``close``) when the run stops.
+    max_steps : int, optional
+        The most steps a run may take (an integer >= 1; default
+        :data:`DEFAULT_MAX_STEPS`, 10^7). A run needing more (``ceil(duration / dt)``,
+        as above) is refused before anything is computed.
 
     Returns
     -------
@@ -461,7 +488,8 @@ def simulate(
     Raises
     ------
     InvalidParameterError
-        If dt, duration, record_every or max_energy_growth is invalid or missing.
+        If dt, duration, record_every, max_energy_growth or max_steps is invalid or
+        missing, or the run needs more than ``max_steps`` steps.
     UnknownMethodError
         If ``method`` is not in the registry.
     SimulationDiverged
@@ -482,8 +510,11 @@ def simulate(
     rule), which also counts what it dissipates.
 
     Divergence is detected at every step: a non-finite position or velocity, an
-    implicit step whose Newton iteration fails, a state the scene rejects (a
-    spring of zero length), or runaway energy
+    implicit step whose Newton iteration fails or finds no acceptable root (the
+    iteration starts from the step linearized at its starting state, and a root that
+    does not continue it -- e.g. one that reverses a spring -- is rejected: see
+    :func:`dampstab.integrators.solve_stage`), a state the scene rejects (a spring
+    of zero length), or runaway energy
 
     .. math::
 
@@ -520,6 +551,7 @@ def simulate(
 
     integrator, dt, steps = _run_settings(scene, method, dt, duration, params)
     method = integrator.name
+    _check_max_steps(steps, max_steps)
     if isinstance(record_every, bool) or not isinstance(record_every, int | np.integer):
         raise InvalidParameterError(f"record_every must be an integer >= 1, got {record_every!r}")
     if record_every < 1:
@@ -590,6 +622,8 @@ def simulate(
                     recorder.add(current)
                 if failure is not None:
                     break
+    except integrators.RejectedRootError as exc:
+        failure = f"the implicit step has no acceptable root: {exc}"
     except integrators.NewtonConvergenceError as exc:
         failure = f"the implicit step failed: {exc}"
     except DampstabError as exc:
