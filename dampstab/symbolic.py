@@ -26,6 +26,33 @@ The pieces, following the one currency of the package, the pair ``(a_x, a_v)``:
   :func:`stability_condition` (Jury/Schur-Cohn), :func:`max_stable_step` and
   :func:`accuracy_series` (exact low-frequency ω̄, ζ̄, period error) build on it.
 
+Limits
+------
+A force string is untrusted input, and a few characters can ask sympy for
+unbounded work. Before sympy sees anything, :func:`parse_expression` refuses
+(:class:`~dampstab._validation.InvalidParameterError`, the limit in the
+message) a text of more than 10 000 characters, or a syntax tree with more than
+:data:`MAX_NODES` (1 000) nodes, nested deeper than :data:`MAX_DEPTH` (40),
+with function calls nested deeper than :data:`MAX_CALL_DEPTH` (6), with
+``exp``/``sinh``/``cosh`` or powers with a variable exponent nested deeper
+than :data:`MAX_GROWTH_DEPTH` (2), or with a number literal whose decimal
+exponent exceeds :data:`MAX_LITERAL_EXPONENT` (400) either way. While
+translating, a power of two numbers is refused above an exponent of 10 000 or
+a result of :data:`MAX_NUMBER_DIGITS` (10 000) digits, and a power of an
+expression above a total degree of :data:`MAX_POWER_DEGREE` (1 000, the
+exponents of nested powers multiplied). :func:`linearize` refuses a derivative
+that does not exist at the operating point (a ``sign``, ``Heaviside`` or
+``DiracDelta`` term whose argument is 0 there and whose value matters, from
+``abs``, ``min``/``max``, ``sign``; or a ``Piecewise`` on its boundary). The
+differentiation and numeric evaluation of :func:`linearize` and
+:func:`linearize_numeric` then run under a wall-clock limit of
+:data:`SYMBOLIC_TIME_LIMIT` (10 s), enforced by a ``SIGALRM`` timer in the main
+thread of a POSIX process only (elsewhere the parser's limits alone bound the
+work; a single long big-integer operation cannot be interrupted, which is why
+the magnitudes are bounded first). The other functions of this module
+(amplification matrices, stability conditions) work on the integrators'
+registered steps, not on user text, and are not time-limited.
+
 Symbols
 -------
 The module-level symbols carry no assumptions, so that they are equal to a
@@ -69,6 +96,14 @@ from dampstab._validation import InvalidParameterError, as_finite_array, as_fini
 from dampstab.regimes import Regime
 
 __all__ = [
+    "MAX_CALL_DEPTH",
+    "MAX_DEPTH",
+    "MAX_GROWTH_DEPTH",
+    "MAX_LITERAL_EXPONENT",
+    "MAX_NODES",
+    "MAX_NUMBER_DIGITS",
+    "MAX_POWER_DEGREE",
+    "SYMBOLIC_TIME_LIMIT",
     "A_V",
     "A_X",
     "H",
@@ -159,6 +194,157 @@ _BINARY_OPERATORS: dict[type[ast.operator], Callable[[Any, Any], Any]] = {
 _MAX_NUMERIC_EXPONENT = 10_000
 
 _MAX_EXPRESSION_LENGTH = 10_000
+#: most nodes of the syntax tree of one formula
+MAX_NODES = 1_000
+#: deepest nesting of the syntax tree (operators and calls)
+MAX_DEPTH = 40
+#: deepest nesting of function calls (``tanh(tanh(…))``: each level multiplies the
+#: size of the derivative)
+MAX_CALL_DEPTH = 6
+#: deepest nesting of the fast-growing functions ``exp``, ``sinh``, ``cosh`` and of
+#: powers with a non-constant exponent (``exp(exp(exp(10)))`` has 10^9566 digits
+#: before its decimal point)
+MAX_GROWTH_DEPTH = 2
+#: largest decimal exponent of a number literal, either way (``1e99999999`` read
+#: exactly is a rational with 10^8 digits)
+MAX_LITERAL_EXPONENT = 400
+#: most decimal digits of a number the formula computes (``(2**10000)**10000``)
+MAX_NUMBER_DIGITS = 10_000
+#: largest total degree of a power of a non-constant base, the exponents of nested
+#: powers multiplied (``(x+2)**(10**10)``: its derivative at 0 has 3·10⁹ digits)
+MAX_POWER_DEGREE = 1_000
+#: wall-clock budget of the symbolic work of :func:`linearize` and
+#: :func:`linearize_numeric` (seconds; enforced from the main thread only)
+SYMBOLIC_TIME_LIMIT = 10.0
+
+#: the fast-growing functions counted by :data:`MAX_GROWTH_DEPTH`
+_GROWTH_FUNCTIONS = frozenset({"exp", "sinh", "cosh"})
+
+
+def _literal_exponent(literal: str) -> int | None:
+    """The decimal exponent of a number literal (``"1.5e300"`` -> 300), or None for 0."""
+    text = literal.replace("_", "").lower()
+    mantissa, _, exponent = text.partition("e")
+    digits = mantissa.replace(".", "").lstrip("0")
+    if not digits:
+        return None
+    whole = mantissa.split(".")[0].lstrip("0")
+    position = len(whole) - 1 if whole else -(len(mantissa.split(".")[1]) - len(digits) + 1)
+    try:
+        shift = int(exponent) if exponent else 0
+    except ValueError:
+        return None
+    return position + shift
+
+
+def _check_tree(tree: ast.AST, source: str, error: Callable[[str], Exception]) -> None:
+    """Refuse a syntax tree over the size, depth and magnitude limits (no recursion)."""
+    stack: list[tuple[ast.AST, int, int, int]] = [(tree, 0, 0, 0)]
+    nodes = 0
+    while stack:
+        node, depth, calls, growth = stack.pop()
+        nodes += 1
+        if nodes > MAX_NODES:
+            raise error(f"expression too large (more than {MAX_NODES} syntax nodes)")
+        if depth > MAX_DEPTH:
+            raise error(f"expression too deeply nested (more than {MAX_DEPTH} levels)")
+        if isinstance(node, ast.Call):
+            calls += 1
+            if calls > MAX_CALL_DEPTH:
+                raise error(
+                    f"function calls too deeply nested (more than {MAX_CALL_DEPTH} levels)"
+                )
+            if isinstance(node.func, ast.Name) and node.func.id in _GROWTH_FUNCTIONS:
+                growth += 1
+        elif isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow):
+            if any(isinstance(n, ast.Name) for n in ast.walk(node.right)):
+                growth += 1
+        elif isinstance(node, ast.Constant) and isinstance(node.value, (int, float)):
+            if not isinstance(node.value, bool):
+                literal = ast.get_source_segment(source, node) or repr(node.value)
+                exponent = _literal_exponent(literal)
+                if exponent is not None and abs(exponent) > MAX_LITERAL_EXPONENT:
+                    raise error(
+                        f"number {literal[:40]!r} too large or too small (decimal exponent "
+                        f"{exponent}; at most {MAX_LITERAL_EXPONENT} either way)"
+                    )
+        if growth > MAX_GROWTH_DEPTH:
+            raise error(
+                f"exp/sinh/cosh or powers with variable exponents nested more than "
+                f"{MAX_GROWTH_DEPTH} deep (the values are too large to evaluate)"
+            )
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.expr_context, ast.operator, ast.unaryop)):
+                continue
+            stack.append((child, depth + 1, calls, growth))
+
+
+def _digits(number: sympy.Number) -> float:
+    """Decimal digits of the larger of a rational's numerator and denominator."""
+    if not isinstance(number, sympy.Rational):
+        return 0.0 if number == 0 else abs(math.log10(abs(float(number)) or 1.0))
+    p, q = abs(int(number.p)), abs(int(number.q))
+    return max(p.bit_length(), q.bit_length()) * math.log10(2)
+
+
+def _power_degree(expr: sympy.Expr) -> float:
+    """The degree of ``expr`` in its symbols, the exponents of nested powers multiplied."""
+    if not expr.free_symbols:
+        return 0.0
+    if expr.is_Symbol:
+        return 1.0
+    if expr.is_Pow:
+        base, exponent = expr.args
+        if exponent.is_Number:
+            return abs(float(exponent)) * _power_degree(base)
+        return _power_degree(base)
+    degrees = [_power_degree(a) for a in expr.args]
+    if expr.is_Mul:
+        return sum(degrees)
+    return max(degrees, default=0.0)
+
+
+class _SymbolicTimeout(Exception):
+    """Raised by the alarm of :func:`_time_limit`."""
+
+
+@contextlib.contextmanager
+def _time_limit(what: str) -> Iterator[None]:
+    """Stop the enclosed sympy work after :data:`SYMBOLIC_TIME_LIMIT` seconds.
+
+    A ``SIGALRM`` timer, hence only in the main thread of a process on a POSIX
+    system and only if no other timer is running; elsewhere the work is bounded
+    by the parser's limits alone. Nested uses keep the outer deadline.
+    """
+    import signal
+
+    usable = (
+        hasattr(signal, "setitimer")
+        and threading.current_thread() is threading.main_thread()
+        and signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+        and signal.getsignal(signal.SIGALRM) in (signal.SIG_DFL, signal.SIG_IGN, None)
+    )
+    if not usable:
+        yield
+        return
+
+    def alarm(signum: int, frame: Any) -> None:
+        raise _SymbolicTimeout
+
+    previous = signal.signal(signal.SIGALRM, alarm)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, SYMBOLIC_TIME_LIMIT)
+        try:
+            yield
+        except _SymbolicTimeout:
+            raise InvalidParameterError(
+                f"{what}: the symbolic work took more than the limit of "
+                f"{SYMBOLIC_TIME_LIMIT:g} s (simplify the expression)"
+            ) from None
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+    finally:
+        signal.signal(signal.SIGALRM, previous)
 
 
 class _Translator:
@@ -247,13 +433,30 @@ class _Translator:
             raise self.error(f"bad call {ast.unparse(node)!r}: {exc}") from None
 
     def check_power(self, base: sympy.Expr, exponent: sympy.Expr) -> None:
-        if (
-            isinstance(base, sympy.Number)
-            and isinstance(exponent, sympy.Number)
-            and abs(exponent) > _MAX_NUMERIC_EXPONENT
-            and abs(base) not in (0, 1)
-        ):
-            raise self.error(f"exponent {exponent} too large")
+        if not isinstance(exponent, sympy.Number):
+            return
+        if isinstance(base, sympy.Number):
+            if abs(base) in (0, 1):
+                return
+            if abs(exponent) > _MAX_NUMERIC_EXPONENT:
+                raise self.error(f"exponent {_short_number(exponent)} too large")
+            digits = float(abs(exponent)) * max(_digits(base), math.log10(2))
+            if digits > MAX_NUMBER_DIGITS:
+                raise self.error(
+                    f"power too large ({digits:.3g} digits; at most {MAX_NUMBER_DIGITS})"
+                )
+            return
+        degree = float(abs(exponent)) * _power_degree(sympy.sympify(base))
+        if degree > MAX_POWER_DEGREE:
+            raise self.error(
+                f"exponent {_short_number(exponent)} too large: degree {degree:.3g} "
+                f"(at most {MAX_POWER_DEGREE})"
+            )
+
+
+def _short_number(value: sympy.Expr) -> str:
+    text = str(value) if _digits(value) < 40 else f"of about {_digits(value):.0f} digits"
+    return text
 
 
 def parse_expression(
@@ -341,10 +544,14 @@ def parse_expression(
     except (RecursionError, MemoryError, ValueError):
         raise InvalidParameterError(f"{what} {text!r}: expression too deeply nested") from None
     translator = _Translator(source, text, what, bound, allowed)
+    _check_tree(tree, source, translator.error)
     try:
         expr = translator.visit(tree)
     except RecursionError:
         raise InvalidParameterError(f"{what} {text!r}: expression too deeply nested") from None
+    degree = _power_degree(sympy.sympify(expr))
+    if degree > MAX_POWER_DEGREE:  # x**600*x**600 is merged into x**1200
+        raise translator.error(f"degree {degree:.3g} too large (at most {MAX_POWER_DEGREE})")
     if _has_non_finite(sympy.sympify(expr)):
         raise InvalidParameterError(f"{what} {text!r}: not finite (a division by zero?)")
     if translator.unknown:
@@ -463,7 +670,11 @@ def linearize(
     at_point = {x_real: point[xs], v_real: point[vs]}
     result = []
     for wrt, name in ((x_real, "a_x"), (v_real, "a_v")):
-        derivative = sympy.diff(real_force, wrt).subs(at_point, simultaneous=True)
+        with _time_limit(f"force {force_expr}"):
+            exact = sympy.diff(real_force, wrt)
+            names = {x_real: xs, v_real: vs}
+            _check_differentiable(exact, at_point, force_expr, point, name, names)
+            derivative = exact.subs(at_point, simultaneous=True)
         value = derivative / mass_expr
         if _has_non_finite(value):
             raise InvalidParameterError(
@@ -472,6 +683,68 @@ def linearize(
             )
         result.append(value.xreplace({x_real: xs, v_real: vs}))
     return result[0], result[1]
+
+
+#: functions whose derivative does not exist where their argument is 0
+_KINKS = (sympy.sign, sympy.Heaviside, sympy.DiracDelta)
+
+
+def _check_differentiable(
+    derivative: sympy.Expr,
+    at_point: Mapping[sympy.Symbol, sympy.Expr],
+    force: sympy.Expr,
+    point: Mapping[sympy.Symbol, sympy.Expr],
+    name: str,
+    names: Mapping[sympy.Symbol, sympy.Symbol],
+) -> None:
+    """Refuse a derivative that does not exist at the point (a kink or a jump of the force).
+
+    A derivative holding ``sign(u)``, ``Heaviside(u)`` or ``DiracDelta(u)`` (from
+    ``abs``, ``min``/``max`` and ``sign``) with ``u = 0`` at the point is refused
+    when its value there depends on the value given to that term (``sign``: −1 or
+    1, ``Heaviside``: 0 or 1, ``DiracDelta``: any): the one-sided derivatives
+    differ. ``v*abs(v)`` at ``v = 0`` passes (its ``sign(v)`` is multiplied by 0).
+    Likewise a ``Piecewise`` with a condition on its boundary at the point whose
+    pieces differ there.
+    """
+    for term in derivative.atoms(*_KINKS, sympy.Piecewise):
+        if isinstance(term, sympy.Piecewise):
+            values = {sympy.simplify(e.subs(at_point, simultaneous=True)) for e, _ in term.args}
+            boundary = any(
+                isinstance(c, sympy.core.relational.Relational)
+                and sympy.simplify((c.lhs - c.rhs).subs(at_point, simultaneous=True)) == 0
+                for _, c in term.args
+            )
+            if boundary and len(values) > 1:
+                _refuse_kink(term, force, point, name, names)
+            continue
+        argument = term.args[0].subs(at_point, simultaneous=True)
+        if not (argument.is_zero or sympy.simplify(argument) == 0):
+            continue
+        trial = sympy.Dummy("kink")
+        replaced = derivative.xreplace({term: trial}).subs(at_point, simultaneous=True)
+        if isinstance(term, sympy.DiracDelta):
+            depends = sympy.simplify(sympy.diff(replaced, trial)) != 0
+        else:
+            low = -1 if isinstance(term, sympy.sign) else 0
+            depends = sympy.simplify(replaced.subs(trial, low) - replaced.subs(trial, 1)) != 0
+        if depends:
+            _refuse_kink(term, force, point, name, names)
+
+
+def _refuse_kink(
+    term: sympy.Expr,
+    force: sympy.Expr,
+    point: Mapping[sympy.Symbol, sympy.Expr],
+    name: str,
+    names: Mapping[sympy.Symbol, sympy.Symbol],
+) -> None:
+    shown = term.xreplace(dict(names))
+    raise InvalidParameterError(
+        f"force {force} is not differentiable at {_format_point(point)}: {name} has the "
+        f"term {shown}, whose argument is 0 there (a kink or jump of the force; the one-sided "
+        "derivatives differ): linearize about a nearby point"
+    )
 
 
 def _operating_point(
@@ -589,10 +862,11 @@ def linearize_numeric(
     )
     substitution = {symbols[name]: _exact(value) for name, value in values.items()}
     mass_exact = _exact(mass_value)
-    return (
-        _to_float(a_x.subs(substitution) / mass_exact, "a_x", force),
-        _to_float(a_v.subs(substitution) / mass_exact, "a_v", force),
-    )
+    with _time_limit(f"force {force!r}"):
+        return (
+            _to_float(a_x.subs(substitution) / mass_exact, "a_x", force),
+            _to_float(a_v.subs(substitution) / mass_exact, "a_v", force),
+        )
 
 
 def _exact(value: float) -> sympy.Rational:
@@ -603,17 +877,28 @@ def _exact(value: float) -> sympy.Rational:
 def _to_float(expr: sympy.Expr, name: str, force: str) -> float:
     if _has_non_finite(expr):
         raise InvalidParameterError(f"force {force!r}: {name} is not finite at this point")
-    number = sympy.N(expr, 30)
-    if not number.is_number or _has_non_finite(number):
-        raise InvalidParameterError(f"force {force!r}: {name} is not finite at this point")
-    real, imag = number.as_real_imag()
-    if imag != 0 and abs(imag) > 1e-25 * max(abs(real), 1):
-        raise InvalidParameterError(f"force {force!r}: {name} = {number} is not real at this point")
-    value = float(real)
-    if not math.isfinite(value):
+    try:
+        number = sympy.N(expr, 30)
+        if not number.is_number or _has_non_finite(number):
+            raise InvalidParameterError(f"force {force!r}: {name} is not finite at this point")
+        real, imag = number.as_real_imag()
+        not_real = imag != 0 and abs(imag) > 1e-25 * max(abs(real), 1)
+        value = math.inf if not_real else float(real)
+    except (TypeError, ValueError, OverflowError, ArithmeticError) as exc:
+        # (DiracDelta(0) and the like: "Cannot convert expression to float"; a value
+        # beyond mpmath's decimal conversion: decimal.InvalidOperation)
         raise InvalidParameterError(
-            f"force {force!r}: {name} = {sympy.N(real, 6)} overflows a float"
-        )
+            f"force {force!r}: {name} cannot be evaluated to a float at this point "
+            f"({type(exc).__name__}: it is not a finite real number)"
+        ) from None
+    if not_real:
+        raise InvalidParameterError(f"force {force!r}: {name} = {number} is not real at this point")
+    if not math.isfinite(value):
+        try:
+            shown = f" = {sympy.Float(real, 6)}"
+        except (TypeError, ValueError, OverflowError, ArithmeticError):
+            shown = ""
+        raise InvalidParameterError(f"force {force!r}: {name}{shown} overflows a float")
     return value
 
 
