@@ -842,24 +842,35 @@ class SceneProblem:
         str or None
             A sentence naming the first such spring, or None if there is none.
         """
+        against_start = self.reversed_spring(start[0], root[0])
+        if against_start is not None:
+            return f"{against_start} at the start of the step"
+        against_linear = self.reversed_spring(linearized[0], root[0])
+        if against_linear is not None:
+            return f"{against_linear} in the linearized step"
+        return None
+
+    def reversed_spring(self, q_from: ArrayLike, q_to: ArrayLike) -> str | None:
+        """The first spring with a rest length reversed from ``q_from`` to ``q_to``, or None.
+
+        A negative dot product of the spring's vector at the two free-coordinate
+        positions: passed through zero length, or turned by more than 90°. Returns a
+        sentence naming it (to be completed by where ``q_from`` is), or None.
+        """
         springs = force_type("springs")
-        states = (start, linearized, root)
-        x_start, x_linear, x_root = (self.positions(state[0]) for state in states)
+        x_from, x_to = self.positions(q_from), self.positions(q_to)
         for term in self.scene.force_terms:
             if not isinstance(term, springs) or not term.pairs.size:
                 continue
             i, j = term.pairs[:, 0], term.pairs[:, 1]
-            d_start, d_linear, d_root = (x[j] - x[i] for x in (x_start, x_linear, x_root))
-            against_start = np.einsum("mk,mk->m", d_start, d_root) < 0
-            against_linear = np.einsum("mk,mk->m", d_linear, d_root) < 0
-            oriented = np.broadcast_to(np.asarray(term.rest_length) > 0, against_start.shape)
-            reversed_ = oriented & (against_start | against_linear)
+            d_from, d_to = x_from[j] - x_from[i], x_to[j] - x_to[i]
+            against = np.einsum("mk,mk->m", d_from, d_to) < 0
+            reversed_ = against & (np.broadcast_to(np.asarray(term.rest_length), against.shape) > 0)
             if reversed_.any():
                 s = int(np.flatnonzero(reversed_)[0])
-                reference = "the start of the step" if against_start[s] else "the linearized step"
                 return (
-                    f"spring {s} of {term.name!r} (particles {int(i[s])}, {int(j[s])}) points "
-                    f"against its direction at {reference} (length {np.linalg.norm(d_root[s]):.3g})"
+                    f"spring {s} of {term.name!r} (particles {int(i[s])}, {int(j[s])}, length "
+                    f"{np.linalg.norm(d_to[s]):.3g}) points against its direction"
                 )
         return None
 

@@ -587,6 +587,7 @@ def simulate(
     recorder.add(initial)
 
     current = initial  # the last finite state
+    check_reversal = bool(integrator.implicit)
     momentum_drift = 0.0
     failure: str | None = None
     failed_step = 1
@@ -600,11 +601,23 @@ def simulate(
             state = integrator.start(problem, q, u, dt)  # multistep methods take a first step here
             for k in step_indices:
                 failed_step = k
+                q_before = q
                 state = integrator.step(problem, state, dt)
                 q, u = integrator.unpack(state)
                 if not (np.isfinite(q).all() and np.isfinite(u).all()):
                     failure = "non-finite positions or velocities"
                     break
+                if check_reversal:
+                    # the stages' roots are checked (solve_stage), but a method's new position
+                    # can lie beyond its stage point (the midpoint rule's 2 x_m − x_n): a spring
+                    # reversed by the step is a step that did not follow the motion
+                    reversed_spring = problem.reversed_spring(q_before, q)
+                    if reversed_spring is not None:
+                        failure = (
+                            "the implicit step has no acceptable root: the new state's "
+                            f"{reversed_spring} at the start of the step; reduce the time step"
+                        )
+                        break
                 current = meter.measure(k, problem.positions(q), problem.velocities(u))
                 momentum_drift = max(
                     momentum_drift, float(np.linalg.norm(current.momentum - initial.momentum))
