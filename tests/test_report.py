@@ -287,7 +287,8 @@ def test_report_tables_match_the_library(quick_report):
 def test_report_keeps_foreign_files_and_leaves_no_temporaries(quick_report):
     out, _ = quick_report
     assert (out / "keep.txt").read_text() == "not the report's"
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]
+    # the one hidden file is the writer's manifest (the files it owns), never a temporary
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [rep.MANIFEST_NAME]
 
 
 @pytest.mark.skipif(not (COMMITTED / "index.md").exists(), reason="no committed report")
@@ -317,7 +318,14 @@ def test_interrupted_write_leaves_previous_report_and_no_temporaries(
     (tmp_path / "keep.txt").write_text("foreign")
     rep.write_report(_tiny_report("old"), tmp_path)
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
-    assert set(before) == {"a.png", "b.png", "index.md", "index.html", "keep.txt"}
+    assert set(before) == {
+        "a.png",
+        "b.png",
+        "index.md",
+        "index.html",
+        "keep.txt",
+        rep.MANIFEST_NAME,
+    }
 
     import dampstab._io as io_mod
 
@@ -362,7 +370,7 @@ def test_write_order_is_figures_then_indexes(tmp_path, monkeypatch):
     )
     rep.write_report(_tiny_report("x"), tmp_path)
     assert order[-2:] == ["index.md", "index.html"] or order[-2:] == ["index.html", "index.md"]
-    assert set(order[:-2]) == {"a.png", "b.png"}
+    assert set(order[:-2]) - {rep.MANIFEST_NAME} == {"a.png", "b.png"}
 
 
 def test_build_report_rejects_bad_input(tmp_path):

@@ -11,22 +11,56 @@ exposing:
 Modules are discovered automatically, so adding a command is adding one file.
 Errors are mapped in one place (:func:`main`): bad input (any ``ValueError`` or
 ``TypeError`` from the library, or a :class:`CLIError`) prints one line on
-stderr and exits with status 2; Ctrl-C exits with 130 and no traceback.
+stderr and exits with status 2, as does a ``RecursionError``, ``MemoryError`` or
+``OverflowError`` that escapes a command (a last-resort net). SIGINT (Ctrl-C) and
+SIGTERM exit with status 130 and one line, never a traceback, also when they
+arrive while the modules are imported; a run that received one never exits 0,
+even if some library caught the interrupt, and never commits an output after it.
 """
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import pkgutil
 import signal
 import sys
-from collections.abc import Sequence
-from types import ModuleType
+from pathlib import Path
 
-from dampstab.cli._common import CLIError, OneLineArgumentParser
+#: SIGINT/SIGTERM received while the CLI's modules were being imported (see _record_early)
+_EARLY_SIGNALS: list[int] = []
+
+
+def _record_early(signum: int, frame: object) -> None:
+    _EARLY_SIGNALS.append(signum)
+
+
+def _running_as_the_cli() -> bool:
+    argv0 = Path(sys.argv[0]) if sys.argv and sys.argv[0] else Path()
+    return argv0.stem == "dampstab" or (
+        argv0.name == "__main__.py" and argv0.parent.name == "dampstab"
+    )
+
+
+if _running_as_the_cli():
+    # Before the heavy imports (numpy, the commands): an interrupt now is recorded and main()
+    # exits with one line, instead of a KeyboardInterrupt traceback out of an import.
+    try:
+        for _signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(_signum, _record_early)
+    except ValueError:  # not in the main thread
+        pass
+
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+import pkgutil  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+from types import ModuleType  # noqa: E402
+
+from dampstab import _io  # noqa: E402
+from dampstab.cli._common import CLIError, OneLineArgumentParser, printable  # noqa: E402
 
 __all__ = ["main", "build_parser"]
+
+#: exit status after SIGINT or SIGTERM
+EXIT_INTERRUPTED = 130
 
 #: the order in which sub-commands are listed in ``--help``
 _ORDER = ("classify", "stepsize", "compare", "scene", "simulate", "tradeoff", "report")
@@ -98,38 +132,115 @@ def _glue_dash_values(argv: Sequence[str], value_options: set[str]) -> list[str]
     return out
 
 
-def _on_sigterm(signum: int, frame: object) -> None:
-    # Turn SIGTERM into KeyboardInterrupt so atomic writers clean up their temporary files.
+def _on_signal(signum: int, frame: object) -> None:
+    # SIGINT and SIGTERM both become KeyboardInterrupt, so atomic writers clean up their
+    # temporary files; the record keeps the exit status nonzero if a library swallows it.
+    _io.received_signals.append(signum)
     raise KeyboardInterrupt
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _say(prog: str, message: str) -> None:
+    with _io.deferred_interrupts():
+        try:
+            print(printable(f"{prog}: {message}"), file=sys.stderr)
+        except (OSError, ValueError):  # stderr closed
+            pass
+
+
+def _quiet_unraisable(prog: str):
+    def hook(unraisable: object) -> None:
+        # e.g. "Exception ignored in ... seek of closed file" from a zipfile writer that an
+        # interrupt cut short: after an interrupt it is noise, otherwise one line
+        if _io.interrupted():
+            return
+        exc = getattr(unraisable, "exc_value", None)
+        if exc is not None:
+            _say(prog, f"warning: ignored {type(exc).__name__}: {_one_line(exc)}")
+
+    return hook
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; return the exit status (0 ok, 2 bad input, 3 diverged, 130 interrupted)."""
+    prog = "dampstab"
+    previous: dict[int, object] = {}
+    previous_hook = sys.unraisablehook
+    _io.received_signals.clear()
+    try:
+        try:
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                previous[signum] = signal.signal(signum, _on_signal)
+        except ValueError:  # not in the main thread
+            pass
+        sys.unraisablehook = _quiet_unraisable(prog)
+        if _EARLY_SIGNALS:
+            _io.received_signals.extend(_EARLY_SIGNALS)
+            _EARLY_SIGNALS.clear()
+            raise KeyboardInterrupt
+        return _run(argv)
+    except KeyboardInterrupt:
+        _say(_current_prog[0] or prog, "interrupted")
+        return EXIT_INTERRUPTED
+    finally:
+        _current_prog[0] = None
+        for signum, handler in previous.items():
+            try:
+                signal.signal(signum, handler)  # type: ignore[arg-type]
+            except (TypeError, ValueError):
+                pass
+        if argv is not None:
+            # in-process (tests, scripts): restore; as the CLI, keep the quiet hook for the
+            # objects collected at exit
+            sys.unraisablehook = previous_hook
+
+
+#: the running sub-command's program name, for the interrupt message
+_current_prog: list[str | None] = [None]
+
+
+def _run(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     raw = list(sys.argv[1:] if argv is None else argv)
     try:
         args = parser.parse_args(_glue_dash_values(raw, _value_options(parser)))
     except SystemExit as exc:  # argparse: --help/--version (0) or a usage error (2)
+        _io.raise_if_interrupted()
         return int(exc.code or 0)
     prog = getattr(args, "_prog", "dampstab")
-    previous = None
+    _current_prog[0] = prog
     try:
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
-    except ValueError:  # not in the main thread
-        previous = None
-    try:
-        return int(args._run(args) or 0)
+        status = int(args._run(args) or 0)
     except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr)
-        return 130
+        raise
     except BrokenPipeError:
+        _io.raise_if_interrupted()
         return 0
+    except (RecursionError, MemoryError, OverflowError) as exc:
+        # a last-resort net: the library should refuse such input itself
+        if _io.interrupted(exc):
+            raise KeyboardInterrupt from None
+        if isinstance(exc, RecursionError):
+            what = "input nested too deeply"
+        elif isinstance(exc, MemoryError):
+            what = "out of memory"
+        else:
+            what = "numeric overflow"
+        _say(prog, f"error: {what} ({type(exc).__name__}: {_one_line(exc)})")
+        return 2
     except (CLIError, ValueError, TypeError, KeyError, OSError) as exc:
-        message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        if _io.interrupted(exc):
+            # e.g. zipfile's "can't close the ZIP file while there is an open writing handle"
+            # after an interrupt inside np.savez: it is the interrupt that matters
+            raise KeyboardInterrupt from None
+        message = _one_line(exc)
         if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
             message = f"{exc.filename}: {exc.strerror}"
-        print(f"{prog}: error: {message}", file=sys.stderr)
+        _say(prog, f"error: {message}")
         return 2
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+    _io.raise_if_interrupted()  # a library swallowed an interrupt: never exit 0 after one
+    return status

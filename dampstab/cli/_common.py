@@ -14,6 +14,35 @@ import numpy as np
 
 from dampstab._validation import InvalidParameterError
 
+#: characters never printed raw: C0 and C1 controls, DEL, and the bidirectional overrides
+#: and isolates (which reorder what a terminal shows)
+_UNPRINTABLE = re.compile("[\x00-\x1f\x7f-\x9f\u061c\u200e\u200f\u202a-\u202e\u2066-\u2069]")
+
+
+def printable(text: object, *, keep_newlines: bool = False) -> str:
+    """``text`` with control characters escaped (``\\x1b``, ``\\n``, ``\\u202e``).
+
+    User-provided names (force names, file names) go through this before they reach a
+    terminal, so an escape sequence in a scene file cannot act on it.
+
+    Examples
+    --------
+    >>> printable("a\\x1b[31mred\\nb")
+    'a\\\\x1b[31mred\\\\nb'
+    >>> printable("a\\nb", keep_newlines=True)
+    'a\\nb'
+    """
+
+    def escape(match: re.Match[str]) -> str:
+        ch = match.group()
+        if ch == "\n" and keep_newlines:
+            return ch
+        return {"\n": "\\n", "\r": "\\r", "\t": "\\t"}.get(ch) or (
+            f"\\x{ord(ch):02x}" if ord(ch) < 0x100 else f"\\u{ord(ch):04x}"
+        )
+
+    return _UNPRINTABLE.sub(escape, str(text))
+
 
 class CLIError(Exception):
     """Bad command-line input; printed as one line, exit status 2."""
@@ -118,6 +147,11 @@ def jsonable(value: Any) -> Any:
 def dumps(value: Any) -> str:
     """JSON text of ``value`` after :func:`jsonable` (strict: no NaN)."""
     return json.dumps(jsonable(value), allow_nan=False)
+
+
+def print_text(text: str) -> None:
+    """Print ``text`` (lines) with every other control character escaped (:func:`printable`)."""
+    print(printable(text, keep_newlines=True), file=sys.stdout)
 
 
 def print_json(value: Any) -> None:

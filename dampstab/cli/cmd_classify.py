@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from dampstab._io import CSV_MAX_BYTES, read_limited, read_limited_stream
 from dampstab.cli._common import (
     CLIError,
     dumps,
@@ -149,10 +150,14 @@ def _read_csv(path: str) -> tuple[list[str], list[tuple[int, dict[str, str] | st
     if path == "-":
         name = "<stdin>"
         binary = getattr(sys.stdin, "buffer", None)  # absent on a replaced (text) stdin
-        text = sys.stdin.read() if binary is None else _decode(binary.read(), name)
+        if binary is None:
+            text = sys.stdin.read(CSV_MAX_BYTES + 1)
+            if len(text) > CSV_MAX_BYTES:
+                raise CLIError(f"--csv {name}: more than the limit of {CSV_MAX_BYTES >> 20} MiB")
+        else:
+            text = _decode(read_limited_stream(binary, CSV_MAX_BYTES, f"--csv {name}"), name)
     else:
-        with open(path, "rb") as fh:
-            text = _decode(fh.read(), path)
+        text = _decode(read_limited(path, CSV_MAX_BYTES, "--csv file"), path)
         name = path
     reader = csv.DictReader(io.StringIO(text, newline=""), skipinitialspace=True)
     try:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from dampstab.cli._common import CLIError, finite_float, print_json, split_list
+from dampstab.cli._common import CLIError, finite_float, print_json, print_text, split_list
 
 NAME = "report"
 HELP = "write a stability report: figures plus index.md and a self-contained index.html"
@@ -15,7 +15,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--out",
         default="reports",
         metavar="DIR",
-        help="output directory (default: reports); other files in it are kept",
+        help="output directory (default: reports); other files in it are kept, and the "
+        "previous report is replaced as a whole",
+    )
+    parser.add_argument(
+        "--force",
+        action="store_true",
+        help="replace an index.md, index.html or figure of the report's names that dampstab "
+        "did not write (refused otherwise)",
     )
     scene = parser.add_mutually_exclusive_group()
     scene.add_argument(
@@ -96,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
         fmt=args.format,
         quick=args.quick,
         workprecision=False if args.no_workprecision else None,
+        force=args.force,
     )
     files = [str(p) for p in report.files]
     if args.json:
@@ -108,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
             }
         )
     else:
-        print(f"wrote {len(files)} files to {report.directory}:")
-        for path in files:
-            print(f"  {path}")
+        lines = [f"wrote {len(files)} files to {report.directory}:"]
+        lines += [f"  {path}" for path in files]
+        print_text("\n".join(lines))
     return 0

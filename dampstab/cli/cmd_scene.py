@@ -12,6 +12,8 @@ from dampstab.cli._common import (
     format_float,
     format_table,
     parse_numeric_assignments,
+    print_text,
+    printable,
 )
 
 NAME = "scene"
@@ -102,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(dumps(_json_record(scene, analysis, selected, args.method, params)))
     else:
-        print(_text_summary(scene, analysis, selected, args.method, params))
+        print_text(_text_summary(scene, analysis, selected, args.method, params))
         if args.modes:
             print()
             print(_mode_table(analysis))
@@ -196,10 +198,10 @@ def _step_text(step: float) -> str:
 def _text_summary(
     scene: Any, analysis: Any, selected: Any, method: str | None, params: dict[str, float]
 ) -> str:
-    terms = ", ".join(f"{t.name} ({t.type_name})" for t in scene.force_terms) or "none"
+    terms = ", ".join(f"{printable(t.name)} ({t.type_name})" for t in scene.force_terms) or "none"
     pinned = int(scene.fixed.sum())
     lines = [
-        f"scene        {scene.source}",
+        f"scene        {printable(scene.source)}",
         f"particles    {scene.n_particles} in {scene.dimension}-D ({pinned} pinned), "
         f"{analysis.n_free} free coordinates",
         f"forces       {terms}",
@@ -242,11 +244,12 @@ def _text_summary(
         )
     if analysis.limited_by is not None:
         shares = ", ".join(
-            f"{name} {format_float(share, 3)}" for name, share in analysis.force_shares.items()
+            f"{printable(name)} {format_float(share, 3)}"
+            for name, share in analysis.force_shares.items()
         )
         lines.append("")
         lines.append(
-            f"limited by   {analysis.limited_by} "
+            f"limited by   {printable(analysis.limited_by)} "
             f"(for {analysis.reference_method or 'the stiffest mode'}; "
             f"shares of the limiting mode: {shares})"
         )

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -13,6 +12,7 @@ from dampstab.cli._common import (
     finite_float,
     format_float,
     parse_numeric_assignments,
+    print_text,
     progress,
 )
 
@@ -59,6 +59,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="keep every N-th state in --out (default 1)",
     )
     p.add_argument(
+        "--max-steps",
+        type=_positive_int,
+        metavar="N",
+        help="refuse a run of more than N steps (before it starts); default: the library's",
+    )
+    p.add_argument(
         "--out",
         metavar="FILE.npz",
         help="write the trajectory: arrays t (frames,), x and v (frames, n, d), energy (frames,)",
@@ -66,17 +72,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="machine-readable summary")
 
 
-def _check_output_path(path: str) -> Path:
-    # Fail before a long run, not after it.
-    out = Path(path)
-    directory = out.parent if str(out.parent) else Path(".")
-    if not directory.is_dir():
-        raise CLIError(f"--out: directory {str(directory)!r} does not exist")
-    if out.is_dir():
-        raise CLIError(f"--out: {path!r} is a directory")
-    if not os.access(directory, os.W_OK):
-        raise CLIError(f"--out: directory {str(directory)!r} is not writable")
-    return out
+def _check_output_path(path: str, scene_file: str) -> Path:
+    # Fail before a long run, not after it: only a regular file, never the scene itself.
+    from dampstab._io import check_output_file
+
+    return check_output_file(path, inputs=[scene_file], what="--out")
 
 
 def _write_npz(path: Path, trajectory: Trajectory) -> None:
@@ -86,6 +86,16 @@ def _write_npz(path: Path, trajectory: Trajectory) -> None:
 
     with atomic_write(path, "wb") as fh:
         np.savez(fh, t=trajectory.t, x=trajectory.x, v=trajectory.v, energy=trajectory.energy)
+
+
+def _max_steps_option(simulate: Any, max_steps: int | None) -> dict[str, int]:
+    if max_steps is None:
+        return {}
+    import inspect
+
+    if "max_steps" not in inspect.signature(simulate).parameters:
+        raise CLIError("--max-steps: this version of dampstab.particles.simulate has no max_steps")
+    return {"max_steps": max_steps}
 
 
 def _summary_record(trajectory: Trajectory, out: Path | None) -> dict[str, Any]:
@@ -124,7 +134,8 @@ def _summary_text(rec: dict[str, Any]) -> str:
 def run(args: argparse.Namespace) -> int:
     from dampstab.particles import load_scene, simulate
 
-    out = None if args.out is None else _check_output_path(args.out)
+    out = None if args.out is None else _check_output_path(args.out, args.file)
+    limits = _max_steps_option(simulate, args.max_steps)
     params = parse_numeric_assignments(args.param, "--param")
     scene = load_scene(args.file)
     settings = scene.integrator
@@ -146,10 +157,14 @@ def run(args: argparse.Namespace) -> int:
         record_every=args.record_every,
         raise_on_divergence=False,
         progress=bar,
+        **limits,
     )
     if out is not None:
         # a diverged run still writes its (finite) partial trajectory: it shows the blow-up
         _write_npz(out, trajectory)
     rec = _summary_record(trajectory, out)
-    print(dumps(rec) if args.json else _summary_text(rec))
+    if args.json:
+        print(dumps(rec))
+    else:
+        print_text(_summary_text(rec))
     return EXIT_DIVERGED if trajectory.diverged else 0

@@ -13,6 +13,7 @@ from dampstab.cli._common import (
     format_table,
     parse_number,
     print_json,
+    print_text,
     progress,
     split_list,
 )
@@ -108,8 +109,7 @@ def result_record(result: Any) -> dict[str, Any]:
         "kind": result.kind,
         "system": None
         if result.system is None
-        else {"a_x": result.system.a_x, "a_v": result.system.a_v, "x0": result.x0,
-              "v0": result.v0},
+        else {"a_x": result.system.a_x, "a_v": result.system.a_v, "x0": result.x0, "v0": result.v0},
         "duration": result.duration,
         "tol": result.tol,
         "candidates": [_candidate_record(c) for c in by_cost],
@@ -128,8 +128,17 @@ def _cost_key(candidate: Any) -> tuple[float, float]:
 
 
 def _table(result: Any) -> str:
-    headers = ["method", "dt", "steps", "predicted", "measured", "s/sim-s", "f-evals", "solves",
-               "stable"]
+    headers = [
+        "method",
+        "dt",
+        "steps",
+        "predicted",
+        "measured",
+        "s/sim-s",
+        "f-evals",
+        "solves",
+        "stable",
+    ]
     if result.tol is not None:
         headers.append("meets tol")
     rows = []
@@ -160,12 +169,16 @@ def _summary(result: Any) -> str:
     if rec is None:
         lines.append(f"recommended: none -- {result.reason}")
     else:
-        head = (f"recommended: {rec.method} at dt = {format_float(rec.dt, 6)} "
-                f"({rec.steps} steps over T = {format_float(result.duration, 6)})")
+        head = (
+            f"recommended: {rec.method} at dt = {format_float(rec.dt, 6)} "
+            f"({rec.steps} steps over T = {format_float(result.duration, 6)})"
+        )
         lines.append(head)
-        detail = (f"  measured error {format_float(rec.measured_error, 3)}, predicted "
-                  f"{format_float(rec.predicted_error, 3)}, cost "
-                  f"{format_float(rec.seconds_per_simulated_second, 3)} s per simulated second")
+        detail = (
+            f"  measured error {format_float(rec.measured_error, 3)}, predicted "
+            f"{format_float(rec.predicted_error, 3)}, cost "
+            f"{format_float(rec.seconds_per_simulated_second, 3)} s per simulated second"
+        )
         if result.margin is not None:
             detail += f", margin {format_float(result.margin, 3)}x below tol"
         lines.append(detail)
@@ -221,5 +234,5 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(result_record(result))
     else:
-        print(_summary(result))
+        print_text(_summary(result))
     return 0
