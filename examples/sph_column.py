@@ -31,7 +31,7 @@ import numpy as np
 
 from dampstab.particles import Gravity, Scene, simulate
 from dampstab.sph import SPHForce, cfl_comparison, density, fit_masses
-from dampstab.sph.cfl import REFERENCE_COURANT_NUMBERS, WHOLE_SYSTEM_LIMIT
+from dampstab.sph.cfl import REFERENCE_COURANT_NUMBERS
 
 GRAVITY = 9.81
 REST_DENSITY = 1000.0
@@ -80,26 +80,15 @@ def build_column(dim: int = 2, width: int = 12, rows: int = 30, spacing: float =
 
 
 def stable_step(column: Column, method: str) -> tuple[float, str]:
-    """Stable step from the Jacobians, and lines comparing it with dt = C h/c.
-
-    Small scenes also get the whole-system limit (no modal decoupling), and the smaller
-    of the two is used.
-    """
-    exact = column.scene.free_dofs.size <= WHOLE_SYSTEM_LIMIT
-    result = cfl_comparison(column.scene, method, exact=exact)
-    lines = [
-        f"stable step {result.stable_step:.4g} s = {result.courant_number:.3f} h/c "
-        f"(scene analysis), limited by {result.limited_by!r}; undamped central-difference "
-        f"limit 2/ω_max = {result.acoustic_courant_number:.3f} h/c"
-    ]
-    step = result.stable_step
-    if result.exact_stable_step is not None:
-        step = min(step, result.exact_stable_step)
-        lines.append(
-            f"  whole linearized system: {result.exact_stable_step:.4g} s = "
-            f"{result.exact_stable_step / result.cfl_unit:.3f} h/c"
-        )
-    return step, "\n".join(lines)
+    """Stable step from the Jacobians (the whole linearized system), and a line comparing
+    it with dt = C h/c."""
+    result = cfl_comparison(column.scene, method)
+    line = (
+        f"stable step {result.stable_step:.4g} s ({result.step_kind}) = "
+        f"{result.courant_number:.3f} h/c (scene analysis), limited by {result.limited_by!r}; "
+        f"undamped central-difference limit 2/ω_max = {result.acoustic_courant_number:.3f} h/c"
+    )
+    return result.stable_step, line
 
 
 def run(

@@ -143,8 +143,15 @@ def test_non_modal_damping_reports_the_quadratic_eigenvalues():
     )
     assert result.regime_counts["under-damped"] == size
     assert np.all(result.eigenvalue_regimes == Regime.UNDERDAMPED)
-    # the reported stable step is the minimum over the modes' 2×2 systems
+    # methods whose roots are functions of one eigenvalue (G = R(hJ), BDF2): the reported
+    # stable step is the minimum over the modes' 2×2 systems (the whole-system limit of the
+    # others is held against hand-written matrices in tests/test_whole_system.py)
+    from dampstab.particles._whole_system import decoupled_by_modes
+
     for method in METHODS:
+        assert result.step_kind[method] == "exact"
+        if not decoupled_by_modes(integrators.get(method)):
+            continue
         expected = float(np.min(max_stable_step(method, result.a_x, result.a_v)))
         got = result.stable_step[method]
         assert got == pytest.approx(expected, rel=1e-12) or (

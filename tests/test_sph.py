@@ -808,12 +808,13 @@ def test_cfl_comparison_of_an_undamped_column() -> None:
 
 
 @needs_accuracy
-def test_whole_system_stable_step_against_a_hand_built_amplification_matrix() -> None:
+def test_scene_step_is_the_whole_system_limit_against_a_hand_built_amplification_matrix() -> None:
     from dampstab.sph import cfl_comparison
-    from dampstab.sph.cfl import whole_system_stable_step
 
     scene, _ = water_column_1d(count=24, viscosity=0.5)
-    exact = whole_system_stable_step(scene, "symplectic_euler")
+    result = cfl_comparison(scene, "symplectic_euler")
+    step = result.stable_step
+    assert result.step_kind == "exact"
     # independent: symplectic Euler's amplification matrix of the whole linearized system,
     # v' = v + h M^-1 (F_x x + F_v v), x' = x + h v', built by hand
     free = scene.free_dofs
@@ -822,25 +823,26 @@ def test_whole_system_stable_step_against_a_hand_built_amplification_matrix() ->
     a_x, a_v = inverse_mass * f_x, inverse_mass * f_v
     eye = np.eye(free.size)
 
-    def spectral_radius(step: float) -> float:
-        g = np.block(
-            [[eye + step**2 * a_x, step * (eye + step * a_v)], [step * a_x, eye + step * a_v]]
-        )
+    def spectral_radius(h: float) -> float:
+        g = np.block([[eye + h**2 * a_x, h * (eye + h * a_v)], [h * a_x, eye + h * a_v]])
         return float(np.abs(np.linalg.eigvals(g)).max())
 
-    assert spectral_radius(0.999 * exact) <= 1.0 + 1e-10
-    assert spectral_radius(1.001 * exact) > 1.0 + 1e-6
+    # stable at the reported step, unstable 0.5 % above it: the limit to the bisection's width
+    assert spectral_radius(step) <= 1.0 + 1e-8
+    assert spectral_radius(1.006 * step) > 1.0 + 1e-8
     # viscosity lowers the step below the undamped 2/ω_max
-    result = cfl_comparison(scene, "symplectic_euler", exact=True)
-    assert result.exact_stable_step == pytest.approx(exact, rel=2e-4)  # bisection rtol
-    assert exact < 2.0 / result.max_frequency
-    # the scene analysis pairs non-modal (viscous) modes into decoupled 2×2 systems: exact for
-    # Runge-Kutta methods, an estimate (here ~6 % high) for second-order ones
-    assert 0.85 < exact / result.stable_step < 1.0 + 1e-6
-    rk4 = cfl_comparison(scene, "rk4", exact=True)
-    assert rk4.exact_stable_step == pytest.approx(rk4.stable_step, rel=1e-3)
+    assert step < 2.0 / result.max_frequency
+    # the per-mode minimum (the decoupled estimate) is above the true limit here: the reason
+    # the second-order methods get the whole-system limit
+    analysis = result.analysis
+    from dampstab.accuracy import max_stable_step
+
+    per_mode = float(np.min(max_stable_step("symplectic_euler", analysis.a_x, analysis.a_v)))
+    assert per_mode > step
+    rk4 = cfl_comparison(scene, "rk4")
+    assert rk4.step_kind == "exact"
     # unconditionally stable methods stay so on the whole system
-    assert math.isinf(cfl_comparison(scene, "backward_euler", exact=True).exact_stable_step)
+    assert math.isinf(cfl_comparison(scene, "backward_euler").stable_step)
 
 
 EXAMPLES = __import__("pathlib").Path(__file__).resolve().parent.parent / "examples"

@@ -135,7 +135,7 @@ import mmap
 import sys
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager, suppress
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
@@ -146,8 +146,9 @@ import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
 
 from dampstab._validation import InvalidParameterError, check_choice
-from dampstab.particles import _assembly, _symmetric
+from dampstab.particles import _assembly, _symmetric, _whole_system
 from dampstab.particles._symmetric import SymmetricSplit
+from dampstab.particles._whole_system import StepContext
 
 if TYPE_CHECKING:
     from dampstab.particles.scene import Scene
@@ -230,7 +231,7 @@ class SceneAnalysis:
     eigenvalues : ndarray of complex, shape (2m,) or (0,)
         Quadratic eigenvalues (non-modal dense analysis), sorted by real part.
     eigenvalue_regimes : ndarray of int8, shape (2m,) or (0,)
-        Regime of each quadratic eigenvalue.
+        Regime of each quadratic eigenvalue: that of the mode it belongs to.
     omega_max : float
         Highest undamped natural frequency, ``√(λ_max(K̃))`` (0 if none is positive).
     omega_max_bound : float or None
@@ -238,11 +239,16 @@ class SceneAnalysis:
         ``bound="gershgorin"`` was asked for, or (sparse path) no Lanczos residual
         certified an estimate, and the guaranteed bounds were used instead.
     stable_step : mapping of str to float
-        Largest stable step per method over the constraining modes: ``inf``
+        Largest stable step per method of the whole linearized scene: ``inf``
         when unconditionally stable (or no mode constrains the step), ``0``
         when no step is stable (e.g. forward Euler on an undamped mode).
         Ill-posed and free (rigid) modes are left out: the first grow and the
         second drift whatever the step.
+    step_kind : mapping of str to str
+        What each step is (:mod:`dampstab.particles._whole_system`): ``"exact"``
+        (the whole system's limit, at most 0.5 % below it), ``"lower bound"`` (a proven
+        lower bound of it) or ``"estimate"`` (the per-mode value, not proven: an
+        ill-posed scene, or a large non-symmetric or indefinite linearization).
     limiting_mode : mapping of str to int or None
         Index into ``a_x``/``a_v`` of the mode that sets each method's step.
     reference_method : str or None
@@ -274,6 +280,7 @@ class SceneAnalysis:
     omega_max: float
     omega_max_bound: float | None
     stable_step: Mapping[str, float]
+    step_kind: Mapping[str, str]
     limiting_mode: Mapping[str, int | None]
     reference_method: str | None
     limited_by: str | None
@@ -281,6 +288,7 @@ class SceneAnalysis:
     limiting_shape: FloatArray
     ill_posed: int
     method: str
+    step_context: StepContext = field(repr=False)
 
     @property
     def regime_counts(self) -> dict[str, int]:
@@ -305,7 +313,8 @@ class SceneAnalysis:
         True
         """
         ((name, params_checked),) = _method_parameters({method: params}).items()
-        return _method_step(name, params_checked, self.a_x, self.a_v, self.regimes)[0]
+        per_mode = _method_step(name, params_checked, self.a_x, self.a_v, self.regimes)[0]
+        return _whole_system.scene_step(name, params_checked, per_mode, self.step_context)[0]
 
     def modes(self) -> list[dict[str, Any]]:
         """The modes as a list of ``{"a_x", "a_v", "regime"}`` (regime as its label)."""
@@ -412,8 +421,10 @@ def analyze_scene(
     damping_max = _check_representable(f_v, damping, "damping per unit mass (c/m)")
 
     modes: _Modes | None = None
+    context: StepContext | None = None
     if size == 0:
         modes = _Modes.empty()
+        context = StepContext(decoupled=True, complete=True)
     elif size <= dense_limit and bound == "lanczos":
         # measure time in units τ = 2^e (exact) so that ‖K̃‖τ² and ‖C̃‖τ are O(1): products
         # and the eigen-solvers can neither overflow nor underflow (k from 1e-300 to 1e300)
@@ -422,8 +433,11 @@ def analyze_scene(
         dense_k, dense_c = (stiffness.toarray() * tau) * tau, damping.toarray() * tau
         if _is_modal(dense_k, dense_c, modal_rtol):
             modes = _dense_modal_modes(dense_k, dense_c, zero_rtol).rescaled(tau)
+            # one basis diagonalizes K̃ and C̃: G is block-diagonal, one 2×2 block per mode
+            context = StepContext(decoupled=True, complete=True)
         elif size <= min(qep_limit, dense_limit):
             modes = _dense_quadratic_modes(dense_k, dense_c, zero_rtol).rescaled(tau)
+            context = _dense_context(dense_k, dense_c, tau, modal_rtol, zero_rtol)
     if modes is None:
         certified = all(
             term.stiffness_is_semidefinite(xs, vs, scene.masses) for term in scene.force_terms
@@ -438,17 +452,29 @@ def analyze_scene(
         # zero modes left out of the Lanczos, and 5/9 of its entries are not streamed)
         stiffness.eliminate_zeros()
         damping.eliminate_zeros()
-        modes = _sparse_modes(
-            _times(stiffness, tau, tau),
-            _times(damping, tau),
-            bound,
-            zero_rtol,
-            semidefinite=certified,
-        ).rescaled(tau)
+        unit_k, unit_c = _times(stiffness, tau, tau), _times(damping, tau)
+        unit_modes = _sparse_modes(unit_k, unit_c, bound, zero_rtol, semidefinite=certified)
+        modes = unit_modes.rescaled(tau)
+        # every term certifies −F_x and −F_v symmetric positive semidefinite: the step is a
+        # proven lower bound over the enclosure of the virtual oscillators (_whole_system)
+        passive = certified and all(
+            term.damping_is_semidefinite(xs, vs, scene.masses) for term in scene.force_terms
+        )
+        enclosure = (
+            _whole_system.enclosure_of(
+                unit_k, unit_c, unit_modes.stiffness_max, unit_modes.damping_max
+            ).scaled(1.0 / tau)
+            if passive
+            else None
+        )
+        context = StepContext(decoupled=False, complete=False, enclosure=enclosure)
+    assert context is not None
 
     # physical mode shapes x = M^{-1/2} ψ
     shapes = modes.shapes * inv_sqrt_mass[:, None] if modes.shapes.size else modes.shapes
-    return _finish(scene, modes, shapes, term_jacobians, f_x, f_v, method_params, reference_method)
+    return _finish(
+        scene, modes, shapes, term_jacobians, f_x, f_v, method_params, reference_method, context
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -467,6 +493,11 @@ class _Modes:
     omega_max_bound: float | None
     complete: bool
     method: str
+    #: upper values of λ_max(K̃) and λ_max(C̃) (sparse path; 0 where not computed)
+    stiffness_max: float = 0.0
+    damping_max: float = 0.0
+    #: the mode (index into a_x) of each eigenvalue (dense quadratic path)
+    eigenvalue_modes: NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, np.intp))
 
     def rescaled(self, tau: float) -> _Modes:
         """The modes in seconds, from modes computed in time units of ``tau`` (a power of 2)."""
@@ -477,6 +508,8 @@ class _Modes:
             eigenvalues=self.eigenvalues / tau,
             omega_max=self.omega_max / tau,
             omega_max_bound=None if self.omega_max_bound is None else self.omega_max_bound / tau,
+            stiffness_max=(self.stiffness_max / tau) / tau,
+            damping_max=self.damping_max / tau,
         )
 
     @classmethod
@@ -569,6 +602,45 @@ def _is_modal(stiffness: FloatArray, damping: FloatArray, rtol: float) -> bool:
     return (_norm(commutator.ravel()) / k_norm) / c_norm <= rtol
 
 
+def _dense_context(
+    stiffness: FloatArray, damping: FloatArray, tau: float, modal_rtol: float, zero_rtol: float
+) -> StepContext:
+    """The whole-system facts of a dense non-modal scene (``K̃τ²``, ``C̃τ`` given)."""
+    symmetric = (
+        _relative_norm(stiffness, stiffness.T, _norm(stiffness.ravel())) <= modal_rtol
+        and _relative_norm(damping, damping.T, _norm(damping.ravel())) <= modal_rtol
+    )
+    eig_k = la.eigvalsh(0.5 * (stiffness + stiffness.T))
+    eig_c = la.eigvalsh(0.5 * (damping + damping.T))
+    scale_k = float(np.max(np.abs(eig_k)))
+    scale_c = float(np.max(np.abs(eig_c)))
+    # eigvalsh is accurate to ~n·eps·‖A‖ absolute: the upper values carry that margin, and
+    # eigenvalues within zero_rtol of zero are rigid directions (round-off), not negative
+    passive = bool(
+        symmetric and eig_k[0] >= -zero_rtol * scale_k and eig_c[0] >= -zero_rtol * scale_c
+    )
+    margin = 1.0 + 1e-12 * stiffness.shape[0]
+    dense = stiffness.shape[0] <= _whole_system.WHOLE_SYSTEM_LIMIT
+    enclosure = (
+        _whole_system.enclosure_of(
+            0.5 * (stiffness + stiffness.T),
+            0.5 * (damping + damping.T),
+            max(float(eig_k[-1]), 0.0) * margin,
+            max(float(eig_c[-1]), 0.0) * margin,
+        ).scaled(1.0 / tau)
+        if passive
+        else None
+    )
+    return StepContext(
+        decoupled=False,
+        complete=True,
+        enclosure=enclosure,
+        a_x=-stiffness if dense else None,
+        a_v=-damping if dense else None,
+        tau=tau,
+    )
+
+
 def _omega_max(sym_k: FloatArray, zero_rtol: float) -> float:
     omega2_all = la.eigvalsh(sym_k)
     omega2_scale = float(np.max(np.abs(omega2_all))) if omega2_all.size else 0.0
@@ -624,7 +696,7 @@ def _dense_quadratic_modes(stiffness: FloatArray, damping: FloatArray, zero_rtol
     lam_scale = float(np.max(np.abs(lam))) if lam.size else 0.0
     # simple zero roots (zero stiffness, non-zero damping) come back as ±eps·scale
     lam = np.where(np.abs(lam) <= zero_rtol * lam_scale, 0.0, lam)
-    a_x, a_v, shapes = _pair_eigenvalues(lam, basis @ vectors[:rank], lam_scale)
+    a_x, a_v, shapes, mode_of = _pair_eigenvalues(lam, basis @ vectors[:rank], lam_scale)
     a_x = np.where(np.abs(a_x) <= zero_rtol * lam_scale**2, 0.0, a_x)
     a_v = np.where(np.abs(a_v) <= zero_rtol * lam_scale, 0.0, a_v)
     free = size - rank
@@ -632,7 +704,11 @@ def _dense_quadratic_modes(stiffness: FloatArray, damping: FloatArray, zero_rtol
     a_v = np.concatenate([a_v, np.zeros(free)])
     shapes = np.concatenate([shapes, null.astype(complex)], axis=1)
     lam = np.concatenate([lam, np.zeros(2 * free, dtype=complex)])
+    pairs = a_x.size - free
+    mode_of = np.concatenate([mode_of, np.repeat(np.arange(pairs, pairs + free), 2)])
     order = np.argsort(-a_x, kind="stable")
+    position = np.empty_like(order)
+    position[order] = np.arange(order.size)
     sort_lam = np.lexsort((lam.imag, lam.real))
     return _Modes(
         a_x[order],
@@ -644,6 +720,7 @@ def _dense_quadratic_modes(stiffness: FloatArray, damping: FloatArray, zero_rtol
         None,
         True,
         "dense-qep",
+        eigenvalue_modes=position[mode_of[sort_lam]],
     )
 
 
@@ -668,52 +745,154 @@ def _simultaneous_basis(stiffness: FloatArray, damping: FloatArray) -> FloatArra
     return basis
 
 
+#: Quadratic eigenvalues closer than this (relative to the largest) are one cluster: LAPACK
+#: splits a defective double root (a critically damped mode) by ~√eps, and returns a
+#: repeated root of identical coordinates within a few ulps.
+CLUSTER_RTOL: float = 1e-7
+#: Two eigenvectors of one cluster are the two roots of one defective (critically damped)
+#: mode when ``|cos| ≥ 1 − PARALLEL_TOL``: a defective split leaves them ~√eps apart,
+#: while the eigenvectors of a repeated semisimple root are independent.
+PARALLEL_TOL: float = 1e-6
+
+
 def _pair_eigenvalues(
     lam: NDArray[np.complex128], vectors: NDArray[np.complex128], scale: float
-) -> tuple[FloatArray, FloatArray, NDArray[Any]]:
-    """Group quadratic eigenvalues into modes: conjugate pairs, and real roots by eigenvector."""
-    imag_tol = 1e-7 * scale  # LAPACK splits a double real root by about √eps
-    is_complex = np.abs(lam.imag) > imag_tol
-    upper = np.flatnonzero(is_complex & (lam.imag > 0))
-    a_x_c = -(np.abs(lam[upper]) ** 2)
-    a_v_c = 2.0 * lam[upper].real
-    shapes_c = vectors[:, upper]
+) -> tuple[FloatArray, FloatArray, NDArray[Any], NDArray[np.intp]]:
+    """Group quadratic eigenvalues into modes ``(a_x, a_v) = (−λ₁λ₂, λ₁ + λ₂)``.
+
+    Returns ``a_x``, ``a_v``, the modes' shapes and, for each eigenvalue, the index of
+    its mode. A complex-conjugate pair is one mode. Real roots are grouped into clusters
+    of equal value (:data:`CLUSTER_RTOL`; a near-real pair, ``|Im λ|`` below it, counts
+    as two real roots); within a cluster, two nearly parallel eigenvectors
+    (:data:`PARALLEL_TOL`) are a defective double root, one critically damped mode
+    ``(−λ̄², 2λ̄)``; the rest are paired across clusters by their invariant subspaces:
+    the two clusters whose eigenvector spans are closest (largest principal cosine) give
+    as many modes as they share directions (principal cosines ≥ 1/2). So the pairing
+    never depends on which basis LAPACK returned for a repeated root, and identical
+    coordinates get identical modes.
+    """
+    tol = CLUSTER_RTOL * scale
+    count = lam.size
+    mode_of = np.full(count, -1, dtype=np.intp)
+    modes_x: list[float] = []
+    modes_v: list[float] = []
+    modes_shape: list[NDArray[Any]] = []
+
+    def add_mode(members: tuple[int, ...], a_x: float, a_v: float, shape: NDArray[Any]) -> None:
+        mode_of[list(members)] = len(modes_x)
+        modes_x.append(a_x)
+        modes_v.append(a_v)
+        modes_shape.append(shape)
+
+    is_complex = np.abs(lam.imag) > tol
+    lower = set(np.flatnonzero(is_complex & (lam.imag < 0)).tolist())
+    for i in np.flatnonzero(is_complex & (lam.imag > 0)):
+        # LAPACK returns a real matrix's conjugate pairs side by side; else the nearest
+        j = i + 1 if i + 1 in lower and lam[i + 1] == np.conj(lam[i]) else min(
+            lower, key=lambda c: abs(lam[c] - np.conj(lam[i]))
+        )
+        lower.discard(j)
+        add_mode((int(i), int(j)), -(abs(lam[i]) ** 2), 2.0 * lam[i].real, vectors[:, i])
 
     real_idx = np.flatnonzero(~is_complex)
-    real = lam[real_idx].real
+    values = lam[real_idx].real
     vec = vectors[:, real_idx]
     norms = np.linalg.norm(vec, axis=0)
     vec = vec / np.where(norms > 0, norms, 1.0)
-    similarity = np.abs(vec.conj().T @ vec)
-    np.fill_diagonal(similarity, -1.0)
-    # Match roots whose eigenvectors are most alike, in rounds: every pair of mutual best
-    # matches is taken at once (the most similar remaining pair always is one), so a few
-    # vectorized rounds pair thousands of roots.
-    paired_a: list[NDArray[np.intp]] = []
-    paired_b: list[NDArray[np.intp]] = []
-    available = np.ones(real_idx.size, dtype=bool)
-    while available.sum() >= 2:
-        masked = np.where(available[:, None] & available[None, :], similarity, -2.0)
-        best = np.argmax(masked, axis=1)
-        rows = np.flatnonzero(available)
-        mutual = rows[(best[best[rows]] == rows) & (rows < best[rows])]
-        if mutual.size == 0:  # only exact ties can hide every mutual pair: take the global best
-            a, b = np.unravel_index(int(np.argmax(masked)), masked.shape)
-            best[a] = b
-            mutual = np.array([a], dtype=np.intp)
-        paired_a.append(mutual)
-        paired_b.append(best[mutual])
-        available[mutual] = False
-        available[best[mutual]] = False
-    pa = np.concatenate(paired_a) if paired_a else np.zeros(0, dtype=np.intp)
-    pb = np.concatenate(paired_b) if paired_b else np.zeros(0, dtype=np.intp)
-    a_x_r = -real[pa] * real[pb]
-    a_v_r = real[pa] + real[pb]
-    shapes_r = vec[:, pa] if pa.size else np.zeros((vectors.shape[0], 0))
-    a_x = np.concatenate([a_x_c, a_x_r])
-    a_v = np.concatenate([a_v_c, a_v_r])
-    shapes = np.concatenate([shapes_c, shapes_r.astype(complex)], axis=1)
-    return a_x, a_v, shapes
+    order = np.argsort(values, kind="stable")
+    breaks = np.flatnonzero(np.diff(values[order]) > tol) + 1
+    clusters = np.split(order, breaks) if order.size else []
+
+    # defective double roots inside a cluster: nearly parallel eigenvectors
+    remaining: list[NDArray[np.intp]] = []
+    for members in clusters:
+        left = list(members)
+        if len(left) >= 2:
+            cos = np.abs(vec[:, left].conj().T @ vec[:, left])
+            np.fill_diagonal(cos, 0.0)
+            while len(left) >= 2:
+                a, b = np.unravel_index(int(np.argmax(cos)), cos.shape)
+                if cos[a, b] < 1.0 - PARALLEL_TOL:
+                    break
+                ia, ib = left[a], left[b]
+                mean = _critical_root(0.5 * (values[ia] + values[ib]))
+                add_mode((int(real_idx[ia]), int(real_idx[ib])), -(mean * mean), 2.0 * mean,
+                         vec[:, ia])
+                keep = [t for t in range(len(left)) if t not in (a, b)]
+                left = [left[t] for t in keep]
+                cos = cos[np.ix_(keep, keep)]
+        if left:
+            remaining.append(np.asarray(left, dtype=np.intp))
+
+    # semisimple roots: pair clusters by their invariant subspaces (principal angles)
+    bases = [_orthonormal(vec[:, c]) for c in remaining]
+    while sum(c.size for c in remaining) >= 2:
+        alive = [t for t, c in enumerate(remaining) if c.size]
+        if len(alive) == 1:  # one cluster left (never seen): its roots pair among themselves
+            (t,) = alive
+            c = remaining[t]
+            for a, b in zip(c[0::2], c[1::2], strict=False):
+                add_mode((int(real_idx[a]), int(real_idx[b])), -values[a] * values[b],
+                         values[a] + values[b], vec[:, a])
+            remaining[t] = c[:0]
+            continue
+        # cluster similarity for choosing partners: the largest |cos| between their basis
+        # vectors (for single roots, the eigenvectors' |cos|); one Gram matrix per round
+        columns = np.concatenate([bases[t] for t in alive], axis=1)
+        starts = np.cumsum([0] + [bases[t].shape[1] for t in alive[:-1]])
+        gram = np.abs(columns.conj().T @ columns)
+        similarity = np.maximum.reduceat(np.maximum.reduceat(gram, starts, axis=0), starts, axis=1)
+        np.fill_diagonal(similarity, -1.0)
+        best = np.argmax(similarity, axis=1)
+        taken: set[int] = set()
+        pairs = [(p, int(best[p])) for p in range(len(alive)) if best[best[p]] == p and p < best[p]]
+        if not pairs:  # ties can hide every mutual best: take the global best
+            p, q = np.unravel_index(int(np.argmax(similarity)), similarity.shape)
+            pairs = [(int(p), int(q))]
+        for p, q in pairs:
+            if p in taken or q in taken:
+                continue
+            taken.update((p, q))
+            a, b = alive[p], alive[q]
+            u, sigma, wh = np.linalg.svd(bases[a].conj().T @ bases[b])
+            shared = max(1, int(np.count_nonzero(sigma >= 0.5)))
+            shared = min(shared, remaining[a].size, remaining[b].size)
+            value_a = float(np.mean(values[remaining[a]]))
+            value_b = float(np.mean(values[remaining[b]]))
+            directions = bases[a] @ u[:, :shared]
+            for t in range(shared):
+                add_mode(
+                    (int(real_idx[remaining[a][t]]), int(real_idx[remaining[b][t]])),
+                    -value_a * value_b,
+                    value_a + value_b,
+                    directions[:, t],
+                )
+            remaining[a], remaining[b] = remaining[a][shared:], remaining[b][shared:]
+            bases[a] = bases[a] @ u[:, shared:]
+            bases[b] = bases[b] @ wh.conj().T[:, shared:]
+
+    shapes = (
+        np.column_stack(modes_shape).astype(complex)
+        if modes_shape
+        else np.zeros((vectors.shape[0], 0), dtype=complex)
+    )
+    return np.asarray(modes_x, dtype=float), np.asarray(modes_v, dtype=float), shapes, mode_of
+
+
+def _critical_root(value: float) -> float:
+    """``value`` rounded to 26 significant bits, so that ``value²`` is exact: the mode
+    ``(−λ̄², 2λ̄)`` of a defective double root then has a discriminant of exactly zero
+    (critically damped). The root is known to ~√eps only, far coarser than 2⁻²⁶."""
+    if value == 0.0 or not math.isfinite(value):
+        return value
+    mantissa, exponent = math.frexp(value)
+    return math.ldexp(round(mantissa * 2.0**26) / 2.0**26, exponent)
+
+
+def _orthonormal(columns: NDArray[Any]) -> NDArray[Any]:
+    """An orthonormal basis of the span of ``columns`` (as many columns as given)."""
+    q, _ = np.linalg.qr(columns)
+    return q
 
 
 def _gershgorin(matrix: sp.csr_matrix) -> float:
@@ -1519,6 +1698,8 @@ def _sparse_modes(
         omega_bound,
         False,
         label,
+        stiffness_max=max(k_bound if guaranteed else top_k_upper, 0.0),
+        damping_max=max(c_bound if guaranteed else top_c_upper, 0.0),
     )
 
 
@@ -1543,19 +1724,6 @@ def _method_parameters(
     return items
 
 
-def _eigenvalue_regimes(lam: NDArray[np.complex128], scale: float) -> NDArray[np.int8]:
-    from dampstab.regimes import Regime
-
-    tol = 1e-7 * scale
-    out = np.full(lam.shape, int(Regime.OVERDAMPED), dtype=np.int8)
-    is_complex = np.abs(lam.imag) > tol
-    out[is_complex & (lam.real < -tol)] = Regime.UNDERDAMPED
-    out[is_complex & (np.abs(lam.real) <= tol)] = Regime.UNDAMPED
-    out[lam == 0] = Regime.FREE
-    out[lam.real > tol] = Regime.ILL_POSED
-    return out
-
-
 def _finish(
     scene: Scene,
     modes: _Modes,
@@ -1565,6 +1733,7 @@ def _finish(
     f_v: sp.csr_matrix,
     method_params: dict[str, dict[str, Any]],
     reference_method: str | None,
+    context: StepContext,
 ) -> SceneAnalysis:
     from dampstab.regimes import Regime, classify, damping_ratio, natural_frequency
 
@@ -1580,10 +1749,13 @@ def _finish(
         ill, np.nan, np.asarray(damping_ratio(a_x, a_v), dtype=float).reshape(a_x.shape)
     )
 
+    context = replace(context, ill_posed=bool(ill.any()))
     stable: dict[str, float] = {}
+    kinds: dict[str, str] = {}
     limiting: dict[str, int | None] = {}
     for name, params in method_params.items():
-        stable[name], limiting[name] = _method_step(name, params, a_x, a_v, regimes)
+        per_mode, limiting[name] = _method_step(name, params, a_x, a_v, regimes)
+        stable[name], kinds[name] = _whole_system.scene_step(name, params, per_mode, context)
 
     if reference_method is None:
         configured = scene.integrator.method if scene.integrator is not None else None
@@ -1620,11 +1792,8 @@ def _finish(
             limited_by = max(shares, key=shares.__getitem__)
         limiting_shape = np.real(phi) if np.iscomplexobj(phi) else phi
 
-    eigen_regimes = (
-        _eigenvalue_regimes(modes.eigenvalues, float(np.max(np.abs(modes.eigenvalues))))
-        if modes.eigenvalues.size
-        else np.zeros(0, dtype=np.int8)
-    )
+    # each eigenvalue has its mode's regime: one classifier for both
+    eigen_regimes = regimes[modes.eigenvalue_modes]
     return SceneAnalysis(
         n_free=int(shapes.shape[0]) if shapes.ndim == 2 else 0,
         complete=modes.complete,
@@ -1639,6 +1808,7 @@ def _finish(
         omega_max=modes.omega_max,
         omega_max_bound=modes.omega_max_bound,
         stable_step=MappingProxyType(stable),
+        step_kind=MappingProxyType(kinds),
         limiting_mode=MappingProxyType(limiting),
         reference_method=reference_method,
         limited_by=limited_by,
@@ -1646,6 +1816,7 @@ def _finish(
         limiting_shape=_readonly(limiting_shape),
         ill_posed=int(ill.sum()),
         method=modes.method,
+        step_context=context,
     )
 
 

@@ -477,6 +477,15 @@ class Force(abc.ABC):
         """
         return False
 
+    def damping_is_semidefinite(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> bool:
+        """True only if ``−∂F/∂v`` is certainly symmetric positive semidefinite at (x, v).
+
+        With :meth:`stiffness_is_semidefinite` of every term, it lets the scene analysis
+        prove a lower bound of the whole system's stable step at any size
+        (:mod:`dampstab.particles._whole_system`). ``False`` is always safe (the default).
+        """
+        return False
+
     @property
     def conserves_momentum(self) -> bool:
         """True for internal forces: the forces on all particles sum to zero."""
@@ -802,6 +811,9 @@ class Gravity(Force):
     def stiffness_is_semidefinite(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> bool:
         return True
 
+    def damping_is_semidefinite(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> bool:
+        return True  # no damping: −∂F/∂v = 0
+
     def to_config(self) -> dict[str, Any]:
         return {"type": self.type_name, "name": self.name, "g": self.g.tolist()}
 
@@ -868,6 +880,9 @@ class LinearDrag(Force):
 
     def stiffness_is_semidefinite(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> bool:
         return True
+
+    def damping_is_semidefinite(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> bool:
+        return True  # −∂F/∂v = diag(c ⊗ 1_d), c ≥ 0
 
     @property
     def linear(self) -> bool:
@@ -1149,6 +1164,9 @@ class Springs(Force):
         i, j = self.pairs[damped, 0], self.pairs[damped, 1]
         return bool(np.all(v[j] == v[i]))
 
+    def damping_is_semidefinite(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> bool:
+        return True  # −∂F/∂v assembles c uuᵀ blocks as [[1, −1], [−1, 1]] ⊗ c uuᵀ, c ≥ 0
+
     @property
     def linear(self) -> bool:
         return not (np.any(self.rest_length > 0) or np.any(self.c > 0))
@@ -1338,6 +1356,9 @@ class AnchorSprings(Force):
 
     def stiffness_is_semidefinite(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> bool:
         return True  # −∂F/∂x = diag(k ⊗ 1_d), k ≥ 0
+
+    def damping_is_semidefinite(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> bool:
+        return True  # −∂F/∂v = diag(c ⊗ 1_d), c ≥ 0
 
     def to_config(self) -> dict[str, Any]:
         shared = bool(np.all(self.point == self.point[:1]))

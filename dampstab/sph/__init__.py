@@ -6,8 +6,8 @@
 - :mod:`~dampstab.sph.interpolation`: :func:`density`, :func:`interpolate`, :func:`gradient`;
 - :mod:`~dampstab.sph.fitting`: :func:`fit_masses` (initial conditions from a density profile);
 - :mod:`~dampstab.sph.force`: :class:`SPHForce`, the ``type = "sph"`` scene force;
-- :mod:`~dampstab.sph.cfl`: :func:`cfl_comparison`, Jacobian stable step versus ``dt ≤ C h/c``,
-  and :func:`whole_system_stable_step` (no modal decoupling, small scenes).
+- :mod:`~dampstab.sph.cfl`: :func:`cfl_comparison`, the scene's (whole-system) stable step
+  versus ``dt ≤ C h/c``.
 
 The force and the CFL comparison import the particle package; they are loaded
 on first use so that kernels and summation stay light.
@@ -42,7 +42,6 @@ __all__ = [
     "SPHForce",
     "CFLComparison",
     "cfl_comparison",
-    "whole_system_stable_step",
 ]
 
 _LAZY = {
@@ -51,7 +50,6 @@ _LAZY = {
     "SPHForce": "force",
     "CFLComparison": "cfl",
     "cfl_comparison": "cfl",
-    "whole_system_stable_step": "cfl",
 }
 
 

@@ -12,14 +12,11 @@ force terms into modal pairs ``(a_x, a_v)`` and
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-import scipy.sparse as sp
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from .._validation import InvalidParameterError
 from .force import SPHForce
@@ -31,14 +28,8 @@ if TYPE_CHECKING:
 __all__ = [
     "CFLComparison",
     "cfl_comparison",
-    "whole_system_stable_step",
     "REFERENCE_COURANT_NUMBERS",
-    "WHOLE_SYSTEM_LIMIT",
 ]
-
-#: largest number of free coordinates for :func:`whole_system_stable_step` (dense eigenvalues
-#: of a (k·N)² amplification matrix at every bisection step)
-WHOLE_SYSTEM_LIMIT = 400
 
 #: Courant numbers C in dt = C h / c of common WCSPH practice
 REFERENCE_COURANT_NUMBERS: Mapping[str, float] = {
@@ -64,7 +55,11 @@ class CFLComparison:
     sound_speed : float
         Its sound speed ``c`` (at rest).
     stable_step : float
-        Largest stable step of the linearization (``inf`` if unconditionally stable).
+        Largest stable step of the whole linearization (``inf`` if unconditionally
+        stable): the scene analysis's ``stable_step[method]``.
+    step_kind : str
+        What that step is: ``"exact"``, ``"lower bound"`` or ``"estimate"``
+        (:attr:`~dampstab.particles.analysis.SceneAnalysis.step_kind`).
     cfl_unit : float
         ``h / c``.
     courant_number : float
@@ -79,9 +74,6 @@ class CFLComparison:
         The mode that sets the step (NaN if none does).
     limited_by : str or None
         The force term that dominates that mode.
-    exact_stable_step : float or None
-        With ``exact=True``: :func:`whole_system_stable_step`, the limit of the
-        whole linearized system (None otherwise).
     analysis : SceneAnalysis
         The full scene analysis behind these numbers.
     references : Mapping[str, float]
@@ -94,6 +86,7 @@ class CFLComparison:
     h: float
     sound_speed: float
     stable_step: float
+    step_kind: str
     cfl_unit: float
     courant_number: float
     max_frequency: float
@@ -101,7 +94,6 @@ class CFLComparison:
     limiting_a_x: float
     limiting_a_v: float
     limited_by: str | None
-    exact_stable_step: float | None
     analysis: SceneAnalysis
     references: Mapping[str, float] = field(default_factory=lambda: dict(REFERENCE_COURANT_NUMBERS))
 
@@ -118,7 +110,6 @@ def cfl_comparison(
     x: ArrayLike | None = None,
     v: ArrayLike | None = None,
     about: str = "state",
-    exact: bool = False,
     **params: Any,
 ) -> CFLComparison:
     """Compare a scene's Jacobian-derived stable step with the CFL rule ``dt ≤ C h/c``.
@@ -137,8 +128,6 @@ def cfl_comparison(
     about : {"state", "rest"}, optional
         Linearize about the state, or about the static equilibrium found from it
         (see :func:`~dampstab.particles.analysis.analyze_scene`).
-    exact : bool, optional
-        Also compute :func:`whole_system_stable_step` (small scenes only).
     **params
         Integrator parameters (e.g. Newmark's ``beta``).
 
@@ -155,11 +144,9 @@ def cfl_comparison(
     lowers it for explicit methods.
 
     SPH viscosity makes the damping non-modal (``F_v`` does not commute with
-    ``F_x``); the scene analysis then pairs the quadratic eigenvalues into
-    decoupled 2×2 systems, which is exact for Runge-Kutta-type methods but an
-    estimate for the second-order ones (symplectic Euler, Newmark): on the 1-D
-    column of the tests it is 5 % optimistic at ``α = 0.5``. ``exact=True``
-    checks it against the whole system.
+    ``F_x``): the modes then do not decouple the second-order methods (symplectic
+    Euler, Newmark), and the scene analysis gives the limit of the whole linearized
+    system (dense scenes) or a proven lower bound of it (``step_kind``).
 
     Examples
     --------
@@ -194,9 +181,6 @@ def cfl_comparison(
     c = force.sound_speed
     unit = force.h / c
     omega_max = float(analysis.omega_max)
-    exact_step = (
-        whole_system_stable_step(scene, method, x=x, v=v, guess=stable, **params) if exact else None
-    )
     return CFLComparison(
         method=method,
         params=dict(params),
@@ -204,6 +188,7 @@ def cfl_comparison(
         h=force.h,
         sound_speed=c,
         stable_step=stable,
+        step_kind=analysis.step_kind[method],
         cfl_unit=unit,
         courant_number=stable / unit,
         max_frequency=omega_max,
@@ -211,107 +196,5 @@ def cfl_comparison(
         limiting_a_x=float("nan") if limiting is None else float(analysis.a_x[limiting]),
         limiting_a_v=float("nan") if limiting is None else float(analysis.a_v[limiting]),
         limited_by=analysis.limited_by,
-        exact_stable_step=exact_step,
         analysis=analysis,
     )
-
-
-class _LinearizedScene:
-    """``x'' = A_x x + A_v v`` over the free coordinates, on batches of states (N, B).
-
-    The :class:`~dampstab.integrators.SecondOrderProblem` of the linearization, so the
-    integrators' own ``step`` gives the whole system's amplification matrix.
-    """
-
-    linear = True
-
-    def __init__(self, a_x: NDArray[np.float64], a_v: NDArray[np.float64]) -> None:
-        self.a_x, self.a_v = a_x, a_v
-        self._eye = np.eye(a_x.shape[0])
-
-    def acceleration(self, x: Any, v: Any) -> Any:
-        return self.a_x @ x + self.a_v @ v
-
-    def solve(self, x: Any, v: Any, cx: Any, cv: Any, rhs: Any) -> Any:
-        return np.linalg.solve(self._eye - cx * self.a_x - cv * self.a_v, rhs)
-
-
-def whole_system_stable_step(
-    scene: Scene,
-    method: str,
-    *,
-    x: ArrayLike | None = None,
-    v: ArrayLike | None = None,
-    guess: float | None = None,
-    rtol: float = 1e-4,
-    **params: Any,
-) -> float:
-    """Largest stable step of ``method`` on the whole linearized scene (no modal decoupling).
-
-    Parameters
-    ----------
-    scene : Scene
-        At most :data:`WHOLE_SYSTEM_LIMIT` free coordinates.
-    method : str
-        Integrator registry name.
-    x, v : array_like, shape (n, d), optional
-        State to linearize about (default: the scene's initial state).
-    guess : float, optional
-        Starting step for the bracket (e.g. the scene analysis' estimate).
-    rtol : float, optional
-        Relative accuracy of the bisection.
-    **params
-        Integrator parameters.
-
-    Returns
-    -------
-    float
-        ``sup h`` with spectral radius ``ρ(G(h)) <= 1`` (to 1e-8), where ``G`` is the
-        integrator's own step applied to the unit states of ``M q'' = F_x q + F_v q'``
-        over the free coordinates; ``inf`` if no step up to 1000 × the guess is
-        unstable (beyond that the round-off of huge steps blurs ``ρ = 1``); ``nan``
-        if even tiny steps grow (a growing, ill-posed mode).
-
-    Notes
-    -----
-    Assumes the stable steps form an interval ``(0, h*]``, as they do for the
-    registry's methods on passive systems. Cost: dense eigenvalues of a
-    ``(k N)²`` matrix per bisection step.
-    """
-    from .. import integrators
-
-    free = scene.free_dofs
-    if free.size > WHOLE_SYSTEM_LIMIT:
-        raise InvalidParameterError(
-            f"whole_system_stable_step handles at most {WHOLE_SYSTEM_LIMIT} free coordinates, "
-            f"the scene has {free.size}"
-        )
-    integrator = integrators.get(method, **params)
-    f_x, f_v = (sp.csr_matrix(j)[free][:, free].toarray() for j in scene.jacobians(x, v))
-    inverse_mass = 1.0 / scene.mass_vector[free][:, None]
-    problem = _LinearizedScene(inverse_mass * f_x, inverse_mass * f_v)
-    n, k = free.size, integrator.state_size
-    basis = np.eye(k * n)
-    unit_states = tuple(basis[c * n : (c + 1) * n] for c in range(k))
-
-    def unstable(step: float) -> bool:
-        g = np.vstack(integrator.step(problem, unit_states, step))
-        return bool(np.abs(np.linalg.eigvals(g)).max() > 1.0 + 1e-8)
-
-    if guess is None or not math.isfinite(guess) or guess <= 0:
-        omega2 = max(float(np.abs(np.linalg.eigvals(problem.a_x)).max()), 1e-300)
-        guess = 2.0 / math.sqrt(omega2)
-    if unstable(1e-6 * guess):
-        return float("nan")
-    low, high = 1e-6 * guess, guess
-    while not unstable(high):
-        low, high = high, 2.0 * high
-        if high > 1e3 * guess:
-            return float("inf")
-    while high - low > rtol * low:
-        middle = 0.5 * (low + high)
-        if unstable(middle):
-            high = middle
-        else:
-            low = middle
-    return low
