@@ -196,7 +196,8 @@ _MAX_NUMERIC_EXPONENT = 10_000
 _MAX_EXPRESSION_LENGTH = 10_000
 #: most nodes of the syntax tree of one formula
 MAX_NODES = 1_000
-#: deepest nesting of the syntax tree (operators and calls)
+#: deepest nesting of the syntax tree (operators and calls; a chain ``a + b - c …``
+#: or ``a * b / c …`` counts as one level)
 MAX_DEPTH = 40
 #: deepest nesting of function calls (``tanh(tanh(…))``: each level multiplies the
 #: size of the derivative)
@@ -235,6 +236,9 @@ def _literal_exponent(literal: str) -> int | None:
     except ValueError:
         return None
     return position + shift
+
+
+_CHAIN = {ast.Add: 0, ast.Sub: 0, ast.Mult: 1, ast.Div: 1}
 
 
 def _check_tree(tree: ast.AST, source: str, error: Callable[[str], Exception]) -> None:
@@ -276,7 +280,13 @@ def _check_tree(tree: ast.AST, source: str, error: Callable[[str], Exception]) -
         for child in ast.iter_child_nodes(node):
             if isinstance(child, (ast.expr_context, ast.operator, ast.unaryop)):
                 continue
-            stack.append((child, depth + 1, calls, growth))
+            # a chain a + b + c … (or a * b / c …) is one level, as sympy flattens it
+            chained = (
+                isinstance(node, ast.BinOp)
+                and isinstance(child, ast.BinOp)
+                and _CHAIN.get(type(node.op)) == _CHAIN.get(type(child.op), -1)
+            )
+            stack.append((child, depth if chained else depth + 1, calls, growth))
 
 
 def _digits(number: sympy.Number) -> float:
