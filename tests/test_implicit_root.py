@@ -391,13 +391,14 @@ def test_max_steps_refuses_a_long_run_up_front():
         return steps
 
     with pytest.raises(InvalidParameterError) as caught:
-        simulate(scene, "backward_euler", 1e-3, 1e6, max_steps=1000, progress=progress)
+        simulate(scene, "backward_euler", 1e-3, 1e6, max_steps=1000, progress=progress,
+                 record_every=10**9)  # (a recording that fits: refused for its steps only)
     message = str(caught.value)
     assert "1000000000 steps" in message and "max_steps = 1000" in message
     assert calls == []  # refused before anything ran
     # the default cap: 10^7
     with pytest.raises(InvalidParameterError, match=r"10000001 steps .*max_steps = 10000000"):
-        simulate(scene, "symplectic_euler", 1.0, 10_000_001.0)
+        simulate(scene, "symplectic_euler", 1.0, 10_000_001.0, record_every=1000)
     assert simulate(scene, "symplectic_euler", 0.1, 1.0, max_steps=10).steps == 10
 
 

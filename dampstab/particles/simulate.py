@@ -394,12 +394,17 @@ def number_of_steps(duration: float, dt: float) -> int:
     return max(1, math.ceil(ratio))
 
 
+def _check_step_count(value: Any, name: str) -> int:
+    """An integer >= 1 (``record_every``, ``max_steps``), or InvalidParameterError naming it."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise InvalidParameterError(f"{name} must be an integer >= 1, got {value!r}")
+    if value < 1:
+        raise InvalidParameterError(f"{name} must be >= 1, got {value}")
+    return int(value)
+
+
 def _check_max_steps(steps: int, max_steps: int) -> None:
-    """Refuse a run of more than ``max_steps`` steps (and a ``max_steps`` that is no count)."""
-    if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer):
-        raise InvalidParameterError(f"max_steps must be an integer >= 1, got {max_steps!r}")
-    if max_steps < 1:
-        raise InvalidParameterError(f"max_steps must be >= 1, got {max_steps}")
+    """Refuse a run of more than ``max_steps`` steps."""
     if steps > max_steps:
         raise InvalidParameterError(
             f"the run needs {steps} steps (duration/dt), more than max_steps = {int(max_steps)}; "
@@ -551,11 +556,8 @@ def simulate(
 
     integrator, dt, steps = _run_settings(scene, method, dt, duration, params)
     method = integrator.name
-    _check_max_steps(steps, max_steps)
-    if isinstance(record_every, bool) or not isinstance(record_every, int | np.integer):
-        raise InvalidParameterError(f"record_every must be an integer >= 1, got {record_every!r}")
-    if record_every < 1:
-        raise InvalidParameterError(f"record_every must be >= 1, got {record_every}")
+    record_every = _check_step_count(record_every, "record_every")
+    max_steps = _check_step_count(max_steps, "max_steps")
     if max_energy_growth is not None:
         max_energy_growth = float(check_positive(max_energy_growth, "max_energy_growth"))
     method_params = types.MappingProxyType(dict(integrator.params))
@@ -582,7 +584,8 @@ def simulate(
             f"(E0 = {initial.energy:g}, energy scale = {energy_scale:g})"
         )
     runaway_level = math.inf if max_energy_growth is None else max_energy_growth * energy_scale
-    _check_recording_fits(steps, record_every, *x0.shape)
+    _check_recording_fits(steps, record_every, *x0.shape)  # (its advice first: record_every)
+    _check_max_steps(steps, max_steps)  # before the first step or frame
     recorder = _Recorder(_frame_steps(steps, record_every), *x0.shape)
     recorder.add(initial)
 
