@@ -740,8 +740,11 @@ def scene_tables(analysis: Any, methods: Sequence[str]) -> tuple[Table, ...]:
     )
     steps = Table(
         "Scene stable step per method (s)",
-        ("method", "stable step (s)"),
-        tuple((name, format_number(analysis.stable_step[name])) for name in methods),
+        ("method", "stable step (s)", "kind"),
+        tuple(
+            (name, format_number(analysis.stable_step[name]), analysis.step_kind[name])
+            for name in methods
+        ),
         note=(
             f"limited by force '{analysis.limited_by}' "
             f"(reference method {analysis.reference_method})."
@@ -866,8 +869,9 @@ def _scene_figures(
         FigureEntry(
             "scene_stable_steps." + settings.fmt,
             f"Scene {name}: stable step per method",
-            "The largest stable step of each integrator for the scene, from its modes "
-            f"(max_stable_step over (a_x, a_v)); limited by force '{analysis.limited_by}'"
+            "The largest stable step of each integrator for the whole linearized scene (exact, "
+            "or a proven lower bound where the modes do not decouple the method and the scene "
+            f"is too large: see the table's kind column); limited by force '{analysis.limited_by}'"
             + (f"; dashed: the scene's configured dt = {format_number(dt)} s." if dt else ".")
             + (
                 " The scene has an SPH force: the tables below compare these steps with the "
@@ -973,9 +977,8 @@ def cfl_tables(
     finite = [m for m in methods if 0.0 < steps[m] < math.inf]
     key_method = (preferred or finite or list(methods))[0]
     non_modal = (
-        " The damping is non-modal (SPH viscosity): the step is exact for Runge-Kutta-type "
-        "methods and a decoupled-mode estimate for the second-order ones "
-        "(dampstab.sph.cfl_comparison(..., exact=True) checks it on the whole system)."
+        " The damping is non-modal (SPH viscosity): the modes do not decouple the second-order "
+        "methods, and their steps are the whole linearized system's limits."
         if analysis.modal is False
         else ""
     )

@@ -124,6 +124,8 @@ def _json_record(
         "modal": analysis.modal,
         # null (JSON) for an unconditionally stable method: jsonable maps inf -> null
         "stable_step": {name: step for name, step in analysis.stable_step.items()},
+        # "exact" (the whole system's limit), "lower bound" (proven) or "estimate"
+        "step_kind": dict(analysis.step_kind),
         "reference_method": analysis.reference_method,
         "limited_by": analysis.limited_by,
         "force_shares": dict(analysis.force_shares),
@@ -155,6 +157,7 @@ def _json_record(
             "method": method,
             "params": params,
             "stable_step": selected.stable_step[method],
+            "step_kind": selected.step_kind[method],
             "limited_by": selected.limited_by,
         }
     return record
@@ -232,11 +235,16 @@ def _text_summary(
             "buckling: no step keeps them bounded; they are left out of the stable steps"
         )
     rows = [
-        (name, _step_text(step), "*" if name == analysis.reference_method else "")
+        (
+            name,
+            _step_text(step),
+            analysis.step_kind[name],
+            "*" if name == analysis.reference_method else "",
+        )
         for name, step in sorted(analysis.stable_step.items(), key=lambda kv: (kv[1], kv[0]))
     ]
     lines.append("")
-    lines.append(format_table(("method", "stable step [s]", "ref"), rows))
+    lines.append(format_table(("method", "stable step [s]", "kind", "ref"), rows))
     if selected is not None:
         assignments = ", ".join(f"{k}={format_float(v)}" for k, v in params.items())
         lines.append(

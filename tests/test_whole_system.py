@@ -1,0 +1,235 @@
+"""The scene's stable step is a guarantee (issue 17): never above the whole system's limit.
+
+The references are the whole-system amplification matrices (or their companion forms) of
+the linearized scene, written out here from the textbook recurrences -- not taken from
+dampstab -- and, for every registry method, the method's own step on the unit states.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dampstab import integrators
+from dampstab.particles import AnchorSprings, LinearDrag, Scene, Springs, load_scene
+from dampstab.particles._whole_system import spectral_radius
+from dampstab.particles.analysis import analyze_scene
+from dampstab.regimes import Regime, classify
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+METHODS = sorted(integrators.METHODS)
+TOL = 1e-8  # ρ ≤ 1 + TOL is stable: undamped roots sit on the unit circle
+
+
+def damped_network(seed: int = 3) -> Scene:
+    """A 2-D spring network with dashpots on some springs and drag on some particles:
+    non-modal damping (K̃C̃ ≠ C̃K̃), symmetric positive semidefinite K̃ and C̃ at rest."""
+    rng = np.random.default_rng(seed)
+    side = 5
+    xs, ys = np.meshgrid(np.arange(side, dtype=float), np.arange(side, dtype=float))
+    x = np.column_stack([xs.ravel(), ys.ravel()]) + 0.05 * rng.standard_normal((side * side, 2))
+    pairs = []
+    for i in range(side):
+        for j in range(side):
+            p = i * side + j
+            if j + 1 < side:
+                pairs.append((p, p + 1))
+            if i + 1 < side:
+                pairs.append((p, p + side))
+            if i + 1 < side and j + 1 < side:
+                pairs.append((p, p + side + 1))
+    pairs = np.array(pairs)
+    rest = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
+    k = rng.uniform(20.0, 80.0, len(pairs))
+    c = np.where(rng.random(len(pairs)) < 0.4, rng.uniform(0.5, 2.0, len(pairs)), 0.0)
+    drag = np.where(rng.random(side * side) < 0.5, rng.uniform(0.5, 3.0, side * side), 0.0)
+    masses = rng.uniform(0.5, 2.0, side * side)
+    return Scene(
+        x,
+        masses,
+        [Springs(pairs, k=k, c=c, rest_length=rest, name="springs"), LinearDrag(drag, name="air")],
+        fixed=[0, side - 1],
+    )
+
+
+def linearization(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """``A_x = M^-1 F_x``, ``A_v = M^-1 F_v`` over the free coordinates, dense."""
+    free = scene.free_dofs
+    f_x, f_v = (j.toarray()[np.ix_(free, free)] for j in scene.jacobians())
+    inverse_mass = 1.0 / scene.mass_vector[free][:, None]
+    return inverse_mass * f_x, inverse_mass * f_v
+
+
+def symplectic_euler_radius(a_x: np.ndarray, a_v: np.ndarray, h: float) -> float:
+    # v' = v + h (A_x x + A_v v), x' = x + h v'
+    eye = np.eye(a_x.shape[0])
+    g = np.block([[eye + h * h * a_x, h * (eye + h * a_v)], [h * a_x, eye + h * a_v]])
+    return float(np.abs(np.linalg.eigvals(g)).max())
+
+
+def newmark_radius(a_x: np.ndarray, a_v: np.ndarray, h: float, beta: float, gamma: float) -> float:
+    # Newmark's method as a three-term recurrence in x (Hughes, "The Finite Element Method",
+    # 2000, §9.1.2, with M = I, C = −A_v, K = −A_x):
+    # (I + γhC + βh²K) x₊ + (−2I + (1−2γ)hC + (½−2β+γ)h²K) x + (I − (1−γ)hC + (½+β−γ)h²K) x₋ = 0
+    eye = np.eye(a_x.shape[0])
+    stiff, damp = -a_x, -a_v
+    lead = eye + gamma * h * damp + beta * h * h * stiff
+    mid = -2 * eye + (1 - 2 * gamma) * h * damp + (0.5 - 2 * beta + gamma) * h * h * stiff
+    last = eye - (1 - gamma) * h * damp + (0.5 + beta - gamma) * h * h * stiff
+    companion = np.block(
+        [[-np.linalg.solve(lead, mid), -np.linalg.solve(lead, last)], [eye, 0 * eye]]
+    )
+    return float(np.abs(np.linalg.eigvals(companion)).max())
+
+
+SCENES = {
+    "sph_column": lambda: load_scene(EXAMPLES / "sph_column.toml"),
+    "damped_network": damped_network,
+    "tethered_chain": lambda: load_scene(EXAMPLES / "tethered_chain.toml"),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(SCENES))
+def scene_and_analysis(request):
+    scene = SCENES[request.param]()
+    return request.param, scene, analyze_scene(scene)
+
+
+def test_hand_written_symplectic_euler_and_newmark_limits(scene_and_analysis) -> None:
+    name, scene, analysis = scene_and_analysis
+    assert analysis.modal is False and analysis.method == "dense-qep", name
+    a_x, a_v = linearization(scene)
+    step = analysis.stable_step["symplectic_euler"]
+    assert analysis.step_kind["symplectic_euler"] == "exact"
+    assert symplectic_euler_radius(a_x, a_v, step) <= 1 + TOL
+    assert symplectic_euler_radius(a_x, a_v, 1.02 * step) > 1 + TOL  # within 2 % below
+    for method, beta in (("central_difference", 0.0), ("newmark_linear", 1 / 6)):
+        step = analysis.stable_step[method]
+        assert analysis.step_kind[method] == "exact"
+        assert newmark_radius(a_x, a_v, step, beta, 0.5) <= 1 + TOL, (name, method)
+        assert newmark_radius(a_x, a_v, 1.02 * step, beta, 0.5) > 1 + TOL, (name, method)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_every_method_is_stable_at_and_below_its_reported_step(scene_and_analysis, method) -> None:
+    name, scene, analysis = scene_and_analysis
+    step = analysis.stable_step[method]
+    assert analysis.step_kind[method] == "exact", (name, method)
+    a_x, a_v = linearization(scene)
+    integrator = integrators.get(method)
+    if step == 0:  # no stable step (forward Euler on a nearly undamped mode): tiny steps grow
+        assert spectral_radius(integrator, a_x, a_v, 1e-4 / analysis.omega_max) > 1 + TOL
+        return
+    probes = [step] if math.isfinite(step) else [10.0**e / analysis.omega_max for e in range(4)]
+    for factor in (1.0, 0.7, 0.3, 0.05):
+        for h in probes:
+            assert spectral_radius(integrator, a_x, a_v, factor * h) <= 1 + TOL, (name, method)
+    if math.isfinite(step):
+        assert spectral_radius(integrator, a_x, a_v, 1.02 * step) > 1 + TOL, (name, method)
+
+
+def test_the_sparse_path_gives_a_proven_lower_bound() -> None:
+    scene = damped_network()
+    dense = analyze_scene(scene)
+    sparse = analyze_scene(scene, dense_limit=0)
+    assert sparse.method == "lanczos" and not sparse.complete
+    a_x, a_v = linearization(scene)
+    for method in METHODS:
+        step, exact = sparse.stable_step[method], dense.stable_step[method]
+        # a bound of inf is the limit itself (stable at every step, by the theorem)
+        expected_kind = "exact" if math.isinf(step) else "lower bound"
+        assert sparse.step_kind[method] == expected_kind, method
+        assert step <= exact * (1 + 1e-9), method
+        if math.isfinite(step) and step > 0:
+            integrator = integrators.get(method)
+            assert spectral_radius(integrator, a_x, a_v, step) <= 1 + TOL, method
+
+
+def test_the_old_per_mode_answer_was_above_the_limit() -> None:
+    # the motivating case: on the SPH column the decoupled modes' minimum is 0.7 % above the
+    # whole system's limit for symplectic Euler, so a run at it diverges
+    from dampstab.accuracy import max_stable_step
+
+    scene = load_scene(EXAMPLES / "sph_column.toml")
+    analysis = analyze_scene(scene, methods=["symplectic_euler"])
+    per_mode = float(np.min(max_stable_step("symplectic_euler", analysis.a_x, analysis.a_v)))
+    a_x, a_v = linearization(scene)
+    assert symplectic_euler_radius(a_x, a_v, per_mode) > 1 + 1e-6
+    assert analysis.stable_step["symplectic_euler"] < per_mode
+
+
+def test_ill_posed_scenes_say_their_step_is_an_estimate() -> None:
+    scene = load_scene(EXAMPLES / "compressed_network.toml")
+    analysis = analyze_scene(scene)
+    assert analysis.ill_posed > 0
+    assert analysis.step_kind["symplectic_euler"] == "estimate"
+    assert analysis.step_kind["rk4"] == "exact"  # decoupled by the modes that can be stable
+
+
+# ---------------------------------------------------------------- regimes of repeated modes
+
+
+def test_identical_drag_only_coordinates_get_identical_regimes() -> None:
+    analysis = analyze_scene(load_scene(EXAMPLES / "tethered_chain.toml"))
+    drag_only = np.flatnonzero(analysis.a_x == 0)
+    assert drag_only.size == 3
+    # (0, −k/m) for drag k = 0.2 on the unit-mass last particle's transverse... each the same
+    assert len(set(analysis.regimes[drag_only].tolist())) == 1
+    np.testing.assert_allclose(analysis.a_v[drag_only], analysis.a_v[drag_only][0], rtol=1e-12)
+
+
+def test_every_mode_and_eigenvalue_carries_the_classifier_s_regime(scene_and_analysis) -> None:
+    _, _, analysis = scene_and_analysis
+    np.testing.assert_array_equal(analysis.regimes, classify(analysis.a_x, analysis.a_v))
+    counts = np.bincount(analysis.regimes, minlength=len(Regime))
+    assert sum(analysis.regime_counts.values()) == analysis.a_x.size
+    for regime in Regime:
+        assert analysis.regime_counts[regime.label] == counts[regime]
+    # each quadratic eigenvalue reads its mode's regime: twice as many labels, same counts
+    eigen_counts = np.bincount(analysis.eigenvalue_regimes, minlength=len(Regime))
+    np.testing.assert_array_equal(eigen_counts, 2 * counts)
+
+
+@pytest.mark.parametrize("copies", [2, 3, 5])
+def test_repeated_critically_damped_coordinates_read_critical(copies) -> None:
+    # identical critically damped anchors (c = 2√(km)) beside a non-modal pair: the QEP has
+    # a defective double root per copy, which LAPACK splits by ~√eps; each copy is one
+    # critically damped mode, not a split over-/under-damped pair
+    k, m = 4.0, 1.0
+    x = np.column_stack([np.arange(copies + 2, dtype=float), np.zeros(copies + 2)])
+    anchors = AnchorSprings(
+        list(range(copies)), x[:copies], k=k, c=2 * math.sqrt(k * m), name="anchors"
+    )
+    pair = Springs([[copies, copies + 1]], k=10.0, c=0.3, rest_length=1.0, name="pair")
+    drag = LinearDrag([0.0] * copies + [0.7, 0.0], name="air")
+    tether = AnchorSprings([copies + 1], x[copies + 1 :], k=3.0, name="tether")
+    scene = Scene(x, [m] * copies + [1.0, 2.5], [anchors, pair, drag, tether])
+    analysis = analyze_scene(scene, methods=[])
+    assert analysis.method == "dense-qep"
+    # 2-D: each anchored particle is critical in both directions
+    assert analysis.regime_counts["critically-damped"] == 2 * copies
+
+
+def test_scene_json_states_the_step_kind_and_counts_the_modes(tmp_path) -> None:
+    import json
+    import subprocess
+    import sys
+    from collections import Counter
+
+    out = subprocess.run(
+        [sys.executable, "-m", "dampstab", "scene", str(EXAMPLES / "tethered_chain.toml")]
+        + ["--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    record = json.loads(out.stdout)
+    assert set(record["step_kind"]) == set(record["stable_step"])
+    assert set(record["step_kind"].values()) <= {"exact", "lower bound", "estimate"}
+    counted = Counter(mode["regime"] for mode in record["modes"])
+    assert {k: v for k, v in record["regimes"].items() if v} == dict(counted)
+    assert record["regimes"]["over-damped"] == 3  # the three drag-only coordinates alike
