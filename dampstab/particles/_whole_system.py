@@ -241,7 +241,7 @@ def enclosure_of(
     # damped scene has K̃τ² ≈ 1e-160 in the time unit τ)
     k_exp = _exponent(k_mat)
     c_exp = _exponent(c_mat)
-    k_unit, c_unit = k_off * math.ldexp(1.0, -k_exp), c_off * math.ldexp(1.0, -c_exp)
+    k_unit, c_unit = _ldexp(k_off, -k_exp), _ldexp(c_off, -c_exp)
     k_norm2 = float(k_unit.multiply(k_unit).sum())
     alpha_unit = max(float(k_unit.multiply(c_unit).sum()) / k_norm2, 0.0) if k_norm2 > 0 else 0.0
     remainder_unit = abs(c_unit - alpha_unit * k_unit)
@@ -263,6 +263,13 @@ def enclosure_of(
         float(diagonal.max()),
         remainder,
     )
+
+
+def _ldexp(matrix: sp.csr_matrix, exponent: int) -> sp.csr_matrix:
+    """``2^exponent · matrix``, exact (entry by entry: ``2^exponent`` alone may overflow)."""
+    scaled = matrix.copy()
+    scaled.data = np.ldexp(scaled.data, exponent)
+    return scaled
 
 
 def _exponent(matrix: sp.csr_matrix) -> int:
