@@ -188,9 +188,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     finally:
         _current_prog[0] = None
+        # As the CLI, the status is decided: a late signal must not kill the exiting process
+        # (Python's finalization resets its handlers to the default, not an ignored signal).
+        final = signal.SIG_IGN if argv is None and _running_as_the_cli() else None
         for signum, handler in previous.items():
             try:
-                signal.signal(signum, handler)  # type: ignore[arg-type]
+                signal.signal(signum, handler if final is None else final)  # type: ignore[arg-type]
             except (TypeError, ValueError):
                 pass
         if argv is not None:
