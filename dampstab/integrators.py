@@ -211,6 +211,15 @@ _DIFFERENCE_STEP: float = float(np.finfo(float).eps) ** (1.0 / 3.0)
 _ROOT_REGION: float = 8.0
 
 
+#: The continuation fallback of :func:`solve_stage`: its first step in ``s``, the smallest
+#: before it gives up, the most stage solves it makes, and the tolerance of the solves short
+#: of ``s = 1`` (only a start for the next).
+_CONTINUATION_FIRST: float = 0.125
+_CONTINUATION_SMALLEST: float = 2.0**-12
+_CONTINUATION_SUBSTEPS: int = 32
+_CONTINUATION_RTOL: float = 1e-8
+
+
 class RejectedRootError(NewtonConvergenceError):
     """Newton converged on an implicit stage, but to a root the step cannot accept.
 
@@ -325,10 +334,12 @@ def solve_stage(
     ------
     NewtonConvergenceError
         If a non-linear iteration does not converge, produces non-finite values, or
-        its line search finds no decrease of the residual.
+        its line search finds no decrease of the residual, and the continuation (Notes)
+        does not reach the stage either (the first iteration's error is raised).
     RejectedRootError
         (A :class:`NewtonConvergenceError`.) With ``linearize_at``: if the iteration
-        converges to a root that is not the continuation of the linearized stage.
+        converges to a root that is not the continuation of the linearized stage, and
+        the continuation finds no acceptable root either.
 
     Notes
     -----
@@ -355,6 +366,24 @@ def solve_stage(
     ``_ROOT_REGION`` (8) times the first Newton correction from it, or when the problem's
     ``stage_rejection`` objects (a spring reversed relative to the linearized step or the
     start, for ``SceneProblem``).
+
+    **Continuation.** Where this iteration fails (it stalls where ``|R|`` stops decreasing
+    short of zero, diverges, or ends on a rejected root), the stage is followed from the
+    step's starting state ``(x₀, v₀)`` (``(x_pred, v_pred)`` without ``linearize_at``) by the
+    homotopy ``y = a(x₀ + s (x_pred − x₀ + cx y), v₀ + s (v_pred − v₀ + cv y))``: at ``s = 0``
+    its root is ``a(x₀, v₀)``, at ``s = 1`` it is the stage. ``s`` rises from 0 in steps
+    that double after each solved substep and halve after a failed one (at most 32 solves,
+    steps down to 2⁻¹²), each solved by the same iteration from the secant prediction of
+    the previous two roots; a substep whose root the problem's ``stage_rejection`` objects to
+    (relative to the start or to the previous root: a jump to another branch) counts as
+    failed. Moving the prediction with ``s`` too (not only ``cx`` and ``cv``) keeps every
+    substep's new state between the start and the step's: from the prediction alone, with
+    springs already reversed there at large steps, the path starts on the wrong branch. The
+    root at ``s = 1`` passes ``stage_rejection`` like any other; the distance test, which
+    bounds where Newton's own path can go, does not apply to it (the path here is the
+    substeps'). It runs only on failure: a step that converges costs what it did. On the
+    2-D chain with transverse offsets at 20× its explicit limit this is what lets the
+    trapezoidal rule, Newmark and HHT complete.
 
     **Kept matrix.** A problem with a ``factorization`` has that matrix factorized at the
     first iterate and refactorized after each update, except once two updates in a row have
@@ -384,20 +413,13 @@ def solve_stage(
         return problem.acceleration(x_pred, v_pred)
     if problem.linear:
         return problem.solve(x_pred, v_pred, cx, cv, problem.acceleration(x_pred, v_pred))
-    # Stop when the update no longer moves the new state: |cx·dy| below rtol of the
-    # position scale and |cv·dy| below rtol of the velocity scale. A test on y alone
-    # fails at equilibrium, where y is round-off next to the balancing forces.
-    abs_cx, abs_cv = _max_abs(cx), _max_abs(cv)
-    x_scale = _max_abs(x_pred)
-    v_scale = max(_max_abs(v_pred), x_scale * abs_cv / abs_cx if abs_cx else 0.0)
     # a problem that can factorize its Newton matrix once (a sparse LU) keeps it over the
     # iterations that converge fast, near the root (a chord iteration: a force evaluation and
     # the triangular solves of the kept factors per update), and refactorizes otherwise
     factorize = getattr(problem, "factorization", None)
     if not callable(factorize):
         factorize = None
-    solver, rejected = None, None
-    previous = math.nan
+    solver, previous = None, math.nan
     if linearize_at is not None:
         # the matrix at the start is the first (kept) matrix: its correction of the
         # linearized step must stay below the change the linearization explains
@@ -407,7 +429,55 @@ def solve_stage(
         y_linear = y
     else:
         y = problem.acceleration(x_pred, v_pred) if guess is None else guess
-    first_correction = math.nan  # the first applied update (the Newton region's radius)
+    record: list[float] = []
+    try:
+        y_root = _newton(problem, x_pred, v_pred, cx, cv, y, solver, previous, factorize,
+                         rtol, max_iterations, record)
+        if linearize_at is not None:
+            _check_root(problem, linearize_at, x_pred, v_pred, cx, cv, y_linear, y_root,
+                        record[0] if record else math.nan)
+        return y_root
+    except NewtonConvergenceError as failure:
+        # the globalized iteration stalled, diverged or found a root the step rejects: follow
+        # the stage from the starting state instead (a homotopy, see Notes)
+        start = linearize_at if linearize_at is not None else (x_pred, v_pred)
+        y_root = _continuation(problem, start, x_pred, v_pred, cx, cv, factorize, rtol,
+                               max_iterations)
+        if y_root is None:
+            raise failure from None
+        if linearize_at is not None:
+            _check_root(problem, linearize_at, x_pred, v_pred, cx, cv, y_linear, y_root,
+                        math.nan)
+        return y_root
+
+
+def _newton(
+    problem: SecondOrderProblem,
+    x_pred: Any,
+    v_pred: Any,
+    cx: Any,
+    cv: Any,
+    y: Any,
+    solver: Any,
+    previous: float,
+    factorize: Any,
+    rtol: float,
+    max_iterations: int,
+    record: list[float],
+) -> Any:
+    """The globalized Newton (and chord) iteration of :func:`solve_stage` from ``y``.
+
+    ``solver`` is a kept solve with the Newton matrix (or None), ``previous`` the size of the
+    correction it is to stay below (or NaN). The first applied update's size is appended to
+    ``record``. Raises :class:`NewtonConvergenceError` where :func:`solve_stage` says.
+    """
+    # Stop when the update no longer moves the new state: |cx·dy| below rtol of the
+    # position scale and |cv·dy| below rtol of the velocity scale. A test on y alone
+    # fails at equilibrium, where y is round-off next to the balancing forces.
+    abs_cx, abs_cv = _max_abs(cx), _max_abs(cv)
+    x_scale = _max_abs(x_pred)
+    v_scale = max(_max_abs(v_pred), x_scale * abs_cv / abs_cx if abs_cx else 0.0)
+    rejected = None
     size = math.inf
     iteration = streak = 0  # streak: consecutive updates that contracted by _CHORD_RATE
     previous_kept = False  # whether the last applied update came from a kept matrix
@@ -461,8 +531,8 @@ def solve_stage(
                 f"Newton iteration of the implicit step diverged (non-finite update at "
                 f"iteration {iteration}); reduce the time step"
             )
-        if math.isnan(first_correction):
-            first_correction = size
+        if not record:
+            record.append(size)  # the first applied update (the Newton region's radius)
         rate = size / previous if previous > 0 else math.nan
         # the error left after the update: far below it for Newton (quadratic convergence),
         # about rate/(1 − rate) of it for a kept matrix (linear convergence at that rate) --
@@ -473,9 +543,6 @@ def solve_stage(
         moves_x = abs_cx * error > rtol * x_scale
         moves_v = abs_cv * error > rtol * v_scale
         if error <= rtol * _max_abs(y) or not (moves_x or moves_v):
-            if linearize_at is not None:
-                _check_root(problem, linearize_at, x_pred, v_pred, cx, cv, y_linear, y,
-                            first_correction)
             return y
         streak = streak + 1 if rate <= _CHORD_RATE else 0
         if factorize is not None:
@@ -495,6 +562,65 @@ def solve_stage(
         f"iterations (last relative update {relative:.3g}, tolerance {rtol:g}); "
         "reduce the time step"
     )
+
+
+def _continuation(
+    problem: SecondOrderProblem,
+    start: tuple[Any, ...],
+    x_pred: Any,
+    v_pred: Any,
+    cx: Any,
+    cv: Any,
+    factorize: Any,
+    rtol: float,
+    max_iterations: int,
+) -> Any:
+    """The root of the stage followed from the starting state, or None if it is lost.
+
+    Solves ``y = a(x₀ + s (x_pred − x₀ + cx y), v₀ + s (v_pred − v₀ + cv y))`` for ``s``
+    rising from 0 (where ``y = a(x₀, v₀)``) to 1 (the stage itself), each by :func:`_newton`
+    from the previous roots' secant prediction; ``s`` grows by a step doubled after each
+    success and halved after each failure, in at most ``_CONTINUATION_SUBSTEPS`` solves.
+    """
+    x0, v0 = start[0], start[1]
+    y = start[2] if len(start) > 2 else problem.acceleration(x0, v0)
+    dx, dv = x_pred - x0, v_pred - v0
+    s, ds = 0.0, _CONTINUATION_FIRST
+    y_before, ds_before = None, 0.0  # the root before y, for the secant prediction
+    judge = getattr(problem, "stage_rejection", None)
+    last = (x0, v0)  # the state of the last root
+    for _ in range(_CONTINUATION_SUBSTEPS):
+        target = min(1.0, s + ds)
+        guess = y if y_before is None else y + ((target - s) / ds_before) * (y - y_before)
+        final = target == 1.0
+        try:
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                y_next = _newton(
+                    problem, x0 + target * dx, v0 + target * dv, target * cx, target * cv,
+                    guess, None, math.nan, factorize,
+                    rtol if final else max(rtol, _CONTINUATION_RTOL), max_iterations, [],
+                )
+        except (NewtonConvergenceError, ValueError, ArithmeticError):
+            y_next = None
+        if y_next is not None and callable(judge):
+            # a root the problem rejects relative to the start or to the last root: the
+            # path jumped to another branch (or left the one the step can accept)
+            state = (x0 + target * (dx + cx * y_next), v0 + target * (dv + cv * y_next))
+            if judge((x0, v0), last, state):
+                y_next = None
+        if y_next is None:
+            ds = (target - s) / 2
+            if ds < _CONTINUATION_SMALLEST:
+                return None
+            continue
+        if final:
+            return y_next
+        y_before, ds_before = y, target - s
+        y, s = y_next, target
+        if callable(judge):
+            last = state
+        ds = 2 * ds_before
+    return None
 
 
 def _decreased(norm: float, base: tuple[Any, ...], forces: Any, y: Any) -> bool:

@@ -254,34 +254,134 @@ def _chain_2d(seed: int = 5) -> Scene:
     return Scene(x, MASS, (Springs(pairs, k=K, rest_length=REST),), fixed=[0, N + 1])
 
 
-@pytest.mark.parametrize("factor", FACTORS)
+def _orientation_and_lengths(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each spring's direction against its first one, and its length, over the frames."""
+    d = np.diff(x, axis=1)
+    return np.einsum("fsk,sk->fs", d, d[0]), np.linalg.norm(d, axis=2)
+
+
+#: (factor, seed) of the 2-D chains every unconditionally stable method must complete: the
+#: seeds where, without the continuation, the trapezoidal rule and Newmark stalled at 6x (0)
+#: and the Newton root of backward Euler and BDF2 lay too far from the linearized step at
+#: 20x (1); at 100x some seeds still end in a (reported) rejected root
+CHAINS_2D = [(6, seed) for seed in (0, 1, 3, 5)] + [(20, seed) for seed in (0, 1, 3, 5)] + [
+    (100, 5)
+]
+
+
+@pytest.mark.parametrize(("factor", "seed"), CHAINS_2D)
 @pytest.mark.parametrize("name", IMPLICIT)
-def test_2d_chain_keeps_its_springs_or_reports_a_divergence(name, factor):
-    """No reversed spring, bounded lengths and energy -- or a divergence that says so.
+def test_2d_chain_keeps_its_springs(name, factor, seed):
+    """Every unconditionally stable method completes the 2-D chain at 6x and 20x.
 
     The transverse motion of a chain at its rest length has no linear stiffness: the stage
-    equations are strongly non-linear there and at some steps the globalized Newton iteration
-    finds no root continuing the linearized step (reported). The backward-differentiation
-    methods complete every run."""
-    scene = _chain_2d()
+    equations are strongly non-linear there, and the globalized Newton iteration from the
+    linearized step stalls on some steps of the trapezoidal rule, Newmark, the midpoint rule
+    and the alpha methods; the continuation of ``solve_stage`` follows the stage from the
+    starting state instead. No spring reverses, the lengths stay bounded, the dissipative
+    methods do not gain energy and the others only boundedly. The conditionally stable
+    newmark_linear (beyond its limit here) may report a divergence, which must say so."""
+    scene = _chain_2d(seed)
     h = factor * _explicit_limit()
     trajectory = simulate(scene, name, h, STEPS * h, raise_on_divergence=False)
-    x = trajectory.x
-    d = np.diff(x, axis=1)
-    lengths = np.linalg.norm(d, axis=2)
-    orientation = np.einsum("fsk,sk->fs", d, d[0])
-    assert orientation.min() > 0 and 0.5 < lengths.min() and lengths.max() < 1.5
-    if name in UNCONDITIONAL:
+    orientation, lengths = _orientation_and_lengths(trajectory.x)
+    assert orientation.min() > 0
+    energy = trajectory.energy
+    if name in UNCONDITIONAL:  # (newmark_linear's unstable steps stretch the springs)
+        assert 0.5 < lengths.min() and lengths.max() < 1.5
+        assert not trajectory.diverged, trajectory.divergence
+        assert trajectory.steps == STEPS
         # a linearly stable step cannot multiply the energy: an order of magnitude is the
         # overshoot of the α methods' first steps at 100x (9x on the 1-D chain's recurrence)
-        assert trajectory.energy.max() <= 20 * trajectory.energy[0]
-    if trajectory.diverged:
+        assert energy.max() <= 20 * energy[0]
+    elif trajectory.diverged:
         message = trajectory.divergence
         step = trajectory.steps + 1
         assert f"at step {step} " in message and f"t = {step * h:.6g}" in message
         assert "implicit step" in message
     if name in ("backward_euler", "bdf2"):
-        assert not trajectory.diverged, trajectory.divergence
+        assert energy.max() <= energy[0] * (1 + 1e-9)
+    if name == "backward_euler":
+        assert np.all(np.diff(energy) <= 1e-12 * energy[0])
+
+
+def _scene_acceleration(scene: Scene, problem):
+    """``a(q, u)`` over the free coordinates from ``scene.forces`` (not the problem's)."""
+
+    def acceleration(q, u):
+        forces = scene.forces(problem.positions(q), problem.velocities(u))
+        return forces.reshape(-1)[problem.free_dofs] / problem.mass
+
+    return acceleration
+
+
+def _relative(*terms: np.ndarray) -> float:
+    """|Σ terms| relative to Σ |terms| (max norms): an equation's relative residual."""
+    scale = sum(np.abs(t).max() for t in terms)
+    return float(np.abs(sum(terms)).max() / scale) if scale else 0.0
+
+
+def _step_residuals(name, integrator, f, h, before, after) -> list[float]:
+    """The relative residuals of the method's defining equations over one step, written out
+    from the method's formulas with the forces ``f``."""
+    if name == "backward_euler":
+        (q0, u0), (q1, u1) = before, after
+        return [_relative(q1, -q0, -h * u1), _relative(u1, -u0, -h * f(q1, u1))]
+    if name in ("trapezoidal", "newmark", "newmark_linear"):
+        (q0, u0), (q1, u1) = before, after
+        beta, gamma = integrator.beta, integrator.gamma
+        f0, f1 = f(q0, u0), f(q1, u1)
+        return [
+            _relative(q1, -q0, -h * u0, -h * h * (0.5 - beta) * f0, -h * h * beta * f1),
+            _relative(u1, -u0, -h * (1 - gamma) * f0, -h * gamma * f1),
+        ]
+    if name == "implicit_midpoint":
+        (q0, u0), (q1, u1) = before, after
+        qm, um = (q0 + q1) / 2, (u0 + u1) / 2
+        return [_relative(q1, -q0, -h * um), _relative(u1, -u0, -h * f(qm, um))]
+    if name in ("hht", "generalized_alpha"):
+        (q0, u0, a0), (q1, u1, a1) = before, after
+        beta, gamma = integrator.beta, integrator.gamma
+        am, af = integrator.alpha_m, integrator.alpha_f
+        return [
+            _relative(q1, -q0, -h * u0, -h * h * (0.5 - beta) * a0, -h * h * beta * a1),
+            _relative(u1, -u0, -h * (1 - gamma) * a0, -h * gamma * a1),
+            _relative((1 - am) * a1, am * a0,
+                      -f((1 - af) * q1 + af * q0, (1 - af) * u1 + af * u0)),
+        ]
+    if name == "bdf2":
+        (q0, u0, q_old, u_old), (q1, u1, _, _) = before, after
+        c = 2 * h / 3
+        return [
+            _relative(q1, -4 * q0 / 3, q_old / 3, -c * u1),
+            _relative(u1, -4 * u0 / 3, u_old / 3, -c * f(q1, u1)),
+        ]
+    raise AssertionError(f"no step equations written out for {name}")
+
+
+@pytest.mark.parametrize(("factor", "seed"), [case for case in CHAINS_2D if case[0] < 100])
+@pytest.mark.parametrize("name", UNCONDITIONAL)
+def test_2d_chain_steps_solve_their_step_equations(name, factor, seed):
+    """Each accepted step is a root of the method's own equations (relative residual below
+    1e-9, forces from ``scene.forces``) and reverses no spring; the steps are simulate's."""
+    scene = _chain_2d(seed)
+    problem = scene.problem()
+    integrator = get(name)
+    h = factor * _explicit_limit()
+    f = _scene_acceleration(scene, problem)
+    q, u = problem.initial_state()
+    state = integrator.start(problem, q, u, h)
+    positions = [problem.positions(q)]
+    for _ in range(STEPS):
+        after = integrator.step(problem, state, h)
+        residuals = _step_residuals(name, integrator, f, h, state, after)
+        assert max(residuals) <= 1e-9, residuals
+        state = after
+        positions.append(problem.positions(integrator.unpack(state)[0]))
+    orientation, _ = _orientation_and_lengths(np.array(positions))
+    assert orientation.min() > 0
+    trajectory = simulate(scene, name, h, STEPS * h)
+    np.testing.assert_allclose(trajectory.x[-1], positions[-1], rtol=0, atol=1e-12)
 
 
 # ---------------------------------------------------------------- hopeless steps
