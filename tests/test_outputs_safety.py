@@ -178,7 +178,8 @@ def test_simulate_writes_through_a_symlink_to_a_regular_file(tmp_path, scene_pat
         assert set(data.files) == {"t", "x", "v", "energy"}
 
 
-def test_dev_null_is_never_replaced():
+def test_dev_null_is_never_replaced(tmp_path, scene_path):
+    one_error_line(run_cli("simulate", scene_path, "--out", "/dev/null", cwd=tmp_path), "device")
     with pytest.raises(OutputPathError, match="character device"):
         _io.check_output_file("/dev/null")
     with pytest.raises(OutputPathError, match="character device"), _io.atomic_write("/dev/null"):
@@ -755,3 +756,27 @@ def test_simulate_max_steps(tmp_path, scene_path):
         assert json.loads(proc.stdout)["steps"] == 20
     bad = run_cli("simulate", scene_path, "--max-steps", "0", cwd=tmp_path)
     assert bad.returncode == 2 and "--max-steps" in bad.stderr
+
+
+def _tiny(tag: str) -> rep.Report:
+    figure = rep.FigureEntry("a.png", "A", "c", tag.encode())
+    return rep.Report("t", (figure,), (), f"# {tag}\n", f"<p>{tag}\n")
+
+
+def test_swap_without_rename_exchange_moves_the_old_report_aside(tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    rep.write_report(_tiny("old"), out)
+    monkeypatch.setattr(rep, "_exchange", lambda a, b: False)
+    rep.write_report(_tiny("new"), out)
+    assert (out / "a.png").read_bytes() == b"new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_report_into_the_working_directory_keeps_it(tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    rep.write_report(_tiny("old"), out)
+    monkeypatch.chdir(out)
+    rep.write_report(_tiny("new"), ".")
+    assert os.path.samefile(os.getcwd(), out)  # not swapped away under our feet
+    assert (out / "a.png").read_bytes() == b"new"
+    no_temporaries(out)
