@@ -84,7 +84,7 @@ def as_finite_array(value: ArrayLike, name: str, *, dtype: Any = float) -> NDArr
     """
     if isinstance(value, (str, bytes)):
         raise InvalidParameterError(f"{name} must be a number, got {value!r}")
-    if not np.issubdtype(np.dtype(dtype), np.complexfloating) and np.iscomplexobj(value):
+    if not np.issubdtype(np.dtype(dtype), np.complexfloating) and _is_complex(value):
         # numpy would drop the imaginary part behind a ComplexWarning
         raise InvalidParameterError(
             f"{name} must be real, got a complex value{_complex_example(value)}"
@@ -108,6 +108,15 @@ def as_finite_array(value: ArrayLike, name: str, *, dtype: Any = float) -> NDArr
 
 
 _FLOAT_MAX = float(np.finfo(float).max)
+
+
+def _is_complex(value: Any) -> bool:
+    """``np.iscomplexobj``, False for what numpy cannot make an array of (a ragged list:
+    the conversion that follows refuses it by name)."""
+    try:
+        return bool(np.iscomplexobj(value))
+    except (TypeError, ValueError):
+        return False
 
 
 def _short(value: Any, limit: int = 80) -> str:
@@ -165,7 +174,7 @@ def as_finite_float(value: Any, name: str) -> float:
     """Convert a scalar to a finite Python float, or raise naming ``name``."""
     if isinstance(value, bool) or isinstance(value, (str, bytes)):
         raise InvalidParameterError(f"{name} must be a number, got {value!r}")
-    if isinstance(value, complex) or np.iscomplexobj(value):
+    if isinstance(value, complex) or _is_complex(value):
         raise InvalidParameterError(f"{name} must be real, got {_short(value)}")
     try:
         out = float(value)

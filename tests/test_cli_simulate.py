@@ -199,7 +199,8 @@ def _run_on_terminal(args: list[str], cwd: Path, *, until: bytes | None, sig: in
 def test_interrupt_stops_cleanly_without_output_or_temporary_files(tmp_path, sig):
     path = scene_file(tmp_path, LONG_CHAIN)
     status, stdout, terminal = _run_on_terminal(
-        [str(path), "--out", "traj.npz", "--record-every", "1000000000"],
+        [str(path), "--out", "traj.npz", "--record-every", "1000000000"]
+        + ["--max-steps", "100000000000"],  # 2e10 steps: above the default cap
         tmp_path,
         until=b"simulate",  # the progress bar: the loop is running
         sig=sig,

@@ -357,6 +357,8 @@ def test_interrupted_simulate_keeps_a_previous_output_intact(tmp_path, sig):
             "1e5",
             "--record-every",
             "100000",
+            "--max-steps",  # 1e9 steps: above the default cap
+            "10000000000",
             "--out",
             str(out),
             "--json",
