@@ -200,6 +200,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             # in-process (tests, scripts): restore; as the CLI, keep the quiet hook for the
             # objects collected at exit
             sys.unraisablehook = previous_hook
+            # and forget this call's signals: a later library call in the same process
+            # (write_report, Trajectory.save) must not raise for an interrupt already handled
+            _io.received_signals.clear()
 
 
 #: the running sub-command's program name, for the interrupt message
