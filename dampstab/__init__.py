@@ -31,6 +31,7 @@ _EXPORTS: dict[str, str] = {
     "propagator": "regimes",
     "from_mkc": "regimes",
     "to_statespace": "regimes",
+    "from_statespace": "regimes",
     "DEFAULT_CRITICAL_RTOL": "regimes",
     "get_num_threads": "_kernels",
     "set_num_threads": "_kernels",

@@ -53,6 +53,7 @@ __all__ = [
     "discriminant",
     "eigenvalues",
     "from_mkc",
+    "from_statespace",
     "natural_frequency",
     "propagator",
     "spectrum",
@@ -121,7 +122,18 @@ class Regime(enum.IntEnum):
         return self.label
 
 
+def _refuse_systems(**values: Any) -> None:
+    """A python-control system is not a pair: only :func:`from_statespace` converts one."""
+    for name, value in values.items():
+        if type(value).__module__.split(".")[0] == "control":
+            raise InvalidParameterError(
+                f"{name} is a control.{type(value).__name__}, not a number: convert the "
+                "system with dampstab.from_statespace(sys), which returns (a_x, a_v)"
+            )
+
+
 def _pair(a_x: ArrayLike, a_v: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    _refuse_systems(a_x=a_x, a_v=a_v)
     ax, av = finite_arrays(a_x=a_x, a_v=a_v)
     return ax, av
 
@@ -787,3 +799,91 @@ def to_statespace(a_x: float, a_v: float, *, output: str = "position") -> Any:
         c_mat,
         np.zeros((c_mat.shape[0], 1)),
     )
+
+
+def from_statespace(sys: Any) -> tuple[float, float]:
+    """The pair ``(a_x, a_v)`` of a second-order python-control system, in any realization.
+
+    Parameters
+    ----------
+    sys : control.StateSpace or control.TransferFunction
+        A continuous-time (``dt == 0``) system: a ``StateSpace`` with 2 states (any
+        inputs and outputs, any basis), or a SISO ``TransferFunction`` whose
+        denominator is of degree 2.
+
+    Returns
+    -------
+    a_x, a_v : float
+        The coefficients of the characteristic polynomial ``s² − a_v s − a_x``:
+        ``a_v = trace A`` and ``a_x = −det A``; for a transfer function, from its
+        denominator ``d2 s² + d1 s + d0`` made monic: ``a_v = −d1/d2``,
+        ``a_x = −d0/d2``.
+
+    Raises
+    ------
+    InvalidParameterError
+        If ``sys`` is not a StateSpace or TransferFunction, is discrete-time (or of
+        unspecified time base, ``dt=None``), has other than 2 states, is a MIMO
+        transfer function, its denominator is not of degree 2, or a coefficient is
+        complex or not finite.
+
+    Notes
+    -----
+    The characteristic polynomial is invariant under a change of state basis
+    ``A → T A T⁻¹``, so every realization of the same system gives the same pair
+    (to rounding). The transfer function's denominator is taken as given: a factor
+    it shares with the numerator is not cancelled. :func:`to_statespace` is the
+    inverse: ``from_statespace(to_statespace(a_x, a_v)) == (a_x, a_v)`` exactly.
+
+    Examples
+    --------
+    >>> import control
+    >>> from_statespace(to_statespace(-4.0, -1.0))
+    (-4.0, -1.0)
+    >>> from_statespace(control.tf([1.0], [2.0, 2.0, 8.0]))
+    (-4.0, -1.0)
+    """
+    import control
+
+    if not isinstance(sys, (control.StateSpace, control.TransferFunction)):
+        raise InvalidParameterError(
+            "from_statespace takes a control.StateSpace or control.TransferFunction, "
+            f"got {type(sys).__name__}"
+        )
+    kind = type(sys).__name__
+    if sys.dt is None or sys.dt != 0:
+        raise InvalidParameterError(
+            f"from_statespace takes a continuous-time system (dt = 0); this {kind} has "
+            f"dt = {sys.dt!r} (a discrete-time or unspecified time base)"
+        )
+    if isinstance(sys, control.StateSpace):
+        a = as_finite_array(sys.A, "the StateSpace's A")
+        if a.shape != (2, 2):
+            states = a.shape[0] if a.ndim == 2 else a.size
+            raise InvalidParameterError(
+                f"from_statespace takes a system of 2 states (x and v); this StateSpace has "
+                f"{states}"
+            )
+        a_v = float(a[0, 0] + a[1, 1])
+        a_x = float(a[0, 1] * a[1, 0] - a[0, 0] * a[1, 1])
+    else:
+        if sys.ninputs != 1 or sys.noutputs != 1:
+            raise InvalidParameterError(
+                f"from_statespace takes a SISO transfer function; this one has "
+                f"{sys.ninputs} inputs and {sys.noutputs} outputs"
+            )
+        den = np.trim_zeros(
+            np.atleast_1d(as_finite_array(sys.den[0][0], "the denominator")), "f"
+        )
+        if den.size != 3:
+            raise InvalidParameterError(
+                "from_statespace takes a transfer function whose denominator is of degree 2, "
+                f"got degree {max(den.size - 1, 0)}"
+            )
+        with np.errstate(over="ignore", under="ignore"):
+            a_v = float(-den[1] / den[0])
+            a_x = float(-den[2] / den[0])
+    for name, value in (("a_x", a_x), ("a_v", a_v)):
+        if not np.isfinite(value):
+            raise InvalidParameterError(f"{name} of this {kind} overflows the float range")
+    return a_x + 0.0, a_v + 0.0  # no -0.0 from a zero product

@@ -66,26 +66,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--out",
-        metavar="FILE.npz",
-        help="write the trajectory: arrays t (frames,), x and v (frames, n, d), energy (frames,)",
+        metavar="FILE",
+        help="write the trajectory: FILE.npz (arrays t (frames,), x and v (frames, n, d), "
+        "energy (frames,)), FILE.xdmf (+ FILE.h5) or FILE.pvd (+ FILE/*.vtu) for ParaView",
     )
     p.add_argument("--json", action="store_true", help="machine-readable summary")
 
 
 def _check_output_path(path: str, scene_file: str) -> Path:
-    # Fail before a long run, not after it: only a regular file, never the scene itself.
-    from dampstab._io import check_output_file
+    # Fail before a long run, not after it: only regular files (with an .xdmf its .h5), a
+    # known suffix (.npz, .xdmf, .pvd), never the scene itself.
+    from dampstab.particles.export import check_trajectory_output
 
-    return check_output_file(path, inputs=[scene_file], what="--out")
-
-
-def _write_npz(path: Path, trajectory: Trajectory) -> None:
-    import numpy as np
-
-    from dampstab._io import atomic_write
-
-    with atomic_write(path, "wb") as fh:
-        np.savez(fh, t=trajectory.t, x=trajectory.x, v=trajectory.v, energy=trajectory.energy)
+    return check_trajectory_output(path, inputs=[scene_file], what="--out")
 
 
 def _max_steps_option(simulate: Any, max_steps: int | None) -> dict[str, int]:
@@ -161,7 +154,9 @@ def run(args: argparse.Namespace) -> int:
     )
     if out is not None:
         # a diverged run still writes its (finite) partial trajectory: it shows the blow-up
-        _write_npz(out, trajectory)
+        from dampstab.particles.export import write_trajectory
+
+        write_trajectory(out, trajectory, scene)
     rec = _summary_record(trajectory, out)
     if args.json:
         print(dumps(rec))

@@ -25,6 +25,7 @@ from dampstab.particles.forces import (
     Springs,
 )
 from dampstab.particles.generators import chain, grid, random_block
+from dampstab.particles.mesh import from_mesh
 from dampstab.particles.scene import (
     IntegratorSettings,
     Scene,
@@ -49,6 +50,7 @@ __all__ = [
     "Trajectory",
     "analyze_scene",
     "chain",
+    "from_mesh",
     "grid",
     "load_scene",
     "number_of_steps",

@@ -31,6 +31,11 @@ Scene file schema (TOML, read with :mod:`tomllib`)::
     dt = 1e-3
     duration = 1.0
 
+    [mesh]                             # instead of [particles]: a mesh's vertices and edges
+    file = "cloth.obj"                 # relative to this file; see dampstab.particles.mesh
+    k = 100.0                          # and c, density or mass, thickness, bending, fixed
+    density = 0.2                      # (the keys of from_mesh); dimension: the mesh's
+
 Force keys: ``gravity``: ``g``; ``drag``: ``k``; ``springs``: ``pairs``, ``k``,
 ``c``, ``rest_length``, ``clamp_compression``; ``anchor``: ``particles``,
 ``point``, ``k``, ``c``. Every error (unknown or missing key, wrong type or
@@ -995,21 +1000,36 @@ def scene_from_dict(
     dampstab._validation.SceneError: <scene>: dimension must be 1, 2 or 3, got 4
     """
     top = ConfigTable(data, source)
-    dim = top.take_raw("dimension")
-    if isinstance(dim, bool) or not isinstance(dim, int):
+    # a [mesh] table (dampstab.particles.mesh) stands for [particles] and the mesh's springs;
+    # the scene's dimension is then the mesh's unless given
+    has_mesh = top.has("mesh")
+    dim = top.take_raw("dimension", None) if has_mesh else top.take_raw("dimension")
+    if dim is not None and (isinstance(dim, bool) or not isinstance(dim, int)):
         raise SceneError(
             f"{source}: dimension must be an integer 1, 2 or 3, got {_short_repr(dim)}"
         )
-    if dim not in (1, 2, 3):
+    if dim is not None and dim not in (1, 2, 3):
         raise SceneError(f"{source}: dimension must be 1, 2 or 3, got {_short_repr(dim)}")
-    particles_table = top.take_raw("particles")
+    particles_table = top.take_raw("particles", None) if has_mesh else top.take_raw("particles")
     forces_list = top.take_raw("forces", [])
     integrator_table = top.take_raw("integrator", None)
+    mesh_table = top.take_raw("mesh", None)
     top.finish()
 
-    positions, masses, velocities, fixed = _read_particles(
-        particles_table, dim, f"{source}: particles"
-    )
+    mesh_terms: tuple[Force, ...] = ()
+    if has_mesh:
+        from dampstab.particles.mesh import mesh_parts_from_table
+
+        if particles_table is not None:
+            raise SceneError(f"{source}: give [mesh] or [particles], not both")
+        parts = mesh_parts_from_table(mesh_table, dim, where=f"{source}: mesh", path=path)
+        positions, masses, velocities, fixed = parts.positions, parts.masses, None, parts.fixed
+        mesh_terms = parts.force_terms
+        dim = positions.shape[1]
+    else:
+        positions, masses, velocities, fixed = _read_particles(
+            particles_table, dim, f"{source}: particles"
+        )
     n = positions.shape[0]
     ro_positions, ro_masses = _readonly(positions), _readonly(masses)
 
@@ -1025,7 +1045,7 @@ def scene_from_dict(
                 f"{source}: forces[{i}].type must be a string, got {_short_repr(entry)}"
             )
         types.append(entry)
-    terms: list[Force] = []
+    terms: list[Force] = list(mesh_terms)
     names: dict[str, int] = {}
     for i, (table, type_name) in enumerate(zip(forces_list, types, strict=True)):
         where = f"{source}: forces[{i}]"
@@ -1045,6 +1065,8 @@ def scene_from_dict(
             body["name"] = name
         if name in names:
             raise SceneError(f"{where}.name {name!r} is already used by forces[{names[name]}]")
+        if any(term.name == name for term in mesh_terms):
+            raise SceneError(f"{where}.name {name!r} is already used by the [mesh] springs")
         names[name] = i
         info = SceneInfo(
             n=n, dim=dim, positions=ro_positions, masses=ro_masses, where=where, path=path
