@@ -190,3 +190,119 @@ def progress(
     from tqdm import tqdm
 
     return tqdm(iterable, total=total, desc=desc, leave=False, file=sys.stderr)
+
+
+# --------------------------------------------------------------------------- systems
+
+
+class SystemChoice:
+    """The system a command was given: a pair ``(a_x, a_v)``, or a scene file.
+
+    Attributes
+    ----------
+    a_x, a_v : float or None
+        The pair (None for a scene).
+    scene : Scene or None
+        The loaded scene (``--scene FILE``).
+    source : str
+        How it was named, for messages (``"--ax/--av"``, ``"--m/--k/--c"`` or the file).
+    """
+
+    def __init__(
+        self, a_x: float | None, a_v: float | None, scene: Any = None, source: str = ""
+    ) -> None:
+        self.a_x, self.a_v, self.scene, self.source = a_x, a_v, scene, source
+
+
+def add_system_options(p: argparse.ArgumentParser, *, scene: bool = True) -> None:
+    """Declare the ways of naming a system: ``--ax/--av``, ``--m/--k/--c`` and ``--scene``."""
+    group = p.add_argument_group("the system (choose one way)")
+    group.add_argument("--ax", type=finite_float("--ax"), metavar="A", help="a_x = F_x/m (1/s²)")
+    group.add_argument("--av", type=finite_float("--av"), metavar="B", help="a_v = F_v/m (1/s)")
+    group.add_argument("--m", type=finite_float("--m"), metavar="M", help="mass (> 0)")
+    group.add_argument("--k", type=finite_float("--k"), metavar="K", help="stiffness")
+    group.add_argument("--c", type=finite_float("--c"), metavar="C", help="damping coefficient")
+    if scene:
+        group.add_argument(
+            "--scene", metavar="FILE", help="a scene file (TOML): its modes, through its analysis"
+        )
+
+
+def system_from_args(args: argparse.Namespace) -> SystemChoice:
+    """The one system named by :func:`add_system_options`' options (the scene loaded).
+
+    Raises
+    ------
+    CLIError
+        If no way or more than one is used, or a way is incomplete.
+    """
+    from dampstab.regimes import from_mkc
+
+    given = {
+        "--ax/--av": args.ax is not None or args.av is not None,
+        "--m/--k/--c": any(getattr(args, n) is not None for n in "mkc"),
+        "--scene": getattr(args, "scene", None) is not None,
+    }
+    chosen = [name for name, on in given.items() if on]
+    ways = ", ".join(n for n in given if n != "--scene" or hasattr(args, "scene"))
+    if len(chosen) > 1:
+        raise CLIError(f"give one of {ways}, not {' and '.join(chosen)}")
+    if not chosen:
+        raise CLIError(f"no system given: use {ways}")
+    if chosen[0] == "--ax/--av":
+        if args.ax is None or args.av is None:
+            raise CLIError("--ax and --av must be given together")
+        return SystemChoice(args.ax, args.av, source="--ax/--av")
+    if chosen[0] == "--m/--k/--c":
+        missing = [f"--{n}" for n in "mkc" if getattr(args, n) is None]
+        if missing:
+            raise CLIError(f"missing {', '.join(missing)} (--m, --k and --c go together)")
+        a_x, a_v = from_mkc(args.m, args.k, args.c)
+        return SystemChoice(float(a_x), float(a_v), source="--m/--k/--c")
+    from dampstab.particles import load_scene
+
+    return SystemChoice(None, None, scene=load_scene(args.scene), source=args.scene)
+
+
+def add_method_options(p: argparse.ArgumentParser, *, help_default: str) -> None:
+    """``--method a,b`` (repeatable) and ``--methods a b`` (or ``a,b``): one list of integrators."""
+    from dampstab.integrators import METHODS
+
+    p.add_argument(
+        "--method",
+        action="append",
+        metavar="M[,M...]",
+        help=f"integrator(s), comma-separated, repeatable: {', '.join(METHODS)}",
+    )
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        action="extend",
+        metavar="M",
+        help=f"integrators, space- or comma-separated ({help_default})",
+    )
+
+
+def methods_from_args(args: argparse.Namespace) -> list[str] | None:
+    """The integrators of ``--method``/``--methods`` in order, each once; None if neither.
+
+    Raises
+    ------
+    CLIError
+        For an empty list (``--methods ,``).
+    UnknownMethodError
+        For a name not in the registry.
+    """
+    from dampstab._validation import check_choice
+    from dampstab.integrators import METHODS
+
+    given = [*(args.method or ()), *(args.methods or ())]
+    if not given:
+        return None
+    names: list[str] = []
+    for text in given:
+        for name in split_list(text) or ():
+            check_choice(name, "method", METHODS)
+            if name not in names:
+                names.append(name)
+    return names

@@ -1,4 +1,10 @@
-"""``dampstab compare``: every integrator (or a chosen few) at one step on one system."""
+"""``dampstab compare``: every integrator (or a chosen few) at one step on one system.
+
+The system is a pair (``--ax/--av`` or ``--m/--k/--c``) or a scene file (``--scene
+FILE``): then the scene's limiting mode (the mode that sets the step of its reference
+method, see ``dampstab scene``) is compared, which is meaningful only when the scene's
+damping is modal (its modes decouple into independent 2×2 systems).
+"""
 
 from __future__ import annotations
 
@@ -7,24 +13,56 @@ from typing import Any
 
 import numpy as np
 
-from dampstab.cli._common import finite_float, format_float, format_table, print_json, split_list
+from dampstab.cli._common import (
+    CLIError,
+    add_method_options,
+    add_system_options,
+    finite_float,
+    format_float,
+    format_table,
+    methods_from_args,
+    print_json,
+    printable,
+    system_from_args,
+)
 
 NAME = "compare"
-HELP = "compare integrators at one step h on x'' = a_x x + a_v v (stability, accuracy, regime)"
+HELP = (
+    "compare integrators at one step h on x'' = a_x x + a_v v, m/k/c or a scene's limiting mode "
+    "(stability, accuracy, regime)"
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from dampstab.integrators import METHODS
 
-    p.add_argument("--ax", type=finite_float("--ax"), required=True, help="a_x = F_x/m (1/s²)")
-    p.add_argument("--av", type=finite_float("--av"), required=True, help="a_v = F_v/m (1/s)")
+    add_system_options(p)
     p.add_argument("--h", type=finite_float("--h"), required=True, help="time step (s), > 0")
-    p.add_argument(
-        "--methods",
-        metavar="a,b,...",
-        help=f"comma-separated integrators (default all: {', '.join(METHODS)})",
-    )
+    add_method_options(p, help_default=f"default all: {', '.join(METHODS)}")
     p.add_argument("--json", action="store_true", help="a JSON list, one object per method")
+
+
+def _limiting_mode(scene: Any, source: str) -> tuple[float, float, str]:
+    """The (a_x, a_v) of the scene's limiting mode, or a CLIError saying why there is none."""
+    analysis = scene.analyze()
+    method = analysis.reference_method
+    mode = None if method is None else analysis.limiting_mode.get(method)
+    if mode is None:
+        raise CLIError(
+            f"{source}: no mode limits the step (no free, stable-step-limiting mode): "
+            "there is no mode to compare; see dampstab scene"
+        )
+    if analysis.modal is False:
+        raise CLIError(
+            f"{source}: the damping is not modal, so the modes do not decouple and one mode's "
+            "2x2 comparison is not meaningful; use dampstab stepsize --scene or dampstab scene"
+        )
+    what = (
+        f"{source}: limiting mode {mode} of {method} (of {analysis.n_free} free coordinates"
+        + ("" if analysis.complete else ", an estimate")
+        + ")"
+    )
+    return float(analysis.a_x[mode]), float(analysis.a_v[mode]), what
 
 
 def _scalar(value: Any) -> Any:
@@ -33,20 +71,25 @@ def _scalar(value: Any) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dampstab._validation import check_choice
     from dampstab.accuracy import analyze_step, regime_label
     from dampstab.integrators import METHODS, get
 
-    names = split_list(args.methods) if args.methods is not None else list(METHODS)
-    for name in names:
-        check_choice(name, "method", METHODS)
+    names = methods_from_args(args) or list(METHODS)
     integrators = [get(name) for name in names]
-    results = [analyze_step(it, args.h, args.ax, args.av) for it in integrators]
+    system = system_from_args(args)
+    context = None
+    if system.scene is not None:
+        a_x, a_v, context = _limiting_mode(system.scene, system.source)
+    else:
+        a_x, a_v = system.a_x, system.a_v
+    results = [analyze_step(it, args.h, a_x, a_v) for it in integrators]
     if args.json:
         records = []
         for it, res in zip(integrators, results, strict=True):
             record = {"method": it.name, **res.as_dict()}
             record.pop("h", None)
+            if context is not None:
+                record.update(scene=system.source, a_x=a_x, a_v=a_v)
             record.update(
                 h=args.h,
                 force_evaluations=it.force_evaluations,
@@ -85,8 +128,10 @@ def run(args: argparse.Namespace) -> int:
             ]
         )
     exact = regime_label(int(results[0].exact_regime)) if results else "-"
+    if context is not None:
+        print(printable(context))
     print(
-        f"a_x = {format_float(args.ax)}, a_v = {format_float(args.av)}, "
+        f"a_x = {format_float(a_x)}, a_v = {format_float(a_v)}, "
         f"h = {format_float(args.h)}; "
         f"exact regime: {exact}  ((!) = regime not preserved)"
     )
