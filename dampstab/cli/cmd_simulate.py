@@ -36,10 +36,37 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _step_option(text: str) -> float | str:
+    if text.strip().lower() == "auto":
+        return "auto"
+    return finite_float("--dt")(text)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", metavar="FILE", help="scene file (TOML)")
     p.add_argument("--method", help="integrator (default: the scene's [integrator] method)")
-    p.add_argument("--dt", type=finite_float("--dt"), help="time step (default: [integrator] dt)")
+    p.add_argument(
+        "--dt",
+        type=_step_option,
+        help="time step, or 'auto': safety x the stable step of the current linearization "
+        "(default: [integrator] dt)",
+    )
+    p.add_argument(
+        "--safety",
+        type=finite_float("--safety"),
+        default=None,
+        help="with --dt auto: the fraction of the stable step taken, in (0, 1) (default 0.9)",
+    )
+    p.add_argument(
+        "--tol",
+        type=finite_float("--tol"),
+        help="with --dt auto: local error tolerance (step doubling) that limits the step",
+    )
+    p.add_argument(
+        "--max-dt",
+        type=finite_float("--max-dt"),
+        help="with --dt auto: the largest step allowed",
+    )
     p.add_argument(
         "--duration",
         type=finite_float("--duration"),
@@ -92,8 +119,15 @@ def _max_steps_option(simulate: Any, max_steps: int | None) -> dict[str, int]:
 
 
 def _summary_record(trajectory: Trajectory, out: Path | None) -> dict[str, Any]:
+    defaults = getattr(trajectory, "defaults", None)
     return {
         "steps": trajectory.steps,
+        "dt_min": trajectory.dt_min,
+        "dt_max": trajectory.dt_max,
+        "adaptive": trajectory.adaptive,
+        "rejected_steps": trajectory.rejected_steps,
+        "reanalyses": trajectory.reanalyses,
+        "defaults": None if defaults is None else dict(defaults),
         "final_energy": trajectory.final_energy,
         "momentum_drift": trajectory.momentum_drift,
         "diverged": trajectory.diverged,
@@ -107,9 +141,24 @@ def _summary_record(trajectory: Trajectory, out: Path | None) -> dict[str, Any]:
 
 
 def _summary_text(rec: dict[str, Any]) -> str:
-    lines = [
+    if rec["adaptive"]:
+        dt_line = (
+            f"dt                auto: {format_float(rec['dt_min'], 6)} to "
+            f"{format_float(rec['dt_max'], 6)} ({rec['reanalyses']} analyses, "
+            f"{rec['rejected_steps']} rejected steps)"
+        )
+    else:
+        dt_line = f"dt                {format_float(rec['dt'], 10)}"
+    lines = []
+    if rec["defaults"]:
+        chosen = rec["defaults"]
+        lines.append(
+            f"defaults          no [integrator] table: method {chosen['method']}, dt auto, "
+            f"duration {format_float(chosen['duration'], 6)} (10 periods of the slowest mode)"
+        )
+    lines += [
         f"method            {rec['method']}",
-        f"dt                {format_float(rec['dt'], 10)}",
+        dt_line,
         f"steps             {rec['steps']}",
         f"final time        {format_float(rec['final_time'], 10)}",
         f"initial energy    {format_float(rec['initial_energy'], 10)}",
@@ -132,20 +181,36 @@ def run(args: argparse.Namespace) -> int:
     params = parse_numeric_assignments(args.param, "--param")
     scene = load_scene(args.file)
     settings = scene.integrator
-    for option in ("method", "dt", "duration"):
-        if getattr(args, option) is None and getattr(settings, option, None) is None:
+    options = ("method", "dt", "duration")
+    missing = [
+        option
+        for option in options
+        if getattr(args, option) is None and getattr(settings, option, None) is None
+    ]
+    if len(missing) < len(options):  # all three missing: simulate's defaults
+        for option in missing:
             raise CLIError(
                 f"{args.file}: no {option}: pass --{option} or set [integrator] {option}"
             )
+    auto = args.dt == "auto" or len(missing) == len(options)
+    adaptive: dict[str, Any] = {}
+    for option, value in (("safety", args.safety), ("tol", args.tol), ("max_dt", args.max_dt)):
+        if value is None:
+            continue
+        if not auto:
+            raise CLIError(f"--{option.replace('_', '-')} applies to --dt auto only")
+        adaptive[option] = value
 
     def bar(step_indices: Any) -> Any:
-        return progress(step_indices, total=len(step_indices), desc="simulate", quiet=args.json)
+        total = len(step_indices) if hasattr(step_indices, "__len__") else None
+        return progress(step_indices, total=total, desc="simulate", quiet=args.json)
 
     trajectory = simulate(
         scene,
         args.method,
         args.dt,
         args.duration,
+        **adaptive,
         params=params,
         record_every=args.record_every,
         raise_on_divergence=False,
