@@ -63,6 +63,16 @@ MESH_FORMATS: dict[str, str] = {
     ".msh": "Gmsh MSH",
 }
 
+#: file suffix -> the meshio submodule that reads it
+_READERS = {
+    ".obj": "obj",
+    ".ply": "ply",
+    ".stl": "stl",
+    ".vtk": "vtk",
+    ".vtu": "vtu",
+    ".msh": "gmsh",
+}
+
 #: the edges of each cell type used, as pairs of local vertex indices
 _CELL_EDGES: dict[str, tuple[tuple[int, int], ...]] = {
     "line": ((0, 1),),
@@ -151,8 +161,11 @@ def read_mesh(path: str | os.PathLike[str]) -> Any:
     _check_mesh_file(p)
     meshio = _import_meshio()
     readable = (OSError, ValueError, KeyError, IndexError, TypeError, EOFError, AssertionError)
+    # the format's own reader: meshio.read() prints a failed reader's error and calls
+    # sys.exit(1) (meshio 5.3), which a library must not do
+    reader = getattr(meshio, _READERS[suffix]).read
     try:
-        return meshio.read(p)
+        return reader(str(p))
     except (*readable, meshio.ReadError) as exc:  # ReadError derives from Exception only
         reason = str(exc).strip() or type(exc).__name__
         raise MeshError(
