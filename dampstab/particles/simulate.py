@@ -1192,8 +1192,12 @@ def _simulate_auto(
                         _HISTORY_KEEP * state_step
                     ):
                         h = state_step  # keep the history: no restart
-                    last = h >= remaining
-                    if last:
+                    # the last step ends exactly at the duration; one within round-off of
+                    # the step kept is that step (no restart of a method with history)
+                    last = h >= remaining * (1.0 - 1e-9)
+                    if last and h < remaining * (1.0 + 1e-9) and h == state_step:
+                        pass
+                    elif last:
                         h = remaining
                     if step_state is None or h != state_step:
                         # a change of step restarts the method from (x, v): BDF2 with its
