@@ -48,6 +48,7 @@ AREAS: dict[str, str] = {
     "stable_step": "benchmarks.bench_stable_step",
     "scene": "benchmarks.bench_scene",
     "simulate": "benchmarks.bench_simulate",
+    "adaptive": "benchmarks.bench_adaptive",
     "symbolic": "benchmarks.bench_symbolic",
 }
 
