@@ -57,7 +57,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dampstab._validation import InvalidParameterError, SceneError, UnknownMethodError
 
-from . import _assembly
+from .. import _assembly
 
 __all__ = [
     "FORCE_TYPES",
