@@ -1,38 +1,226 @@
-"""Tests of dampstab.particles.forces: every Jacobian against central differences,
-momentum conservation, potentials, the clamp option and validation."""
+"""Tests of dampstab.particles.forces.
+
+The generic checks run on every type in ``FORCE_TYPES`` (each class's own ``example``,
+in 1-, 2- and 3-D, several seeds), on named variants of the built-in forces, and on a
+throwaway force that a fixture registers: Jacobians against central differences,
+internal forces and their Jacobian columns summing to zero, ``F(x, 0) = −∇V`` with the
+class's ``potential_energy`` as the reference, the semidefiniteness certificates
+against dense eigenvalues, constant Jacobians of ``linear`` forces, the scene-file
+round trip and unknown keys refused. Then the specific laws: springs, the clamp,
+drag and gravity, assembly, validation and the registry."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
-from collections.abc import Callable
+import tomllib
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, ClassVar
 
 import numpy as np
 import pytest
+import scipy.linalg
 import scipy.sparse as sp
-from _finite_differences import central_difference
+from _finite_differences import central_difference, force_jacobians
 
 from dampstab._validation import InvalidParameterError, SceneError, UnknownMethodError
+from dampstab.particles import Scene, load_scene, scene_from_dict
 from dampstab.particles.forces import (
     FORCE_TYPES,
     AnchorSprings,
     ConfigTable,
     Force,
+    ForceExample,
     Gravity,
     LinearDrag,
     SceneInfo,
     Springs,
     assemble_pair_blocks,
     force_type,
+    register_force,
 )
 
-Case = tuple[Force, np.ndarray, np.ndarray, np.ndarray]
+DIMS = (1, 2, 3)
+SEEDS = (0, 1, 2)
 
 
 def _random_state(n: int, dim: int, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed)
     return rng.standard_normal((n, dim)), rng.standard_normal((n, dim)), rng.uniform(0.5, 2.0, n)
+
+
+# ------------------------------------------------------------------------------------------
+# the generic checks: each takes a ForceExample and returns None when it checked something,
+# or the reason it does not apply
+# ------------------------------------------------------------------------------------------
+
+
+def check_jacobians_match_central_differences(example: ForceExample) -> str | None:
+    force, x, v, m = example
+    f = force.evaluate(x, v, m)
+    assert f.shape == x.shape and np.all(np.isfinite(f))
+    f_x, f_v = force.jacobians(x, v, m)
+    for matrix in (f_x, f_v, *force.solver_jacobians(x, v, m)):
+        assert sp.issparse(matrix) and matrix.format == "csr"
+        assert matrix.shape == (x.size, x.size)
+    ref_x, ref_v = force_jacobians(force, x, v, m)
+    scale = max(1.0, np.abs(ref_x).max(), np.abs(ref_v).max())
+    np.testing.assert_allclose(f_x.toarray(), ref_x, rtol=0, atol=1e-7 * scale)
+    np.testing.assert_allclose(f_v.toarray(), ref_v, rtol=0, atol=1e-7 * scale)
+    return None
+
+
+def check_internal_forces_sum_to_zero(example: ForceExample) -> str | None:
+    force, x, v, m = example
+    if not force.conserves_momentum:
+        return f"{type(force).__name__} is an external force"
+    n, d = x.shape
+    f = force.evaluate(x, v, m)
+    np.testing.assert_allclose(f.sum(axis=0), 0.0, atol=1e-14 * np.abs(f).max() * n**2)
+    # the total force is zero in every state, so are its derivatives: the Jacobians'
+    # columns sum to zero per component (translations exert no force)
+    for matrix in force.jacobians(x, v, m):
+        sums = np.asarray(matrix.sum(axis=0)).ravel().reshape(n, d)
+        np.testing.assert_allclose(sums, 0.0, atol=1e-13 * n * max(1.0, abs(matrix).max()))
+    return None
+
+
+def check_conservative_part_is_minus_the_gradient_of_the_potential(
+    example: ForceExample,
+) -> str | None:
+    force, x, _, m = example
+    if np.isnan(force.potential_energy(x, m)):
+        return f"{type(force).__name__} has no potential"
+    step = 1e-6 * max(1.0, float(np.abs(x).max()))
+    gradient = central_difference(lambda y: force.potential_energy(y, m), x, step).ravel()
+    np.testing.assert_allclose(
+        force.evaluate(x, np.zeros_like(x), m).ravel(),
+        -gradient,
+        rtol=0,
+        atol=1e-7 * max(1.0, np.abs(gradient).max()),
+    )
+    return None
+
+
+def check_semidefinite_certificates_never_lie(example: ForceExample) -> str | None:
+    """When a term certifies −F_x or −F_v symmetric PSD, a dense eigvalsh agrees (also at
+    rest, where the springs' certificate applies)."""
+    force, x, v, m = example
+    certified = 0
+    for velocities in (v, np.zeros_like(v)):
+        f_x, f_v = force.jacobians(x, velocities, m)
+        for certificate, jacobian in (
+            (force.stiffness_is_semidefinite, f_x),
+            (force.damping_is_semidefinite, f_v),
+        ):
+            answer = certificate(x, velocities, m)
+            assert isinstance(answer, (bool, np.bool_))
+            if not answer:
+                continue
+            certified += 1
+            matrix = -jacobian.toarray()
+            scale = max(np.abs(matrix).max(), np.finfo(float).tiny)
+            np.testing.assert_allclose(matrix, matrix.T, rtol=0, atol=1e-14 * scale)
+            lowest = scipy.linalg.eigvalsh(0.5 * (matrix + matrix.T))[0]
+            assert lowest >= -1e-13 * scale * x.size, (certificate.__name__, lowest)
+    return None if certified else f"{type(force).__name__} certified nothing here"
+
+
+def check_linear_forces_have_constant_jacobians(example: ForceExample) -> str | None:
+    force, x, v, m = example
+    if not force.linear:
+        return f"this {type(force).__name__} is not linear"
+    rng = np.random.default_rng(9)
+    dx, dv = rng.standard_normal(x.shape), rng.standard_normal(v.shape)
+    f = force.evaluate(x, v, m)
+    f_x, f_v = force.jacobians(x, v, m)
+    g_x, g_v = force.jacobians(x + dx, v + dv, m)
+    for here, there in ((f_x, g_x), (f_v, g_v)):
+        np.testing.assert_allclose(here.toarray(), there.toarray(), rtol=1e-12, atol=1e-12)
+    predicted = f + (f_x @ dx.ravel() + f_v @ dv.ravel()).reshape(x.shape)
+    np.testing.assert_allclose(force.evaluate(x + dx, v + dv, m), predicted, rtol=1e-12, atol=1e-12)
+    return None
+
+
+def check_scene_file_round_trip(example: ForceExample) -> str | None:
+    """``to_config`` → a scene file (TOML text) → loaded through the registry: the same
+    type, name and table, the same forces and Jacobians bit for bit."""
+    force, x, v, m = example
+    try:
+        table = force.to_config()
+    except NotImplementedError:
+        return f"{type(force).__name__} cannot be written to a scene file"
+    assert table["type"] == force.type_name and table["name"] == force.name
+    text = Scene(positions=x, masses=m, force_terms=(force,), velocities=v).to_toml()
+    loaded = scene_from_dict(tomllib.loads(text), source="round-trip.toml")
+    (term,) = loaded.force_terms
+    assert type(term) is type(force) and term.name == force.name
+    assert term.to_config() == table
+    np.testing.assert_array_equal(loaded.positions, x)
+    np.testing.assert_array_equal(term.evaluate(x, v, m), force.evaluate(x, v, m))
+    for read, original in zip(term.jacobians(x, v, m), force.jacobians(x, v, m), strict=True):
+        np.testing.assert_array_equal(read.toarray(), original.toarray())
+    return None
+
+
+def check_unknown_keys_are_refused(example: ForceExample) -> str | None:
+    force, x, _, m = example
+    try:
+        table = force.to_config()
+    except NotImplementedError:
+        return f"{type(force).__name__} cannot be written to a scene file"
+    body = {key: value for key, value in table.items() if key != "type"}
+    info = SceneInfo(n=x.shape[0], dim=x.shape[1], positions=x, masses=m, where="t.toml: forces[0]")
+    with pytest.raises(SceneError, match=r"t\.toml: forces\[0\]: unknown key 'no_such_key'"):
+        type(force).from_config({**body, "no_such_key": 1}, scene_info=info)
+    return None
+
+
+GENERIC_CHECKS: dict[str, Callable[[ForceExample], str | None]] = {
+    check.__name__.removeprefix("check_"): check
+    for check in (
+        check_jacobians_match_central_differences,
+        check_internal_forces_sum_to_zero,
+        check_conservative_part_is_minus_the_gradient_of_the_potential,
+        check_semidefinite_certificates_never_lie,
+        check_linear_forces_have_constant_jacobians,
+        check_scene_file_round_trip,
+        check_unknown_keys_are_refused,
+    )
+}
+
+
+def registered_examples(type_name: str, dim: int) -> Iterator[ForceExample]:
+    """The registered class's own examples in ``dim``-D, one per seed (through the registry)."""
+    cls = force_type(type_name)
+    for seed in SEEDS:
+        example = cls.example(np.random.default_rng(seed), dim)
+        n = example.x.shape[0]
+        assert isinstance(example.force, cls)
+        assert example.x.shape == example.v.shape == (n, dim) and example.masses.shape == (n,)
+        example.force.check_compatible(n, dim)
+        yield example
+
+
+def run_generic_check(name: str, examples: Iterator[ForceExample]) -> list[str]:
+    """Run one check on every example; the reasons it did not apply (empty: all checked)."""
+    return [reason for example in examples if (reason := GENERIC_CHECKS[name](example))]
+
+
+@pytest.mark.parametrize("dim", DIMS)
+@pytest.mark.parametrize("check", list(GENERIC_CHECKS))
+@pytest.mark.parametrize("type_name", list(FORCE_TYPES))
+def test_every_registered_force_passes_the_generic_checks(type_name, check, dim):
+    reasons = run_generic_check(check, registered_examples(type_name, dim))
+    if len(reasons) == len(SEEDS):
+        pytest.skip(reasons[0])
+
+
+# ------------------------------------------------------------------------------------------
+# named variants of the built-in forces, through the same checks
+# ------------------------------------------------------------------------------------------
 
 
 def _all_pairs(n: int, count: int, seed: int) -> np.ndarray:
@@ -47,7 +235,7 @@ def _all_pairs(n: int, count: int, seed: int) -> np.ndarray:
 
 def springs_case(
     dim: int, *, compression: float, damping: bool, clamp: bool = False, seed: int = 0
-) -> Case:
+) -> ForceExample:
     """Random springs in ``dim``-D; rest lengths = distance · (1 + compression ± 0.3)."""
     n = 6
     x, v, m = _random_state(n, dim, seed)
@@ -57,7 +245,7 @@ def springs_case(
     rest = distance * (1.0 + compression + 0.3 * rng.uniform(-1, 1, len(pairs)))
     k = rng.uniform(1.0, 5.0, len(pairs))
     c = rng.uniform(0.1, 2.0, len(pairs)) if damping else 0.0
-    return (
+    return ForceExample(
         Springs(pairs, k=k, rest_length=np.maximum(rest, 0.0), c=c, clamp_compression=clamp),
         x,
         v,
@@ -65,10 +253,8 @@ def springs_case(
     )
 
 
-def _sph_case() -> Case:
+def _sph_case() -> ForceExample:
     """The registry's lazy "sph" entry, through the example scene file (perturbed state)."""
-    from dampstab.particles import load_scene
-
     path = Path(__file__).resolve().parent.parent / "examples" / "sph_column.toml"
     if not path.exists():  # pragma: no cover
         pytest.skip("no SPH example scene")
@@ -78,12 +264,12 @@ def _sph_case() -> Case:
     h = float(getattr(force, "h", 0.02))
     x = scene.positions + 0.05 * h * rng.standard_normal(scene.positions.shape)
     v = 0.1 * rng.standard_normal(scene.positions.shape)
-    return force, x, v, np.array(scene.masses)
+    return ForceExample(force, x, v, np.array(scene.masses))
 
 
-def _cases() -> dict[str, Callable[[], Case]]:
-    cases: dict[str, Callable[[], Case]] = {}
-    for dim in (1, 2, 3):
+def _cases() -> dict[str, Callable[[], ForceExample]]:
+    cases: dict[str, Callable[[], ForceExample]] = {}
+    for dim in DIMS:
         cases[f"springs-{dim}d-stretched"] = lambda d=dim: springs_case(
             d, compression=-0.4, damping=True
         )
@@ -96,26 +282,27 @@ def _cases() -> dict[str, Callable[[], Case]]:
         cases[f"springs-{dim}d-undamped"] = lambda d=dim: springs_case(
             d, compression=0.2, damping=False, seed=3
         )
-        cases[f"springs-{dim}d-zero-rest"] = lambda d=dim: (
+        cases[f"springs-{dim}d-zero-rest"] = lambda d=dim: ForceExample(
             Springs([[0, 1], [1, 2]], k=[2.0, 3.0], rest_length=0.0, c=[0.5, 0.0]),
             *_random_state(3, d, 7),
         )
-        cases[f"anchor-{dim}d"] = lambda d=dim: (
+        cases[f"springs-{dim}d-zero-rest-undamped"] = lambda d=dim: ForceExample(
+            Springs([[0, 1], [2, 1]], k=[2.0, 3.0], rest_length=0.0), *_random_state(3, d, 8)
+        )
+        cases[f"anchor-{dim}d"] = lambda d=dim: ForceExample(
             AnchorSprings(
                 [0, 2, 3], np.arange(d, dtype=float), k=[1.0, 2.0, 3.0], c=[0.5, 0.0, 1.5]
             ),
             *_random_state(5, d, 1),
         )
-        cases[f"drag-{dim}d"] = lambda d=dim: (
-            LinearDrag(np.linspace(0.1, 1.0, 4)),
-            *_random_state(4, d, 2),
+        cases[f"drag-{dim}d"] = lambda d=dim: ForceExample(
+            LinearDrag(np.linspace(0.1, 1.0, 4)), *_random_state(4, d, 2)
         )
-        cases[f"gravity-{dim}d"] = lambda d=dim: (
-            Gravity(-np.arange(1.0, d + 1.0)),
-            *_random_state(4, d, 3),
+        cases[f"gravity-{dim}d"] = lambda d=dim: ForceExample(
+            Gravity(-np.arange(1.0, d + 1.0)), *_random_state(4, d, 3)
         )
     cases["sph-1d-column"] = _sph_case
-    cases["anchor-2d-points"] = lambda: (
+    cases["anchor-2d-points"] = lambda: ForceExample(
         AnchorSprings([1, 0], [[0.0, 1.0], [2.0, -1.0]], k=4.0, c=0.25),
         *_random_state(3, 2, 5),
     )
@@ -125,67 +312,275 @@ def _cases() -> dict[str, Callable[[], Case]]:
 CASES = _cases()
 
 
-def central_differences(
-    force: Force, x: np.ndarray, v: np.ndarray, m: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Dense (∂F/∂x, ∂F/∂v) by central differences (step 1e-6·scale)."""
-    h_x = 1e-6 * max(1.0, float(np.max(np.abs(x))))
-    h_v = 1e-6 * max(1.0, float(np.max(np.abs(v))))
-    jx = central_difference(lambda y: force.evaluate(y, v, m), x, h_x)
-    jv = central_difference(lambda u: force.evaluate(x, u, m), v, h_v)
-    return jx, jv
-
-
+@pytest.mark.parametrize("check", list(GENERIC_CHECKS))
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_jacobians_match_central_differences(case):
+def test_named_variants_pass_the_generic_checks(case, check):
+    (reason,) = run_generic_check(check, iter([CASES[case]()])) or [None]
+    if reason:
+        pytest.skip(reason)
+
+
+@pytest.mark.parametrize("case", sorted(c for c in CASES if c.startswith("springs")))
+def test_springs_conserve_momentum_and_angular_momentum(case):
     force, x, v, m = CASES[case]()
-    f_x, f_v = force.jacobians(x, v, m)
-    for matrix in (f_x, f_v):
-        assert sp.issparse(matrix) and matrix.format == "csr"
-        assert matrix.shape == (x.size, x.size)
-    ref_x, ref_v = central_differences(force, x, v, m)
-    scale = max(1.0, np.abs(ref_x).max(), np.abs(ref_v).max())
-    np.testing.assert_allclose(f_x.toarray(), ref_x, rtol=0, atol=1e-7 * scale)
-    np.testing.assert_allclose(f_v.toarray(), ref_v, rtol=0, atol=1e-7 * scale)
-
-
-@pytest.mark.parametrize("case", sorted(CASES))
-def test_forces_have_the_state_shape_and_linear_forces_are_affine(case):
-    force, x, v, m = CASES[case]()
-    f = force.evaluate(x, v, m)
-    assert f.shape == x.shape and np.all(np.isfinite(f))
-    if force.linear:
-        rng = np.random.default_rng(9)
-        dx, dv = rng.standard_normal(x.shape), rng.standard_normal(v.shape)
-        f_x, f_v = force.jacobians(x, v, m)
-        predicted = f + (f_x @ dx.ravel() + f_v @ dv.ravel()).reshape(x.shape)
-        np.testing.assert_allclose(
-            force.evaluate(x + dx, v + dv, m), predicted, rtol=1e-12, atol=1e-12
-        )
-
-
-@pytest.mark.parametrize("case", sorted(CASES))
-def test_internal_forces_conserve_momentum(case):
-    force, x, v, m = CASES[case]()
-    if case.startswith("springs"):
-        assert force.conserves_momentum
-    if not force.conserves_momentum:
-        pytest.skip(f"{type(force).__name__} is an external force")
+    assert force.conserves_momentum
     f = force.evaluate(x, v, m)
     scale = np.abs(f).max()
-    np.testing.assert_allclose(f.sum(axis=0), 0.0, atol=1e-14 * scale * x.shape[0] ** 2)
-    if x.shape[1] >= 2 and isinstance(force, Springs):
+    if x.shape[1] >= 2:
         torque = np.cross(x, f) if x.shape[1] == 3 else x[:, 0] * f[:, 1] - x[:, 1] * f[:, 0]
         np.testing.assert_allclose(
             np.sum(torque, axis=0), 0.0, atol=1e-13 * scale * np.abs(x).max() * len(force.pairs)
         )
-    # the Jacobian of a momentum-conserving force has zero column sums per component
-    # (the total force is zero in every state, so are its derivatives)
-    f_x, f_v = force.jacobians(x, v, m)
-    d = x.shape[1]
-    for matrix in (f_x, f_v):
-        sums = np.asarray(matrix.sum(axis=0)).ravel().reshape(-1, d)
-        np.testing.assert_allclose(sums, 0.0, atol=1e-12 * max(1.0, abs(matrix).max()))
+
+
+def test_the_springs_certificate_is_exercised():
+    """The stretched cases at rest certify −F_x (so the eigenvalue check above ran on it)."""
+    force, x, _, m = CASES["springs-3d-stretched"]()
+    assert force.stiffness_is_semidefinite(x, np.zeros_like(x), m)
+    compressed, x, _, m = CASES["springs-3d-compressed"]()
+    assert not compressed.stiffness_is_semidefinite(x, np.zeros_like(x), m)
+
+
+# ------------------------------------------------------------------------------------------
+# a throwaway force: registered by a fixture, checked by the generic checks, nothing else
+# ------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class QuarticWell(Force):
+    """``V = (a/4) Σ_i |x_i − p|⁴`` and drag ``−c v``: ``F_x`` blocks ``−a(|r|² I + 2 r rᵀ)``."""
+
+    a: float
+    point: np.ndarray
+    c: float = 0.0
+    name: str = "well"
+    type_name: ClassVar[str] = "test_quartic_well"
+
+    def _offsets(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r = x - self.point
+        return r, np.einsum("nk,nk->n", r, r)
+
+    def evaluate(self, x, v, masses):
+        r, r2 = self._offsets(x)
+        return -self.a * r2[:, None] * r - self.c * v
+
+    def jacobians(self, x, v, masses):
+        r, r2 = self._offsets(x)
+        d = x.shape[1]
+        blocks = -self.a * (r2[:, None, None] * np.eye(d) + 2.0 * r[:, :, None] * r[:, None, :])
+        f_x = sp.csr_matrix(sp.block_diag(list(blocks), format="csr"))
+        return f_x, sp.csr_matrix(-self.c * sp.identity(x.size, format="csr"))
+
+    def potential_energy(self, x, masses):
+        return float(0.25 * self.a * np.sum(self._offsets(x)[1] ** 2))
+
+    def stiffness_is_semidefinite(self, x, v, masses):
+        return self.a >= 0
+
+    def damping_is_semidefinite(self, x, v, masses):
+        return self.c >= 0
+
+    def to_config(self) -> dict[str, Any]:
+        return {
+            "type": self.type_name,
+            "name": self.name,
+            "a": self.a,
+            "point": self.point.tolist(),
+            "c": self.c,
+        }
+
+    @classmethod
+    def from_config(cls, table: Mapping[str, Any], *, scene_info: SceneInfo) -> QuarticWell:
+        cfg = ConfigTable(table, scene_info.where)
+        name = cfg.take_name(cls.type_name)
+        a = cfg.take_float("a")
+        point = cfg.take_array("point", (scene_info.dim,))
+        c = cfg.take_float("c", 0.0)
+        cfg.finish()
+        return cls(a, point, c, name=name)
+
+    @classmethod
+    def example(cls, rng: np.random.Generator, dim: int) -> ForceExample:
+        well = cls(float(rng.uniform(0.5, 2.0)), rng.standard_normal(dim), float(rng.random()))
+        return ForceExample(well, *_random_state(3, dim, int(rng.integers(1000))))
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class CentroidSpring(Force):
+    """``F_i = −k (x_i − x̄)``: every particle pulled to the centroid (linear and internal)."""
+
+    k: float
+    name: str = "centroid"
+    type_name: ClassVar[str] = "test_centroid_spring"
+
+    def evaluate(self, x, v, masses):
+        return -self.k * (x - x.mean(axis=0))
+
+    def jacobians(self, x, v, masses):
+        n, d = x.shape
+        centring = np.eye(n) - np.full((n, n), 1.0 / n)
+        return sp.csr_matrix(-self.k * np.kron(centring, np.eye(d))), sp.csr_matrix(
+            (x.size, x.size)
+        )
+
+    @property
+    def linear(self) -> bool:
+        return True
+
+    @property
+    def conserves_momentum(self) -> bool:
+        return True
+
+    def potential_energy(self, x, masses):
+        return float(0.5 * self.k * np.sum((x - x.mean(axis=0)) ** 2))
+
+    def stiffness_is_semidefinite(self, x, v, masses):
+        return True
+
+    def damping_is_semidefinite(self, x, v, masses):
+        return True
+
+    def to_config(self) -> dict[str, Any]:
+        return {"type": self.type_name, "name": self.name, "k": self.k}
+
+    @classmethod
+    def from_config(cls, table: Mapping[str, Any], *, scene_info: SceneInfo) -> CentroidSpring:
+        cfg = ConfigTable(table, scene_info.where)
+        name = cfg.take_name(cls.type_name)
+        k = cfg.take_float("k", nonnegative=True)
+        cfg.finish()
+        return cls(k, name=name)
+
+    @classmethod
+    def example(cls, rng: np.random.Generator, dim: int) -> ForceExample:
+        return ForceExample(cls(float(rng.uniform(0.5, 3.0))), *_random_state(4, dim, 11))
+
+
+@pytest.fixture
+def registered() -> Iterator[Callable[[type[Force]], str]]:
+    """``registered(cls)`` registers a force class for this test only; returns its name."""
+    added: list[str] = []
+
+    def register(cls: type[Force]) -> str:
+        register_force(cls)
+        added.append(cls.type_name)
+        return cls.type_name
+
+    yield register
+    for name in added:
+        FORCE_TYPES.pop(name, None)
+
+
+def _not_applied(name: str) -> set[str]:
+    return {
+        check
+        for check in GENERIC_CHECKS
+        for dim in DIMS
+        if run_generic_check(check, registered_examples(name, dim))
+    }
+
+
+def test_registered_throwaway_forces_get_every_generic_check(registered):
+    """Two forces defined here, registered and nothing else: every generic check runs on
+    them (all but the two that do not apply to an external nonlinear well)."""
+    well, centroid = registered(QuarticWell), registered(CentroidSpring)
+    assert force_type(well) is QuarticWell and force_type(centroid) is CentroidSpring
+    assert _not_applied(centroid) == set()
+    assert _not_applied(well) == {
+        "internal_forces_sum_to_zero",
+        "linear_forces_have_constant_jacobians",
+    }
+    # a scene file names them by their types, through the same registry
+    text = "dimension = 1\n[particles]\nmass = 1.0\npositions = [0.5, 2.0]\n[[forces]]\n"
+    text += f'type = "{well}"\na = 2.0\npoint = [0.0]\n[[forces]]\ntype = "{centroid}"\nk = 1.0\n'
+    first, second = scene_from_dict(tomllib.loads(text)).force_terms
+    assert isinstance(first, QuarticWell) and isinstance(second, CentroidSpring)
+
+
+class _WrongJacobian(QuarticWell):
+    type_name: ClassVar[str] = "test_wrong_jacobian"
+
+    def jacobians(self, x, v, masses):
+        f_x, f_v = super().jacobians(x, v, masses)
+        return sp.csr_matrix(0.99 * f_x), f_v
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class _LyingCertificate(QuarticWell):
+    """A hill (a < 0) that claims its stiffness is PSD."""
+
+    type_name: ClassVar[str] = "test_lying_certificate"
+
+    @classmethod
+    def example(cls, rng: np.random.Generator, dim: int) -> ForceExample:
+        return ForceExample(cls(-1.0, np.zeros(dim)), *_random_state(3, dim, 0))
+
+    def stiffness_is_semidefinite(self, x, v, masses):
+        return True
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class _FalselyLinear(QuarticWell):
+    type_name: ClassVar[str] = "test_falsely_linear"
+
+    @property
+    def linear(self) -> bool:
+        return True
+
+
+@pytest.mark.parametrize(
+    "cls, check",
+    [
+        (_WrongJacobian, "jacobians_match_central_differences"),
+        (_LyingCertificate, "semidefinite_certificates_never_lie"),
+        (_FalselyLinear, "linear_forces_have_constant_jacobians"),
+    ],
+)
+def test_the_generic_checks_catch_a_wrong_force(registered, cls, check):
+    name = registered(cls)
+    with pytest.raises(AssertionError):
+        run_generic_check(check, registered_examples(name, 2))
+
+
+def test_register_force_refuses_what_the_generic_tests_could_not_check(registered):
+    class NoExample(QuarticWell):
+        type_name: ClassVar[str] = "test_no_example"
+        example = Force.example
+
+    class Nameless(QuarticWell):
+        type_name: ClassVar[str] = ""
+
+    class Impostor(QuarticWell):
+        type_name: ClassVar[str] = "springs"
+
+    with pytest.raises(InvalidParameterError, match="must implement the classmethod example"):
+        register_force(NoExample)
+    with pytest.raises(InvalidParameterError, match="type_name must be a non-empty string"):
+        register_force(Nameless)
+    with pytest.raises(InvalidParameterError, match="'springs' is already registered"):
+        register_force(Impostor)
+    with pytest.raises(InvalidParameterError, match="must be a Force subclass"):
+        register_force(dict)  # type: ignore[arg-type]
+    with pytest.raises(InvalidParameterError, match="'module:Class' with a type_name"):
+        register_force("dampstab.sph:SPHForce")  # type: ignore[arg-type]
+    with pytest.raises(InvalidParameterError, match="differs from"):
+        register_force(QuarticWell, type_name="well")
+    registered(QuarticWell)
+    assert register_force(QuarticWell) is QuarticWell  # registering it again is harmless
+    assert "test_no_example" not in FORCE_TYPES and "" not in FORCE_TYPES
+    assert FORCE_TYPES["springs"] is Springs
+
+
+def test_registry_types_and_lazy_sph_entry():
+    assert list(FORCE_TYPES)[:5] == ["gravity", "drag", "springs", "anchor", "sph"]
+    for name, entry in FORCE_TYPES.items():
+        if isinstance(entry, str):
+            assert name == "sph" and entry == "dampstab.sph:SPHForce"
+        else:
+            assert issubclass(entry, Force) and entry.type_name == name
+    with pytest.raises(UnknownMethodError, match="unknown force type 'spring'"):
+        force_type("spring")
+    assert force_type("sph").type_name == "sph"  # the lazy entry resolves to its class
 
 
 def test_spring_on_two_particles_is_equal_and_opposite_along_the_spring():
@@ -253,21 +648,6 @@ def test_damping_position_derivative_vanishes_at_rest_and_breaks_symmetry_when_m
     moving = force.jacobians(x, v, m)[0].toarray()
     np.testing.assert_allclose(at_rest, at_rest.T, atol=1e-13)
     assert np.abs(moving - moving.T).max() > 1e-3
-
-
-@pytest.mark.parametrize(
-    "case", sorted(c for c in CASES if c.split("-")[0] in ("springs", "anchor", "gravity"))
-)
-def test_conservative_part_is_minus_the_gradient_of_the_potential(case):
-    force, x, _, m = CASES[case]()
-    zero = np.zeros_like(x)
-    gradient = central_difference(lambda y: force.potential_energy(y, m), x, 1e-6).ravel()
-    np.testing.assert_allclose(
-        force.evaluate(x, zero, m).ravel(),
-        -gradient,
-        rtol=0,
-        atol=1e-7 * max(1.0, np.abs(gradient).max()),
-    )
 
 
 def test_drag_has_no_potential_and_gravity_has_zero_jacobians():
@@ -419,16 +799,6 @@ def test_config_table_rejects_every_unknown_key():
     cfg.take_float("a")
     with pytest.raises(SceneError, match=r"f.toml: x: unknown keys 'b', 'c' \(allowed: a\)"):
         cfg.finish()
-
-
-def test_registry_types_and_lazy_sph_entry():
-    for name, entry in FORCE_TYPES.items():
-        if isinstance(entry, str):
-            assert name == "sph" and entry == "dampstab.sph:SPHForce"
-        else:
-            assert issubclass(entry, Force) and entry.type_name == name
-    with pytest.raises(UnknownMethodError, match="unknown force type 'spring'"):
-        force_type("spring")
 
 
 def test_scenes_without_sph_never_import_it():

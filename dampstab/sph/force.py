@@ -20,7 +20,13 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from .._validation import InvalidParameterError, SceneError, as_finite_array, check_choice
-from ..particles.forces import ConfigTable, Force, SceneInfo, assemble_pair_blocks
+from ..particles.forces import (
+    ConfigTable,
+    Force,
+    ForceExample,
+    SceneInfo,
+    assemble_pair_blocks,
+)
 from . import _pair_loops
 from .kernels import KERNELS, Kernel
 from .kernels import kernel as get_kernel
@@ -351,6 +357,21 @@ class SPHForce(Force):
         speed = _number(sound_speed, "sound_speed")
         stiffness = _stiffness_from_sound_speed(density0, speed, gamma)
         return cls(h=h, rest_density=density0, stiffness=stiffness, **options)
+
+    @classmethod
+    def example(cls, rng: np.random.Generator, dim: int) -> ForceExample:
+        """A perturbed lattice of water-like particles (h = 1.3 Δx), Tait or linear EOS with
+        laminar viscosity, random velocities (for the generic tests of ``tests/test_forces.py``)."""
+        spacing, count = 0.1, {1: 8, 2: 4, 3: 3}[dim]
+        axes = np.meshgrid(*[np.arange(count) * spacing] * dim, indexing="ij")
+        x = np.stack(axes, axis=-1).reshape(-1, dim)
+        x = x + rng.normal(scale=0.02, size=x.shape)
+        masses = 1000.0 * spacing**dim * rng.uniform(1.0, 1.2, x.shape[0])
+        eos = "tait" if rng.random() < 0.5 else "linear"
+        force = cls.with_sound_speed(
+            1.3 * spacing, 1000.0, 10.0, eos=eos, viscosity=float(rng.uniform(0.1, 0.5))
+        )
+        return ForceExample(force, x, rng.standard_normal(x.shape), masses)
 
     @classmethod
     def from_config(cls, table: Mapping[str, Any], *, scene_info: SceneInfo) -> SPHForce:

@@ -20,18 +20,30 @@ To add a force type:
 1. subclass :class:`Force` (a frozen dataclass with a ``name`` field is the
    house style) and set ``type_name``; implement :meth:`Force.evaluate` and
    :meth:`Force.jacobians`, vectorized (no Python loop per particle or pair);
-   override :attr:`Force.linear`, :attr:`Force.conserves_momentum` and
-   :meth:`Force.potential_energy` where they apply;
+   override :attr:`Force.linear`, :attr:`Force.conserves_momentum`,
+   :meth:`Force.potential_energy` and the certificates
+   :meth:`Force.stiffness_is_semidefinite` / :meth:`Force.damping_is_semidefinite`
+   where they apply;
 2. implement :meth:`Force.from_config`, reading the TOML table through a
    :class:`ConfigTable` so that wrong types, shapes and unknown keys give a
-   :class:`~dampstab._validation.SceneError` naming the key and the file;
-3. register it: decorate the class with :func:`register_force` (or register a
+   :class:`~dampstab._validation.SceneError` naming the key and the file, and
+   :meth:`Force.to_config`, its inverse;
+3. implement the classmethod :meth:`Force.example` -- a small random valid
+   instance and a state to check it at;
+4. register it: decorate the class with :func:`register_force` (or register a
    lazy ``"module:Class"`` string for forces with heavy imports), which adds it to
    :data:`FORCE_TYPES`.
 
-The generic tests in ``tests/test_forces.py`` are parametrized over the
-registered types, so a new force is checked against central differences and for
-momentum conservation automatically once it has an example configuration there.
+Nothing else: the generic tests in ``tests/test_forces.py`` iterate
+:data:`FORCE_TYPES` and check every registered force on its own example
+(Jacobians against central differences, momentum, ``F = −∇V`` with its own
+:meth:`Force.potential_energy` as the reference, the certificates against
+eigenvalues, constant Jacobians of ``linear`` forces, the scene-file round trip).
+
+Modules: ``_base`` (the base class and the registry), ``_config`` (reading TOML
+tables), ``_pairs`` (assembly of pair Jacobians),
+:mod:`~dampstab.particles.forces.simple` (gravity, drag) and
+:mod:`~dampstab.particles.forces.springs` (springs, anchors).
 
 References
 ----------
@@ -44,7 +56,7 @@ References
 from __future__ import annotations
 
 # (the private names are used by the scene loader and tests/test_assembly.py)
-from ._base import FORCE_TYPES, Force, force_type, register_force
+from ._base import FORCE_TYPES, Force, ForceExample, force_type, register_force
 from ._config import ConfigTable, SceneInfo, _float_array, _short_repr  # noqa: F401
 from ._pairs import (  # noqa: F401
     _assemble_on_pattern,
@@ -60,6 +72,7 @@ __all__ = [
     "AnchorSprings",
     "ConfigTable",
     "Force",
+    "ForceExample",
     "Gravity",
     "LinearDrag",
     "SceneInfo",

@@ -8,6 +8,7 @@ from __future__ import annotations
 import abc
 import importlib
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -18,7 +19,7 @@ from dampstab._validation import InvalidParameterError, UnknownMethodError
 
 from ._config import SceneInfo
 
-__all__ = ["FORCE_TYPES", "Force", "force_type", "register_force"]
+__all__ = ["FORCE_TYPES", "Force", "ForceExample", "force_type", "register_force"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -31,6 +32,37 @@ def _zero_matrix(size: int) -> SparseMatrix:
 
 def _diagonal_matrix(diagonal: FloatArray) -> SparseMatrix:
     return sp.csr_matrix(sp.diags(diagonal, format="csr"))
+
+
+@dataclass(frozen=True, eq=False)
+class ForceExample:
+    """A force and a state to check it at: what :meth:`Force.example` returns.
+
+    Attributes
+    ----------
+    force : Force
+        A small valid instance.
+    x, v : ndarray, shape (n, d)
+        Positions and velocities, away from the force's singular states.
+    masses : ndarray, shape (n,)
+        Particle masses (> 0).
+    """
+
+    force: Force
+    x: FloatArray
+    v: FloatArray
+    masses: FloatArray
+
+    def __iter__(self) -> Any:
+        """``force, x, v, masses = example`` unpacks it."""
+        return iter((self.force, self.x, self.v, self.masses))
+
+
+def random_state(
+    rng: np.random.Generator, n: int, dim: int
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Standard normal positions and velocities, shape (n, dim), and masses in [0.5, 2)."""
+    return rng.standard_normal((n, dim)), rng.standard_normal((n, dim)), rng.uniform(0.5, 2.0, n)
 
 
 class Force(abc.ABC):
@@ -163,6 +195,34 @@ class Force(abc.ABC):
         """
         raise NotImplementedError(f"{type(self).__name__} cannot be written to a scene file")
 
+    @classmethod
+    def example(cls, rng: np.random.Generator, dim: int) -> ForceExample:
+        """A small random valid instance of the force in ``dim``-D and a state to check it at.
+
+        The generic tests (``tests/test_forces.py``) build it for every type in
+        :data:`FORCE_TYPES`, in 1-, 2- and 3-D with several seeds, and check: the
+        Jacobians against central differences; forces and Jacobian columns summing to
+        zero if :attr:`conserves_momentum`; ``F(x, 0) = −∇V`` with the class's own
+        :meth:`potential_energy` as the reference (unless it is ``nan``); the
+        semidefiniteness certificates against eigenvalues; constant Jacobians if
+        :attr:`linear`; and the round trip :meth:`to_config` → scene file → load (if the
+        force can be written). Draw every random number from ``rng``, keep it small (a
+        few particles: the checks are dense) and away from singular states
+        (coincident particles, kinks of the force law).
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+        dim : int
+            1, 2 or 3.
+
+        Raises
+        ------
+        NotImplementedError
+            The default: :func:`register_force` refuses a class without its own.
+        """
+        raise NotImplementedError(f"{cls.__name__} has no example()")
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r})"
 
@@ -215,6 +275,11 @@ def register_force(force: _ForceClass, *, type_name: str | None = None) -> _Forc
         name = force.type_name
         if not name or not isinstance(name, str):
             raise InvalidParameterError(f"{force.__name__}.type_name must be a non-empty string")
+        if getattr(force.example, "__func__", None) is Force.example.__func__:
+            raise InvalidParameterError(
+                f"{force.__name__} must implement the classmethod example(rng, dim): the "
+                "generic tests check every registered force on it"
+            )
         if type_name is not None and type_name != name:
             raise InvalidParameterError(
                 f"type_name {type_name!r} differs from {force.__name__}.type_name {name!r}"

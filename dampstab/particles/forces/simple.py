@@ -10,7 +10,16 @@ import numpy as np
 
 from dampstab._validation import InvalidParameterError
 
-from ._base import FloatArray, Force, SparseMatrix, _diagonal_matrix, _zero_matrix, register_force
+from ._base import (
+    FloatArray,
+    Force,
+    ForceExample,
+    SparseMatrix,
+    _diagonal_matrix,
+    _zero_matrix,
+    random_state,
+    register_force,
+)
 from ._config import ConfigTable, SceneInfo, _float_array, _frozen, _is_number, _short_repr
 
 __all__ = ["Gravity", "LinearDrag"]
@@ -79,6 +88,11 @@ class Gravity(Force):
 
     def to_config(self) -> dict[str, Any]:
         return {"type": self.type_name, "name": self.name, "g": self.g.tolist()}
+
+    @classmethod
+    def example(cls, rng: np.random.Generator, dim: int) -> ForceExample:
+        """Random ``g`` on 4 particles of random masses."""
+        return ForceExample(cls(rng.normal(scale=5.0, size=dim)), *random_state(rng, 4, dim))
 
     @classmethod
     def from_config(cls, table: Mapping[str, Any], *, scene_info: SceneInfo) -> Gravity:
@@ -159,6 +173,15 @@ class LinearDrag(Force):
             "name": self.name,
             "k": k.item() if k.ndim == 0 else k.tolist(),
         }
+
+    @classmethod
+    def example(cls, rng: np.random.Generator, dim: int) -> ForceExample:
+        """One coefficient for all 4 particles or one each (some zero), at random."""
+        n = 4
+        k = rng.uniform(0.0, 2.0, n) * (rng.random(n) < 0.8)
+        return ForceExample(
+            cls(k if rng.random() < 0.5 else float(k[0])), *random_state(rng, n, dim)
+        )
 
     @classmethod
     def from_config(cls, table: Mapping[str, Any], *, scene_info: SceneInfo) -> LinearDrag:

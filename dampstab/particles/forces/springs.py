@@ -15,10 +15,12 @@ from dampstab._validation import InvalidParameterError
 from ._base import (
     FloatArray,
     Force,
+    ForceExample,
     IntArray,
     SparseMatrix,
     _diagonal_matrix,
     _zero_matrix,
+    random_state,
     register_force,
 )
 from ._config import (
@@ -168,6 +170,29 @@ class Springs(Force):
             raise InvalidParameterError(f"pairs must index the {x.shape[0]} positions")
         rest = np.linalg.norm(x[p[:, 1]] - x[p[:, 0]], axis=1)
         return cls(p, k=k, rest_length=rest, c=c, clamp_compression=clamp_compression, name=name)
+
+    @classmethod
+    def example(cls, rng: np.random.Generator, dim: int) -> ForceExample:
+        """9 random springs on 6 particles, both orientations, stretched and compressed by up to
+        40 %, some undamped; clamped or not at random."""
+        n, m = 6, 9
+        x, v, masses = random_state(rng, n, dim)
+        first, second = np.triu_indices(n, 1)
+        chosen = rng.choice(first.size, size=m, replace=False)
+        pairs = np.column_stack([first[chosen], second[chosen]])
+        flip = rng.random(m) < 0.5
+        pairs[flip] = pairs[flip][:, ::-1]
+        length = np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1)
+        rest = length * rng.uniform(0.6, 1.4, m)
+        c = rng.uniform(0.1, 2.0, m) * (rng.random(m) < 0.7)
+        force = cls(
+            pairs,
+            k=rng.uniform(1.0, 5.0, m),
+            rest_length=rest,
+            c=c,
+            clamp_compression=bool(rng.random() < 0.5),
+        )
+        return ForceExample(force, x, v, masses)
 
     # -- geometry --------------------------------------------------------------------------
 
@@ -436,6 +461,16 @@ class AnchorSprings(Force):
         object.__setattr__(self, "point", _frozen(point))
         object.__setattr__(self, "k", _per_item(self.k, count, "k"))
         object.__setattr__(self, "c", _per_item(self.c, count, "c"))
+
+    @classmethod
+    def example(cls, rng: np.random.Generator, dim: int) -> ForceExample:
+        """3 of 5 particles anchored to one shared point or one point each, some undamped."""
+        n = 5
+        x, v, masses = random_state(rng, n, dim)
+        particles = rng.choice(n, size=3, replace=False)
+        point = rng.standard_normal((3, dim) if rng.random() < 0.5 else dim)
+        c = rng.uniform(0.1, 2.0, 3) * (rng.random(3) < 0.7)
+        return ForceExample(cls(particles, point, k=rng.uniform(0.5, 4.0, 3), c=c), x, v, masses)
 
     def check_compatible(self, n: int, dim: int) -> None:
         if self.particles.size and int(self.particles.max()) >= n:
