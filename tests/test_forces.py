@@ -209,13 +209,25 @@ def run_generic_check(name: str, examples: Iterator[ForceExample]) -> list[str]:
     return [reason for example in examples if (reason := GENERIC_CHECKS[name](example))]
 
 
-@pytest.mark.parametrize("dim", DIMS)
-@pytest.mark.parametrize("check", list(GENERIC_CHECKS))
-@pytest.mark.parametrize("type_name", list(FORCE_TYPES))
-def test_every_registered_force_passes_the_generic_checks(type_name, check, dim):
+def _run_on_registered(check: str, type_name: str, dim: int) -> None:
     reasons = run_generic_check(check, registered_examples(type_name, dim))
     if len(reasons) == len(SEEDS):
         pytest.skip(reasons[0])
+
+
+@pytest.mark.parametrize("dim", DIMS)
+@pytest.mark.parametrize("type_name", list(FORCE_TYPES))
+def test_jacobians_match_central_differences(type_name, dim):
+    _run_on_registered("jacobians_match_central_differences", type_name, dim)
+
+
+@pytest.mark.parametrize("dim", DIMS)
+@pytest.mark.parametrize(
+    "check", [name for name in GENERIC_CHECKS if name != "jacobians_match_central_differences"]
+)
+@pytest.mark.parametrize("type_name", list(FORCE_TYPES))
+def test_every_registered_force_passes_the_generic_checks(type_name, check, dim):
+    _run_on_registered(check, type_name, dim)
 
 
 # ------------------------------------------------------------------------------------------

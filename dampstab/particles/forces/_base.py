@@ -69,8 +69,8 @@ class Force(abc.ABC):
     """A force on the particles of a scene: values and sparse Jacobians.
 
     Subclasses are frozen dataclasses holding their parameters, with a ``name``
-    (the label of the entry, e.g. in "limited by"). See the module docstring for
-    the extension contract.
+    (the label of the entry, e.g. in "limited by"). The extension contract is in
+    the :mod:`dampstab.particles.forces` docstring.
 
     Attributes
     ----------
