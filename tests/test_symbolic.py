@@ -46,6 +46,7 @@ from dampstab.symbolic import (
     to_numeric,
     undamped_stability_limit,
 )
+from dampstab.symbolic.steps import _stable_steps_general
 
 k, c, m = sympy.symbols("k c m")
 kp, cp, mp_ = sympy.symbols("k c m", positive=True)
@@ -803,7 +804,7 @@ def test_jury_and_boundary_search_agree(method, a_x, a_v):
     # two independent derivations: exact Jury inequalities vs exact boundary candidates
     # with high-precision root location
     jury = stable_steps(method, a_x, a_v)
-    general = symbolic._stable_steps_general(amplification_matrix(method, H, a_x, a_v))
+    general = _stable_steps_general(amplification_matrix(method, H, a_x, a_v))
     assert jury == general
 
 
