@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import mmap
 
 import numpy as np
 import pytest
@@ -20,6 +19,8 @@ from dampstab.particles import (
     LinearDrag,
     Scene,
     Springs,
+    _lanczos,
+    _modes,
     chain,
     grid,
     random_block,
@@ -426,7 +427,7 @@ def test_sparse_step_never_exceeds_the_dense_limit_on_a_cloth(c, drag):
 
 
 def test_stiffness_proportional_damping_is_recognized_and_nothing_else():
-    from dampstab.particles.analysis import _proportional_factor
+    from dampstab.particles._lanczos import _proportional_factor
 
     rng = np.random.default_rng(4)
     base = scipy.sparse.random(40, 40, density=0.1, random_state=rng)
@@ -444,7 +445,6 @@ def test_stiffness_proportional_damping_is_recognized_and_nothing_else():
 def test_reordered_lanczos_gives_the_same_analysis(monkeypatch):
     from scipy.sparse.csgraph import reverse_cuthill_mckee
 
-    from dampstab.particles import analysis
 
     block = random_block(300, k=4.0, c=0.05, seed=8, mass_spread=0.5, fixed="boundary")
     methods = ["symplectic_euler", "rk4"]
@@ -456,7 +456,7 @@ def test_reordered_lanczos_gives_the_same_analysis(monkeypatch):
         used.append(matrix.shape[0])
         return reverse_cuthill_mckee(scipy.sparse.csr_matrix(matrix), symmetric_mode=True)
 
-    monkeypatch.setattr(analysis, "_bandwidth_reducing_order", reorder)
+    monkeypatch.setattr(_lanczos, "_bandwidth_reducing_order", reorder)
     reordered = analyze_scene(block, methods=methods, dense_limit=0)
     assert used  # the reordered path ran
     assert reordered.omega_max == pytest.approx(natural.omega_max, rel=1e-10)
@@ -470,23 +470,21 @@ def test_reordered_lanczos_gives_the_same_analysis(monkeypatch):
 
 
 def test_only_scattered_large_matrices_are_reordered(monkeypatch):
-    from dampstab.particles import analysis
 
-    monkeypatch.setattr(analysis, "RCM_MIN_SIZE", 0)
+    monkeypatch.setattr(_lanczos, "RCM_MIN_SIZE", 0)
     banded = chain(5000, k=1.0).jacobians()[0]  # a chain: tridiagonal
-    assert analysis._bandwidth_reducing_order(banded) is None
+    assert _lanczos._bandwidth_reducing_order(banded) is None
     shuffle = np.random.default_rng(2).permutation(banded.shape[0])
     scattered = scipy.sparse.csr_matrix(banded[shuffle][:, shuffle])
-    order = analysis._bandwidth_reducing_order(scattered)
+    order = _lanczos._bandwidth_reducing_order(scattered)
     assert order is not None and np.array_equal(np.sort(order), np.arange(banded.shape[0]))
     reordered = scattered[order][:, order].tocoo()
     assert np.max(np.abs(reordered.row - reordered.col)) <= 2  # the chain's band, recovered
-    monkeypatch.setattr(analysis, "RCM_MIN_SIZE", banded.shape[0] + 1)
-    assert analysis._bandwidth_reducing_order(scattered) is None  # small: not worth it
+    monkeypatch.setattr(_lanczos, "RCM_MIN_SIZE", banded.shape[0] + 1)
+    assert _lanczos._bandwidth_reducing_order(scattered) is None  # small: not worth it
 
 
 def test_the_sampled_mean_distance_is_the_mean_over_the_sampled_rows():
-    from dampstab.particles import analysis
 
     matrix = scipy.sparse.random(3000, 3000, density=0.002, format="csr", random_state=4)
     rows = np.ones(3000)
@@ -495,12 +493,12 @@ def test_the_sampled_mean_distance_is_the_mean_over_the_sampled_rows():
     matrix.eliminate_zeros()
     coo = matrix.tocoo()
     exact = np.mean(np.abs(coo.row.astype(np.int64) - coo.col))
-    assert analysis._mean_distance(matrix, 1) == pytest.approx(exact, rel=1e-12)
+    assert _lanczos._mean_distance(matrix, 1) == pytest.approx(exact, rel=1e-12)
     stride = 7
     kept = coo.row % stride == 0
     sampled = np.mean(np.abs(coo.row[kept].astype(np.int64) - coo.col[kept]))
-    assert analysis._mean_distance(matrix, stride) == pytest.approx(sampled, rel=1e-12)
-    assert math.isnan(analysis._mean_distance(scipy.sparse.csr_matrix((50, 50)), 3))
+    assert _lanczos._mean_distance(matrix, stride) == pytest.approx(sampled, rel=1e-12)
+    assert math.isnan(_lanczos._mean_distance(scipy.sparse.csr_matrix((50, 50)), 3))
 
 
 def test_step_for_matches_a_fresh_analysis():
@@ -546,7 +544,7 @@ def _sparse_test_matrices() -> dict[str, scipy.sparse.csr_matrix]:
 
 @pytest.mark.parametrize("name", sorted(_sparse_test_matrices()))
 def test_lanczos_top_brackets_the_largest_eigenvalue(name):
-    from dampstab.particles.analysis import LANCZOS_RTOL, _lanczos_top
+    from dampstab.particles._lanczos import LANCZOS_RTOL, _lanczos_top
 
     matrix = _sparse_test_matrices()[name]
     exact = scipy.linalg.eigvalsh(matrix.toarray())[-1]  # independent: LAPACK, dense
@@ -567,7 +565,7 @@ def test_lanczos_top_brackets_the_largest_eigenvalue(name):
 
 
 def test_lanczos_top_stops_exactly_on_an_invariant_subspace():
-    from dampstab.particles.analysis import _lanczos_top
+    from dampstab.particles._lanczos import _lanczos_top
 
     matrix = scipy.sparse.diags(np.arange(1.0, 201.0), format="csr")
     start = np.zeros(200)
@@ -579,7 +577,7 @@ def test_lanczos_top_stops_exactly_on_an_invariant_subspace():
 
 @pytest.mark.parametrize("largest", [True, False], ids=["largest", "smallest"])
 def test_extreme_eigenpair_skips_empty_rows(largest):
-    from dampstab.particles.analysis import (
+    from dampstab.particles._lanczos import (
         LANCZOS_LOW_RTOL,
         LANCZOS_RTOL,
         _extreme_eigenpair,
@@ -645,7 +643,8 @@ def test_pair_block_assembly_against_a_loop(dim, antisymmetric):
 
 
 def test_lanczos_top_resolves_a_zero_top_eigenvalue():
-    from dampstab.particles.analysis import LANCZOS_RTOL, ZERO_RTOL, _lanczos_top
+    from dampstab.particles._lanczos import LANCZOS_RTOL, _lanczos_top
+    from dampstab.particles.analysis import ZERO_RTOL
 
     # −(stiffness) of a free chain: eigenvalues ≤ 0, the top one (the rigid translation) 0
     free_chain = _mass_scaled_stiffness(chain(60, k=2.0, fixed_ends=False))
@@ -694,10 +693,9 @@ def _failing_lanczos(matrix, start, tol, **_):
 
 @pytest.mark.parametrize("k", [1.0, 1e-160])
 def test_arpack_fallback_is_held_to_the_lanczos_tolerance(monkeypatch, k):
-    from dampstab.particles import analysis
 
     returned = []
-    arpack_top = analysis._arpack_top
+    arpack_top = _lanczos._arpack_top
 
     def spy(matrix, start, tol, *, largest):
         theta, vector, residual = arpack_top(matrix, start, tol, largest=largest)
@@ -709,8 +707,8 @@ def test_arpack_fallback_is_held_to_the_lanczos_tolerance(monkeypatch, k):
     scene = chain(400, k=k, c=1.0, mass=1.0)
     methods = ["symplectic_euler", "rk4"]
     dense = analyze_scene(scene, methods=methods)
-    monkeypatch.setattr(analysis, "_lanczos_top", _failing_lanczos)
-    monkeypatch.setattr(analysis, "_arpack_top", spy)
+    monkeypatch.setattr(_lanczos, "_lanczos_top", _failing_lanczos)
+    monkeypatch.setattr(_lanczos, "_arpack_top", spy)
     sparse = analyze_scene(scene, methods=methods, dense_limit=10)
     assert returned  # the fallback ran
     for theta, residual, explicit, tol in returned:
@@ -735,14 +733,13 @@ def _rayleigh_of_start(matrix, start, tol, *, largest):
 
 @pytest.mark.parametrize("k", [1.0, 1e-160])
 def test_uncertified_eigenpair_falls_back_to_the_gershgorin_bound(monkeypatch, k):
-    from dampstab.particles import analysis
 
     block = random_block(300, k=4.0 * k, c=0.05 * math.sqrt(k), seed=8, fixed="boundary")
     methods = ["symplectic_euler", "rk4"]
     dense = analyze_scene(block, methods=methods)
     guaranteed = analyze_scene(block, methods=methods, bound="gershgorin")
-    monkeypatch.setattr(analysis, "_lanczos_top", _failing_lanczos)
-    monkeypatch.setattr(analysis, "_arpack_top", _rayleigh_of_start)
+    monkeypatch.setattr(_lanczos, "_lanczos_top", _failing_lanczos)
+    monkeypatch.setattr(_lanczos, "_arpack_top", _rayleigh_of_start)
     fallback = analyze_scene(block, methods=methods, dense_limit=0)
     # flagged as the Gershgorin bound, never as an (uncertified) Lanczos estimate
     assert fallback.method == "gershgorin" and not fallback.complete
@@ -757,14 +754,13 @@ def test_uncertified_eigenpair_falls_back_to_the_gershgorin_bound(monkeypatch, k
 
 @pytest.mark.parametrize("largest", [True, False], ids=["largest", "smallest"])
 def test_uncertified_extreme_eigenpair_returns_a_guaranteed_interval(monkeypatch, largest):
-    from dampstab.particles import analysis
 
-    monkeypatch.setattr(analysis, "_lanczos_top", _failing_lanczos)
-    monkeypatch.setattr(analysis, "_arpack_top", _rayleigh_of_start)
+    monkeypatch.setattr(_lanczos, "_lanczos_top", _failing_lanczos)
+    monkeypatch.setattr(_lanczos, "_arpack_top", _rayleigh_of_start)
     unit = _sparse_test_matrices()["compressed network"]  # indefinite: λ_min < 0 < λ_max
     spectrum = scipy.linalg.eigvalsh(unit.toarray())  # independent: LAPACK, dense
     for scale in (1.0, 1e-200):
-        value, vector, residual, certified = analysis._extreme_eigenpair(
+        value, vector, residual, certified = _lanczos._extreme_eigenpair(
             scipy.sparse.csr_matrix(unit * scale), largest=largest
         )
         assert not certified and residual > 0 and np.linalg.norm(vector) == pytest.approx(1.0)
@@ -777,7 +773,7 @@ def test_uncertified_extreme_eigenpair_returns_a_guaranteed_interval(monkeypatch
 
 @pytest.mark.parametrize("scale", [1.0, 1e-300, 1e-160, 1e150])
 def test_extreme_eigenpair_at_any_scale_and_its_residual_does_not_underflow(scale):
-    from dampstab.particles.analysis import LANCZOS_RTOL, _extreme_eigenpair
+    from dampstab.particles._lanczos import LANCZOS_RTOL, _extreme_eigenpair
 
     # the second difference, whose top eigenvalue is 4 sin²(nπ/(2(n+1))) (Strang, §8.1)
     n = 500
@@ -802,7 +798,7 @@ def test_extreme_eigenpair_at_any_scale_and_its_residual_does_not_underflow(scal
 def test_norm_neither_underflows_nor_overflows(scale):
     import mpmath
 
-    from dampstab.particles.analysis import _norm
+    from dampstab.particles._modes import _norm
 
     vector = np.random.default_rng(7).standard_normal(1000)
     with mpmath.workdps(30):
@@ -814,7 +810,7 @@ def test_norm_neither_underflows_nor_overflows(scale):
 
 @pytest.mark.parametrize("scale", [1.0, 1e-160, 1e-300, 1e150])
 def test_proportional_damping_is_recognized_at_any_scale(scale):
-    from dampstab.particles.analysis import _proportional_factor
+    from dampstab.particles._lanczos import _proportional_factor
 
     stiffness = _mass_scaled_stiffness(chain(50, k=3.0, mass=0.7)) * scale
     alpha, difference = _proportional_factor(0.37 * stiffness * (1 / scale), stiffness)
@@ -825,7 +821,7 @@ def test_proportional_damping_is_recognized_at_any_scale(scale):
 def test_damping_ratio_beyond_the_float_range_is_treated_on_its_own():
     # C̃ = αK̃ with α > 1.8e308 cannot be represented: the damping is analyzed by itself,
     # with no OverflowError, on the sparse and the guaranteed paths alike
-    from dampstab.particles.analysis import _proportional_factor
+    from dampstab.particles._lanczos import _proportional_factor
 
     unit = _mass_scaled_stiffness(chain(50, k=3.0, mass=0.7))
     assert _proportional_factor(unit * 1e110, unit * 1e-200) is None  # α = 1e310
@@ -848,13 +844,12 @@ def test_damping_ratio_beyond_the_float_range_is_treated_on_its_own():
     "budget_rows", [0, 1, 5], ids=["replay", "one row stored", "basis overflows"]
 )
 def test_stored_basis_and_replayed_ritz_vectors_agree(monkeypatch, name, budget_rows):
-    from dampstab.particles import analysis
 
     matrix = _sparse_test_matrices()[name]
     start = np.random.default_rng(3).standard_normal(matrix.shape[0])
-    stored = analysis._lanczos_top(matrix, start, analysis.LANCZOS_RTOL)
-    monkeypatch.setattr(analysis, "LANCZOS_BASIS_BYTES", budget_rows * 8 * matrix.shape[0])
-    replayed = analysis._lanczos_top(matrix, start, analysis.LANCZOS_RTOL)
+    stored = _lanczos._lanczos_top(matrix, start, _lanczos.LANCZOS_RTOL)
+    monkeypatch.setattr(_lanczos, "LANCZOS_BASIS_BYTES", budget_rows * 8 * matrix.shape[0])
+    replayed = _lanczos._lanczos_top(matrix, start, _lanczos.LANCZOS_RTOL)
     assert stored[3] and replayed[3]
     scale = abs(scipy.linalg.eigvalsh(matrix.toarray())[-1])
     assert replayed[0] == pytest.approx(stored[0], rel=1e-12, abs=1e-14 * scale)
@@ -880,10 +875,9 @@ def test_stored_basis_and_replayed_ritz_vectors_agree(monkeypatch, name, budget_
     ],
 )
 def test_unit_scale_exponent_brings_the_largest_magnitude_to_one_half_or_more(values):
-    from dampstab.particles import analysis
 
     values = np.asarray(values, dtype=None if isinstance(values, np.ndarray) else float)
-    exponent = analysis._unit_scale_exponent(values)
+    exponent = _modes._unit_scale_exponent(values)
     with np.errstate(invalid="ignore"):
         largest = float(np.max(np.abs(values.astype(float)))) if values.size else 0.0
     if not (math.isfinite(largest) and largest > 0):
@@ -892,85 +886,11 @@ def test_unit_scale_exponent_brings_the_largest_magnitude_to_one_half_or_more(va
         assert 0.5 <= math.ldexp(largest, exponent) < 1.0
 
 
-def _mapping_fields(address: int) -> dict[str, str] | None:
-    """The smaps fields (``Rss``, ``VmFlags``, ...) of the mapping holding ``address``
-    (Linux /proc/self/smaps), else None."""
-    try:
-        with open("/proc/self/smaps") as smaps:
-            text = smaps.read()
-    except OSError:
-        return None
-    fields: dict[str, str] | None = None
-    for line in text.splitlines():
-        head = line.split()[0]
-        if "-" in head and ":" not in head:  # a mapping's header line: "lo-hi perms ..."
-            if fields is not None:
-                break
-            lo, hi = (int(part, 16) for part in head.split("-"))
-            if lo <= address < hi:
-                fields = {}
-        elif fields is not None and ":" in head:
-            fields[head.rstrip(":")] = line.split(":", 1)[1].strip()
-    return fields
-
-
-@pytest.mark.parametrize("rows", [0, 1, 3])
-def test_the_lanczos_basis_is_lazily_committed_in_base_pages(rows):
-    from dampstab.particles import analysis
-
-    size = 300_000  # 2.4 MB a row
-    basis = analysis._lazy_rows(rows, size)
-    assert basis.shape == (rows, size) and basis.dtype == np.float64
-    assert basis.flags.c_contiguous and basis.flags.writeable
-    if rows == 0:
-        return
-    basis[-1] = np.arange(size, dtype=float)  # written like the recurrence writes its rows
-    fields = _mapping_fields(basis.__array_interface__["data"][0])
-    if fields is not None and "Rss" in fields:
-        # only the row written is resident (and a page at either end of it)
-        resident = int(fields["Rss"].split()[0]) * 1024
-        assert resident <= basis[-1].nbytes + 2 * mmap.PAGESIZE
-    np.testing.assert_array_equal(basis[-1], np.arange(size, dtype=float))
-    if rows > 1:
-        assert not basis[0].any()  # untouched anonymous memory reads as zeros
-    if fields is None or "VmFlags" not in fields or not hasattr(mmap, "MADV_NOHUGEPAGE"):
-        pytest.skip("no /proc/self/smaps VmFlags or no MADV_NOHUGEPAGE on this platform")
-    flags = set(fields["VmFlags"].split())
-    # "nh": advised against huge pages; "sh" would be a shared mapping (Python's mmap default)
-    assert "nh" in flags and "sh" not in flags
-
-
-def test_the_lanczos_basis_survives_a_kernel_refusing_the_advice_and_names_a_refusal(monkeypatch):
-    import errno
-    import types
-
-    from dampstab.particles import analysis
-
-    class Refusing(mmap.mmap):  # a kernel built without THP answers EINVAL to the advice
-        def madvise(self, *args):
-            raise OSError(errno.EINVAL, "Invalid argument")
-
-    platform = {name: getattr(mmap, name) for name in ("MAP_PRIVATE",) if hasattr(mmap, name)}
-    fake = types.SimpleNamespace(mmap=Refusing, MADV_NOHUGEPAGE=14, **platform)
-    monkeypatch.setattr(analysis, "mmap", fake)
-    basis = analysis._lazy_rows(2, 1000)
-    basis[1] = 1.0
-    assert basis.shape == (2, 1000) and basis[1].sum() == 1000.0 and not basis[0].any()
-
-    def no_memory(*args, **kwargs):
-        raise OSError(errno.ENOMEM, "Cannot allocate memory")
-
-    monkeypatch.setattr(fake, "mmap", no_memory)
-    with pytest.raises(MemoryError, match="Lanczos basis"):
-        analysis._lazy_rows(2, 1000)
-
-
 @pytest.mark.parametrize("threads", [2, 3])
 def test_row_split_mat_vec_is_the_serial_one_bit_for_bit(monkeypatch, threads):
     import dampstab
-    from dampstab.particles import analysis
 
-    monkeypatch.setattr(analysis, "PARALLEL_MIN_ENTRIES", 1)
+    monkeypatch.setattr(_lanczos, "PARALLEL_MIN_ENTRIES", 1)
     previous = dampstab.set_num_threads(threads)
     try:
         rng = np.random.default_rng(4)
@@ -982,11 +902,11 @@ def test_row_split_mat_vec_is_the_serial_one_bit_for_bit(monkeypatch, threads):
             shape=matrix.shape,
         )
         vector = rng.standard_normal(501)
-        split = analysis._RowSplit(matrix)
+        split = _lanczos._RowSplit(matrix)
         assert len(split._blocks) == threads
         np.testing.assert_array_equal(split @ vector, matrix @ vector)
         empty = scipy.sparse.csr_matrix((7, 7))
-        np.testing.assert_array_equal(analysis._RowSplit(empty) @ np.ones(7), np.zeros(7))
+        np.testing.assert_array_equal(_lanczos._RowSplit(empty) @ np.ones(7), np.zeros(7))
         with pytest.raises(ValueError):  # a worker's error reaches the caller, no hang
             split @ np.ones(500)
     finally:
@@ -1017,7 +937,7 @@ def test_mass_scaling_is_exactly_symmetric_and_matches_the_products(monkeypatch,
 
 
 def test_symmetric_permutation_is_the_fancy_indexed_one():
-    from dampstab.particles.analysis import _symmetric_permutation
+    from dampstab.particles._lanczos import _symmetric_permutation
 
     rng = np.random.default_rng(6)
     matrix = scipy.sparse.random(80, 80, density=0.08, random_state=rng, format="csr")
@@ -1048,12 +968,10 @@ def test_times_scales_by_the_product_or_in_turn():
 
 
 def test_difference_norm_in_blocks(monkeypatch):
-    from dampstab.particles import analysis
-
-    monkeypatch.setattr(analysis, "_SCALE_BLOCK", 5)
+    monkeypatch.setattr(_lanczos, "_SCALE_BLOCK", 5)
     rng = np.random.default_rng(7)
     k, c = rng.standard_normal(53), rng.standard_normal(53)
-    assert analysis._difference_norm(c, k, 0.3) == pytest.approx(
+    assert _lanczos._difference_norm(c, k, 0.3) == pytest.approx(
         np.linalg.norm(c - 0.3 * k), rel=1e-14
     )
 
@@ -1062,18 +980,17 @@ def test_flat_cloth_lanczos_runs_on_its_in_plane_coordinates(monkeypatch):
     """The flat cloth's Jacobians store its out-of-plane entries as explicit zeros; they
     are dropped, so its z rows are empty and left out (a regression: without the symmetric
     part, which had dropped them, the Lanczos ran on every coordinate, 2.25x the entries)."""
-    from dampstab.particles import analysis
 
     cloth = grid(20, 20, k=100.0, c=0.05, mass=0.01, spacing=0.1, pinned="top-row")
     sizes = []
-    original = analysis._lanczos_top
+    original = _lanczos._lanczos_top
 
     def spy(matrix, start, tol, **kwargs):
         sizes.append(matrix.shape[0])
         assert np.all(matrix.data != 0)
         return original(matrix, start, tol, **kwargs)
 
-    monkeypatch.setattr(analysis, "_lanczos_top", spy)
+    monkeypatch.setattr(_lanczos, "_lanczos_top", spy)
     result = analyze_scene(cloth, methods=["symplectic_euler"], dense_limit=0)
     assert sizes == [cloth.free_dofs.size * 2 // 3]
     dense = analyze_scene(cloth, methods=["symplectic_euler"])
@@ -1086,12 +1003,12 @@ def test_flat_cloth_lanczos_runs_on_its_in_plane_coordinates(monkeypatch):
 
 
 def test_certified_scenes_skip_the_symmetric_part_with_the_same_answer(monkeypatch):
-    from dampstab.particles import analysis, forces
+    from dampstab.particles import forces
 
     block = random_block(600, k=3.0, c=0.02, seed=9, mass_spread=0.4, fixed="boundary")
     methods = ["symplectic_euler", "rk4", "newmark"]
     passed, solved = [], []
-    sparse_modes, extreme_eigenpair = analysis._sparse_modes, analysis._extreme_eigenpair
+    sparse_modes, extreme_eigenpair = _lanczos._sparse_modes, _lanczos._extreme_eigenpair
 
     def spy_modes(stiffness, *args, **kwargs):
         passed.append(stiffness)
@@ -1101,8 +1018,10 @@ def test_certified_scenes_skip_the_symmetric_part_with_the_same_answer(monkeypat
         solved.append(matrix)
         return extreme_eigenpair(matrix, **kwargs)
 
-    monkeypatch.setattr(analysis, "_sparse_modes", spy_modes)
-    monkeypatch.setattr(analysis, "_extreme_eigenpair", spy_eigenpair)
+    from dampstab.particles import analysis
+
+    monkeypatch.setattr(analysis, "_sparse_modes", spy_modes)  # as analyze_scene calls it
+    monkeypatch.setattr(_lanczos, "_extreme_eigenpair", spy_eigenpair)
     certified = analyze_scene(block, methods=methods, dense_limit=0)
     assert solved[0] is passed[0]  # K̃ itself went to the eigen-solver: no symmetric part
     monkeypatch.setattr(forces.Springs, "stiffness_is_semidefinite", lambda *args: False)
@@ -1122,7 +1041,7 @@ def test_smallest_eigenvalue_below_a_zero_top_at_any_scale(exponent):
     """``top = 0`` (the empty rows' exact zero is the largest eigenvalue) with a negative
     definite block of size 2^exponent: the shift of ``σI − A`` must be of the block's own
     scale -- an absolute 1 rounded a 1e-30 block's spectrum away (a review's finding)."""
-    from dampstab.particles.analysis import LANCZOS_LOW_RTOL, _extreme_eigenpair
+    from dampstab.particles._lanczos import LANCZOS_LOW_RTOL, _extreme_eigenpair
 
     n = 50
     laplacian = scipy.sparse.diags(

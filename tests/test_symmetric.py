@@ -11,7 +11,7 @@ import pytest
 import scipy.linalg
 import scipy.sparse
 
-from dampstab.particles import _symmetric
+from dampstab.particles import _lanczos, _symmetric
 
 needs_numba = pytest.mark.skipif(not _symmetric.AVAILABLE, reason="numba is not installed")
 
@@ -181,9 +181,8 @@ def test_the_band_gate_is_at_its_documented_limit_for_any_split():
 @needs_numba
 def test_the_lanczos_operator_leaves_a_scattered_matrix_to_scipy_on_any_threads(monkeypatch):
     import dampstab
-    from dampstab.particles import analysis
 
-    monkeypatch.setattr(analysis, "PARALLEL_MIN_ENTRIES", 1)
+    monkeypatch.setattr(_lanczos, "PARALLEL_MIN_ENTRIES", 1)
     rng = np.random.default_rng(3)
     base = scipy.sparse.random(2000, 2000, density=0.005, random_state=rng)
     scattered = scipy.sparse.csr_matrix(base + base.T)
@@ -191,8 +190,8 @@ def test_the_lanczos_operator_leaves_a_scattered_matrix_to_scipy_on_any_threads(
     try:
         for threads in (1, 2, 3):
             dampstab.set_num_threads(threads)
-            assert isinstance(analysis._lanczos_operator(scattered), analysis._RowSplit)
-            banded = analysis._lanczos_operator(_with_far(6400, 0, 600))
+            assert isinstance(_lanczos._lanczos_operator(scattered), _lanczos._RowSplit)
+            banded = _lanczos._lanczos_operator(_with_far(6400, 0, 600))
             assert isinstance(banded, _symmetric.SymmetricSplit)
     finally:
         dampstab.set_num_threads(previous)
@@ -224,22 +223,21 @@ def test_wanted_only_for_large_square_matrices(monkeypatch):
 @pytest.mark.parametrize("name", ["scattered", "banded", "unsorted indices"])
 def test_lanczos_on_the_upper_triangle_product_finds_the_top_eigenpair(monkeypatch, name):
     import dampstab
-    from dampstab.particles import analysis
 
-    monkeypatch.setattr(analysis, "PARALLEL_MIN_ENTRIES", 1)  # every matrix takes the path
+    monkeypatch.setattr(_lanczos, "PARALLEL_MIN_ENTRIES", 1)  # every matrix takes the path
     monkeypatch.setattr(_symmetric, "BAND_FRACTION", 1.0)  # the scattered one too
     used = []
-    original = analysis.SymmetricSplit.build
+    original = _lanczos.SymmetricSplit.build
 
     def spy(matrix, pieces):
         used.append(pieces)
         return original(matrix, pieces)
 
-    monkeypatch.setattr(analysis.SymmetricSplit, "build", spy)
+    monkeypatch.setattr(_lanczos.SymmetricSplit, "build", spy)
     matrix = _symmetric_matrices()[name]
     start = np.random.default_rng(14).standard_normal(matrix.shape[0])
     top = scipy.linalg.eigvalsh(matrix.toarray())[-1]  # the reference: LAPACK, dense
-    budget = analysis.LANCZOS_BASIS_BYTES
+    budget = _lanczos.LANCZOS_BASIS_BYTES
     runs = {}
     previous = dampstab.get_num_threads()
     try:
@@ -247,8 +245,8 @@ def test_lanczos_on_the_upper_triangle_product_finds_the_top_eigenpair(monkeypat
             dampstab.set_num_threads(threads)
             for rows in (None, 0, 1, 5):  # the whole basis stored, or replayed from a row
                 bytes_ = budget if rows is None else rows * 8 * matrix.shape[0]
-                monkeypatch.setattr(analysis, "LANCZOS_BASIS_BYTES", bytes_)
-                runs[threads, rows] = analysis._lanczos_top(matrix, start, analysis.LANCZOS_RTOL)
+                monkeypatch.setattr(_lanczos, "LANCZOS_BASIS_BYTES", bytes_)
+                runs[threads, rows] = _lanczos._lanczos_top(matrix, start, _lanczos.LANCZOS_RTOL)
     finally:
         dampstab.set_num_threads(previous)
     assert used and set(used) == {1, 2, 3}
@@ -268,12 +266,11 @@ def test_lanczos_on_the_upper_triangle_product_finds_the_top_eigenpair(monkeypat
 
 
 def test_without_numba_the_lanczos_uses_the_scipy_product(monkeypatch):
-    from dampstab.particles import analysis
 
-    monkeypatch.setattr(analysis, "PARALLEL_MIN_ENTRIES", 1)
+    monkeypatch.setattr(_lanczos, "PARALLEL_MIN_ENTRIES", 1)
     monkeypatch.setattr(_symmetric, "AVAILABLE", False)
-    operator = analysis._lanczos_operator(_symmetric_matrices()["banded"])
-    assert isinstance(operator, analysis._RowSplit)
+    operator = _lanczos._lanczos_operator(_symmetric_matrices()["banded"])
+    assert isinstance(operator, _lanczos._RowSplit)
 
 
 # -- the Lanczos step's vector work, fused into the product ---------------------------------
@@ -342,7 +339,6 @@ def test_orthogonalize_and_normalize_round_each_operation_as_numpy_does():
 
 @pytest.mark.parametrize("operator_kind", ["symmetric", "row split"])
 def test_the_replay_reproduces_the_first_pass_vectors_bit_for_bit(monkeypatch, operator_kind):
-    from dampstab.particles import analysis
 
     if operator_kind == "symmetric" and not _symmetric.AVAILABLE:
         pytest.skip("numba is not installed")
@@ -351,11 +347,11 @@ def test_the_replay_reproduces_the_first_pass_vectors_bit_for_bit(monkeypatch, o
     operator = (
         _symmetric.SymmetricSplit(matrix, 3)
         if operator_kind == "symmetric"
-        else analysis._RowSplit(matrix)
+        else _lanczos._RowSplit(matrix)
     )
     steps = 60
     basis = np.empty((steps + 1, matrix.shape[0]))
-    alphas, betas, *_ = analysis._lanczos_first_pass(operator, q, 1e-300, steps, basis)
+    alphas, betas, *_ = _lanczos._lanczos_first_pass(operator, q, 1e-300, steps, basis)
     assert alphas.size == steps  # (a tolerance no run reaches: every step taken)
     z = np.random.default_rng(24).standard_normal(steps)
     psi = z[0] * q
