@@ -47,8 +47,13 @@ def test_json_output_has_the_documented_keys_and_a_recommendation_meeting_tol():
         assert {"method", "dt", "predicted_error", "measured_error",
                 "seconds_per_simulated_second", "force_evaluations"} <= set(cand)
         assert cand["method"] in ("rk4", "symplectic_euler")
-    costs = [c["seconds_per_simulated_second"] for c in doc["candidates"]]
+    # sorted by the model work (counted operations), which is what ranks them
+    costs = [c["work_per_simulated_second"] for c in doc["candidates"]]
     assert costs == sorted(costs)
+    for cand in doc["candidates"]:  # every candidate of a linear system is run
+        assert cand["verified"] and cand["status"] == "ok"
+        assert set(cand["counts"]) == {"force_evaluations", "jacobian_assemblies",
+                                       "factorizations", "solves"}
     rec = doc["recommended"]
     assert rec is not None, doc["reason"]
     assert rec["measured_error"] <= 1e-3 and rec["stable"]
@@ -80,7 +85,8 @@ def test_table_sorted_by_cost_then_the_recommendation():
     lines = proc.stdout.splitlines()
     header = lines[0].split()
     assert header[:5] == ["method", "dt", "steps", "predicted", "measured"]
-    column = header.index("s/sim-s")
+    column = header.index("work/sim-s")
+    assert "status" in header and "s/sim-s" in header
     end = lines.index("")
     rows = [line.split() for line in lines[2:end]]
     assert rows and all(r[0] in ("heun", "verlet") for r in rows)
@@ -105,7 +111,7 @@ def test_without_tol_the_fastest_stable_choice():
     doc = json.loads(proc.stdout)
     assert doc["tol"] is None
     assert doc["recommended"]["method"] == "rk4"
-    assert "fastest stable" in doc["reason"]
+    assert "least work of a stable candidate" in doc["reason"]
 
 
 def test_explicit_steps_and_an_unstable_one():
@@ -151,7 +157,10 @@ def test_scene_file(tmp_path):
     assert doc["reference_error"] <= 1e-5
     rec = doc["recommended"]
     assert rec is not None and rec["measured_error"] <= 1e-3
-    for cand in doc["candidates"]:
+    ran = [cand for cand in doc["candidates"] if cand["verified"]]
+    assert ran and all(cand["measured_error"] is None for cand in doc["candidates"]
+                       if not cand["verified"])
+    for cand in ran:
         # linear scene with modal damping: the modal prediction is exact
         assert math.isclose(cand["predicted_error"], cand["measured_error"], rel_tol=1e-4,
                             abs_tol=3 * doc["reference_error"] + 1e-12)
@@ -175,10 +184,24 @@ def test_scene_file(tmp_path):
         (["--ax", "-1", "--av", "0", "--repeats", "0"], ["--repeats"]),
         (["--ax", "-1", "--av", "0", "--time-budget", "-1"], ["--time-budget"]),
         (["--ax", "-1", "--av", "0", "--max-steps", "0"], ["--max-steps"]),
+        (["--ax", "-1", "--av", "0", "--max-runs", "0"], ["--max-runs"]),
+        # issue 18 leftovers: sizes are bounded up front, naming the option and the limit
+        (["--ax", "-1e308", "--av", "-1e308", "--tol", "1e-3"], None),
+        (["--ax", "-1", "--av", "-1e308"], ["duration", "not a finite time"]),
+        (["--ax", "-4", "--av", "-0.4", "--steps", "1e-7"], ["--steps", "--max-steps"]),
+        (["--ax", "-4", "--av", "-0.4", "--steps", "1e-9"], ["--steps", "--max-steps"]),
+        (["--ax", "-4", "--av", "-0.4", "--repeats", "1000000000"], ["--repeats", "100"]),
+        (["--ax", "-4", "--av", "-0.4", "--max-steps", "100000000"], ["--max-steps", "1e+07"]),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, fragments):
-    assert_one_line_error(run(*args), *fragments)
+    proc = run(*args, timeout=60)
+    if fragments is None:  # not an error: an answer with the reason, quickly
+        assert proc.returncode == 0, proc.stderr
+        assert "Traceback" not in proc.stderr and "Warning" not in proc.stderr
+        assert "max_steps" in proc.stdout
+        return
+    assert_one_line_error(proc, *fragments)
 
 
 def test_bad_scene_files(tmp_path):

@@ -29,7 +29,6 @@ from dampstab._validation import InvalidParameterError, SceneError, UnknownMetho
 from dampstab.accuracy import analyze_step, max_stable_step
 from dampstab.workprecision import (
     STABILITY_SAFETY,
-    TIMING_NOISE_BAND,
     Candidate,
     LinearSystem,
     TradeoffResult,
@@ -210,17 +209,15 @@ def test_recommendation_meets_its_tolerance_when_rerun_independently(regime, tol
     assert rec.stable
     assert bool(np.all(analyze_step(rec.method, rec.dt, a_x, a_v, **rec.params).stable))
     assert rec.dt < max_stable_step(rec.method, a_x, a_v, **rec.params)
-    # per method the coarsest step meeting tol, and of those the cheapest by measured cost
+    # per method the coarsest step meeting tol, and of those the least model work
     meeting = [c for c in result.candidates if c.stable and c.measured_error <= tol]
     coarsest = {}
     for c in meeting:
         if c.method not in coarsest or c.steps < coarsest[c.method].steps:
             coarsest[c.method] = c
     assert rec is coarsest[rec.method]
-    # the cheapest up to the documented timing-noise band (ties go to the least work)
-    fastest = min(coarsest.values(), key=lambda c: c.seconds_per_simulated_second)
-    band = max(TIMING_NOISE_BAND, rec.timing_spread, fastest.timing_spread)
-    assert rec.seconds_per_simulated_second <= fastest.seconds_per_simulated_second * (1 + band)
+    assert rec.work_per_simulated_second == min(c.work_per_simulated_second
+                                                for c in coarsest.values())
     # nothing coarser of any method would have met tol
     for c in result.candidates:
         if c.method == rec.method and c.steps < rec.steps:
@@ -315,123 +312,100 @@ def test_unreachable_tolerance_gives_none_with_the_closest():
     assert result.notes  # the range could not reach the target
 
 
-def _expected_choice(pool):
-    """The documented rule, written out: fastest, then least work within the noise band."""
-    fastest = min(pool, key=lambda c: (c.seconds_per_simulated_second, c.measured_error))
-    tied = [
-        c for c in pool
-        if c.seconds_per_simulated_second <= fastest.seconds_per_simulated_second
-        * (1 + max(TIMING_NOISE_BAND, c.timing_spread, fastest.timing_spread))
-    ]
-    return min(tied, key=lambda c: ((c.force_evaluations + c.linear_solves) / c.dt,
-                                    c.seconds_per_simulated_second, c.measured_error))
+def _least_work(pool):
+    """The documented rule, written out: least model work, then the larger step."""
+    return min(pool, key=lambda c: (c.work_per_simulated_second, -c.dt))
 
 
-def test_without_tolerance_the_fastest_stable_is_recommended():
+def test_without_tolerance_the_least_work_stable_is_recommended():
     result = tradeoff((-4.0, -0.4), methods=RECOMMENDATION_METHODS, **FAST)
     usable = [c for c in result.candidates if c.stable and math.isfinite(c.measured_error)]
     coarsest = [min((c for c in usable if c.method == m), key=lambda c: c.steps)
                 for m in {c.method for c in usable}]
-    assert result.recommended is _expected_choice(coarsest)
+    assert result.recommended is _least_work(coarsest)
     assert result.tol is None and result.margin is None
 
 
 def _inject_timings(monkeypatch, seconds_per_simulated_second):
-    """Replace the measured wall time of each run by ``rate · simulated time``.
+    """Replace the measured wall time of each run by ``rate · simulated time``."""
+    from dampstab.workprecision import _linear
 
-    ``seconds_per_simulated_second[method]`` is a rate or a list of rates used
-    in turn for the successive runs (to give the timing samples a spread); the
-    runs themselves still step the integrator, so the errors are real.
-    """
-    from dampstab import workprecision
-
-    real_march = workprecision._march_linear
-    turns: dict[str, int] = {}
+    real_march = _linear.march_linear
 
     def march(integrator, problem, x0, v0, dt, steps):
         _, xs = real_march(integrator, problem, x0, v0, dt, steps)
-        rates = np.atleast_1d(seconds_per_simulated_second[integrator.name])
-        turn = turns.get(integrator.name, 0)
-        turns[integrator.name] = turn + 1
-        return float(rates[turn % rates.size]) * steps * dt, xs
+        return float(seconds_per_simulated_second[integrator.name]) * steps * dt, xs
 
-    monkeypatch.setattr(workprecision, "_march_linear", march)
+    monkeypatch.setattr(_linear, "march_linear", march)
 
 
-def test_wall_time_ties_are_broken_by_work(monkeypatch):
-    """newmark_linear 10 % faster on the clock but ~6x the work of rk4: a tie, rk4 wins."""
+@pytest.mark.parametrize("rates", [{"newmark_linear": 1.0, "rk4": 10.0},
+                                   {"newmark_linear": 10.0, "rk4": 1.0}])
+def test_wall_times_never_change_the_recommendation(monkeypatch, rates):
+    """Replaces the old timing-noise-band tests: the clock is reported, never used."""
     methods = ["newmark_linear", "rk4"]
-    _inject_timings(monkeypatch, {"newmark_linear": 1.0, "rk4": 1.1})
-    result = tradeoff((-4.0, -0.4), methods=methods, tol=1e-4, repeats=3, max_steps=4096,
-                      time_budget=None)
-    by_method = {m: min((c for c in result.candidates if c.method == m
-                         and c.measured_error <= 1e-4), key=lambda c: c.steps) for m in methods}
-    newmark, rk4 = by_method["newmark_linear"], by_method["rk4"]
-    assert newmark.seconds_per_simulated_second < rk4.seconds_per_simulated_second
-    assert rk4.work_per_simulated_second < newmark.work_per_simulated_second / 3
-    assert result.recommended is rk4
-    assert "timing-noise band" in result.reason
-    assert rk4.measured_error <= 1e-4 and rk4.stable
+    plain = tradeoff((-4.0, -0.4), methods=methods, tol=1e-4, max_steps=4096)
+    _inject_timings(monkeypatch, rates)
+    timed = tradeoff((-4.0, -0.4), methods=methods, tol=1e-4, max_steps=4096)
+    assert timed.recommended.method == plain.recommended.method == "rk4"
+    assert [(c.method, c.steps, c.measured_error, c.work_per_simulated_second)
+            for c in timed.candidates] == [
+        (c.method, c.steps, c.measured_error, c.work_per_simulated_second)
+        for c in plain.candidates]
+    fast = min(timed.candidates, key=lambda c: c.seconds_per_simulated_second)
+    assert rates[fast.method] == 1.0  # the injected clock is what is reported
 
 
-def test_a_lead_beyond_the_noise_band_wins_on_time(monkeypatch):
-    _inject_timings(monkeypatch, {"newmark_linear": 1.0, "rk4": 1.5})
-    result = tradeoff((-4.0, -0.4), methods=["newmark_linear", "rk4"], tol=1e-4, repeats=3,
-                      max_steps=4096, time_budget=None)
-    assert result.recommended.method == "newmark_linear"
-    assert "timing-noise band" not in result.reason
+def test_work_is_the_model_cost_of_the_counted_operations():
+    result = tradeoff((-4.0, -0.4), methods=["rk4", "trapezoidal"], tol=1e-3, **FAST)
+    for c in result.candidates:
+        cls = integrators.METHODS[c.method]
+        # unit weights on the 2x2 system: evaluations + solves (+ one factorization and
+        # one assembly per run, amortized, for an implicit method)
+        once = 2.0 / c.steps if cls.linear_solves else 0.0
+        assert c.work_per_simulated_second == pytest.approx(
+            (cls.force_evaluations + cls.linear_solves + once) / c.dt)
+        # counted on the run: the 2x2 problem's accelerations and solves
+        assert c.verified and c.counts["force_evaluations"] >= cls.force_evaluations * 0.99
+        assert c.counts["solves"] == pytest.approx(cls.linear_solves, abs=1.0 / c.steps + 1e-12)
 
 
-def test_a_large_measured_spread_widens_the_band(monkeypatch):
-    # any three consecutive newmark_linear runs take 0.7, 1.0 and 1.3: median 1.0, spread 0.6
-    _inject_timings(monkeypatch, {"newmark_linear": [0.7, 1.0, 1.3], "rk4": 1.5})
-    result = tradeoff((-4.0, -0.4), methods=["newmark_linear", "rk4"], tol=1e-4, repeats=3,
-                      max_steps=4096, time_budget=None)
-    newmark = [c for c in result.candidates if c.method == "newmark_linear"]
-    assert all(c.timing_spread == pytest.approx(0.6) for c in newmark)
-    assert result.recommended.method == "rk4"
-
-
-def test_the_tie_break_never_picks_an_unstable_or_failing_candidate():
-    """Direct: the least-work candidate is unstable or misses tol -- it is not chosen."""
+def test_the_least_work_never_picks_an_unstable_or_failing_candidate():
+    """Direct: the least-work candidate is unstable, failed or misses tol -- not chosen."""
     from dampstab.workprecision import _recommend
 
-    def cand(method, dt, error, seconds, *, stable=True, evaluations=1, solves=0, spread=0.0):
+    def cand(method, dt, error, *, stable=True, evaluations=1, solves=0, status="ok"):
         return Candidate(method=method, dt=dt, predicted_error=error, measured_error=error,
-                         seconds_per_simulated_second=seconds, force_evaluations=evaluations,
+                         seconds_per_simulated_second=1.0, force_evaluations=evaluations,
                          linear_solves=solves, stable=stable, steps=round(1 / dt),
-                         max_stable_step=math.inf, timing_spread=spread)
+                         max_stable_step=math.inf, status=status)
 
     pool = [
-        cand("newmark_linear", 0.01, 5e-5, 1.00, solves=1),        # fastest, 200 per s
-        cand("rk4", 0.1, 2e-5, 1.15, evaluations=4),               # tie, 40 per s: chosen
-        cand("forward_euler", 0.5, 1e-6, 1.05, stable=False),       # least work, unstable
-        cand("heun", 0.5, 3e-4, 1.01, evaluations=2),               # misses tol
-        cand("trapezoidal", 0.2, 1e-5, 1.30, solves=1),             # outside the band
+        cand("newmark_linear", 0.01, 5e-5, solves=1),               # 200 per s
+        cand("rk4", 0.1, 2e-5, evaluations=4),                      # 40 per s: chosen
+        cand("forward_euler", 0.5, 1e-6, stable=False),             # least work, unstable
+        cand("heun", 0.5, 3e-4, evaluations=2),                     # misses tol
+        cand("trapezoidal", 0.5, 1e-5, solves=1,
+             status="failed: Newton did not converge at step 3"),   # failed
     ]
     best, reason, margin = _recommend(pool, 1e-4)
     assert best is pool[1] and margin == pytest.approx(5.0)
     assert "unstable candidate(s) excluded" in reason
-    # with rk4 just outside the band, the fastest wins
-    pool[1] = dataclasses.replace(pool[1], seconds_per_simulated_second=1.21)
-    assert _recommend(pool, 1e-4)[0] is pool[0]
-    # unless its own timing spread says the difference is noise
-    pool[1] = dataclasses.replace(pool[1], timing_spread=0.3)
-    assert _recommend(pool, 1e-4)[0] is pool[1]
+    assert "not a clock" in reason
 
 
 def test_pareto_front_is_sorted_and_non_dominated():
     result = tradeoff((-4.0, -0.4), methods=RECOMMENDATION_METHODS, tol=1e-4, **FAST)
     front = result.pareto
     assert front == pareto_front(result.candidates)
-    costs = [c.seconds_per_simulated_second for c in front]
+    costs = [c.work_per_simulated_second for c in front]
     errors = [c.measured_error for c in front]
     assert costs == sorted(costs)
     assert all(e1 > e2 for e1, e2 in zip(errors, errors[1:], strict=False))
     for c in result.candidates:
         if c in front or not c.stable:
             continue
-        assert any(f.seconds_per_simulated_second <= c.seconds_per_simulated_second
+        assert any(f.work_per_simulated_second <= c.work_per_simulated_second
                    and f.measured_error <= c.measured_error for f in front)
 
 
@@ -462,7 +436,10 @@ def test_result_structure_and_metadata():
         assert c.seconds_per_simulated_second > 0
         assert c.steps * c.dt == pytest.approx(result.duration)
         assert set(c.as_dict()) >= {"method", "dt", "predicted_error", "measured_error",
-                                    "seconds_per_simulated_second", "force_evaluations"}
+                                    "seconds_per_simulated_second", "force_evaluations",
+                                    "verified", "work_per_simulated_second", "counts",
+                                    "status"}
+        assert c.verified and c.status == "ok"
     by_method = result.by_method()
     assert list(by_method) == list(METHODS[:2])
     for rows in by_method.values():
@@ -540,7 +517,13 @@ def test_scene_prediction_measurement_and_recommendation(gravity):
                                rtol=1e-12)
     # an affine scene with modal damping: the modal prediction is exact, so it matches
     # the measurement up to the reference's own error
+    assert result.prediction == "modal"
+    verified = [cand for cand in result.candidates if cand.verified]
+    assert result.recommended in verified
     for cand in result.candidates:
+        if not cand.verified:
+            assert math.isnan(cand.measured_error) and cand.status.startswith("not run")
+            continue
         assert cand.measured_error == pytest.approx(
             cand.predicted_error, rel=1e-4, abs=3 * result.reference_error + 1e-12)
     rec = result.recommended
@@ -635,7 +618,7 @@ def test_free_floating_scene_rigid_modes_do_not_forbid_every_step():
     assert result.recommended.measured_error <= 1e-3
 
 
-def test_non_modal_damping_is_noted_and_still_measured():
+def test_non_modal_damping_is_predicted_by_the_whole_system_and_measured():
     from dampstab.particles import chain
 
     # springs damp relative motion, the drag damps absolute motion: C̃ does not commute with K̃
@@ -648,10 +631,12 @@ def test_non_modal_damping_is_noted_and_still_measured():
     scene = base.replace(positions=x, force_terms=base.force_terms + (anchors,))
     result = tradeoff(scene, methods=[SCENE_METHODS[0]], tol=1e-2, duration=4.0, repeats=1,
                       max_steps=256)
-    assert any("not modal" in note for note in result.notes)
-    assert all(math.isfinite(c.measured_error) for c in result.candidates)
-    # the classical-damping prediction is an estimate: same order of magnitude here
-    for c in result.candidates:
+    # the whole system's G against expm: no classical-damping approximation any more
+    assert result.prediction == "whole system"
+    assert not any("not modal" in note for note in result.notes)
+    verified = [c for c in result.candidates if c.verified]
+    assert verified and all(math.isfinite(c.measured_error) for c in verified)
+    for c in verified:
         if c.measured_error > 1e-6:
             assert 0.2 < c.predicted_error / c.measured_error < 5.0
 
@@ -722,14 +707,18 @@ def test_mode_errors_name_the_limiting_mode_and_bound_the_total():
     assert linear.mode_errors[0, 0] == linear.candidates[0].predicted_error
 
 
-def test_time_budget_keeps_the_cheap_end_with_a_note():
-    full = tradeoff((-4.0, -0.4), methods=["rk4"], tol=1e-4, time_budget=None, **FAST)
-    # a budget of about 40 steps' time: only the coarsest candidates fit
-    per_step = full.candidates[-1].seconds_per_simulated_second * full.candidates[-1].dt
-    cut = tradeoff((-4.0, -0.4), methods=["rk4"], tol=1e-4, time_budget=40 * per_step, **FAST)
-    kept = [c.steps for c in cut.candidates]
-    assert 1 <= len(kept) < len(full.candidates)
-    assert kept == [c.steps for c in full.candidates][: len(kept)]
-    assert any("time budget" in note for note in cut.notes)
+def test_max_runs_lists_what_was_not_run_and_no_default_budget_drops_anything():
+    full = tradeoff((-4.0, -0.4), methods=["rk4"], tol=1e-4, **FAST)
+    assert all(c.verified for c in full.candidates)
+    cut = tradeoff((-4.0, -0.4), methods=["rk4"], tol=1e-4, max_runs=2, **FAST)
+    assert [c.steps for c in cut.candidates] == [c.steps for c in full.candidates]
+    ran = [c for c in cut.candidates if c.verified]
+    assert len(ran) == 2
+    for c in cut.candidates:
+        if not c.verified:
+            assert c.status == "not run: max_runs = 2 reached" and math.isnan(c.measured_error)
+    assert any("not run" in note and "max_runs = 2" in note for note in cut.notes)
     with pytest.raises(InvalidParameterError, match="time_budget"):
         tradeoff((-4.0, -0.4), methods=["rk4"], time_budget=0.0, **FAST)
+    with pytest.raises(InvalidParameterError, match="max_runs"):
+        tradeoff((-4.0, -0.4), methods=["rk4"], max_runs=0, **FAST)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 from typing import Any
 
 from dampstab.cli._common import (
@@ -27,6 +26,10 @@ JSON_CANDIDATE_KEYS = (
     "dt",
     "predicted_error",
     "measured_error",
+    "verified",
+    "status",
+    "work_per_simulated_second",
+    "counts",
     "seconds_per_simulated_second",
     "force_evaluations",
     "linear_solves",
@@ -57,14 +60,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--steps", metavar="H1,H2", help="comma-separated step sizes (default: automatic range)"
     )
     p.add_argument(
-        "--repeats", type=int, default=None, help="timed runs per candidate (median; default 3)"
+        "--repeats",
+        type=int,
+        default=None,
+        help="timed runs per verified candidate (median wall time, reported only; default 1)",
     )
     p.add_argument(
         "--max-steps",
         dest="max_steps",
         type=int,
         default=None,
-        help="most steps of an automatic candidate (default 16384)",
+        help="most steps of a candidate (default 16384)",
+    )
+    p.add_argument(
+        "--verify",
+        choices=("auto", "all", "neighbours"),
+        default="auto",
+        help="run every candidate, or only the recommendation and its neighbours "
+        "(auto: all for a linear system or given --steps, neighbours for a scene)",
+    )
+    p.add_argument(
+        "--max-runs",
+        dest="max_runs",
+        type=int,
+        default=None,
+        metavar="N",
+        help="most verification runs; the candidates not run are listed (default: no limit)",
     )
     p.add_argument(
         "--time-budget",
@@ -72,8 +93,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=finite_float("--time-budget"),
         default=None,
         metavar="SECONDS",
-        help="approximate wall time of the measurements, shared by the methods "
-        "(default 60; 0 = no limit)",
+        help="wall-time limit of the verification runs; the candidates not run are listed "
+        "(default: none; the one option whose answer depends on the machine)",
     )
     p.add_argument("--json", action="store_true", help="machine-readable output")
 
@@ -95,7 +116,11 @@ def _system(args: argparse.Namespace) -> Any:
 
 def _candidate_record(candidate: Any) -> dict[str, Any]:
     record = candidate.as_dict()
-    return {key: record[key] for key in JSON_CANDIDATE_KEYS}
+    out = {key: record[key] for key in JSON_CANDIDATE_KEYS}
+    if not candidate.verified:
+        out["measured_error"] = None
+        out["seconds_per_simulated_second"] = None
+    return out
 
 
 def result_record(result: Any) -> dict[str, Any]:
@@ -118,13 +143,17 @@ def result_record(result: Any) -> dict[str, Any]:
         "pareto": [{"method": c.method, "dt": c.dt} for c in result.pareto],
         "reference": result.reference,
         "reference_error": result.reference_error,
+        "prediction": result.prediction,
+        "work_model": dict(result.work_model),
+        "not_run": [
+            {"method": c.method, "dt": c.dt, "status": c.status} for c in result.not_run
+        ],
         "notes": list(result.notes),
     }
 
 
-def _cost_key(candidate: Any) -> tuple[float, float]:
-    cost = candidate.seconds_per_simulated_second
-    return (cost if math.isfinite(cost) else math.inf, candidate.dt)
+def _cost_key(candidate: Any) -> tuple[float, float, str]:
+    return (candidate.work_per_simulated_second, -candidate.dt, candidate.method)
 
 
 def _table(result: Any) -> str:
@@ -134,28 +163,29 @@ def _table(result: Any) -> str:
         "steps",
         "predicted",
         "measured",
+        "work/sim-s",
         "s/sim-s",
-        "f-evals",
-        "solves",
         "stable",
+        "status",
     ]
     if result.tol is not None:
         headers.append("meets tol")
     rows = []
     for c in sorted(result.candidates, key=_cost_key):
+        ran = c.verified and c.status == "ok"
         row = [
             c.method,
             format_float(c.dt, 4),
             c.steps,
             format_float(c.predicted_error, 3),
-            format_float(c.measured_error, 3),
-            format_float(c.seconds_per_simulated_second, 3),
-            c.force_evaluations,
-            c.linear_solves,
+            format_float(c.measured_error, 3) if ran else "-",
+            format_float(c.work_per_simulated_second, 3),
+            format_float(c.seconds_per_simulated_second, 3) if c.verified else "-",
             "yes" if c.stable else "NO",
+            c.status,
         ]
         if result.tol is not None:
-            row.append("yes" if c.stable and c.measured_error <= result.tol else "-")
+            row.append("yes" if c.stable and ran and c.measured_error <= result.tol else "-")
         rows.append(row)
     return format_table(headers, rows)
 
@@ -176,8 +206,9 @@ def _summary(result: Any) -> str:
         lines.append(head)
         detail = (
             f"  measured error {format_float(rec.measured_error, 3)}, predicted "
-            f"{format_float(rec.predicted_error, 3)}, cost "
-            f"{format_float(rec.seconds_per_simulated_second, 3)} s per simulated second"
+            f"{format_float(rec.predicted_error, 3)}, work "
+            f"{format_float(rec.work_per_simulated_second, 4)} per simulated second "
+            f"(wall time {format_float(rec.seconds_per_simulated_second, 3)} s, reported only)"
         )
         if result.margin is not None:
             detail += f", margin {format_float(result.margin, 3)}x below tol"
@@ -191,7 +222,8 @@ def run(args: argparse.Namespace) -> int:
     from dampstab.workprecision import (
         DEFAULT_MAX_STEPS,
         DEFAULT_REPEATS,
-        DEFAULT_TIME_BUDGET,
+        MAX_REPEATS,
+        STEP_COUNT_LIMIT,
         tradeoff,
     )
 
@@ -203,36 +235,48 @@ def run(args: argparse.Namespace) -> int:
     if args.steps is not None:
         steps = [parse_number(s, "--steps") for s in split_list(args.steps) or ()]
     repeats = DEFAULT_REPEATS if args.repeats is None else args.repeats
-    if repeats < 1:
-        raise CLIError(f"--repeats must be >= 1, got {repeats}")
+    if not 1 <= repeats <= MAX_REPEATS:
+        raise CLIError(f"--repeats must be from 1 to {MAX_REPEATS}, got {repeats}")
     max_steps = DEFAULT_MAX_STEPS if args.max_steps is None else args.max_steps
-    if max_steps < 1:
-        raise CLIError(f"--max-steps must be >= 1, got {max_steps}")
-
-    time_budget: float | None = DEFAULT_TIME_BUDGET
-    if args.time_budget is not None:
-        if args.time_budget < 0:
-            raise CLIError(f"--time-budget must be >= 0, got {args.time_budget:g}")
-        time_budget = args.time_budget or None
+    if not 1 <= max_steps <= STEP_COUNT_LIMIT:
+        raise CLIError(f"--max-steps must be from 1 to {STEP_COUNT_LIMIT:g}, got {max_steps}")
+    if args.max_runs is not None and args.max_runs < 1:
+        raise CLIError(f"--max-runs must be >= 1, got {args.max_runs}")
+    if args.time_budget is not None and args.time_budget <= 0:
+        raise CLIError(f"--time-budget must be > 0, got {args.time_budget:g}")
 
     def bar(tasks: Any) -> Any:
         return progress(tasks, total=len(tasks), desc="tradeoff", quiet=args.json)
 
-    result = tradeoff(
-        system,
-        methods=methods,
-        steps=steps,
-        duration=args.duration,
-        x0=args.x0,
-        v0=args.v0,
-        tol=args.tol,
-        repeats=repeats,
-        max_steps=max_steps,
-        time_budget=time_budget,
-        progress=bar,
-    )
+    try:
+        result = tradeoff(
+            system,
+            methods=methods,
+            steps=steps,
+            duration=args.duration,
+            x0=args.x0,
+            v0=args.v0,
+            tol=args.tol,
+            repeats=repeats,
+            max_steps=max_steps,
+            verify=args.verify,
+            max_runs=args.max_runs,
+            time_budget=args.time_budget,
+            progress=bar,
+        )
+    except ValueError as exc:
+        # the library's messages name its arguments; say which option that is
+        raise CLIError(_as_options(str(exc))) from None
     if args.json:
         print_json(result_record(result))
     else:
         print_text(_summary(result))
     return 0
+
+
+def _as_options(message: str) -> str:
+    for name in ("max_steps", "max_runs", "max_reference_steps", "time_budget"):
+        message = message.replace(name, "--" + name.replace("_", "-"))
+    if message.startswith("steps:"):
+        message = "--steps:" + message[len("steps:"):]
+    return message
