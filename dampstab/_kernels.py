@@ -45,7 +45,8 @@ Invalid input raises exactly the numpy path's error (the message is built by
 :func:`dampstab._validation.as_finite_array`).
 
 Set the environment variable ``DAMPSTAB_DISABLE_NUMBA=1`` to force the numpy
-path (for comparisons and debugging).
+path (for comparisons and debugging); numba's own ``NUMBA_DISABLE_JIT=1`` (or
+``numba.config.DISABLE_JIT``) does the same, since the kernels cannot run uncompiled.
 
 Threads
 -------
@@ -127,9 +128,18 @@ if hasattr(os, "register_at_fork"):  # pragma: no branch - POSIX
     os.register_at_fork(after_in_child=_forget_pool_after_fork)
 
 
+def _disabled_by(variable: str) -> bool:
+    return os.environ.get(variable, "").strip() not in ("", "0")
+
+
 def _numba_wanted() -> bool:
-    """numba is installed (found without importing it: its import costs ~1 s) and not disabled."""
-    if os.environ.get("DAMPSTAB_DISABLE_NUMBA", "").strip() not in ("", "0"):
+    """numba is installed (found without importing it: its import costs ~1 s) and not disabled.
+
+    ``NUMBA_DISABLE_JIT=1`` disables it too: numba then runs its functions as plain
+    Python, where the kernels' intrinsics (bit casts, the fused multiply-add) raise
+    NotImplementedError, and the loops would be slower than numpy anyway.
+    """
+    if _disabled_by("DAMPSTAB_DISABLE_NUMBA") or _disabled_by("NUMBA_DISABLE_JIT"):
         return False
     return importlib.util.find_spec("numba") is not None
 
@@ -145,6 +155,9 @@ def _numba_module(name: str) -> Any:
     module = importlib.import_module(name)
     if module.numba is None:
         raise ImportError("numba could not be imported")
+    if getattr(getattr(module.numba, "config", None), "DISABLE_JIT", False):
+        # set by numba's own configuration file, or at run time after the import
+        raise ImportError("numba's JIT is disabled (numba.config.DISABLE_JIT)")
     return module
 
 
