@@ -64,6 +64,10 @@ __all__ = [
     "stability_regions",
     "trajectories",
     "trajectory_errors",
+    "trajectory_steps",
+    "default_trajectory_end",
+    "MAX_TRAJECTORY_STEPS",
+    "MAX_TRAJECTORY_TIME",
     "stable_steps",
     "work_precision",
     "ACCURACY_QUANTITIES",
@@ -105,6 +109,10 @@ PALETTE: dict[str, dict[Any, str]] = {
 }
 
 _FALLBACK_CYCLE = ("#393b79", "#637939", "#8c6d31", "#843c39", "#7b4173", "#3182bd")
+
+#: Axis limits stay within ±this: matplotlib's tick locators multiply the view's span by
+#: up to 10 and overflow (a RuntimeWarning, then an OverflowError) near the float maximum.
+_AXIS_LIMIT = 1e300
 
 #: Quantities :func:`accuracy_curve` can draw: attribute of StepAnalysis → axis label.
 ACCURACY_QUANTITIES: dict[str, str] = {
@@ -295,6 +303,9 @@ def regime_map(
         x_span = min(v_span, 1e154) ** 2 / 4.0
     # matplotlib's tickers overflow near the top of the float range: keep the view below 1e300
     x_span, v_span = min(x_span, 7e299), min(v_span, 7e299)
+    # and above 0: (1e-300)²/4 underflows, and equal limits make matplotlib warn
+    tiny = float(np.finfo(float).tiny)
+    x_span, v_span = max(x_span, tiny), max(v_span, tiny)
     if symlog:
         x_lo, v_lo = -x_span * 3.0, -v_span * 3.0
         nz_v = np.abs(vs[vs != 0])
@@ -306,7 +317,8 @@ def regime_map(
             ]
             linthresh = max(min(cand) / 4.0, v_span * 1e-12, np.finfo(float).tiny)
         lt_v = float(linthresh)
-        lt_x = lt_v**2
+        # (lt_v**2 raises OverflowError above 1.3e154: the a_x threshold stays within the view)
+        lt_x = max(min(lt_v, 1e150) ** 2, tiny)
         # the ill-posed side: a margin, or as far as the marked (growing) systems reach
         x_hi = max(lt_x * 3.0, 3.0 * min(float(np.max(xs, initial=0.0)), 7e299))
         v_hi = max(lt_v * 3.0, 3.0 * min(float(np.max(vs, initial=0.0)), 7e299))
@@ -315,10 +327,12 @@ def regime_map(
         av_grid = _symlog_grid(-v_lo, lt_v)
     else:
         x_lo, v_lo = -1.25 * x_span, -1.25 * v_span
-        x_hi = max(0.35 * x_span, 1.25 * float(np.max(xs, initial=0.0)))
-        v_hi = max(0.35 * v_span, 1.25 * float(np.max(vs, initial=0.0)))
+        x_hi = max(0.35 * x_span, 1.25 * min(float(np.max(xs, initial=0.0)), 7e299))
+        v_hi = max(0.35 * v_span, 1.25 * min(float(np.max(vs, initial=0.0)), 7e299))
         av_grid = np.linspace(v_lo, 0.0, 600)
 
+    # the limits are set below; autoscaling to systems near 1e308 overflows in matplotlib
+    ax.set_autoscale_on(False)
     reg_col = PALETTE["regime"]
     with np.errstate(over="ignore"):  # beyond the float range the curve is off the axes anyway
         parabola = -(av_grid**2) / 4.0
@@ -348,7 +362,12 @@ def regime_map(
     if xs.size:
         regimes = np.atleast_1d(classify(xs, vs))
         colors = [regime_color(r) for r in regimes]
-        ax.scatter(xs, vs, s=marker_size, c=colors, edgecolors="black", linewidths=0.8, zorder=5)
+        # a system beyond the view is drawn on its edge: matplotlib's transforms overflow to
+        # NaN for points near 1e308
+        drawn_x, drawn_v = np.clip(xs, x_lo, x_hi), np.clip(vs, v_lo, v_hi)
+        ax.scatter(
+            drawn_x, drawn_v, s=marker_size, c=colors, edgecolors="black", linewidths=0.8, zorder=5
+        )
     ax.set_xlim(x_lo, x_hi)
     ax.set_ylim(v_lo, v_hi)
     ax.set_xlim(x_lo, x_hi)
@@ -391,7 +410,7 @@ def regime_map(
         _symlog_ticks(ax.yaxis, v_lo, v_hi, lt_v)
     ax.grid(True, alpha=0.3)
     if xs.size and labels:  # last: the layout (legend outside) must be final to measure
-        _place_labels(ax, xs, vs, list(labels))
+        _place_labels(ax, drawn_x, drawn_v, list(labels))
     return ax
 
 
@@ -774,7 +793,7 @@ def decay_rate(
     Parameters
     ----------
     zeta_max : float, optional
-        Largest ζ drawn.
+        Largest ζ drawn, in (1, 1e300].
     zetas : sequence of float, optional
         Damping ratios to mark (e.g. those of :func:`free_responses`).
     n_zeta : int, optional
@@ -793,8 +812,11 @@ def decay_rate(
     """
     ax = _new_axes(ax)
     zeta_max = as_finite_float(zeta_max, "zeta_max")
-    if zeta_max <= 1:
-        raise InvalidParameterError(f"zeta_max must be > 1, got {zeta_max:g}")
+    if not 1 < zeta_max <= _AXIS_LIMIT:
+        raise InvalidParameterError(
+            f"zeta_max must be in (1, {_AXIS_LIMIT:g}], got {zeta_max:g} (the axis' limit: "
+            "matplotlib's tickers overflow near the top of the float range)"
+        )
     # σ = ω_n(ζ − √(ζ² − 1)) falls with infinite slope just above ζ = 1: refine there.
     z = np.unique(
         np.concatenate(
@@ -818,6 +840,8 @@ def decay_rate(
         zorder=5,
     )
     for zi in zetas:
+        if not 0.0 <= float(zi) <= z[-1]:  # off the axes (and -2ζ may overflow)
+            continue
         ri = classify(-1.0, -2.0 * float(zi))
         ri_rate = -float(np.max(eigenvalues(-1.0, -2.0 * float(zi)).real))
         ax.plot([zi], [ri_rate], "o", mfc="white", mec=regime_color(ri), mew=1.5, zorder=4)
@@ -917,7 +941,7 @@ def _draw_accuracy_curve(
             linestyle=style["linestyle"],
         )
     exact = {
-        "spectral_radius": np.exp(-max(zeta - math.sqrt(max(zeta**2 - 1.0, 0.0)), 0.0) * wh),
+        "spectral_radius": np.exp(-_slowest_decay_rate(zeta) * wh),
         "numerical_damping_ratio": np.full_like(wh, zeta),
         "period_error": np.zeros_like(wh),
         "amplitude_error": np.zeros_like(wh),
@@ -936,6 +960,14 @@ def _draw_accuracy_curve(
         _legend(ax, fontsize=7, ncol=2)
     ax.grid(True, which="both", alpha=0.25)
     return ax
+
+
+def _slowest_decay_rate(zeta: float) -> float:
+    """σ/ω_n of the slowest mode, ζ − √(ζ² − 1) above ζ = 1, written 1/(ζ + √(ζ² − 1)):
+    no cancellation, and no overflow of ζ² (ζ reaches 10³⁰⁰ for a_v = −10³⁰⁰, a_x = −1)."""
+    if zeta <= 1.0:
+        return max(zeta, 0.0)
+    return 1.0 / (zeta + zeta * math.sqrt((1.0 - 1.0 / zeta) * (1.0 + 1.0 / zeta)))
 
 
 def _damping_ratio_argument(zeta: Any) -> float:
@@ -1000,7 +1032,8 @@ def accuracy_figure(
         analyses = _accuracy_analyses(methods, wh, z, params)  # one per column, not per row
         for i, (quantity, ylim) in enumerate(rows):
             ylim_z = (
-                (ylim[0], max(ylim[1], 1.5 * z + 0.2))
+                # capped: matplotlib's tickers overflow near the top of the float range
+                (ylim[0], max(ylim[1], min(1.5 * z + 0.2, _AXIS_LIMIT)))
                 if quantity == "numerical_damping_ratio"
                 else ylim
             )
@@ -1155,27 +1188,122 @@ def _numerical_trajectory(
     return xs, vs
 
 
-def _trajectory_data(methods, h, a_x, a_v, x0, v0, t_end, params):
-    h = as_finite_float(h, "h")
-    if h <= 0:
-        raise InvalidParameterError(f"h must be > 0, got {h:g}")
+#: The trajectory figures (:func:`trajectories`, :func:`trajectory_errors`) take at most
+#: this many steps per method: each step is a Python-level integrator step (20 000 steps:
+#: about 0.5 s per method and figure), and the exact curve has
+#: :data:`TRAJECTORY_OVERSAMPLING` points per step (8·10⁵ points, 26 MB of propagators).
+#: The default step, 0.5/ω over three periods, takes 38.
+MAX_TRAJECTORY_STEPS: int = 20_000
+
+#: Points of the exact curve per step of the trajectory figures.
+TRAJECTORY_OVERSAMPLING: int = 40
+
+#: The trajectory figures' time axis ends at most here (s): matplotlib's tick locator
+#: multiplies the axis span by up to 10 and overflows near the float maximum (1.8e308).
+MAX_TRAJECTORY_TIME: float = 1e306
+
+
+def default_trajectory_end(a_x: float, a_v: float) -> float:
+    """The trajectory figures' default end (s): three periods of ω_n (or of the fastest root)."""
     a_x = as_finite_float(a_x, "a_x")
     a_v = as_finite_float(a_v, "a_v")
+    w = natural_frequency(a_x)
+    scale = (
+        float(w)
+        if np.isfinite(w) and w > 0
+        else float(np.max(np.abs(eigenvalues(a_x, a_v)))) or 1.0
+    )
+    # 6π/scale is inf for a subnormal |λ| (Python floats do not warn): capped
+    # (and at a quarter of the axis limit, so that the steps' last time, below 2·t_end for
+    # h <= t_end, stays within it)
+    return min(3.0 * 2.0 * math.pi / scale, MAX_TRAJECTORY_TIME / 4.0)
+
+
+def trajectory_steps(
+    h: float, a_x: float, a_v: float, t_end: float | None = None, *, name: str = "h"
+) -> int:
+    """The number of steps the trajectory figures take (per method), checked against the limits.
+
+    Parameters
+    ----------
+    h : float
+        Step (s), > 0.
+    a_x, a_v : float
+        The system.
+    t_end : float, optional
+        End time (s); default :func:`default_trajectory_end`.
+    name : str, optional
+        How the messages name ``h`` (the CLI passes ``"--h"``).
+
+    Returns
+    -------
+    int
+        ``max(ceil(t_end/h), 1)``; the exact curve has
+        ``TRAJECTORY_OVERSAMPLING·steps + 1`` points.
+
+    Raises
+    ------
+    InvalidParameterError
+        For ``h ≤ 0`` or non-finite input; for more than :data:`MAX_TRAJECTORY_STEPS`
+        steps (naming the count, the limit and the smallest step within it); for a time
+        axis ``steps·h`` beyond :data:`MAX_TRAJECTORY_TIME`.
+    """
+    h = as_finite_float(h, name)
+    if h <= 0:
+        raise InvalidParameterError(f"{name} must be > 0, got {h:g}")
     if t_end is None:
-        w = natural_frequency(a_x)
-        scale = (
-            float(w)
-            if np.isfinite(w) and w > 0
-            else float(np.max(np.abs(eigenvalues(a_x, a_v)))) or 1.0
+        t_end = default_trajectory_end(a_x, a_v)
+    else:
+        as_finite_float(a_x, "a_x")
+        as_finite_float(a_v, "a_v")
+    t_end = as_finite_float(t_end, "t_end")
+    if t_end <= 0:
+        raise InvalidParameterError(f"t_end must be > 0, got {t_end:g}")
+    ratio = t_end / h  # inf for a subnormal h
+    if not ratio <= MAX_TRAJECTORY_STEPS:
+        count = f"{ratio:.3g}" if math.isinf(ratio) or ratio >= 1e15 else f"{math.ceil(ratio)}"
+        raise InvalidParameterError(
+            f"{name} = {h:g} s needs {count} steps to reach t = {t_end:.4g} s in the trajectory "
+            f"figures, above the limit of {MAX_TRAJECTORY_STEPS} (MAX_TRAJECTORY_STEPS); "
+            f"give {name} >= {t_end / MAX_TRAJECTORY_STEPS:.4g} s"
         )
-        t_end = 3.0 * 2.0 * np.pi / scale
-    n_steps = max(int(math.ceil(as_finite_float(t_end, "t_end") / h)), 1)
-    t_fine = np.linspace(0.0, n_steps * h, 40 * n_steps + 1)
-    phi = propagator(a_x, a_v, t_fine)
-    exact_fine = phi[..., 0, 0] * x0 + phi[..., 0, 1] * v0
+    n_steps = max(math.ceil(ratio), 1)
+    if n_steps * h > MAX_TRAJECTORY_TIME:
+        raise InvalidParameterError(
+            f"{name} = {h:g} s makes the trajectory figures' time axis end at {n_steps * h:.4g} s, "
+            f"beyond the limit of {MAX_TRAJECTORY_TIME:g} s (MAX_TRAJECTORY_TIME: the plotting "
+            "library's axis ticks overflow near the float maximum)"
+        )
+    return n_steps
+
+
+def _exact_position(phi: NDArray[np.float64], x0: float, v0: float) -> NDArray[np.float64]:
+    """``φ00 x0 + φ01 v0``, a zero start term left out (an ill-posed system's φ overflows to
+    inf, and inf·0 would be NaN); where the sum itself overflows it is ±inf, without a warning."""
+    x = np.zeros(phi.shape[:-2])
+    with np.errstate(over="ignore", invalid="ignore"):
+        if x0:
+            x = x + phi[..., 0, 0] * x0
+        if v0:
+            x = x + phi[..., 0, 1] * v0
+    return x
+
+
+def _finite_peak(values: NDArray[np.float64]) -> float:
+    """max |values| over the finite ones; 1 if there are none or it is 0."""
+    finite = np.abs(values[np.isfinite(values)])
+    peak = float(np.max(finite)) if finite.size else 0.0
+    return peak or 1.0
+
+
+def _trajectory_data(methods, h, a_x, a_v, x0, v0, t_end, params):
+    n_steps = trajectory_steps(h, a_x, a_v, t_end)
+    h = float(h)
+    a_x, a_v = float(a_x), float(a_v)
+    t_fine = np.linspace(0.0, n_steps * h, TRAJECTORY_OVERSAMPLING * n_steps + 1)
+    exact_fine = _exact_position(propagator(a_x, a_v, t_fine), x0, v0)
     t_steps = h * np.arange(n_steps + 1)
-    phi_s = propagator(a_x, a_v, t_steps)
-    exact_steps = phi_s[..., 0, 0] * x0 + phi_s[..., 0, 1] * v0
+    exact_steps = _exact_position(propagator(a_x, a_v, t_steps), x0, v0)
     numerical = {
         name: _numerical_trajectory(
             name, h, a_x, a_v, x0, v0, n_steps, (params or {}).get(name, {})
@@ -1228,11 +1356,12 @@ def trajectories(
     t_fine, exact_fine, t_steps, _, numerical = _trajectory_data(
         methods, h, a_x, a_v, x0, v0, t_end, params
     )
+    ax.set_autoscaley_on(False)  # the limits are set below (autoscaling 1e308 overflows)
     ax.plot(t_fine, exact_fine, color=PALETTE["exact"]["line"], lw=2.2, label="exact", zorder=5)
     for name in methods:
         style = method_style(name)
         ax.plot(t_steps, numerical[name], marker=".", ms=4, lw=1.2, label=name, **style)
-    amp = float(np.max(np.abs(exact_fine))) or 1.0
+    amp = _finite_peak(exact_fine)
     ax.set_ylim(-1.6 * amp, 1.6 * amp)
     ax.set_xlim(0, t_steps[-1])
     ax.set_xlabel("t  (s)")
@@ -1274,8 +1403,10 @@ def trajectory_errors(
     _, exact_fine, t_steps, exact_steps, numerical = _trajectory_data(
         methods, h, a_x, a_v, x0, v0, t_end, params
     )
-    amp = float(np.max(np.abs(exact_fine))) or 1.0
+    amp = _finite_peak(exact_fine)
     smallest = amp
+    # the limits are set below; autoscaling errors that reach 1e308 overflows in matplotlib
+    ax.set_autoscaley_on(False)
     for name in methods:
         with np.errstate(over="ignore", invalid="ignore"):
             err = np.abs(numerical[name] - exact_steps)

@@ -92,6 +92,7 @@ __all__ = [
     "compose_report",
     "default_scene",
     "scene_figures",
+    "trajectory_steps",
     "format_number",
     "parse_number",
     "write_report",
@@ -469,7 +470,9 @@ def compose_report(
     UnknownMethodError
         For a method not in the registry, or an unknown ``fmt``.
     InvalidParameterError
-        For bad numbers (non-finite, ``h ≤ 0``) or empty ``systems``/``methods``.
+        For bad numbers (non-finite, ``h ≤ 0``) or empty ``systems``/``methods``;
+        for an ``h`` whose trajectory figures would take more than
+        :data:`dampstab.plots.MAX_TRAJECTORY_STEPS` steps (:func:`trajectory_steps`).
     SceneError, OSError
         For a bad or unreadable scene file.
     """
@@ -489,10 +492,9 @@ def compose_report(
     settings = _Settings(fmt=fmt, dpi=70.0 if quick else 110.0, quick=quick)
     primary = _primary(systems)
     if h is None:
-        h = 0.5 / _reference_frequency(primary)
+        h = _default_step(primary)
     h = as_finite_float(h, "h")
-    if h <= 0:
-        raise InvalidParameterError(f"h must be > 0, got {h:g}")
+    trajectory_steps(systems, h)
     scene_obj, source = _resolve_scene(scene, default=not systems_given)
 
     figures = [
@@ -513,6 +515,57 @@ def compose_report(
     title = "dampstab stability report"
     draft = Report(title, tuple(figures), (), "", "", summary=_key_numbers(figures))
     return dataclasses.replace(draft, markdown=_markdown(draft), html=_html(draft))
+
+
+def trajectory_steps(
+    systems: Sequence[System] | None = None, h: float | None = None, *, name: str = "h"
+) -> int:
+    """Steps per method of the report's trajectory figures, checked before anything is drawn.
+
+    They are the one size of the report that its input sets without bound (the grids
+    of the other figures are fixed): ``ceil(t_end/h)`` Python-level steps per method
+    and figure, with ``t_end`` three periods of the primary system (see
+    :func:`compose_report`) and ``TRAJECTORY_OVERSAMPLING`` exact points per step.
+
+    Parameters
+    ----------
+    systems : sequence of System, optional
+        Default :data:`DEFAULT_SYSTEMS`.
+    h : float, optional
+        Default ``0.5/ω`` of the primary system (always 38 steps).
+    name : str, optional
+        How the messages name ``h`` (the CLI passes ``"--h"``).
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    InvalidParameterError
+        Above :data:`dampstab.plots.MAX_TRAJECTORY_STEPS` steps or a time axis beyond
+        :data:`dampstab.plots.MAX_TRAJECTORY_TIME`, naming ``name``, the size and the
+        limit; for ``h ≤ 0``.
+    """
+    from dampstab import plots
+
+    systems = tuple(DEFAULT_SYSTEMS if systems is None else systems)
+    if not systems:
+        raise InvalidParameterError("systems must not be empty")
+    primary = _primary(systems)
+    if h is None:
+        h = _default_step(primary)
+    return plots.trajectory_steps(h, primary.a_x, primary.a_v, name=name)
+
+
+def _default_step(primary: System) -> float:
+    """0.5/ω; for a subnormal ω (0.5/ω = inf) the same fraction of the figures' capped end."""
+    h = 0.5 / _reference_frequency(primary)
+    if h <= 1e300:
+        return h
+    from dampstab import plots
+
+    return plots.default_trajectory_end(primary.a_x, primary.a_v) / (12.0 * math.pi)
 
 
 def _resolve_scene(scene: Any, *, default: bool) -> tuple[Any, str]:
@@ -633,7 +686,8 @@ def _free_response_entry(
         axes = fig.subplots(1, 3)
         plots.free_responses(omega_n, zetas, ax=axes[0])
         plots.free_responses(omega_n, zetas, log=True, legend=False, ax=axes[1])
-        plots.decay_rate(max(4.0, 1.1 * max(zetas)), zetas=zetas, ax=axes[2])
+        # (at most 1e300: the axis' limit; larger ζ are off the axes)
+        plots.decay_rate(min(max(4.0, 1.1 * max(zetas)), 1e300), zetas=zetas, ax=axes[2])
 
     return FigureEntry(
         f"free_responses.{settings.fmt}",

@@ -90,10 +90,11 @@ def _systems(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    from dampstab.report import build_report
+    from dampstab.report import build_report, trajectory_steps
 
     systems = _systems(args)
     methods = split_list(args.methods)
+    trajectory_steps(systems, args.h, name="--h")  # the report's size, refused before any work
     report = build_report(
         args.out,
         systems=systems,
