@@ -1,5 +1,26 @@
 """``python -m dampstab`` runs the command-line interface."""
 
-from dampstab.cli import main
+import signal
 
-raise SystemExit(main())
+#: SIGINT/SIGTERM received before :mod:`dampstab.cli` installed its own early handler
+_early: list[int] = []
+
+
+def _record(signum: int, frame: object) -> None:
+    _early.append(signum)
+
+
+# Before anything else is imported: an interrupt during the imports below is recorded, and
+# cli.main() exits with one line and status 130 instead of a KeyboardInterrupt traceback.
+# (The window before this line -- the interpreter's start-up and dampstab/__init__.py --
+# is not covered.)
+try:
+    for _signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(_signum, _record)
+except ValueError:  # not in the main thread
+    pass
+
+from dampstab import cli  # noqa: E402
+
+cli._EARLY_SIGNALS.extend(_early)
+raise SystemExit(cli.main())

@@ -20,9 +20,9 @@ even if some library caught the interrupt, and never commits an output after it.
 
 from __future__ import annotations
 
+import os.path
 import signal
 import sys
-from pathlib import Path
 
 #: SIGINT/SIGTERM received while the CLI's modules were being imported (see _record_early)
 _EARLY_SIGNALS: list[int] = []
@@ -33,9 +33,11 @@ def _record_early(signum: int, frame: object) -> None:
 
 
 def _running_as_the_cli() -> bool:
-    argv0 = Path(sys.argv[0]) if sys.argv and sys.argv[0] else Path()
-    return argv0.stem == "dampstab" or (
-        argv0.name == "__main__.py" and argv0.parent.name == "dampstab"
+    # os.path, not pathlib: this runs before the handler below, so it imports nothing new
+    argv0 = sys.argv[0] if sys.argv and sys.argv[0] else ""
+    name = os.path.basename(argv0)
+    return os.path.splitext(name)[0] == "dampstab" or (
+        name == "__main__.py" and os.path.basename(os.path.dirname(argv0)) == "dampstab"
     )
 
 
