@@ -60,6 +60,8 @@ _EXPORTS: dict[str, str] = {
     "TradeoffResult": "workprecision",
     "Candidate": "workprecision",
     "LinearSystem": "workprecision",
+    # parameter sweeps (the optional sweep extra: dask, pandas)
+    "sweep": "sweep",
 }
 
 _SUBMODULES = {

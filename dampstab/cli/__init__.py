@@ -65,7 +65,7 @@ __all__ = ["main", "build_parser"]
 EXIT_INTERRUPTED = 130
 
 #: the order in which sub-commands are listed in ``--help``
-_ORDER = ("classify", "stepsize", "compare", "scene", "simulate", "tradeoff", "report")
+_ORDER = ("classify", "stepsize", "compare", "scene", "simulate", "tradeoff", "sweep", "report")
 
 
 def _command_modules() -> list[ModuleType]:
