@@ -31,6 +31,10 @@ array([[ 0.99,  0.1 ],
        [-0.1 ,  1.  ]])
 """
 
+import sys
+import types
+
+from dampstab.integrators import _problem
 from dampstab.integrators._base import (
     METHODS,
     Integrator,
@@ -40,6 +44,7 @@ from dampstab.integrators._base import (
     numeric,
     register,
 )
+from dampstab.integrators._problem import _CHORD_RATE as _CHORD_RATE  # noqa: F401  (set through _Package)
 from dampstab.integrators._problem import (
     LinearOscillator,
     NewtonConvergenceError,
@@ -109,3 +114,21 @@ __all__ = [
     "solve_stage",
 ]
 
+
+class _Package(types.ModuleType):
+    """Setting ``solve_stage`` or ``_CHORD_RATE`` on the package (tests monkeypatch them
+    here, as on the former single module) sets them where the steps read them."""
+
+    def __setattr__(self, name: str, value: object) -> None:
+        for module in _FORWARDED.get(name, ()):
+            setattr(module, name, value)
+        super().__setattr__(name, value)
+
+
+_FORWARDED = {
+    "solve_stage": tuple(
+        sys.modules[f"{__name__}.{family}"] for family in ("euler", "newmark", "bdf")
+    ),
+    "_CHORD_RATE": (_problem,),
+}
+sys.modules[__name__].__class__ = _Package

@@ -51,18 +51,27 @@ class Integrator:
        ``problem.acceleration`` and, for implicit stages, :func:`solve_stage`
        (never ``np.asarray`` on the state: symbolic problems are stepped too).
        Override ``start`` and ``unpack`` if the state is not ``(x, v)``.
-    4. If a closed-form stability limit is known, override
-       :meth:`closed_form_max_stable_step` (with a reference in its docstring);
-       otherwise :func:`dampstab.max_stable_step` searches numerically.
-       Optional analysis hooks make the analysis exact where the matrix entries
-       cannot: :meth:`stability_function` (``G = R(hA)``), :meth:`multistep_roots`
-       (G decouples by eigenvalue), :meth:`unit_step_determinant` (k = 2), and
-       :meth:`unit_step_matrix` in closed form when stepping unit states cancels
-       (each is held against :meth:`step` by a test).
-    5. Decorate the class with ``@register``. It then appears in :data:`METHODS`,
-       the CLI and the generic tests (which are parametrized over the registry),
-       including the test against an independent derivation of G, which needs
-       one more reference in ``tests/test_integrators.py``.
+    4. Set ``unconditionally_stable = True`` if every step is stable on every
+       well-posed system (A-stable and the like; cite the proof). Otherwise, if a
+       closed-form stability limit is known, override
+       :meth:`closed_form_max_stable_step` (with its reference); else
+       :func:`dampstab.max_stable_step` searches numerically.
+    5. Give an independent reference: :meth:`reference_amplification` (the
+       amplification matrix from the literature, in sympy, not from ``step``)
+       and ``examples`` (parameter sets the generic tests check).
+    6. Decorate the class with ``@register``. It then appears in :data:`METHODS`,
+       the CLI and the generic tests (parametrized over the registry).
+
+    Everything else the analysis needs is derived from ``step`` once per class
+    (:mod:`dampstab.integrators._derive`, sympy, on first use): the
+    characteristic polynomial of ``G̃ − I`` (:meth:`increment_polynomial`),
+    ``det G̃`` (:meth:`unit_step_determinant`), ``R(z)`` where ``G = R(hA)``
+    (:meth:`stability_function` and its increment and modulus excess) and, with
+    ``collected_unit_step = True``, ``G̃`` in collected form
+    (:meth:`unit_step_matrix`) where stepping the unit states in floating point
+    cancels. A hand-written closed form overrides a derived hook only where the
+    derived path cannot reach the accuracy needed at the extremes; it cites its
+    reference and a test holds it against the derived path.
 
     Attributes
     ----------
@@ -91,6 +100,15 @@ class Integrator:
     linear_solves : int
         Calls of ``solve`` per step on a linear problem (Newton: one per
         iteration on a non-linear one).
+    unconditionally_stable : bool
+        Stable at every step on every well-posed system (``a_x ≤ 0``,
+        ``a_v ≤ 0``, not both 0): :meth:`closed_form_max_stable_step` is inf.
+    collected_unit_step : bool
+        :meth:`unit_step_matrix` from the derived, collected ``G̃`` instead of
+        stepping the unit states in floating point (which cancels at stiff
+        steps for predictor–corrector forms).
+    examples : tuple of dict
+        Parameter sets for the generic tests (``({},)``: the defaults).
     """
 
     name: ClassVar[str] = ""
@@ -102,6 +120,9 @@ class Integrator:
     state_time_powers: ClassVar[tuple[int, ...]] = (0, 1)
     force_evaluations: ClassVar[int] = 1
     linear_solves: ClassVar[int] = 0
+    unconditionally_stable: ClassVar[bool] = False
+    collected_unit_step: ClassVar[bool] = False
+    examples: ClassVar[tuple[dict[str, Any], ...]] = ({},)
 
     # ---- the time-stepping face
     def start(self, problem: SecondOrderProblem, x0: Any, v0: Any, h: Any) -> State:
@@ -124,9 +145,32 @@ class Integrator:
 
         Called by :func:`dampstab.max_stable_step` with broadcast arrays of
         systems that are neither ill-posed nor free. Entries that are NaN (or a
-        None result) are found by the numeric boundary search instead.
+        None result) are found by the numeric boundary search instead. The
+        default: inf if :attr:`unconditionally_stable`, else None.
+        """
+        if self.unconditionally_stable:
+            return np.full(np.broadcast_shapes(np.shape(a_x), np.shape(a_v)), np.inf)
+        return None
+
+    def reference_amplification(self, h: Any, a_x: Any, a_v: Any) -> Any:
+        """The amplification matrix from the literature, independent of :meth:`step`.
+
+        A ``sympy.Matrix`` for sympy ``h``, ``a_x``, ``a_v`` (exact parameters:
+        the generic tests call it on an integrator whose floats are made exact);
+        the tests hold the stepped G against it. None if the method has none.
         """
         return None
+
+    def _derived(self) -> Any:
+        # sympy is imported here, on the first analysis of a method
+        from dampstab.integrators import _derive
+
+        return _derive.analysis(numeric(self))
+
+    def rational_stability_function(self) -> Any:
+        """``R(z)`` as a :class:`~dampstab.integrators.rk.StabilityFunction` if
+        ``G = R(hA)`` on linear problems (derived from the step), else None."""
+        return self._derived().stability
 
     def stability_function(self, z: NDArray[np.complex128]) -> NDArray[np.complex128] | None:
         """``R(z)`` if ``G = R(hA)`` on linear problems (Runge–Kutta type), else None.
@@ -135,7 +179,8 @@ class Integrator:
         evaluates them at the accurately known eigenvalues instead of
         diagonalizing G (robust at stiff steps). A test checks ``eig G = R(λh)``.
         """
-        return None
+        r = self.rational_stability_function()
+        return None if r is None else r(z)
 
     def stability_function_increment(
         self, z: NDArray[np.complex128]
@@ -145,35 +190,41 @@ class Integrator:
         At small steps ``R(λh) = 1 + O(h)`` rounds to 1 and the roots' logarithm
         ``ln g = λh + …`` is lost; from ``R − 1`` it is ``log1p``-accurate.
         """
-        return None
+        r = self.rational_stability_function()
+        return None if r is None else r.increment(z)
 
     def stability_modulus_excess(self, z: NDArray[np.float64 | np.complex128]) -> Any:
         """``|R(z)|² − 1`` without cancellation (with :meth:`stability_function`), or None."""
-        return None
+        r = self.rational_stability_function()
+        return None if r is None else r.modulus_excess(z)
 
     def increment_polynomial(self) -> NDArray[np.float64] | None:
         """Characteristic polynomial of ``G̃(p, q) − I`` as linear forms in ``(1, p, q)``, or None.
 
         An array ``c`` of shape ``(k + 1, 3)``: the polynomial in ``w = g − 1``
-        is ``Σ_i (c[i, 0] + c[i, 1] p + c[i, 2] q) w^i`` (up to a non-zero
-        factor). Its coefficients are exact linear forms (derived with sympy from
-        :meth:`step`; a test holds them against ``np.poly`` of the matrix), so
-        the roots near ``g = 1`` are accurate relative to ``g − 1`` at any step
-        and the discriminant that decides the numerical regime carries no
+        is ``Σ_i (c[i, 0] + c[i, 1] p + c[i, 2] q) w^i`` (times the denominator
+        of ``G̃``). Derived with sympy from :meth:`step`; None where the
+        coefficients are not linear in ``(p, q)`` (multi-stage methods). So the
+        roots near ``g = 1`` are accurate relative to ``g − 1`` at any step and
+        the discriminant that decides the numerical regime carries no
         cancellation from the leading 1s of ``G = I + O(h)``.
         """
-        return None
+        return self._derived().increment_polynomial
 
     def unit_step_determinant(
         self, p: NDArray[np.float64], q: NDArray[np.float64]
     ) -> NDArray[np.float64] | None:
-        """``det G̃(p, q)`` in closed form (k = 2), or None.
+        """``det G̃(p, q)`` (k = 2, derived from :meth:`step`), or None.
 
         The product of the roots; from the entries it cancels to nothing when
-        one root is tiny (stiff over-damped systems), so methods that know it
-        provide it and :mod:`dampstab.accuracy` takes the small root from it.
+        one root is tiny (stiff over-damped systems), so :mod:`dampstab.accuracy`
+        takes the small root from it.
         """
-        return None
+        det = self._derived().determinant
+        if det is None:
+            return None
+        shape = np.broadcast_shapes(np.shape(p), np.shape(q))
+        return np.asarray(det(p, q), dtype=float) * np.ones(shape)
 
     def multistep_roots(self, z: NDArray[np.complex128]) -> Any:
         """``(principal, spurious)`` roots per eigenvalue ``z = λh`` for linear
@@ -187,8 +238,11 @@ class Integrator:
 
         The step with ``h = 1`` of :class:`LinearOscillator` ``(p, q)`` applied to
         the unit states, vectorized: shape ``(..., k, k)``. The state is scaled
-        by ``h^state_time_powers`` so the result depends on ``(p, q)`` only.
+        by ``h^state_time_powers`` so the result depends on ``(p, q)`` only. With
+        :attr:`collected_unit_step` the same map from its derived, collected form.
         """
+        if self.collected_unit_step:
+            return self._derived().matrix(p, q)
         k = self.state_size
         problem = LinearOscillator(p[..., None], q[..., None])
         eye = np.eye(k)
@@ -267,6 +321,24 @@ def get(name: str | Integrator, **params: Any) -> Integrator:
             f"method {name!r}; accepted: {accepted}"
         )
     return cls(**params)
+
+
+# ---------------------------------------------------------------- helpers for references
+
+
+def _reference_system(a_x: Any, a_v: Any) -> Any:
+    """``A = [[0, 1], [a_x, a_v]]`` as a ``sympy.Matrix`` (for :meth:`reference_amplification`)."""
+    import sympy
+
+    return sympy.Matrix([[0, 1], [a_x, a_v]])
+
+
+def _reference_solution(unknowns: list[Any], equations: list[Any], state: list[Any]) -> Any:
+    """``G = ∂(unknowns)/∂(state)`` of linear step equations, solved with sympy."""
+    import sympy
+
+    solution = sympy.solve(equations, unknowns, dict=True)[0]
+    return sympy.Matrix([[sympy.diff(solution[u], s) for s in state] for u in unknowns])
 
 
 # ---------------------------------------------------------------- helpers for closed forms

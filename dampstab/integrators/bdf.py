@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 
 from dampstab.integrators._base import (
     Integrator,
+    _reference_system,
     register,
 )
 from dampstab.integrators._problem import solve_stage
@@ -51,6 +52,8 @@ class BDF2(Integrator):
     state_size: ClassVar[int] = 4
     state_time_powers: ClassVar[tuple[int, ...]] = (0, 1, 0, 1)
     linear_solves: ClassVar[int] = 1
+    #: A-stable (Dahlquist; Hairer & Wanner II, §V.1)
+    unconditionally_stable: ClassVar[bool] = True
 
     def start(self, problem, x0, v0, h):
         y = solve_stage(problem, x0 + h * v0, v0, h * h, h, linearize_at=(x0, v0))
@@ -65,6 +68,16 @@ class BDF2(Integrator):
         x_pred = x_hist + c * v_hist
         y = solve_stage(problem, x_pred, v_hist, c * c, c, linearize_at=(x, v))
         return (x_pred + (c * c) * y, v_hist + c * y, x, v)
+
+    def reference_amplification(self, h, a_x, a_v):
+        """The companion matrix of ``y₁ = 4/3 y₀ − 1/3 y₋₁ + 2/3 hA y₁`` on
+        ``(x_n, v_n, x_{n−1}, v_{n−1})`` (Hairer & Wanner II, §V.1)."""
+        import sympy
+
+        m = (sympy.eye(2) - sympy.Rational(2, 3) * h * _reference_system(a_x, a_v)).inv()
+        return sympy.BlockMatrix(
+            [[sympy.Rational(4, 3) * m, -sympy.Rational(1, 3) * m], [sympy.eye(2), sympy.zeros(2)]]
+        ).as_explicit()
 
     def multistep_roots(
         self, z: NDArray[np.complex128]
@@ -101,6 +114,3 @@ class BDF2(Integrator):
             # away from z = 0 there is no cancellation (and the formula's products overflow)
             return np.where(np.abs(z) < 1, near, (2 + root) / (3 - 2 * z) - 1)
 
-    def closed_form_max_stable_step(self, a_x, a_v):
-        """Unconditionally stable (A-stable, Dahlquist; Hairer & Wanner II, §V.1): inf."""
-        return np.full(np.broadcast_shapes(np.shape(a_x), np.shape(a_v)), np.inf)

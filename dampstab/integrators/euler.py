@@ -10,9 +10,11 @@ import numpy as np
 from dampstab.integrators._base import (
     Integrator,
     _magnitudes,
+    _reference_system,
     register,
 )
 from dampstab.integrators._problem import solve_stage
+from dampstab.integrators.rk import ExplicitRungeKutta
 from dampstab.regimes import eigenvalues
 
 # ---------------------------------------------------------------- one-step explicit/implicit Euler
@@ -20,8 +22,8 @@ from dampstab.regimes import eigenvalues
 
 @register
 @dataclass(frozen=True)
-class ForwardEuler(Integrator):
-    """Forward (explicit) Euler on the first-order system.
+class ForwardEuler(ExplicitRungeKutta):
+    """Forward (explicit) Euler on the first-order system: the one-stage Runge–Kutta method.
 
     ``x₁ = x₀ + h v₀``, ``v₁ = v₀ + h a(x₀, v₀)``.
 
@@ -33,22 +35,14 @@ class ForwardEuler(Integrator):
     name: ClassVar[str] = "forward_euler"
     description: ClassVar[str] = "forward Euler (explicit, order 1)"
     order: ClassVar[int] = 1
+    tableau_a: ClassVar[tuple[tuple[float, ...], ...]] = ((),)
+    tableau_b: ClassVar[tuple[float, ...]] = (1.0,)
 
-    def step(self, problem, state, h):
-        x, v = state
-        return (x + h * v, v + h * problem.acceleration(x, v))
+    def reference_amplification(self, h, a_x, a_v):
+        """``G = I + hA`` (Hairer & Wanner II, §IV.2)."""
+        import sympy
 
-    def stability_function(self, z):
-        """``R(z) = 1 + z``."""
-        return 1 + z
-
-    def stability_function_increment(self, z):
-        """``R(z) − 1 = z``."""
-        return z
-
-    def stability_modulus_excess(self, z):
-        """``|1 + z|² − 1 = 2 Re z + |z|²``."""
-        return 2.0 * z.real + np.abs(z) ** 2
+        return sympy.eye(2) + h * _reference_system(a_x, a_v)
 
     def closed_form_max_stable_step(self, a_x, a_v):
         """``h_max = min over eigenvalues λ ≠ 0 of −2 Re λ / |λ|²``.
@@ -90,6 +84,8 @@ class BackwardEuler(Integrator):
     order: ClassVar[int] = 1
     implicit: ClassVar[bool] = True
     linear_solves: ClassVar[int] = 1
+    #: A-stable (Hairer & Wanner II, §IV.3)
+    unconditionally_stable: ClassVar[bool] = True
 
     def step(self, problem, state, h):
         x, v = state
@@ -98,21 +94,11 @@ class BackwardEuler(Integrator):
         v1 = v + h * y
         return (x + h * v1, v1)
 
-    def stability_function(self, z):
-        """``R(z) = 1/(1 − z)``."""
-        return 1 / (1 - z)
+    def reference_amplification(self, h, a_x, a_v):
+        """``G = (I − hA)⁻¹`` (Hairer & Wanner II, §IV.3)."""
+        import sympy
 
-    def stability_function_increment(self, z):
-        """``R(z) − 1 = z/(1 − z)``."""
-        return z / (1 - z)
-
-    def stability_modulus_excess(self, z):
-        """``|R|² − 1 = (2 Re z − |z|²)/|1 − z|²`` (one sign for ``Re z ≤ 0``)."""
-        return (2.0 * z.real - np.abs(z) ** 2) / np.abs(1 - z) ** 2
-
-    def closed_form_max_stable_step(self, a_x, a_v):
-        """Unconditionally stable (A-stable; Hairer & Wanner II, §IV.3): inf."""
-        return np.full(np.broadcast_shapes(np.shape(a_x), np.shape(a_v)), np.inf)
+        return (sympy.eye(2) - h * _reference_system(a_x, a_v)).inv()
 
 
 @register
@@ -133,13 +119,12 @@ class SymplecticEuler(Integrator):
         v1 = v + h * problem.acceleration(x, v)
         return (x + h * v1, v1)
 
-    def unit_step_determinant(self, p, q):
-        """``det G = 1 + h a_v`` (the position update has unit Jacobian)."""
-        return 1.0 + q * np.ones_like(p)
+    def reference_amplification(self, h, a_x, a_v):
+        """``[[1 + h²a_x, h(1 + h a_v)], [h a_x, 1 + h a_v]]`` (Hairer, Lubich & Wanner,
+        *Geometric Numerical Integration*, §I.1: ``v`` first, then ``x`` with ``v₁``)."""
+        import sympy
 
-    def increment_polynomial(self):
-        """``w² − (p + q) w − p`` (``G̃ − I = [[p, 1 + q], [p, q]]``)."""
-        return np.array([[0.0, -1.0, 0.0], [0.0, -1.0, -1.0], [1.0, 0.0, 0.0]])
+        return sympy.Matrix([[1 + h**2 * a_x, h * (1 + h * a_v)], [h * a_x, 1 + h * a_v]])
 
     def closed_form_max_stable_step(self, a_x, a_v):
         """``h_max = 4 / (|a_v| + √(a_v² + 4|a_x|))``, i.e. ``ωh < 2(√(1+ζ²) − ζ)``.
@@ -174,6 +159,12 @@ class SymplecticEulerX(SymplecticEuler):
         x1 = x + h * v
         return (x1, v + h * problem.acceleration(x1, v))
 
+    def reference_amplification(self, h, a_x, a_v):
+        """``[[1, h], [h a_x, 1 + h²a_x + h a_v]]`` (Hairer, Lubich & Wanner, §I.1)."""
+        import sympy
+
+        return sympy.Matrix([[1, h], [h * a_x, 1 + h**2 * a_x + h * a_v]])
+
 
 @register
 @dataclass(frozen=True)
@@ -190,6 +181,9 @@ class SymplecticEulerImplicitDamping(Integrator):
     order: ClassVar[int] = 1
     symplectic: ClassVar[bool] = True
     linear_solves: ClassVar[int] = 1
+    #: ``v₁ = v + h y`` cancels for strong damping (``1 + q/(1 − q)``); the derived,
+    #: collected ``G̃`` does not (``test_amplification_matrix_accurate_at_stiff_steps``)
+    collected_unit_step: ClassVar[bool] = True
 
     def step(self, problem, state, h):
         x, v = state
@@ -197,27 +191,13 @@ class SymplecticEulerImplicitDamping(Integrator):
         v1 = v + h * y
         return (x + h * v1, v1)
 
-    def unit_step_matrix(self, p, q):
-        """Closed form of the step's G, ``[[1 + p/(1−q), 1/(1−q)], [p/(1−q), 1/(1−q)]]``.
+    def reference_amplification(self, h, a_x, a_v):
+        """``[[1 + h²a_x/m, h/m], [h a_x/m, 1/m]]``, ``m = 1 − h a_v`` (the velocity
+        update ``(1 − h a_v) v₁ = v₀ + h a_x x₀`` solved by hand, then ``x₁ = x₀ + h v₁``)."""
+        import sympy
 
-        ``v₁ = v + h y`` cancels for strong damping (``1 + q/(1−q)``); the
-        collected form does not. Tested against :meth:`step`.
-        """
-        m = 1.0 - q
-        g = np.empty(np.broadcast_shapes(p.shape, q.shape) + (2, 2))
-        g[..., 0, 0] = 1.0 + p / m
-        g[..., 0, 1] = 1.0 / m
-        g[..., 1, 0] = p / m
-        g[..., 1, 1] = 1.0 / m
-        return g
-
-    def unit_step_determinant(self, p, q):
-        """``det G = 1/(1 − h a_v)``."""
-        return np.ones_like(p) / (1.0 - q)
-
-    def increment_polynomial(self):
-        """``(1 − q) w² − (p + q) w − p`` (times ``1 − q``; sympy from :meth:`step`)."""
-        return np.array([[0.0, -1.0, 0.0], [0.0, -1.0, -1.0], [1.0, 0.0, -1.0]])
+        m = 1 - h * a_v
+        return sympy.Matrix([[1 + h**2 * a_x / m, h / m], [h * a_x / m, 1 / m]])
 
     def closed_form_max_stable_step(self, a_x, a_v):
         """``h_max = (|a_v| + √(a_v² + 4|a_x|)) / |a_x|``, i.e. ``ωh < 2(ζ + √(1+ζ²))``.
@@ -255,24 +235,18 @@ class ImplicitMidpoint(Integrator):
     implicit: ClassVar[bool] = True
     symplectic: ClassVar[bool] = True
     linear_solves: ClassVar[int] = 1
+    #: A-stable (Hairer & Wanner II, §IV.3)
+    unconditionally_stable: ClassVar[bool] = True
 
     def step(self, problem, state, h):
         x, v = state
         y = solve_stage(problem, x + (h / 2) * v, v, h * h / 4, h / 2, linearize_at=(x, v))
         return (x + h * v + (h * h / 2) * y, v + h * y)
 
-    def stability_function(self, z):
-        """``R(z) = (2 + z)/(2 − z)`` (the Cayley transform)."""
-        return (2 + z) / (2 - z)
+    def reference_amplification(self, h, a_x, a_v):
+        """``G = (I − hA/2)⁻¹(I + hA/2)`` (Hairer, Lubich & Wanner, §I.1)."""
+        import sympy
 
-    def stability_function_increment(self, z):
-        """``R(z) − 1 = 2z/(2 − z)``."""
-        return 2 * z / (2 - z)
+        a = _reference_system(a_x, a_v)
+        return (sympy.eye(2) - h * a / 2).inv() * (sympy.eye(2) + h * a / 2)
 
-    def stability_modulus_excess(self, z):
-        """``|R|² − 1 = 8 Re z/|2 − z|²`` (exactly 0 on the imaginary axis)."""
-        return 8.0 * z.real / np.abs(2 - z) ** 2
-
-    def closed_form_max_stable_step(self, a_x, a_v):
-        """Unconditionally stable (A-stable; Hairer & Wanner II, §IV.3): inf."""
-        return np.full(np.broadcast_shapes(np.shape(a_x), np.shape(a_v)), np.inf)

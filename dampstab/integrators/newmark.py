@@ -12,6 +12,7 @@ from dampstab.integrators._base import (
     _first_root_of_quadratic,
     _keep_number,
     _magnitudes,
+    _reference_solution,
     register,
 )
 from dampstab.integrators._problem import SecondOrderProblem, _is_zero, solve_stage
@@ -133,6 +134,17 @@ class Newmark(Integrator):
     implicit = _ByParameters(lambda self: self.beta != 0, default=True)
     #: β = 0, γ = ½ only (central difference; Simo, Tarnow & Wong 1992)
     symplectic = _ByParameters(lambda self: self.beta == 0 and self.gamma == 0.5, default=False)
+    #: 2β ≥ γ ≥ ½ (Hughes 2000, Table 9.1.1; damped too, see closed_form_max_stable_step)
+    unconditionally_stable = _ByParameters(
+        lambda self: 2 * self.beta >= self.gamma >= 0.5, default=True
+    )
+    #: stepping the unit states through the predictor–corrector form builds
+    #: ``x̂ = 1 + (½ − β)p`` and cancels it against ``βh²a₁``, losing ``|p|·eps``
+    #: absolutely (every digit at ``ωh = 1e8``); the derived ``G̃``, collected over
+    #: ``m = 1 − βp − γq``, has no such cancellation
+    #: (``test_amplification_matrix_accurate_at_stiff_steps``)
+    collected_unit_step: ClassVar[bool] = True
+    examples: ClassVar[tuple[dict[str, Any], ...]] = ({}, {"beta": 0.3, "gamma": 0.6})
 
     def step(self, problem, state, h):
         x, v = state
@@ -142,42 +154,20 @@ class Newmark(Integrator):
         )
         return (x1, v1)
 
-    def unit_step_matrix(self, p, q):
-        """Dimensionless G of the step, in closed form (the same map as :meth:`step`).
+    def reference_amplification(self, h, a_x, a_v):
+        """Newmark's two equations (Hughes 2000, (9.1.1)–(9.1.3)) solved for ``(x₁, v₁)``:
+        ``x₁ = x₀ + h v₀ + h²((½ − β)a₀ + β a₁)``, ``v₁ = v₀ + h((1 − γ)a₀ + γ a₁)``,
+        ``a = a_x x + a_v v``."""
+        import sympy
 
-        Stepping the unit states through the predictor–corrector form builds
-        ``x̂ = 1 + (½ − β)p`` and cancels it against ``βh²a₁``, losing
-        ``|p|·eps`` absolutely (every digit at ``ωh = 1e8``). The step's own
-        algebra, collected (with sympy) over ``m = 1 − βp − γq``, has no such
-        cancellation::
-
-            m G_xx = 1 − γq + (½ − β)p + (β − γ/2)pq
-            m G_xv = 1 + (½ − γ)q + (β − γ/2)q²
-            m G_vx = p + (γ/2 − β)p²
-            m G_vv = 1 + (1 − γ)q + (γ − β)p + (γ/2 − β)pq
-
-        A test holds this against :meth:`step` on the unit states (in floating
-        point at moderate ``ωh`` and in 50-digit mpmath at ``ωh = 1e8``).
-        """
-        beta, gamma = float(self.beta), float(self.gamma)
-        split = beta - gamma / 2
-        m = 1.0 - beta * p - gamma * q
-        g = np.empty(np.broadcast_shapes(p.shape, q.shape) + (2, 2))
-        g[..., 0, 0] = (1.0 - gamma * q + (0.5 - beta) * p + split * p * q) / m
-        g[..., 0, 1] = (1.0 + (0.5 - gamma) * q + split * q * q) / m
-        g[..., 1, 0] = (p - split * p * p) / m
-        g[..., 1, 1] = (1.0 + (1.0 - gamma) * q + (gamma - beta) * p - split * p * q) / m
-        return g
-
-    def increment_polynomial(self):
-        """``m w² − (q + (½ + γ)p) w − p``, ``m = 1 − βp − γq`` (sympy from :meth:`step`)."""
-        beta, gamma = float(self.beta), float(self.gamma)
-        return np.array([[0.0, -1.0, 0.0], [0.0, -(0.5 + gamma), -1.0], [1.0, -beta, -gamma]])
-
-    def unit_step_determinant(self, p, q):
-        """``det G = (1 + (1 − γ)q + (γ − β − ½)p)/m`` (sympy; tested against the entries)."""
-        beta, gamma = float(self.beta), float(self.gamma)
-        return (1.0 + (1.0 - gamma) * q + (gamma - beta - 0.5) * p) / (1.0 - beta * p - gamma * q)
+        x0, v0, x1, v1 = sympy.symbols("x0 v0 x1 v1")
+        a0, a1 = a_x * x0 + a_v * v0, a_x * x1 + a_v * v1
+        beta, gamma = self.beta, self.gamma
+        equations = [
+            x1 - (x0 + h * v0 + h**2 * ((sympy.Rational(1, 2) - beta) * a0 + beta * a1)),
+            v1 - (v0 + h * ((1 - gamma) * a0 + gamma * a1)),
+        ]
+        return _reference_solution([x1, v1], equations, [x0, v0])
 
     def closed_form_max_stable_step(self, a_x, a_v):
         """Exact limit for every β, γ and damping, from the Jury conditions.
@@ -217,6 +207,7 @@ class NewmarkLinear(Newmark):
 
     name: ClassVar[str] = "newmark_linear"
     description: ClassVar[str] = "Newmark linear acceleration (beta=1/6, gamma=1/2)"
+    examples: ClassVar[tuple[dict[str, Any], ...]] = ({},)
 
 
 @register
@@ -240,6 +231,7 @@ class CentralDifference(Newmark):
 
     name: ClassVar[str] = "central_difference"
     description: ClassVar[str] = "central difference (Newmark beta=0, gamma=1/2)"
+    examples: ClassVar[tuple[dict[str, Any], ...]] = ({},)
     implicit: ClassVar[bool] = False
     symplectic: ClassVar[bool] = True
 
@@ -268,22 +260,7 @@ class Trapezoidal(Newmark):
 
     name: ClassVar[str] = "trapezoidal"
     description: ClassVar[str] = "trapezoidal rule / Crank-Nicolson (A-stable, order 2)"
-
-    def stability_function(self, z):
-        """``R(z) = (2 + z)/(2 − z)`` (the Cayley transform)."""
-        return (2 + z) / (2 - z)
-
-    def stability_function_increment(self, z):
-        """``R(z) − 1 = 2z/(2 − z)``."""
-        return 2 * z / (2 - z)
-
-    def stability_modulus_excess(self, z):
-        """``|R|² − 1 = 8 Re z/|2 − z|²`` (exactly 0 on the imaginary axis)."""
-        return 8.0 * z.real / np.abs(2 - z) ** 2
-
-    def closed_form_max_stable_step(self, a_x, a_v):
-        """Unconditionally stable (A-stable; Hairer & Wanner II, §IV.3): inf."""
-        return np.full(np.broadcast_shapes(np.shape(a_x), np.shape(a_v)), np.inf)
+    examples: ClassVar[tuple[dict[str, Any], ...]] = ({},)
 
 
 # ---------------------------------------------------------------- HHT and generalized-α (k = 3)
@@ -296,6 +273,29 @@ class _AlphaFamily(Integrator):
     ``a`` is the algorithmic acceleration (not ``a(x, v)``); ``start`` sets it to
     the consistent ``a(x₀, v₀)``. Subclasses define ``alpha_m``, ``alpha_f``,
     ``beta`` and ``gamma``.
+
+    Notes
+    -----
+    **Unconditionally stable** on every well-posed system (``a_x ≤ 0``,
+    ``a_v ≤ 0``), so :meth:`closed_form_max_stable_step` is inf.
+
+    Undamped this is the classic result for α ∈ [−1/3, 0] (Hilber, Hughes &
+    Taylor 1977) and ρ∞ ∈ [0, 1] (Chung & Hulbert 1993). With viscous
+    damping: write the characteristic polynomial of G̃(p, q) as
+    ``c₃z³ + c₂z² + c₁z + c₀`` with ``P = −p = −h²a_x ≥ 0``,
+    ``Q = −q = −h a_v ≥ 0``. Its leading coefficient is negative, and the
+    Jury conditions ``P(1) ≥ 0``, ``−P(−1) ≥ 0``, ``|c₀| ≤ |c₃|`` and
+    ``c₃² − c₀² ≥ |c₀c₂ − c₁c₃|`` are, after clearing ``c₃``, polynomials
+    in ``P, Q`` whose every coefficient is a polynomial in the parameter
+    (``−α`` or ``ρ∞``) of one sign on its whole range. So they hold for all
+    ``P, Q ≥ 0``: ``ρ(G) ≤ 1`` for every step and damping. The sympy
+    derivation is a test (``tests/test_accuracy.py``); that the roots *on*
+    the unit circle at the edges (the root 1 at ``a_x = 0``, the spurious −1
+    of ``ρ∞ = 1``, the undamped pair of ``α = 0``/``ρ∞ = 1``) are simple is
+    checked numerically there, and a test holds this shortcut against
+    :func:`dampstab.accuracy.search_max_stable_step` on random damped
+    systems (ζ up to 1e3, ωh over 1e-6 … 1e8). The ill-posed and the free
+    system never reach here (``max_stable_step`` returns 0 for them).
     """
 
     implicit: ClassVar[bool] = True
@@ -303,6 +303,8 @@ class _AlphaFamily(Integrator):
     state_size: ClassVar[int] = 3
     state_time_powers: ClassVar[tuple[int, ...]] = (0, 1, 2)
     linear_solves: ClassVar[int] = 1
+    #: on every well-posed system, also damped: see the class notes
+    unconditionally_stable: ClassVar[bool] = True
 
     alpha_m: ClassVar[Any]
     alpha_f: ClassVar[Any]
@@ -314,45 +316,21 @@ class _AlphaFamily(Integrator):
         x, v, a = state
         return _alpha_core(problem, x, v, a, h, self.beta, self.gamma, self.alpha_m, self.alpha_f)
 
-    def increment_polynomial(self):
-        """The cubic in ``w = g − 1`` (times ``2(1 − α_m − (1 − α_f)(βp + γq))``; sympy).
+    def reference_amplification(self, h, a_x, a_v):
+        """The generalized-α equations of Chung & Hulbert (1993) solved for ``(x₁, v₁, a₁)``:
+        Newmark's update and ``(1 − α_m) a₁ + α_m a₀ = (1 − α_f) a(x₁, v₁) + α_f a(x₀, v₀)``
+        (HHT: ``α_m = 0``, ``α_f = −α``; Hilber, Hughes & Taylor 1977)."""
+        import sympy
 
-        ``d₀ = −2p``, ``d₁ = (2α_f − 2γ − 3)p − 2q``,
-        ``d₂ = 2 + (2α_fγ + α_f − 2β − 2γ − 1)p + (2α_f − 2γ − 2)q``,
-        ``d₃ = 2(1 − α_m) − 2(1 − α_f)(βp + γq)``.
-        """
-        am, af = float(self.alpha_m), float(self.alpha_f)
-        beta, gamma = float(self.beta), float(self.gamma)
-        return np.array([
-            [0.0, -2.0, 0.0],
-            [0.0, 2 * af - 2 * gamma - 3, -2.0],
-            [2.0, 2 * af * gamma + af - 2 * beta - 2 * gamma - 1, 2 * af - 2 * gamma - 2],
-            [2 - 2 * am, -2 * beta * (1 - af), -2 * gamma * (1 - af)],
-        ])
-
-    def closed_form_max_stable_step(self, a_x, a_v):
-        """Unconditionally stable on every well-posed system (a_x ≤ 0, a_v ≤ 0): inf.
-
-        Undamped this is the classic result for α ∈ [−1/3, 0] (Hilber, Hughes &
-        Taylor 1977) and ρ∞ ∈ [0, 1] (Chung & Hulbert 1993). With viscous
-        damping: write the characteristic polynomial of G̃(p, q) as
-        ``c₃z³ + c₂z² + c₁z + c₀`` with ``P = −p = −h²a_x ≥ 0``,
-        ``Q = −q = −h a_v ≥ 0``. Its leading coefficient is negative, and the
-        Jury conditions ``P(1) ≥ 0``, ``−P(−1) ≥ 0``, ``|c₀| ≤ |c₃|`` and
-        ``c₃² − c₀² ≥ |c₀c₂ − c₁c₃|`` are, after clearing ``c₃``, polynomials
-        in ``P, Q`` whose every coefficient is a polynomial in the parameter
-        (``−α`` or ``ρ∞``) of one sign on its whole range. So they hold for all
-        ``P, Q ≥ 0``: ``ρ(G) ≤ 1`` for every step and damping. The sympy
-        derivation is a test (``tests/test_accuracy.py``); that the roots *on*
-        the unit circle at the edges (the root 1 at ``a_x = 0``, the spurious −1
-        of ``ρ∞ = 1``, the undamped pair of ``α = 0``/``ρ∞ = 1``) are simple is
-        checked numerically there, and a test holds this shortcut against
-        :func:`dampstab.accuracy.search_max_stable_step` on random damped
-        systems (ζ up to 1e3, ωh over 1e-6 … 1e8). The ill-posed and the free
-        system never reach here (``max_stable_step`` returns 0 for them).
-        """
-        return np.full(np.broadcast_shapes(np.shape(a_x), np.shape(a_v)), np.inf)
-
+        x0, v0, a0, x1, v1, a1 = sympy.symbols("x0 v0 a0 x1 v1 a1")
+        beta, gamma, alpha_m, alpha_f = self.beta, self.gamma, self.alpha_m, self.alpha_f
+        equations = [
+            x1 - (x0 + h * v0 + h**2 * ((sympy.Rational(1, 2) - beta) * a0 + beta * a1)),
+            v1 - (v0 + h * ((1 - gamma) * a0 + gamma * a1)),
+            (1 - alpha_m) * a1 + alpha_m * a0
+            - (1 - alpha_f) * (a_x * x1 + a_v * v1) - alpha_f * (a_x * x0 + a_v * v0),
+        ]
+        return _reference_solution([x1, v1, a1], equations, [x0, v0, a0])
 
 @register
 @dataclass(frozen=True)
@@ -387,6 +365,7 @@ class HHT(_AlphaFamily):
     name: ClassVar[str] = "hht"
     description: ClassVar[str] = "Hilber-Hughes-Taylor alpha (alpha in [-1/3, 0])"
     alpha_m: ClassVar[Any] = 0
+    examples: ClassVar[tuple[dict[str, Any], ...]] = ({"alpha": -0.3}, {"alpha": 0.0})
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "alpha", _keep_number(self.alpha, "alpha", -1.0 / 3.0, 0.0))
@@ -433,6 +412,7 @@ class GeneralizedAlpha(_AlphaFamily):
 
     name: ClassVar[str] = "generalized_alpha"
     description: ClassVar[str] = "generalized-alpha, Chung-Hulbert (rho_inf in [0, 1])"
+    examples: ClassVar[tuple[dict[str, Any], ...]] = ({"rho_inf": 0.5}, {"rho_inf": 0.0})
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "rho_inf", _keep_number(self.rho_inf, "rho_inf", 0.0, 1.0))

@@ -1,8 +1,17 @@
-"""Explicit Runge–Kutta methods from their Butcher tableaus, and their ``R(z)``."""
+"""Explicit Runge–Kutta methods from their Butcher tableaus, and stability functions ``R(z)``.
+
+:class:`StabilityFunction` evaluates a rational ``R(z) = N(z)/D(z)`` the way the
+analysis needs it (``R``, ``R − 1`` and ``|R|² − 1`` without cancellation, no
+overflow); explicit Runge–Kutta methods take ``R`` from their tableau, other
+methods whose ``G = R(hA)`` have it derived from their step
+(:mod:`dampstab.integrators._derive`).
+"""
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -10,11 +19,132 @@ import numpy as np
 from numpy.typing import NDArray
 
 from dampstab import _rk_rays
-from dampstab.integrators._base import (
-    Integrator,
-    register,
-)
+from dampstab.integrators._base import Integrator, register
 from dampstab.regimes import eigenvalues
+
+# ---------------------------------------------------------------- R(z)
+
+
+def _horner(coefficients: tuple[float, ...], z: Any) -> Any:
+    value = 0 * z
+    for coefficient in coefficients[::-1]:
+        value = value * z + coefficient
+    return value
+
+
+@dataclass(frozen=True)
+class StabilityFunction:
+    """``R(z) = N(z)/D(z)`` of a method with ``G = R(hA)`` on linear problems.
+
+    Parameters
+    ----------
+    numerator, denominator : tuple of float
+        Coefficients ascending in ``z``; ``denominator[0] = 1`` (``(1.0,)`` for a
+        polynomial) and ``numerator[0] = 1`` (consistency: ``R(0) = 1``).
+    ray : callable, optional
+        ``cos θ ↦`` the coefficients ascending in ``τ`` (shape ``(..., 2s)``) of
+        ``P(τ) = (|N(τe^{iθ})|² − |D(τe^{iθ})|²)/τ``. Default: from the float
+        coefficients, ``c_n = Σ_{j+k=n} (n_j n_k − d_j d_k) T_{|j−k|}(cos θ)``
+        (``T_m`` Chebyshev); the derivation passes its exact coefficients.
+    """
+
+    numerator: tuple[float, ...]
+    denominator: tuple[float, ...] = (1.0,)
+    ray: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None
+
+    @property
+    def degree(self) -> int:
+        return max(len(self.numerator), len(self.denominator)) - 1
+
+    def __call__(self, z: Any) -> NDArray[np.complex128]:
+        """``R(z)`` (Horner; in polar form where that overflows).
+
+        Where Horner's complex products overflow (``|z|^s`` beyond the float
+        range, or ``z`` itself infinite: ``|λ|h`` overflowed) ``R`` is
+        ``z^{n−d} Ñ(1/z)/D̃(1/z)`` (``Ñ``, ``D̃`` the reversed polynomials) with the
+        modulus and phase combined as ``exp((n − d) ln|z| + ln|Ñ/D̃|)``,
+        ``(n − d) arg z + arg(Ñ/D̃)``: an infinite modulus with a defined phase,
+        never NaN (``R(i∞) = +∞`` for RK4).
+        """
+        num, den = self.numerator, self.denominator
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            value = _horner(num, z)
+            if den != (1.0,):
+                value = value / _horner(den, z)
+        if np.all(np.isfinite(value)):
+            return value
+        z = np.asarray(z, dtype=complex)
+        bad = ~np.isfinite(value)
+        zb = z[bad]
+        s = len(num) - len(den)
+        with np.errstate(all="ignore"):
+            modulus, angle = np.abs(zb), np.angle(zb)
+            u = _polar(1.0 / modulus, -angle)
+            tail = _horner(num[::-1], u)  # Σ n_{s−j} u^j
+            if den != (1.0,):
+                tail = tail / _horner(den[::-1], u)
+            log_modulus = s * np.log(modulus) + np.log(np.abs(tail))
+            value = np.array(value, dtype=complex)
+            big = _polar(np.exp(log_modulus), s * angle + np.angle(tail))
+            # a real z has a real R(z): no spurious ±inf imaginary part from sin(sπ) ≠ 0
+            big = np.where(zb.imag == 0, big.real + 0j, big)
+            value[bad] = big
+        return value
+
+    def increment(self, z: Any) -> Any:
+        """``R(z) − 1 = (N − D)(z)/D(z)``, Horner without the (zero) constant term."""
+        difference = [n - d for n, d in zip(
+            self.numerator + (0.0,) * (self.degree + 1 - len(self.numerator)),
+            self.denominator + (0.0,) * (self.degree + 1 - len(self.denominator)),
+            strict=True,
+        )]
+        value = _horner(tuple(difference[1:]), z) * z
+        if self.denominator != (1.0,):
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                value = value / _horner(self.denominator, z)
+        return value
+
+    def modulus_excess(self, z: Any) -> Any:
+        """``|R(z)|² − 1 = τ P(τ)/|D(z)|²`` with the ray polynomial ``P`` (``τ = |z|``).
+
+        Its coefficients carry no cancellation at small ``τ`` (exact zeros where
+        the method is exact: the trapezoidal rule on the imaginary axis, RK4's
+        ``τ⁶`` term), so the excess keeps its relative accuracy even where
+        ``|R|`` rounds to 1 (Heun undamped: ``τ⁴/4``; RK4: ``−τ⁶/72``).
+        """
+        z = np.asarray(z, dtype=complex)
+        tau = np.abs(z)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            cos_theta = np.where(tau > 0, z.real / np.where(tau > 0, tau, 1.0), -1.0)
+        coefficients = self.ray_polynomial(cos_theta)
+        value = np.zeros(tau.shape)
+        for i in range(coefficients.shape[-1] - 1, -1, -1):
+            value = value * tau + coefficients[..., i]
+        value = tau * value
+        if self.denominator != (1.0,):
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                value = value / np.abs(_horner(self.denominator, z)) ** 2
+        return value
+
+    def ray_polynomial(self, cos_theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Coefficients (ascending, shape (..., 2s)) of ``P(τ) = (|N|² − |D|²)/τ`` on the ray."""
+        if self.ray is not None:
+            return self.ray(cos_theta)
+        s = self.degree
+        n = np.array(self.numerator + (0.0,) * (s + 1 - len(self.numerator)))
+        d = np.array(self.denominator + (0.0,) * (s + 1 - len(self.denominator)))
+        c = np.asarray(cos_theta, dtype=float)
+        cheb = [np.ones_like(c), c]
+        for _ in range(2, s + 1):
+            cheb.append(2.0 * c * cheb[-1] - cheb[-2])
+        coefficients = []
+        for m in range(1, 2 * s + 1):
+            total = np.zeros_like(c)
+            for j in range(max(0, m - s), min(m, s) + 1):
+                total = total + (n[j] * n[m - j] - d[j] * d[m - j]) * cheb[abs(2 * j - m)]
+            coefficients.append(total)
+        return np.stack(coefficients, axis=-1)
+
 
 # ---------------------------------------------------------------- explicit Runge–Kutta
 
@@ -28,9 +158,10 @@ class ExplicitRungeKutta(Integrator):
     ``K_i = a(X_i, V_i)``; then ``x₁ = x + h Σ b_i V_i``, ``v₁ = v + h Σ b_i K_i``.
 
     On the linear oscillator ``G = R(hA)`` with the stability polynomial
-    ``R(z) = Σ_j r_j z^j``, ``r_j = bᵀ A^{j−1} 1`` (:meth:`stability_polynomial`).
-    The stability limit is found exactly per eigenvalue as the first positive
-    root of ``(|R(τ e^{iθ})|² − 1)/τ`` (see :meth:`closed_form_max_stable_step`).
+    ``R(z) = Σ_j r_j z^j``, ``r_j = bᵀ A^{j−1} 1`` (:meth:`stability_polynomial`),
+    the analysis hooks' :class:`StabilityFunction`. The stability limit is found
+    exactly per eigenvalue as the first positive root of ``(|R(τ e^{iθ})|² − 1)/τ``
+    (see :meth:`closed_form_max_stable_step`).
 
     Subclasses set the class variables ``tableau_a`` (tuple of rows) and
     ``tableau_b``.
@@ -60,64 +191,28 @@ class ExplicitRungeKutta(Integrator):
                 v1 = v1 + (weight * h) * ki
         return (x1, v1)
 
-    def stability_function(self, z):
-        """``R(z) = Σ r_j z^j`` (Horner; in polar form where that overflows).
+    def reference_amplification(self, h, a_x, a_v):
+        """``G = R(hA)``, ``R(z) = 1 + Σ_j bᵀA^{j−1}1 z^j`` from the exact tableau (Hairer,
+        Nørsett & Wanner I, §II.1; for ``R = Σ_{k≤s} z^k/k!``, Hairer & Wanner II, §IV.2)."""
+        import sympy
 
-        Where Horner's complex products overflow (``|z|^s`` beyond the float
-        range, or ``z`` itself infinite: ``|λ|h`` overflowed) ``R`` is
-        ``z^s Σ r_{s−j} z^{−j}`` with the modulus and phase combined as
-        ``exp(s ln|z| + ln|Σ …|)``, ``s arg z + arg Σ …``: an infinite modulus
-        with a defined phase, never NaN (``R(i∞) = +∞`` for RK4).
-        """
-        r = self.stability_polynomial()
-        with np.errstate(over="ignore", invalid="ignore"):
-            value = 0 * z
-            for coefficient in r[::-1]:
-                value = value * z + coefficient
-        if np.all(np.isfinite(value)):
-            return value
-        z = np.asarray(z, dtype=complex)
-        bad = ~np.isfinite(value)
-        zb = z[bad]
-        s = len(r) - 1
-        with np.errstate(all="ignore"):
-            modulus, angle = np.abs(zb), np.angle(zb)
-            u = _polar(1.0 / modulus, -angle)
-            tail = 0 * u
-            for coefficient in r:  # Σ r_{s−j} u^j, Horner from r_0
-                tail = tail * u + coefficient
-            log_modulus = s * np.log(modulus) + np.log(np.abs(tail))
-            value = np.array(value, dtype=complex)
-            big = _polar(np.exp(log_modulus), s * angle + np.angle(tail))
-            # a real z has a real R(z): no spurious ±inf imaginary part from sin(sπ) ≠ 0
-            big = np.where(zb.imag == 0, big.real + 0j, big)
-            value[bad] = big
-        return value
+        from dampstab.integrators._derive import exact_rational
 
-    def stability_function_increment(self, z):
-        """``R(z) − 1 = z (r₁ + r₂ z + …)`` (Horner without the constant term)."""
-        r = self.stability_polynomial()
-        value = 0 * z
-        for coefficient in r[:0:-1]:
-            value = value * z + coefficient
-        return value * z
+        s = len(self.tableau_b)
+        a = sympy.Matrix(s, s, lambda i, j: exact_rational(self.tableau_a[i][j])
+                         if j < len(self.tableau_a[i]) else 0)
+        b = sympy.Matrix([[exact_rational(x) for x in self.tableau_b]])
+        system = h * sympy.Matrix([[0, 1], [a_x, a_v]])
+        g, power, ones = sympy.eye(2), sympy.eye(2), sympy.ones(s, 1)
+        for j in range(1, s + 1):
+            power = power * system
+            g = g + (b * a ** (j - 1) * ones)[0, 0] * power
+        return g
 
-    def stability_modulus_excess(self, z):
-        """``|R(z)|² − 1 = τ P(τ)`` with the ray polynomial ``P`` (``τ = |z|``).
-
-        Its low-order coefficients are those of ``e^{2τ cos θ}`` exactly, so
-        the excess keeps its relative accuracy at small ``τ`` even on the
-        imaginary axis (Heun undamped: ``τ⁴/4``; RK4: ``−τ⁶/72``).
-        """
-        z = np.asarray(z, dtype=complex)
-        tau = np.abs(z)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cos_theta = np.where(tau > 0, z.real / np.where(tau > 0, tau, 1.0), -1.0)
-        coefficients = self._ray_polynomial(cos_theta)
-        value = np.zeros(tau.shape)
-        for i in range(coefficients.shape[-1] - 1, -1, -1):
-            value = value * tau + coefficients[..., i]
-        return tau * value
+    def rational_stability_function(self) -> StabilityFunction:
+        """``R(z)`` from the tableau (no sympy): the stability polynomial, and its ray
+        polynomial with the coefficients of ``e^{2τ cos θ}`` up to the order."""
+        return _tableau_stability_function(type(self))
 
     @classmethod
     def stability_polynomial(cls) -> NDArray[np.float64]:
@@ -168,29 +263,28 @@ class ExplicitRungeKutta(Integrator):
             cos_theta = np.where(modulus > 0, lam.real / np.where(modulus > 0, modulus, 1.0), -1.0)
         # τ* depends on cos θ only (−ζ for a complex pair, −1 for real roots): solve once per value
         unique, inverse = np.unique(cos_theta, return_inverse=True)
-        tau = _first_sign_change(self._ray_polynomial(unique))[inverse].reshape(cos_theta.shape)
+        ray = self.rational_stability_function().ray_polynomial(unique)
+        tau = _first_sign_change(ray)[inverse].reshape(cos_theta.shape)
         with np.errstate(divide="ignore", invalid="ignore"):
             per_root = np.where(modulus > 0, tau / modulus, np.inf)
         return np.min(per_root, axis=-1)
 
-    def _ray_polynomial(self, cos_theta: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Coefficients (ascending, shape (..., 2s)) of ``P(τ) = (|R(τe^{iθ})|² − 1)/τ``."""
-        r = self.stability_polynomial()
-        s = len(r) - 1
+
+@functools.cache
+def _tableau_stability_function(cls: type[ExplicitRungeKutta]) -> StabilityFunction:
+    r = cls.stability_polynomial()
+    order = cls.order
+
+    def ray(cos_theta: NDArray[np.float64]) -> NDArray[np.float64]:
+        # the float tableau rounds r₂ = bᵀA1 of RK4 to 0.5 − 2⁻⁵⁴: a spurious (1 − 2r₂)τ² in
+        # |R|²; up to the order the coefficients are those of e^{2τ cos θ} exactly
+        generic = StabilityFunction(tuple(r)).ray_polynomial(cos_theta)
         c = np.asarray(cos_theta, dtype=float)
-        cheb = [np.ones_like(c), c]
-        for _ in range(2, s + 1):
-            cheb.append(2.0 * c * cheb[-1] - cheb[-2])
-        coefficients = []
-        for n in range(1, 2 * s + 1):
-            if n <= self.order:
-                coefficients.append((2.0 * c) ** n / math.factorial(n))
-                continue
-            total = np.zeros_like(c)
-            for j in range(max(0, n - s), min(n, s) + 1):
-                total = total + r[j] * r[n - j] * cheb[abs(2 * j - n)]
-            coefficients.append(total)
-        return np.stack(coefficients, axis=-1)
+        for n in range(1, min(order, generic.shape[-1]) + 1):
+            generic[..., n - 1] = (2.0 * c) ** n / math.factorial(n)
+        return generic
+
+    return StabilityFunction(tuple(float(x) for x in r), ray=ray)
 
 
 def _polar(modulus: Any, phase: Any) -> NDArray[np.complex128]:
