@@ -50,6 +50,7 @@ AREAS: dict[str, str] = {
     "simulate": "benchmarks.bench_simulate",
     "adaptive": "benchmarks.bench_adaptive",
     "symbolic": "benchmarks.bench_symbolic",
+    "tradeoff": "benchmarks.bench_tradeoff",
 }
 
 DEFAULT_OUT = {

@@ -163,20 +163,14 @@ class SceneCase:
     def prepare_stability(self, params_by_method: Mapping[str, Mapping[str, float]]) -> None:
         """Largest stable steps of every registry method from one scene analysis.
 
-        ``scene.analyze().stable_step`` is never above the whole system's limit; free
-        and ill-posed modes constrain no step in the per-mode check of
-        :meth:`stable`. ``params_by_method`` gives the swept methods' parameters; the
+        ``scene.analyze().stable_step`` is never above the whole system's limit.
+        ``params_by_method`` gives the swept methods' parameters; the
         others (reference candidates) use defaults.
         """
         from dampstab import integrators
-        from dampstab.regimes import Regime
 
         methods = {name: dict(params_by_method.get(name, {})) for name in integrators.METHODS}
         analysis = self.scene.analyze(methods=methods)
-        regimes = np.asarray(analysis.regimes)
-        keep = (regimes != Regime.FREE) & (regimes != Regime.ILL_POSED)
-        self._stability_a_x = np.asarray(analysis.a_x, dtype=float)[keep]
-        self._stability_a_v = np.asarray(analysis.a_v, dtype=float)[keep]
         for name, params in methods.items():
             key = (name, tuple(sorted(params.items())))
             self._stable_steps[key] = float(analysis.stable_step[name])
@@ -190,19 +184,15 @@ class SceneCase:
     def stable(
         self, method: str, params: Mapping[str, float], dts: FloatArray
     ) -> NDArray[np.bool_]:
-        from dampstab import accuracy
+        """``dt`` below the scene's stable step (the whole system's, or a proven bound).
 
+        ``scene.analyze().stable_step`` is never above the whole system's limit, so no
+        per-mode check is needed on top (and for non-modal damping the modes would not
+        decide it).
+        """
         dts = np.asarray(dts, dtype=float)
         limit = self.max_stable_step(method, params)
-        below = dts < limit if math.isfinite(limit) else np.ones(dts.shape, dtype=bool)
-        a_x = getattr(self, "_stability_a_x", np.zeros(0))
-        a_v = getattr(self, "_stability_a_v", np.zeros(0))
-        if a_x.size == 0 or dts.size == 0:
-            return below
-        analysis = accuracy.analyze_step(method, dts[:, None], a_x[None, :], a_v[None, :],
-                                         **params)
-        every_mode = np.all(np.asarray(analysis.stable, dtype=bool), axis=-1)
-        return below & every_mode
+        return dts < limit if math.isfinite(limit) else np.ones(dts.shape, dtype=bool)
 
     def model_counts(self, integrator: Any, steps: int) -> dict[str, float]:
         return model_counts(integrator, affine=self.affine, steps=steps)
