@@ -17,7 +17,7 @@ import mpmath as mp
 import numpy as np
 import pytest
 import sympy
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import dampstab
@@ -456,6 +456,138 @@ def test_regime_agrees_with_numeric_near_critical():
 def test_regime_rejects_non_constants(a_x, a_v, fragment):
     with pytest.raises(InvalidParameterError, match=fragment):
         regime(a_x, a_v)
+
+
+# --------------------------------------------------------------------------- one vocabulary
+# Each name dampstab.symbolic shares with dampstab is its exact counterpart: the same
+# arguments in the same order, the same meaning of the result (issue 21).
+
+_MAGNITUDES = st.floats(
+    min_value=2.0**-60, max_value=2.0**60, allow_nan=False, allow_infinity=False
+)
+_SIGNS = st.sampled_from([-1.0, -1.0, -1.0, 1.0])
+
+
+@st.composite
+def _float_pairs(draw):
+    """Float pairs (a_x, a_v): random, on the regime boundaries, on and next to critical."""
+    kind = draw(st.sampled_from(["random", "boundary", "critical", "near"]))
+    if kind == "random":
+        return draw(_SIGNS) * draw(_MAGNITUDES), draw(_SIGNS) * draw(_MAGNITUDES)
+    if kind == "boundary":
+        values = st.one_of(st.just(0.0), st.just(-0.0), _SIGNS.map(lambda s: s * 2.0))
+        return draw(values), draw(values)
+    # a_v = -2s, a_x = -s² exactly (s has at most 26 significant bits)
+    s = draw(st.integers(1, 2**26 - 1)) * 2.0 ** draw(st.integers(-40, 40))
+    a_x, a_v = -s * s, -2.0 * s
+    if kind == "near":
+        a_v = float(np.nextafter(a_v, draw(st.sampled_from([-np.inf, 0.0]))))
+    return a_x, a_v
+
+
+@settings(max_examples=300, deadline=None)
+@given(_float_pairs())
+def test_regime_agrees_with_classify_on_floats(pair):
+    a_x, a_v = pair
+    exact = regime(sympy.Rational(a_x), sympy.Rational(a_v))
+    assert exact is dampstab.classify(a_x, a_v, rtol=0)
+    assert regime(a_x, a_v) is exact  # floats are read at their exact binary value
+
+
+@settings(max_examples=300, deadline=None)
+@given(_float_pairs())
+def test_regime_with_classify_tolerance_agrees_with_classify(pair):
+    a_x, a_v = pair
+    rtol = dampstab.DEFAULT_CRITICAL_RTOL
+    ax, av = Fraction(a_x), Fraction(a_v)
+    scale = av * av + 4 * abs(ax)
+    if scale:
+        # classify rounds its tolerance test: leave out the pairs within rounding of it
+        ratio = abs(av * av + 4 * ax) / scale
+        assume(abs(ratio - Fraction(rtol)) > Fraction(rtol) * Fraction(1, 10**6))
+    assert regime(a_x, a_v, rtol=rtol) is dampstab.classify(a_x, a_v)
+
+
+def test_regime_tolerance_is_classify_tolerance():
+    # the nearest float below 2√2: under-damped exactly, critical within classify's rtol
+    assert regime(-2, -2.82842712474619) is Regime.UNDERDAMPED
+    assert regime(-2, -2.82842712474619, rtol=dampstab.DEFAULT_CRITICAL_RTOL) is Regime.CRITICAL
+    assert dampstab.classify(-2.0, -2.82842712474619) is Regime.CRITICAL
+    # ζ = 1 + 1e-9 is outside the tolerance in both
+    assert regime(-1, -2 * (1 + sympy.Rational(1, 10**9)), rtol=1e-12) is Regime.OVERDAMPED
+    for bad in (-1e-12, "1e-12", k, sympy.oo):
+        with pytest.raises(InvalidParameterError, match="rtol"):
+            regime(-1, -1, rtol=bad)
+
+
+@settings(max_examples=150, deadline=None)
+@given(_float_pairs())
+def test_eigenvalues_are_the_numeric_roots_exactly_in_order(pair):
+    a_x, a_v = pair
+    numeric = dampstab.eigenvalues(a_x, a_v)
+    exact = eigenvalues(a_x, a_v)
+    assert exact == eigenvalues(sympy.Rational(a_x), sympy.Rational(a_v))
+    for lam_numeric, lam in zip(numeric, exact, strict=True):
+        value = complex(sympy.N(lam, 30, maxn=4000))
+        assert abs(lam_numeric - value) <= 1e-14 * abs(value), (lam_numeric, lam)
+    assert exact[0].is_real is bool(numeric[0].imag == 0)
+    if numeric[0].imag == 0:
+        assert (exact[0] - exact[1]).is_nonnegative
+    else:
+        assert sympy.im(exact[0]).is_positive
+
+
+@settings(max_examples=150, deadline=None)
+@given(_float_pairs())
+def test_discriminant_is_the_numeric_discriminant_exactly(pair):
+    a_x, a_v = pair
+    exact = discriminant(a_x, a_v)
+    assert exact == sympy.Rational(a_v) ** 2 + 4 * sympy.Rational(a_x)
+    numeric = dampstab.discriminant(a_x, a_v)
+    assert abs(numeric - float(exact)) <= 4 * math.ulp(float(exact))
+
+
+def test_shared_names_have_the_numeric_arguments_in_order():
+    import inspect
+
+    for name, leading in (
+        ("discriminant", ["a_x", "a_v"]),
+        ("eigenvalues", ["a_x", "a_v"]),
+        ("amplification_matrix", ["method", "h", "a_x", "a_v"]),
+        ("max_stable_step", ["method", "a_x", "a_v"]),
+    ):
+        for function in (getattr(dampstab, name), getattr(symbolic, name)):
+            parameters = [
+                p.name
+                for p in inspect.signature(function).parameters.values()
+                if p.kind is p.POSITIONAL_OR_KEYWORD
+            ]
+            assert parameters == leading, (function.__module__, name, parameters)
+    assert list(inspect.signature(regime).parameters) == ["a_x", "a_v", "rtol"]
+    assert list(inspect.signature(dampstab.classify).parameters)[:3] == ["a_x", "a_v", "rtol"]
+
+
+def test_amplification_matrix_same_arguments_as_numeric():
+    from dampstab import integrators
+
+    # binary-exact decimals, so both sides read the same numbers
+    h, a_x, a_v = 0.5, -4.0, -0.25
+    for method in ("newmark_linear", "hht", "bdf2", "rk4"):
+        exact = amplification_matrix(method, h, a_x, a_v)
+        numeric = dampstab.amplification_matrix(method, h, a_x, a_v)
+        reference = np.array(exact.evalf(30).tolist(), dtype=float)
+        np.testing.assert_allclose(numeric, reference, rtol=1e-13, atol=1e-15)
+        # an integrator object is accepted as on the numeric side
+        assert amplification_matrix(integrators.get(method), h, a_x, a_v) == exact
+    assert max_stable_step(integrators.get("central_difference"), -1, 0) == 2
+
+
+def test_symbolic_steps_the_integrators_own_linear_oscillator():
+    from dampstab.integrators import LinearOscillator
+
+    assert not hasattr(symbolic, "SymbolicLinearOscillator")
+    problem = LinearOscillator(A_X, A_V)
+    assert problem.solve(0, 0, H**2, H, 1) == 1 / (1 - H**2 * A_X - H * A_V)
 
 
 # --------------------------------------------------------------------------- to_numeric

@@ -159,12 +159,12 @@ def print_json(value: Any) -> None:
 
 
 def format_float(value: Any, digits: int = 6) -> str:
-    """Compact human formatting; NaN prints as '-' and inf as 'inf'."""
+    """Compact human formatting; NaN prints as 'n/a' (as in the report), inf as 'inf'."""
     if value is None:
         return "-"
     v = float(value)
     if math.isnan(v):
-        return "-"
+        return "n/a"
     if math.isinf(v):
         return "inf" if v > 0 else "-inf"
     return f"{v:.{digits}g}"

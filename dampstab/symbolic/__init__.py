@@ -14,17 +14,26 @@ The pieces, following the one currency of the package, the pair ``(a_x, a_v)``:
   :func:`linearize_numeric` does the same for a string and numbers (the CLI).
 * :func:`critical_value` solves ``a_v² + 4 a_x = 0`` for a parameter.
 * :func:`system_matrix`, :func:`eigenvalues`, :func:`discriminant`,
-  :func:`regime_conditions` (sympy relations) and :func:`regime` (exact
-  classification of numbers, no tolerance).
+  :func:`regime_conditions` (sympy relations) and :func:`regime`
+  (:func:`dampstab.classify` decided exactly; no tolerance by default).
 * :func:`to_numeric` is the one bridge from symbolic ``(a_x, a_v)`` to fast,
   vectorized numpy functions (:func:`sympy.lambdify`).
 * :func:`amplification_matrix` steps the *same* integrator objects that the
   numeric analysis and the particle simulator use
-  (:mod:`dampstab.integrators`) with a sympy-valued problem,
-  :class:`SymbolicLinearOscillator`, and returns the exact matrix in ``h``,
-  ``a_x``, ``a_v``; :func:`characteristic_polynomial`,
-  :func:`stability_condition` (Jury/Schur-Cohn), :func:`max_stable_step` and
-  :func:`accuracy_series` (exact low-frequency ω̄, ζ̄, period error) build on it.
+  (:mod:`dampstab.integrators`) with a sympy-valued problem (their own
+  :class:`~dampstab.integrators.LinearOscillator` with sympy entries), and
+  returns the exact matrix in ``h``, ``a_x``, ``a_v``;
+  :func:`characteristic_polynomial`, :func:`stability_condition`
+  (Jury/Schur-Cohn), :func:`max_stable_step` and :func:`accuracy_series`
+  (exact low-frequency ω̄, ζ̄, period error) build on it.
+
+Each name that :mod:`dampstab` also has (:func:`discriminant`,
+:func:`eigenvalues`, :func:`amplification_matrix`, :func:`max_stable_step`)
+means the same here: this is its exact counterpart, with the same arguments in
+the same order and the same meaning of the result. In the 2×2 functions a float
+stands for its exact binary value, as it does numerically; the functions of
+integrators' steps read a float as the decimal it prints as (``0.1`` → ``1/10``,
+like a float parameter: ``0.25`` → ``1/4``).
 
 The package: :mod:`~dampstab.symbolic._parse` (safe reading, its limits and time
 budget, the shared symbols), :mod:`~dampstab.symbolic.linearization`,
@@ -107,7 +116,6 @@ from dampstab.symbolic.regimes import (
 from dampstab.symbolic.stability import (
     OMEGA_H,
     AccuracySeries,
-    SymbolicLinearOscillator,
     accuracy_series,
     amplification_matrix,
     characteristic_polynomial,
@@ -133,7 +141,6 @@ __all__ = [
     "OMEGA_H",
     "AccuracySeries",
     "NumericLinearization",
-    "SymbolicLinearOscillator",
     "accuracy_series",
     "amplification_matrix",
     "characteristic_polynomial",

@@ -1,6 +1,11 @@
 """The exact 2×2 system: matrix, discriminant, eigenvalues, regimes, critical values.
 
-The exact (sympy) counterparts of the numeric core :mod:`dampstab.regimes`.
+The exact (sympy) counterparts of the numeric core :mod:`dampstab.regimes`, with
+its names, arguments and meanings: :func:`discriminant` and :func:`eigenvalues`
+are :func:`dampstab.discriminant` and :func:`dampstab.eigenvalues` (the same two
+roots in the same order), and :func:`regime` is :func:`dampstab.classify`
+decided exactly. A float stands for its exact binary value here, as it does for
+the numeric core (``0.1`` is ``3602879701896397/36028797018963968``).
 """
 
 from __future__ import annotations
@@ -11,7 +16,14 @@ import sympy
 
 from dampstab._validation import InvalidParameterError
 from dampstab.regimes import Regime
-from dampstab.symbolic._parse import A_V, A_X, SymbolicInput, _has_non_finite, _pair
+from dampstab.symbolic._parse import (
+    A_V,
+    A_X,
+    SymbolicInput,
+    _as_expression,
+    _has_non_finite,
+    _pair,
+)
 from dampstab.symbolic.linearization import linearize
 
 __all__ = [
@@ -27,6 +39,12 @@ __all__ = [
 # ------------------------------------------------------------------- the 2×2 system
 
 
+def _exact_pair(a_x: SymbolicInput, a_v: SymbolicInput) -> tuple[sympy.Expr, sympy.Expr]:
+    """``(a_x, a_v)`` read as expressions, each Float replaced by the rational it is."""
+    ax, av = _pair(a_x, a_v)
+    return _floats_exact(ax), _floats_exact(av)
+
+
 def system_matrix(a_x: SymbolicInput = A_X, a_v: SymbolicInput = A_V) -> sympy.Matrix:
     """The system matrix ``[[0, 1], [a_x, a_v]]`` of ``x'' = a_x x + a_v v``.
 
@@ -36,20 +54,29 @@ def system_matrix(a_x: SymbolicInput = A_X, a_v: SymbolicInput = A_V) -> sympy.M
     Matrix([
     [  0,   1],
     [a_x, a_v]])
+    >>> system_matrix(-4.0, 0.5)
+    Matrix([
+    [ 0,   1],
+    [-4, 1/2]])
     """
-    ax, av = _pair(a_x, a_v)
+    ax, av = _exact_pair(a_x, a_v)
     return sympy.Matrix([[0, 1], [ax, av]])
 
 
 def discriminant(a_x: SymbolicInput = A_X, a_v: SymbolicInput = A_V) -> sympy.Expr:
     """The discriminant ``a_v² + 4 a_x`` whose sign decides the damped regimes.
 
+    The exact counterpart of :func:`dampstab.discriminant` (floats at their
+    exact binary value).
+
     Examples
     --------
     >>> discriminant()
     a_v**2 + 4*a_x
+    >>> discriminant(-0.25 * (1 + 2.0**-29), 1.0 + 2.0**-30) == sympy.Rational(1, 2**60)
+    True
     """
-    ax, av = _pair(a_x, a_v)
+    ax, av = _exact_pair(a_x, a_v)
     return av**2 + 4 * ax
 
 
@@ -58,9 +85,16 @@ def eigenvalues(
 ) -> tuple[sympy.Expr, sympy.Expr]:
     """The eigenvalues ``(a_v ± √(a_v² + 4a_x))/2``, the '+' root first.
 
-    The order matches :func:`dampstab.eigenvalues` whenever the inputs are real
-    numbers: the first root has the larger real part (real roots) or the
-    positive imaginary part (a complex pair).
+    The exact counterpart of :func:`dampstab.eigenvalues`: for real numbers
+    (floats at their exact binary value) these are the two roots that function
+    returns, in its order -- for real roots ``λ1 ≥ λ2``, for a complex pair
+    ``Im λ1 > 0``; a double root is returned twice.
+
+    Returns
+    -------
+    tuple of two sympy.Expr
+        ``(λ1, λ2)``, where :func:`dampstab.eigenvalues` returns an array of
+        shape ``(..., 2)``.
 
     Examples
     --------
@@ -68,8 +102,10 @@ def eigenvalues(
     (a_v/2 + sqrt(a_v**2 + 4*a_x)/2, a_v/2 - sqrt(a_v**2 + 4*a_x)/2)
     >>> eigenvalues(-5, -2)
     (-1 + 2*I, -1 - 2*I)
+    >>> eigenvalues(-4.0, -4.0)
+    (-2, -2)
     """
-    ax, av = _pair(a_x, a_v)
+    ax, av = _exact_pair(a_x, a_v)
     root = sympy.sqrt(discriminant(ax, av))
     return av / 2 + root / 2, av / 2 - root / 2
 
@@ -82,7 +118,8 @@ def regime_conditions(
     Parameters
     ----------
     a_x, a_v : sympy.Expr, str or number, optional
-        Default the symbols :data:`A_X`, :data:`A_V`.
+        Default the symbols :data:`A_X`, :data:`A_V`; floats at their exact
+        binary value.
 
     Returns
     -------
@@ -103,7 +140,8 @@ def regime_conditions(
     OVERDAMPED    a_v < 0, a_x ≤ 0 and d > 0
     ============  ====================================
 
-    These are the exact (tolerance-free) counterparts of :func:`dampstab.classify`.
+    These are the conditions of :func:`regime` with ``rtol = 0``, i.e. of
+    :func:`dampstab.classify` with ``rtol = 0`` decided exactly.
 
     Examples
     --------
@@ -112,7 +150,7 @@ def regime_conditions(
     >>> regime_conditions(-4, -4)[Regime.CRITICAL]
     True
     """
-    ax, av = _pair(a_x, a_v)
+    ax, av = _exact_pair(a_x, a_v)
     d = discriminant(ax, av)
     return {
         Regime.ILL_POSED: sympy.Or(sympy.Gt(ax, 0), sympy.Gt(av, 0)),
@@ -152,8 +190,12 @@ def _floats_exact(expr: sympy.Expr) -> sympy.Expr:
     return expr.xreplace({f: sympy.Rational(f) for f in expr.atoms(sympy.Float)})
 
 
-def regime(a_x: SymbolicInput, a_v: SymbolicInput) -> Regime:
-    """Exact regime of ``x'' = a_x x + a_v v`` for real constants (no tolerance).
+def regime(a_x: SymbolicInput, a_v: SymbolicInput, rtol: SymbolicInput = 0) -> Regime:
+    """The regime of ``x'' = a_x x + a_v v`` for real constants, decided exactly.
+
+    :func:`dampstab.classify` evaluated exactly: the same tests in the same
+    order, on the exact values, so that for floats (taken at their exact binary
+    value) and the same ``rtol`` both return the same regime.
 
     Parameters
     ----------
@@ -161,6 +203,11 @@ def regime(a_x: SymbolicInput, a_v: SymbolicInput) -> Regime:
         Constant real expressions: integers, rationals, algebraic or
         transcendental constants (``2*sqrt(2)``, ``pi``); floats are taken at
         their exact binary value.
+    rtol : number, optional
+        The relative tolerance for critical damping of :func:`dampstab.classify`
+        (a float at its exact binary value). Default 0, the exact regime: exact
+        inputs carry no rounding to tolerate. ``rtol=dampstab.DEFAULT_CRITICAL_RTOL``
+        is the numeric default.
 
     Returns
     -------
@@ -169,15 +216,19 @@ def regime(a_x: SymbolicInput, a_v: SymbolicInput) -> Regime:
     Raises
     ------
     InvalidParameterError
-        If a value has free symbols, is not real or finite, or its sign (or that
-        of the discriminant) cannot be decided.
+        If a value has free symbols, is not real or finite, ``rtol`` is not a
+        constant ≥ 0, or a sign (of a value, of the discriminant or of its
+        distance to the tolerance) cannot be decided.
 
     Notes
     -----
-    Signs are decided by sympy's assumptions, then after :func:`sympy.simplify`,
-    then by :meth:`sympy.Expr.equals`. Unlike :func:`dampstab.classify`
-    (which has a relative tolerance for critical), ``a_v² + 4a_x`` must be
-    exactly zero for :attr:`Regime.CRITICAL`.
+    In order, as :func:`dampstab.classify`: ill-posed if ``a_x > 0`` or
+    ``a_v > 0``; free if ``a_x = a_v = 0``; undamped if ``a_v = 0``; over-damped
+    if ``a_x = 0``; critical if ``|a_v² + 4a_x| ≤ rtol (a_v² + 4|a_x|)``; else
+    under-damped or over-damped by the sign of ``a_v² + 4a_x``. Signs are
+    decided by sympy's assumptions, then after :func:`sympy.simplify`, then by
+    :meth:`sympy.Expr.equals`. With the default ``rtol = 0``, ``a_v² + 4a_x``
+    must be exactly zero for :attr:`Regime.CRITICAL`.
 
     Examples
     --------
@@ -188,8 +239,11 @@ def regime(a_x: SymbolicInput, a_v: SymbolicInput) -> Regime:
     <Regime.OVERDAMPED: 5>
     >>> regime(-2, -2.82842712474619)     # one ulp below
     <Regime.UNDERDAMPED: 3>
+    >>> regime(-2, -2.82842712474619, rtol=1e-12)   # as dampstab.classify(-2.0, -2.82842712474619)
+    <Regime.CRITICAL: 4>
     """
-    ax, av = (_floats_exact(e) for e in _pair(a_x, a_v))
+    ax, av = _exact_pair(a_x, a_v)
+    tolerance = _exact_tolerance(rtol)
     sx, sv = _exact_sign(ax, "a_x"), _exact_sign(av, "a_v")
     if sx > 0 or sv > 0:
         return Regime.ILL_POSED
@@ -197,8 +251,26 @@ def regime(a_x: SymbolicInput, a_v: SymbolicInput) -> Regime:
         return Regime.FREE if sx == 0 else Regime.UNDAMPED
     if sx == 0:
         return Regime.OVERDAMPED
-    sd = _exact_sign(discriminant(ax, av), "a_v**2 + 4*a_x")
-    return {-1: Regime.UNDERDAMPED, 0: Regime.CRITICAL, 1: Regime.OVERDAMPED}[sd]
+    d = discriminant(ax, av)
+    sd = _exact_sign(d, "a_v**2 + 4*a_x")
+    if sd == 0:
+        return Regime.CRITICAL
+    if tolerance != 0:
+        # |d| ≤ rtol·(a_v² + 4|a_x|), with a_x < 0 here
+        margin = sd * d - tolerance * (av**2 - 4 * ax)
+        if _exact_sign(margin, "|a_v**2 + 4*a_x| - rtol*(a_v**2 + 4*|a_x|)") <= 0:
+            return Regime.CRITICAL
+    return Regime.UNDERDAMPED if sd < 0 else Regime.OVERDAMPED
+
+
+def _exact_tolerance(rtol: SymbolicInput) -> sympy.Expr:
+    """``rtol`` as an exact constant ≥ 0 (the check of :func:`dampstab.classify`)."""
+    if isinstance(rtol, str):
+        raise InvalidParameterError(f"rtol must be a number >= 0, got {rtol!r}")
+    value = _floats_exact(_as_expression(rtol, "rtol", {}))
+    if value.free_symbols or _has_non_finite(value) or _exact_sign(value, "rtol") < 0:
+        raise InvalidParameterError(f"rtol must be a number >= 0, got {rtol!r}")
+    return value
 
 
 def critical_value(

@@ -2,7 +2,8 @@
 
 :func:`amplification_matrix` steps the *same* integrator objects that the
 numeric analysis and the particle simulator use (:mod:`dampstab.integrators`)
-with a sympy-valued problem and returns the exact matrix in ``h``, ``a_x``,
+with a sympy-valued problem (:class:`dampstab.integrators.LinearOscillator`
+with sympy entries) and returns the exact matrix in ``h``, ``a_x``,
 ``a_v``; :func:`characteristic_polynomial`, :func:`stability_condition`
 (Jury/Schur-Cohn) and :func:`accuracy_series` (exact low-frequency ω̄, ζ̄,
 period error) build on it; the stable steps are in
@@ -20,12 +21,14 @@ import threading
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
 import sympy
 
-from dampstab._validation import InvalidParameterError
+from dampstab import integrators
+from dampstab._validation import InvalidParameterError, check_choice
+from dampstab.integrators import Integrator, LinearOscillator
 from dampstab.symbolic._parse import (
     A_V,
     A_X,
@@ -40,7 +43,6 @@ from dampstab.symbolic._parse import (
 __all__ = [
     "OMEGA_H",
     "AccuracySeries",
-    "SymbolicLinearOscillator",
     "accuracy_series",
     "amplification_matrix",
     "characteristic_polynomial",
@@ -49,34 +51,6 @@ __all__ = [
 
 
 # ------------------------------------------------------ amplification matrices (§4)
-
-
-@dataclass(frozen=True)
-class SymbolicLinearOscillator:
-    """The linear problem ``x'' = a_x x + a_v v`` with sympy coefficients.
-
-    It implements the integrator ↔ problem contract of
-    :mod:`dampstab.integrators` (like its numeric twin ``LinearOscillator``), so
-    that an integrator's own ``step`` applied to the unit states yields its
-    exact amplification matrix.
-
-    Attributes
-    ----------
-    a_x, a_v : sympy.Expr
-        ``∂a/∂x`` and ``∂a/∂v``.
-    """
-
-    a_x: sympy.Expr
-    a_v: sympy.Expr
-    linear: ClassVar[bool] = True
-
-    def acceleration(self, x: Any, v: Any) -> Any:
-        """``a(x, v) = a_x x + a_v v``."""
-        return self.a_x * x + self.a_v * v
-
-    def solve(self, x: Any, v: Any, cx: Any, cv: Any, rhs: Any) -> Any:
-        """``y`` with ``(1 − cx a_x − cv a_v) y = rhs``."""
-        return rhs / (1 - cx * self.a_x - cv * self.a_v)
 
 
 def _exact_rational(value: float) -> sympy.Expr:
@@ -126,7 +100,7 @@ def _exact_floats() -> Iterator[None]:
                 converter[float] = previous
 
 
-def _exact_integrator(method: str, params: Mapping[str, Any]) -> Any:
+def _exact_integrator(method: str | Integrator, params: Mapping[str, Any]) -> Any:
     """The registry's integrator, its float fields replaced by exact rationals.
 
     The integrator validates its parameters (and keeps sympy numbers exact);
@@ -136,8 +110,6 @@ def _exact_integrator(method: str, params: Mapping[str, Any]) -> Any:
     field by field (bypassing ``__post_init__``, which would turn them back
     into floats).
     """
-    from dampstab import integrators
-
     integrator = integrators.get(method, **dict(params))
     if not dataclasses.is_dataclass(integrator):
         return integrator
@@ -156,14 +128,14 @@ def _exact_integrator(method: str, params: Mapping[str, Any]) -> Any:
 
 @functools.lru_cache(maxsize=256)
 def _amplification_matrix_cached(
-    method: str,
+    method: str | Integrator,
     params: tuple[tuple[str, Any], ...],
     h: sympy.Expr,
     a_x: sympy.Expr,
     a_v: sympy.Expr,
 ) -> sympy.Matrix:
     integrator = _exact_integrator(method, dict(params))
-    problem = SymbolicLinearOscillator(a_x, a_v)
+    problem = LinearOscillator(a_x, a_v)
     size = int(integrator.state_size)
     columns = []
     for j in range(size):
@@ -179,7 +151,7 @@ def _amplification_matrix_cached(
 
 
 def amplification_matrix(
-    method: str,
+    method: str | Integrator,
     h: SymbolicInput = H,
     a_x: SymbolicInput = A_X,
     a_v: SymbolicInput = A_V,
@@ -189,8 +161,10 @@ def amplification_matrix(
 
     Parameters
     ----------
-    method : str
-        A key of :data:`dampstab.integrators.METHODS`.
+    method : str or Integrator
+        A key of :data:`dampstab.integrators.METHODS` or an integrator object,
+        as for :func:`dampstab.amplification_matrix` (the same arguments in the
+        same order).
     h, a_x, a_v : sympy.Expr, str or number, optional
         Step size and coefficients; default the symbols :data:`H`, :data:`A_X`,
         :data:`A_V`. Floats are read as the simple fraction or decimal they
@@ -211,7 +185,8 @@ def amplification_matrix(
     -----
     The matrix is obtained by stepping the *same* integrator object that the
     numeric analysis and the particle simulator use, with the sympy-valued
-    problem :class:`SymbolicLinearOscillator`, from each unit state; column
+    problem :class:`dampstab.integrators.LinearOscillator` with sympy entries,
+    from each unit state; column
     ``j`` is the step from ``e_j``. So the symbolic, numeric and simulated
     faces of an integrator cannot disagree.
 
@@ -224,10 +199,8 @@ def amplification_matrix(
     >>> amplification_matrix("trapezoidal", a_v=0).det()   # undamped: |det G| = 1, no damping
     1
     """
-    from dampstab._validation import check_choice
-    from dampstab.integrators import METHODS
-
-    check_choice(method, "method", METHODS)
+    if not isinstance(method, Integrator):
+        check_choice(method, "method", integrators.METHODS)
     hh, ax, av = (_floats_as_decimals(e) for e in (_as_expression(h, "h", {}), *_pair(a_x, a_v)))
     for name, value in (("h", hh), ("a_x", ax), ("a_v", av)):
         if _has_non_finite(value) or value.is_extended_real is False:
@@ -235,6 +208,10 @@ def amplification_matrix(
     if hh.is_positive is False:
         raise InvalidParameterError(f"h must be > 0, got {hh}")
     key = tuple(sorted((name, _hashable(value)) for name, value in params.items()))
+    try:
+        hash(method)
+    except TypeError:  # an integrator object with unhashable fields: not cached
+        return _amplification_matrix_cached.__wrapped__(method, key, hh, ax, av)
     return _amplification_matrix_cached(method, key, hh, ax, av)
 
 
@@ -265,7 +242,7 @@ def _hashable(value: Any) -> Any:
 
 
 def characteristic_polynomial(
-    method: str,
+    method: str | Integrator,
     h: SymbolicInput = H,
     a_x: SymbolicInput = A_X,
     a_v: SymbolicInput = A_V,
@@ -298,7 +275,7 @@ def characteristic_polynomial(
 
 
 def stability_condition(
-    method: str,
+    method: str | Integrator,
     h: SymbolicInput = H,
     a_x: SymbolicInput = A_X,
     a_v: SymbolicInput = A_V,
@@ -365,7 +342,7 @@ def stability_condition(
 
 
 def _trace_det(
-    method: str, h: Any, a_x: Any, a_v: Any, params: Mapping[str, Any]
+    method: str | Integrator, h: Any, a_x: Any, a_v: Any, params: Mapping[str, Any]
 ) -> tuple[sympy.Expr, sympy.Expr]:
     matrix = amplification_matrix(method, h, a_x, a_v, **params)
     if matrix.shape != (2, 2):
@@ -473,7 +450,7 @@ def _principal_root_residual(
 
 
 def accuracy_series(
-    method: str, order: int = 4, zeta: SymbolicInput = 0, **params: Any
+    method: str | Integrator, order: int = 4, zeta: SymbolicInput = 0, **params: Any
 ) -> AccuracySeries:
     """Exact low-frequency series of ω̄, ζ̄ and the period error of an integrator.
 
@@ -554,7 +531,7 @@ def accuracy_series(
     imag = sum(sympy.im(exponent.coeff(omega, j)) * omega**j for j in range(order + 1))
     modulus = sympy.sqrt(real**2 + imag**2)
     return AccuracySeries(
-        method=method,
+        method=method if isinstance(method, str) else method.name,
         zeta=damping,
         order=order,
         exponent=exponent,

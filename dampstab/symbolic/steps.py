@@ -9,19 +9,22 @@ from typing import Any
 import sympy
 
 from dampstab._validation import InvalidParameterError
+from dampstab.integrators import Integrator
 from dampstab.symbolic._parse import H, SymbolicInput, Z
 from dampstab.symbolic.stability import amplification_matrix
 
 __all__ = ["max_stable_step", "stable_steps", "undamped_stability_limit"]
 
 
-def stable_steps(method: str, a_x: SymbolicInput, a_v: SymbolicInput, **params: Any) -> sympy.Set:
+def stable_steps(
+    method: str | Integrator, a_x: SymbolicInput, a_v: SymbolicInput, **params: Any
+) -> sympy.Set:
     """The set of step sizes ``h > 0`` for which a step is stable (constant a_x, a_v).
 
     Parameters
     ----------
-    method : str
-        A key of :data:`dampstab.integrators.METHODS`.
+    method : str or Integrator
+        A key of :data:`dampstab.integrators.METHODS` or an integrator object.
     a_x, a_v : sympy.Expr, str or number
         Constants (rationals; algebraic numbers for 2×2 methods): the conditions
         must be univariate in ``h``.
@@ -231,19 +234,32 @@ def _rational_between(low: sympy.Expr, high: sympy.Expr) -> sympy.Rational:
 
 
 def max_stable_step(
-    method: str, a_x: SymbolicInput, a_v: SymbolicInput, **params: Any
+    method: str | Integrator, a_x: SymbolicInput, a_v: SymbolicInput, **params: Any
 ) -> sympy.Expr:
     """The exact largest ``h`` such that every step in ``(0, h)`` is stable.
 
     The exact counterpart of :func:`dampstab.max_stable_step` for constant
-    ``a_x``, ``a_v`` (see :func:`stable_steps`).
+    ``a_x``, ``a_v`` (see :func:`stable_steps`): the same arguments in the same
+    order, the same meaning of the result.
+
+    Parameters
+    ----------
+    method : str or Integrator
+        A key of :data:`dampstab.integrators.METHODS` or an integrator object.
+    a_x, a_v : sympy.Expr, str or number
+        Constants, read as by :func:`amplification_matrix` (a float as the
+        decimal it prints as).
+    **params
+        The integrator's parameters.
 
     Returns
     -------
     sympy.Expr
-        ``sympy.oo`` if every ``h > 0`` is stable, ``0`` if no interval
-        ``(0, ε)`` is, otherwise the exact bound (e.g. ``2*sqrt(3)``, or a
-        ``CRootOf`` when the bound is a root of a polynomial of high degree).
+        ``sympy.oo`` if every ``h > 0`` is stable (``inf`` numerically), ``0`` if
+        no interval ``(0, ε)`` is -- as numerically, ill-posed systems and the
+        free system (its double root at 1 is defective) among them -- otherwise
+        the exact bound (e.g. ``2*sqrt(3)``, or a ``CRootOf`` when the bound is a
+        root of a polynomial of high degree).
 
     Notes
     -----
@@ -273,7 +289,7 @@ def _intervals(steps: sympy.Set) -> list[sympy.Interval]:
     return []
 
 
-def undamped_stability_limit(method: str, **params: Any) -> sympy.Expr:
+def undamped_stability_limit(method: str | Integrator, **params: Any) -> sympy.Expr:
     """The exact stability limit on ``ω h`` for the undamped oscillator.
 
     ``max_stable_step(method, -1, 0)``: e.g. 2 for central difference, ``2√3``
