@@ -790,15 +790,11 @@ def _mp_step_roots(name, h, a_x, a_v, dps=60, **params):
         hh = mpmath.mpf(h)
         p, q = hh * hh * mpmath.mpf(a_x), hh * mpmath.mpf(a_v)
         z = _mp_quadratic(-mpmath.mpf(a_v) * hh, -mpmath.mpf(a_x) * hh * hh)
-        if it.stability_function(np.zeros(1, dtype=complex)) is not None:
-            r = it.stability_polynomial() if hasattr(it, "stability_polynomial") else None
-            if r is not None:
-                return [mpmath.polyval([mpmath.mpf(c) for c in r[::-1]], zi) for zi in z]
-            if name == "forward_euler":
-                return [1 + zi for zi in z]
-            if name == "backward_euler":
-                return [1 / (1 - zi) for zi in z]
-            return [(2 + zi) / (2 - zi) for zi in z]
+        r = it.rational_stability_function()
+        if r is not None:  # R(z) = N(z)/D(z), its float coefficients exactly
+            num = [mpmath.mpf(c) for c in r.numerator[::-1]]
+            den = [mpmath.mpf(c) for c in r.denominator[::-1]]
+            return [mpmath.polyval(num, zi) / mpmath.polyval(den, zi) for zi in z]
         if name == "bdf2":
             out = []
             for zi in z:

@@ -1,9 +1,19 @@
-"""Tests of dampstab.integrators: the registry, the two faces of each integrator, references."""
+"""Tests of dampstab.integrators: the registry, the two faces of each integrator, references.
+
+The generic checks (``check_*``) take an integrator object and use nothing but
+the registry contract: its step, its metadata, its analysis hooks and its own
+independent reference (``reference_amplification``, from the literature). They
+are parametrized over every registered method and its ``examples``, and run on a
+throwaway θ-method registered by a fixture, so a new integrator is tested by
+adding the class and its registration only.
+"""
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import FrozenInstanceError
+from dataclasses import FrozenInstanceError, dataclass
+from typing import Any, ClassVar
 
 import mpmath
 import numpy as np
@@ -11,14 +21,19 @@ import pytest
 from scipy.linalg import expm
 
 from dampstab._validation import InvalidParameterError, UnknownMethodError
+from dampstab.accuracy import analyze_step, max_stable_step, search_max_stable_step
 from dampstab.integrators import (
     METHODS,
+    Integrator,
     LinearOscillator,
     NewtonConvergenceError,
     amplification_matrix,
     get,
+    register,
     solve_stage,
 )
+from dampstab.integrators._base import _keep_number
+from dampstab.integrators._derive import exact_integrator
 from dampstab.regimes import eigenvalues, propagator
 
 NAMES = sorted(METHODS)
@@ -29,21 +44,260 @@ def _system_matrix(a_x: float, a_v: float) -> np.ndarray:
     return np.array([[0.0, 1.0], [a_x, a_v]])
 
 
+def _cases():
+    """``(name, params)`` for every registered method and each of its ``examples``."""
+    return [(name, tuple(sorted(p.items()))) for name in NAMES for p in METHODS[name].examples]
+
+
+CASES = _cases()
+
+
+def _case_id(case):
+    name, params = case
+    return name + "".join(f"-{k}={v}" for k, v in params)
+
+
+def _integrator(case) -> Integrator:
+    name, params = case
+    return get(name, **dict(params))
+
+
+by_case = pytest.mark.parametrize("case", CASES, ids=[_case_id(c) for c in CASES])
+
+
+# ---------------------------------------------------------------- the generic checks
+
+
+@functools.cache
+def _reference_function(integrator):
+    """The class's literature G (``reference_amplification``, sympy, exact parameters),
+    lambdified in ``(h, a_x, a_v)``."""
+    import sympy
+
+    h, a_x, a_v = sympy.symbols("h a_x a_v")
+    g = exact_integrator(integrator).reference_amplification(h, a_x, a_v)
+    assert g is not None, f"{integrator.name}: add a reference_amplification from the literature"
+    return sympy.lambdify((h, a_x, a_v), sympy.ImmutableMatrix(g), modules="numpy")
+
+
+def _reference(integrator, h, a_x, a_v):
+    return np.array(_reference_function(integrator)(h, a_x, a_v), dtype=float)
+
+
+SYSTEMS = [(-4.0, -0.4), (-1.0, 0.0), (-1.0, -3.0), (-4.0, -4.0), (0.0, -2.0), (2.0, 0.3)]
+
+
+def check_metadata(it: Integrator) -> None:
+    cls = type(it)
+    assert METHODS[it.name] is cls
+    assert isinstance(it.order, int) and it.order >= 1
+    assert isinstance(cls.implicit, bool) and isinstance(cls.symplectic, bool)
+    assert it.state_size == len(it.state_time_powers) in (2, 3, 4)
+    assert it.force_evaluations >= 1 and it.linear_solves >= 0
+    assert it.description
+    assert isinstance(it.unconditionally_stable, bool)
+    with pytest.raises(FrozenInstanceError):
+        it.extra = 1  # type: ignore[attr-defined]
+
+
+def check_amplification_matrix_matches_reference(it: Integrator, a_x: float, a_v: float) -> None:
+    """The stepped G equals the class's own literature reference."""
+    for h in (0.05, 0.7):
+        expected = _reference(it, h, a_x, a_v)
+        got = amplification_matrix(it, h, a_x, a_v)
+        np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-13 * np.abs(expected).max())
+
+
+def check_amplification_matrix_vectorized_and_scale_free(it: Integrator) -> None:
+    h = np.array([0.1, 0.5, 1.3])[:, None]
+    a_x = np.array([-1.0, -9.0, -0.25, 0.0])
+    a_v = np.array([-0.1, -6.0, 0.0, -1.0])
+    g = amplification_matrix(it, h, a_x, a_v)
+    k = it.state_size
+    assert g.shape == (3, 4, k, k)
+    for i in range(3):
+        for j in range(4):
+            np.testing.assert_allclose(g[i, j], amplification_matrix(it, h[i, 0], a_x[j], a_v[j]))
+    # time rescaling t → s t leaves the dimensionless matrix unchanged: G(h/s, s² a_x, s a_v)
+    s = 1e150
+    scaled = amplification_matrix(it, 0.5 / s, -9.0 * s * s, -6.0 * s)
+    powers = np.asarray(it.state_time_powers)
+    back = scaled * float(s) ** (powers[None, :] - powers[:, None]).astype(float)
+    np.testing.assert_allclose(
+        back, amplification_matrix(it, 0.5, -9.0, -6.0), rtol=1e-13, atol=1e-15
+    )
+
+
+def check_time_stepping_reproduces_amplification_matrix(it: Integrator, a_x, a_v) -> None:
+    """The simulator's face (start/step on arrays) agrees with G^n on the start state."""
+    h, n = 0.2, 25
+    problem = LinearOscillator(a_x, a_v)
+    state = it.start(problem, np.array([1.0, 0.3]), np.array([-0.5, 2.0]), h)
+    z0 = np.array(state)  # (k, 2): two independent initial conditions
+    for _ in range(n):
+        state = it.step(problem, state, h)
+    expected = np.linalg.matrix_power(amplification_matrix(it, h, a_x, a_v), n) @ z0
+    np.testing.assert_allclose(np.array(state), expected, rtol=1e-11, atol=1e-13)
+    x, v = it.unpack(state)
+    np.testing.assert_allclose(np.array([x, v]), expected[:2], rtol=1e-11, atol=1e-13)
+
+
+def check_start_is_the_initial_state(it: Integrator) -> None:
+    state = it.start(LinearOscillator(-2.0, -0.1), np.array([0.7]), np.array([-1.1]), 0.1)
+    assert len(state) == it.state_size
+    x, v = it.unpack(state)
+    assert (x, v) == (0.7, -1.1)
+
+
+def check_root_functions_are_the_eigenvalues_of_g(it: Integrator) -> None:
+    """stability_function(λh) / multistep_roots(λh), where given, are eig(G)."""
+    for h, a_x, a_v in [(0.3, -4.0, -0.4), (0.9, -1.0, -3.0), (0.2, -2.0, 0.0)]:
+        z = eigenvalues(a_x, a_v) * h
+        eig = np.sort_complex(np.linalg.eigvals(amplification_matrix(it, h, a_x, a_v)))
+        r = it.stability_function(z)
+        roots = it.multistep_roots(z)
+        if r is not None:
+            _assert_same_roots(r, eig)
+        elif roots is not None:
+            _assert_same_roots(np.concatenate(roots), eig)
+
+
+def _assert_same_roots(got, expected):
+    remaining = list(expected)
+    for g in got:
+        j = int(np.argmin([abs(g - e) for e in remaining]))
+        assert abs(g - remaining[j]) <= 1e-12 * max(1.0, abs(g)), (got, expected)
+        remaining.pop(j)
+
+
+def check_unit_step_determinant_is_det_g(it: Integrator) -> None:
+    p = np.array([-0.09, -4.0, -1e-4, 0.0, -30.0])
+    q = np.array([-0.03, -0.5, 0.0, -1.0, -20.0])
+    det = it.unit_step_determinant(p, q)
+    if det is None:
+        assert it.state_size != 2, "the determinant is derived for every k = 2 method"
+        return
+    np.testing.assert_allclose(
+        det, np.linalg.det(it.unit_step_matrix(p, q)), rtol=1e-12, atol=1e-15
+    )
+
+
+def check_increment_polynomial_is_the_characteristic_polynomial_of_g_minus_i(it) -> None:
+    """Linear-form coefficients of det(wI − (G̃ − I)) against np.poly of the step matrix."""
+    c = it.increment_polynomial()
+    if c is None:
+        return  # not linear in (p, q): multi-stage methods (R(z)) and the like
+    assert c.shape == (it.state_size + 1, 3)
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        p, q = -(10 ** rng.uniform(-2, 1)), -(10 ** rng.uniform(-3, 1))
+        g = it.unit_step_matrix(np.array(p), np.array(q))
+        reference = np.poly(g - np.eye(g.shape[-1]))
+        mine = (c[:, 0] + c[:, 1] * p + c[:, 2] * q)[::-1]
+        np.testing.assert_allclose(mine / mine[0], reference, rtol=1e-10, atol=1e-12)
+
+
+def _global_error(it, h, a_x, a_v, t_end=2.0):
+    n = int(round(t_end / h))
+    problem = LinearOscillator(a_x, a_v)
+    state = it.start(problem, np.array([1.0]), np.array([0.0]), h)
+    for _ in range(n):
+        state = it.step(problem, state, h)
+    x, v = it.unpack(state)
+    exact = propagator(a_x, a_v, n * h) @ np.array([1.0, 0.0])
+    return float(np.hypot(x[0] - exact[0], v[0] - exact[1]))
+
+
+def check_observed_order_matches_declared(it: Integrator) -> None:
+    a_x, a_v = -4.0, -0.6
+    # local error of the principal roots: |g − e^{λh}| = O(h^{p+1})
+    errors = []
+    for h in (0.02, 0.01):
+        r = analyze_step(it, h, a_x, a_v)
+        errors.append(np.max(np.abs(r.principal - r.exact)))
+    local_order = math.log2(errors[0] / errors[1]) - 1
+    assert local_order == pytest.approx(it.order, abs=0.15)
+    # global error of the time stepping (starters included): O(h^p)
+    e1, e2 = _global_error(it, 0.02, a_x, a_v), _global_error(it, 0.01, a_x, a_v)
+    assert math.log2(e1 / e2) == pytest.approx(it.order, abs=0.2)
+
+
+def _mp_unit_step_matrix(it, p, q):
+    """G̃ from the integrator's own step run in 50-digit mpmath (h = 1)."""
+    with mpmath.workdps(50):
+        problem = LinearOscillator(mpmath.mpf(p), mpmath.mpf(q))
+        k = it.state_size
+        cols = []
+        for j in range(k):
+            unit = tuple(mpmath.mpf(int(i == j)) for i in range(k))
+            cols.append([float(c) for c in it.step(problem, unit, mpmath.mpf(1))])
+    return np.array(cols).T
+
+
+STIFF = [(1e8, 0.0), (1e8, 1.0), (1e4, 1e6), (3.0, 0.2)]
+
+
+def check_amplification_matrix_accurate_at_stiff_steps(it: Integrator, omega_h, zeta) -> None:
+    p, q = -(omega_h**2), -2.0 * zeta * omega_h
+    expected = _mp_unit_step_matrix(it, p, q)
+    got = it.unit_step_matrix(np.array(p), np.array(q))
+    scale = np.abs(expected).max()
+    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12 * scale)
+
+
+def check_linear_stage_is_one_solve(it: Integrator) -> None:
+    calls = {"acceleration": 0, "solve": 0}
+
+    class Counting(LinearOscillator):
+        def acceleration(self, x, v):
+            calls["acceleration"] += 1
+            return super().acceleration(x, v)
+
+        def solve(self, *args):
+            calls["solve"] += 1
+            return super().solve(*args)
+
+    problem = Counting(-1.0, -0.1)
+    state = it.start(problem, np.array([1.0]), np.array([0.0]), 0.1)
+    calls.update(acceleration=0, solve=0)
+    it.step(problem, state, 0.1)
+    assert calls == {"acceleration": it.force_evaluations, "solve": it.linear_solves}, it.name
+
+
+def check_stability_limit(it: Integrator) -> None:
+    """The stability flag and closed form against the numeric boundary search."""
+    a_x = np.array([-1.0, -4.0, -1.0, -1.0, 0.0])
+    a_v = np.array([0.0, -0.4, -3.0, -2.0, -1.0])
+    closed = it.closed_form_max_stable_step(a_x, a_v)
+    searched = search_max_stable_step(it, a_x, a_v)
+    if it.unconditionally_stable:
+        assert np.all(np.isinf(closed)) and np.all(np.isinf(searched)), (closed, searched)
+    elif closed is not None:
+        np.testing.assert_allclose(closed, searched, rtol=1e-9)
+    np.testing.assert_allclose(max_stable_step(it, a_x, a_v), searched, rtol=1e-9)
+
+
+GENERIC_CHECKS = (
+    check_metadata,
+    check_start_is_the_initial_state,
+    check_amplification_matrix_vectorized_and_scale_free,
+    check_root_functions_are_the_eigenvalues_of_g,
+    check_unit_step_determinant_is_det_g,
+    check_increment_polynomial_is_the_characteristic_polynomial_of_g_minus_i,
+    check_observed_order_matches_declared,
+    check_linear_stage_is_one_solve,
+    check_stability_limit,
+)
+
+
 # ---------------------------------------------------------------- registry
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_registry_metadata(name):
-    cls = METHODS[name]
-    integrator = get(name)
-    assert cls.name == name == integrator.name
-    assert isinstance(integrator.order, int) and integrator.order >= 1
-    assert isinstance(cls.implicit, bool) and isinstance(cls.symplectic, bool)
-    assert integrator.state_size == len(integrator.state_time_powers) in (2, 3, 4)
-    assert integrator.force_evaluations >= 1 and integrator.linear_solves >= 0
-    assert integrator.description
-    with pytest.raises(FrozenInstanceError):
-        integrator.extra = 1  # type: ignore[attr-defined]
+@by_case
+def test_registry_metadata(case):
+    it = _integrator(case)
+    assert type(it).name == case[0] == it.name
+    check_metadata(it)
 
 
 def test_get_errors():
@@ -84,129 +338,72 @@ def test_derived_parameters():
     assert get("newmark", gamma=0.6).order == 1 and get("newmark").order == 2
 
 
-# ---------------------------------------------------------------- independent references for G
+
+# ------------------------------------------------------------ the generic checks on the registry
 
 
-def _newmark_reference(beta, gamma, h, a_x, a_v):
-    """Solve Newmark's three equations for (x1, v1, a1) with numpy.linalg.solve."""
-    lhs = np.array([[1.0, 0.0, -beta * h * h], [0.0, 1.0, -gamma * h], [-a_x, -a_v, 1.0]])
-    cols = []
-    for x, v in ((1.0, 0.0), (0.0, 1.0)):
-        a0 = a_x * x + a_v * v
-        rhs = [x + h * v + h * h * (0.5 - beta) * a0, v + h * (1 - gamma) * a0, 0.0]
-        cols.append(np.linalg.solve(lhs, rhs)[:2])
-    return np.array(cols).T
-
-
-def _alpha_reference(integrator, h, a_x, a_v):
-    """Solve the generalized-α equations for (x1, v1, a1) from each unit (x0, v0, a0)."""
-    beta, gamma, am, af = integrator.beta, integrator.gamma, integrator.alpha_m, integrator.alpha_f
-    lhs = np.array(
-        [
-            [1.0, 0.0, -beta * h * h],
-            [0.0, 1.0, -gamma * h],
-            [-(1 - af) * a_x, -(1 - af) * a_v, 1 - am],
-        ]
-    )
-    cols = []
-    for x, v, a in np.eye(3):
-        rhs = [
-            x + h * v + h * h * (0.5 - beta) * a,
-            v + h * (1 - gamma) * a,
-            -am * a + af * (a_x * x + a_v * v),
-        ]
-        cols.append(np.linalg.solve(lhs, rhs))
-    return np.array(cols).T
-
-
-def _reference(name, h, a_x, a_v):
-    a = _system_matrix(a_x, a_v)
-    eye = np.eye(2)
-    it = get(name)
-    if name == "forward_euler":
-        return eye + h * a
-    if name == "backward_euler":
-        return np.linalg.inv(eye - h * a)
-    if name in ("trapezoidal", "implicit_midpoint"):
-        return np.linalg.solve(eye - h * a / 2, eye + h * a / 2)
-    if name in RK_NODEPY:
-        import nodepy.runge_kutta_method as rkm
-
-        return rkm.loadRKM(RK_NODEPY[name]).__num__().propagation_matrix(a, h)
-    if name == "symplectic_euler":
-        return np.array([[1 + h * h * a_x, h * (1 + h * a_v)], [h * a_x, 1 + h * a_v]])
-    if name == "symplectic_euler_x":
-        return np.array([[1.0, h], [h * a_x, 1 + h * h * a_x + h * a_v]])
-    if name == "symplectic_euler_implicit_damping":
-        m = 1 - h * a_v
-        return np.array([[1 + h * h * a_x / m, h / m], [h * a_x / m, 1 / m]])
-    if name in ("newmark", "newmark_linear", "central_difference", "verlet"):
-        return _newmark_reference(float(it.beta), float(it.gamma), h, a_x, a_v)
-    if name in ("hht", "generalized_alpha"):
-        return _alpha_reference(it, h, a_x, a_v)
-    if name == "bdf2":
-        m_inv = np.linalg.inv(eye - (2 * h / 3) * a)
-        return np.block([[m_inv * 4 / 3, -m_inv / 3], [eye, np.zeros((2, 2))]])
-    raise AssertionError(f"no independent reference for {name}: add one")
-
-
-SYSTEMS = [(-4.0, -0.4), (-1.0, 0.0), (-1.0, -3.0), (-4.0, -4.0), (0.0, -2.0), (2.0, 0.3)]
-
-
-@pytest.mark.parametrize("name", NAMES)
+@by_case
 @pytest.mark.parametrize(("a_x", "a_v"), SYSTEMS)
-def test_amplification_matrix_matches_independent_derivation(name, a_x, a_v):
-    for h in (0.05, 0.7):
-        expected = _reference(name, h, a_x, a_v)
-        got = amplification_matrix(name, h, a_x, a_v)
-        np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-13 * np.abs(expected).max())
+def test_amplification_matrix_matches_independent_derivation(case, a_x, a_v):
+    check_amplification_matrix_matches_reference(_integrator(case), a_x, a_v)
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_amplification_matrix_vectorized_and_scale_free(name):
-    h = np.array([0.1, 0.5, 1.3])[:, None]
-    a_x = np.array([-1.0, -9.0, -0.25, 0.0])
-    a_v = np.array([-0.1, -6.0, 0.0, -1.0])
-    g = amplification_matrix(name, h, a_x, a_v)
-    k = get(name).state_size
-    assert g.shape == (3, 4, k, k)
-    for i in range(3):
-        for j in range(4):
-            np.testing.assert_allclose(g[i, j], amplification_matrix(name, h[i, 0], a_x[j], a_v[j]))
-    # time rescaling t → s t leaves the dimensionless matrix unchanged: G(h/s, s² a_x, s a_v)
-    s = 1e150
-    scaled = amplification_matrix(name, 0.5 / s, -9.0 * s * s, -6.0 * s)
-    powers = np.asarray(get(name).state_time_powers)
-    back = scaled * float(s) ** (powers[None, :] - powers[:, None]).astype(float)
-    np.testing.assert_allclose(
-        back, amplification_matrix(name, 0.5, -9.0, -6.0), rtol=1e-13, atol=1e-15
-    )
+@by_case
+def test_amplification_matrix_vectorized_and_scale_free(case):
+    check_amplification_matrix_vectorized_and_scale_free(_integrator(case))
 
 
-@pytest.mark.parametrize("name", NAMES)
+@by_case
 @pytest.mark.parametrize(("a_x", "a_v"), [(-4.0, -0.4), (-1.0, -3.0), (-4.0, -4.0)])
-def test_time_stepping_reproduces_amplification_matrix(name, a_x, a_v):
-    """The simulator's face (start/step on arrays) agrees with G^n on the start state."""
-    it = get(name)
-    h, n = 0.2, 25
-    problem = LinearOscillator(a_x, a_v)
-    state = it.start(problem, np.array([1.0, 0.3]), np.array([-0.5, 2.0]), h)
-    z0 = np.array(state)  # (k, 2): two independent initial conditions
-    for _ in range(n):
-        state = it.step(problem, state, h)
-    expected = np.linalg.matrix_power(amplification_matrix(name, h, a_x, a_v), n) @ z0
-    np.testing.assert_allclose(np.array(state), expected, rtol=1e-11, atol=1e-13)
-    x, v = it.unpack(state)
-    np.testing.assert_allclose(np.array([x, v]), expected[:2], rtol=1e-11, atol=1e-13)
+def test_time_stepping_reproduces_amplification_matrix(case, a_x, a_v):
+    check_time_stepping_reproduces_amplification_matrix(_integrator(case), a_x, a_v)
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_start_is_the_initial_state(name):
-    it = get(name)
-    state = it.start(LinearOscillator(-2.0, -0.1), np.array([0.7]), np.array([-1.1]), 0.1)
-    assert len(state) == it.state_size
-    x, v = it.unpack(state)
-    assert (x, v) == (0.7, -1.1)
+@by_case
+def test_start_is_the_initial_state(case):
+    check_start_is_the_initial_state(_integrator(case))
+
+
+@by_case
+def test_root_functions_are_the_eigenvalues_of_g(case):
+    check_root_functions_are_the_eigenvalues_of_g(_integrator(case))
+
+
+@by_case
+def test_unit_step_determinant_is_det_g(case):
+    check_unit_step_determinant_is_det_g(_integrator(case))
+
+
+@by_case
+def test_increment_polynomial_is_the_characteristic_polynomial_of_g_minus_i(case):
+    check_increment_polynomial_is_the_characteristic_polynomial_of_g_minus_i(_integrator(case))
+
+
+@by_case
+def test_observed_order_matches_declared(case):
+    check_observed_order_matches_declared(_integrator(case))
+
+
+@by_case
+@pytest.mark.parametrize(("omega_h", "zeta"), STIFF)
+def test_amplification_matrix_accurate_at_stiff_steps(case, omega_h, zeta):
+    check_amplification_matrix_accurate_at_stiff_steps(_integrator(case), omega_h, zeta)
+
+
+@by_case
+def test_linear_stage_is_one_solve(case):
+    check_linear_stage_is_one_solve(_integrator(case))
+
+
+@by_case
+def test_stability_limit_flag_and_closed_form_against_the_search(case):
+    check_stability_limit(_integrator(case))
+
+
+def test_every_registered_class_brings_its_reference_and_examples():
+    for name, cls in METHODS.items():
+        assert cls.examples and all(isinstance(p, dict) for p in cls.examples), name
+        _reference_function(get(name, **cls.examples[0]))
 
 
 # ---------------------------------------------------------------- Runge–Kutta against nodepy
@@ -245,41 +442,6 @@ def test_runge_kutta_tableau_and_stability_polynomial_match_nodepy(name):
         )
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_root_functions_are_the_eigenvalues_of_g(name):
-    """stability_function(λh) / multistep_roots(λh), where given, are eig(G)."""
-    it = get(name)
-    for h, a_x, a_v in [(0.3, -4.0, -0.4), (0.9, -1.0, -3.0), (0.2, -2.0, 0.0)]:
-        z = eigenvalues(a_x, a_v) * h
-        eig = np.sort_complex(np.linalg.eigvals(amplification_matrix(name, h, a_x, a_v)))
-        r = it.stability_function(z)
-        roots = it.multistep_roots(z)
-        if r is not None:
-            _assert_same_roots(r, eig)
-        elif roots is not None:
-            _assert_same_roots(np.concatenate(roots), eig)
-
-
-def _assert_same_roots(got, expected):
-    remaining = list(expected)
-    for g in got:
-        j = int(np.argmin([abs(g - e) for e in remaining]))
-        assert abs(g - remaining[j]) <= 1e-12 * max(1.0, abs(g)), (got, expected)
-        remaining.pop(j)
-
-
-@pytest.mark.parametrize("name", NAMES)
-def test_unit_step_determinant_is_det_g(name):
-    it = get(name)
-    p = np.array([-0.09, -4.0, -1e-4, 0.0, -30.0])
-    q = np.array([-0.03, -0.5, 0.0, -1.0, -20.0])
-    det = it.unit_step_determinant(p, q)
-    if det is None:
-        pytest.skip("no closed-form determinant")
-    np.testing.assert_allclose(
-        det, np.linalg.det(it.unit_step_matrix(p, q)), rtol=1e-12, atol=1e-15
-    )
-
 
 def test_bdf2_principal_root_continues_the_exponential():
     it = get("bdf2")
@@ -289,68 +451,12 @@ def test_bdf2_principal_root_continues_the_exponential():
     assert np.all(np.abs(spurious - 1 / 3) < 0.2)
 
 
-# ---------------------------------------------------------------- order of accuracy
-
-
-def _global_error(it, h, a_x, a_v, t_end=2.0):
-    n = int(round(t_end / h))
-    problem = LinearOscillator(a_x, a_v)
-    state = it.start(problem, np.array([1.0]), np.array([0.0]), h)
-    for _ in range(n):
-        state = it.step(problem, state, h)
-    x, v = it.unpack(state)
-    exact = propagator(a_x, a_v, n * h) @ np.array([1.0, 0.0])
-    return float(np.hypot(x[0] - exact[0], v[0] - exact[1]))
-
-
-@pytest.mark.parametrize("name", NAMES)
-def test_observed_order_matches_declared(name):
-    it = get(name)
-    a_x, a_v = -4.0, -0.6
-    # local error of the principal roots: |g − e^{λh}| = O(h^{p+1})
-    from dampstab.accuracy import analyze_step
-
-    errors = []
-    for h in (0.02, 0.01):
-        r = analyze_step(it, h, a_x, a_v)
-        errors.append(np.max(np.abs(r.principal - r.exact)))
-    local_order = math.log2(errors[0] / errors[1]) - 1
-    assert local_order == pytest.approx(it.order, abs=0.15)
-    # global error of the time stepping (starters included): O(h^p)
-    e1, e2 = _global_error(it, 0.02, a_x, a_v), _global_error(it, 0.01, a_x, a_v)
-    assert math.log2(e1 / e2) == pytest.approx(it.order, abs=0.2)
-
 
 def test_newmark_with_gamma_above_half_is_first_order():
     it = get("newmark", beta=0.3025, gamma=0.6)
     e1, e2 = _global_error(it, 0.02, -4.0, -0.6), _global_error(it, 0.01, -4.0, -0.6)
     assert math.log2(e1 / e2) == pytest.approx(1.0, abs=0.15)
 
-
-# ---------------------------------------------------------------- precision at stiff steps
-
-
-def _mp_unit_step_matrix(it, p, q):
-    """G̃ from the integrator's own step run in 50-digit mpmath (h = 1)."""
-    with mpmath.workdps(50):
-        problem = LinearOscillator(mpmath.mpf(p), mpmath.mpf(q))
-        k = it.state_size
-        cols = []
-        for j in range(k):
-            unit = tuple(mpmath.mpf(int(i == j)) for i in range(k))
-            cols.append([float(c) for c in it.step(problem, unit, mpmath.mpf(1))])
-    return np.array(cols).T
-
-
-@pytest.mark.parametrize("name", NAMES)
-@pytest.mark.parametrize(("omega_h", "zeta"), [(1e8, 0.0), (1e8, 1.0), (1e4, 1e6), (3.0, 0.2)])
-def test_amplification_matrix_accurate_at_stiff_steps(name, omega_h, zeta):
-    it = get(name)
-    p, q = -(omega_h**2), -2.0 * zeta * omega_h
-    expected = _mp_unit_step_matrix(it, p, q)
-    got = it.unit_step_matrix(np.array(p), np.array(q))
-    scale = np.abs(expected).max()
-    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12 * scale)
 
 
 # ---------------------------------------------------------------- symbolic stepping
@@ -381,6 +487,7 @@ def test_step_is_plain_arithmetic_for_sympy():
         )
 
 
+
 # ---------------------------------------------------------------- non-linear problems
 
 
@@ -399,11 +506,11 @@ class Pendulum:
         return rhs / (1 + self.sign * (cx * np.cos(x) + cv * self.c))
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_nonlinear_problem_converges_to_reference(name):
+@by_case
+def test_nonlinear_problem_converges_to_reference(case):
     from scipy.integrate import solve_ivp
 
-    it = get(name)
+    it = _integrator(case)
     problem = Pendulum()
     h, n = 0.01, 100
     state = it.start(problem, np.array([1.0]), np.array([0.0]), h)
@@ -620,27 +727,6 @@ def test_kept_matrix_converges_wherever_newton_does_and_as_accurately():
     assert checked > 350
 
 
-def test_linear_stage_is_one_solve():
-    calls = {"acceleration": 0, "solve": 0}
-
-    class Counting(LinearOscillator):
-        def acceleration(self, x, v):
-            calls["acceleration"] += 1
-            return super().acceleration(x, v)
-
-        def solve(self, *args):
-            calls["solve"] += 1
-            return super().solve(*args)
-
-    for name in NAMES:
-        it = get(name)
-        problem = Counting(-1.0, -0.1)
-        state = it.start(problem, np.array([1.0]), np.array([0.0]), 0.1)
-        calls.update(acceleration=0, solve=0)
-        it.step(problem, state, 0.1)
-        assert calls == {"acceleration": it.force_evaluations, "solve": it.linear_solves}, name
-
-
 def test_exact_propagator_reference_is_expm():
     # guards the reference used above
     np.testing.assert_allclose(
@@ -651,53 +737,60 @@ def test_exact_propagator_reference_is_expm():
 # ---------------------------------------------------------------- the g − 1 hooks
 
 
-@pytest.mark.parametrize("name", sorted(METHODS))
-def test_increment_polynomial_is_the_characteristic_polynomial_of_g_minus_i(name):
-    """Linear-form coefficients of det(wI − (G̃ − I)) against np.poly of the step matrix."""
-    it = get(name)
-    c = it.increment_polynomial()
-    if c is None:
-        pytest.skip("no increment polynomial (R(z) or BDF2 formulas instead)")
-    rng = np.random.default_rng(3)
-    for _ in range(10):
-        p, q = -(10 ** rng.uniform(-2, 1)), -(10 ** rng.uniform(-3, 1))
-        g = it.unit_step_matrix(np.array(p), np.array(q))
-        reference = np.poly(g - np.eye(g.shape[-1]))
-        mine = (c[:, 0] + c[:, 1] * p + c[:, 2] * q)[::-1]
-        np.testing.assert_allclose(mine / mine[0], reference, rtol=1e-10, atol=1e-12)
+@functools.cache
+def _mp_reference_stability_function(it):
+    """``R(z)`` of the class's literature G in mpmath, if ``G = R(hA)`` (k = 2), else None.
+
+    ``G = R(A)`` at ``h = 1`` iff ``G = G_xx I + G_xv A`` and ``R(z) = G_xx + z G_xv`` at
+    ``a_x = z² − a_v z`` does not depend on ``a_v``."""
+    import sympy
+
+    if it.state_size != 2:
+        return None
+    z, a_x, a_v = sympy.symbols("z a_x a_v")
+    g = sympy.Matrix(exact_integrator(it).reference_amplification(sympy.Integer(1), a_x, a_v))
+    commuting = g - (g[0, 0] * sympy.eye(2) + g[0, 1] * sympy.Matrix([[0, 1], [a_x, a_v]]))
+    if any(sympy.cancel(e) != 0 for e in commuting):
+        return None
+    r = sympy.cancel((g[0, 0] + z * g[0, 1]).subs(a_x, z**2 - a_v * z))
+    return None if a_v in r.free_symbols else sympy.lambdify(z, r, modules="mpmath")
 
 
-@pytest.mark.parametrize("name", sorted(METHODS))
-def test_increments_and_modulus_excess_match_mpmath_at_tiny_steps(name):
-    """R(z) − 1, |R(z)|² − 1 and BDF2's principal root − 1 to full relative accuracy
-    where R(z) itself rounds to 1 (z = 1e-17 … 1e-3 on rays from damped to undamped)."""
-    import mpmath
+def _mp_reference_principal_root(it, zz):
+    """The root of the literature G nearest ``e^z`` (60 digits) for a (complex) system
+    with the eigenvalues ``z`` and ``2z`` (well separated: no near-defective pair)."""
+    import sympy
 
-    it = get(name)
+    h, a_x, a_v = sympy.symbols("h a_x a_v")
+    g = sympy.lambdify((h, a_x, a_v), exact_integrator(it).reference_amplification(h, a_x, a_v),
+                       modules="mpmath")
+    with mpmath.workdps(60):
+        other = 2 * zz
+        matrix = mpmath.matrix(g(1, -zz * other, zz + other))
+        roots = mpmath.eig(matrix, left=False, right=False)
+        return min(roots, key=lambda r: abs(r - mpmath.exp(zz)))
+
+
+def check_increments_and_modulus_excess_match_mpmath_at_tiny_steps(it: Integrator) -> None:
+    """R(z) − 1, |R(z)|² − 1 and a multistep principal root − 1 to full relative accuracy
+    where R(z) itself rounds to 1 (z = 1e-17 … 1e-3 on rays from damped to undamped),
+    against the class's literature G in mpmath."""
     z = np.array([r * np.exp(1j * t) for r in (1e-17, 1e-9, 1e-3)
                   for t in (np.pi / 2, 0.6 * np.pi, 0.9 * np.pi, np.pi)])
     increment = it.stability_function_increment(z)
-    if increment is None and not hasattr(it, "multistep_increment"):
-        pytest.skip("no R(z)")
+    multistep = it.multistep_roots(z) is not None
+    if increment is None and not multistep:
+        assert _mp_reference_stability_function(it) is None, "G = R(hA) but no R(z) derived"
+        return
+    reference_r = _mp_reference_stability_function(it)
     with mpmath.workdps(50):
         for k, zk in enumerate(z):
             zz = mpmath.mpc(zk.real, zk.imag)
-            if name == "bdf2":
-                exact = (2 + mpmath.sqrt(1 + 2 * zz)) / (3 - 2 * zz) - 1
+            if multistep:
+                exact = _mp_reference_principal_root(it, zz) - 1
                 got = complex(it.multistep_increment(zk))
             else:
-                if hasattr(it, "stability_polynomial"):
-                    # the exact coefficients 1/j! up to the order (the float tableau rounds
-                    # r₂ = bᵀA1 to 0.5 − 2⁻⁵⁴ for RK4, a spurious (1 − 2r₂)|z|² in |R|²)
-                    r = [mpmath.mpf(1) / mpmath.factorial(j) if j <= it.order else mpmath.mpf(x)
-                         for j, x in enumerate(it.stability_polynomial())]
-                    value = mpmath.polyval(r[::-1], zz)
-                elif name == "forward_euler":
-                    value = 1 + zz
-                elif name == "backward_euler":
-                    value = 1 / (1 - zz)
-                else:
-                    value = (2 + zz) / (2 - zz)
+                value = reference_r(zz)
                 exact = value - 1
                 got = complex(increment[k])
                 if hasattr(it, "stability_polynomial"):  # the increment uses the float r_j
@@ -705,5 +798,88 @@ def test_increments_and_modulus_excess_match_mpmath_at_tiny_steps(name):
                     exact = mpmath.polyval(r_float[::-1], zz) - 1
                 excess = abs(value) ** 2 - 1
                 got_excess = float(it.stability_modulus_excess(zk))
-                assert abs(got_excess - excess) <= 1e-13 * abs(excess) + 1e-300, (name, zk)
-            assert abs(got - complex(exact)) <= 1e-14 * abs(exact), (name, zk, got, exact)
+                assert abs(got_excess - excess) <= 1e-13 * abs(excess) + 1e-300, (it, zk)
+            assert abs(got - complex(exact)) <= 1e-14 * abs(exact), (it, zk, got, exact)
+
+
+@by_case
+def test_increments_and_modulus_excess_match_mpmath_at_tiny_steps(case):
+    check_increments_and_modulus_excess_match_mpmath_at_tiny_steps(_integrator(case))
+
+
+# -------------------------------------------------------- a new integrator: class + registration
+
+
+@dataclass(frozen=True)
+class ThetaMethod(Integrator):
+    """The θ-method on the first-order system (defined here only: the throwaway integrator).
+
+    ``y₁ = y₀ + h((1 − θ) f(y₀) + θ f(y₁))``: with ``y = a(x₁, v₁)`` the stage is
+    ``x̃ = x + h v + h²θ(1 − θ) a₀``, ``ṽ = v + h(1 − θ) a₀``, ``cx = h²θ²``, ``cv = hθ``.
+    A-stable for θ ≥ ½ (Hairer & Wanner II, §IV.3); first order for θ ≠ ½.
+    """
+
+    theta: float = 0.75
+
+    name: ClassVar[str] = "theta_method_test_only"
+    description: ClassVar[str] = "theta method (test only)"
+    order: ClassVar[int] = 1
+    implicit: ClassVar[bool] = True
+    force_evaluations: ClassVar[int] = 2
+    linear_solves: ClassVar[int] = 1
+    unconditionally_stable: ClassVar[bool] = True
+    #: the predictor x̃ = x + h v + … cancels against h²θ²y at stiff steps (the generic
+    #: check_amplification_matrix_accurate_at_stiff_steps fails without it)
+    collected_unit_step: ClassVar[bool] = True
+    examples: ClassVar[tuple[dict[str, Any], ...]] = ({}, {"theta": 0.6})
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "theta", _keep_number(self.theta, "theta", 0.5, 1.0))
+
+    def step(self, problem, state, h):
+        x, v = state
+        theta = self.theta
+        a0 = problem.acceleration(x, v)
+        x_tilde = x + h * v + (h * h * theta * (1 - theta)) * a0
+        v_tilde = v + (h * (1 - theta)) * a0
+        y = solve_stage(problem, x_tilde, v_tilde, h * h * theta * theta, h * theta,
+                        linearize_at=(x, v))
+        return (x_tilde + (h * h * theta * theta) * y, v_tilde + (h * theta) * y)
+
+    def reference_amplification(self, h, a_x, a_v):
+        """``G = (I − θhA)⁻¹(I + (1 − θ)hA)`` (Hairer & Wanner II, §IV.3)."""
+        import sympy
+
+        a = sympy.Matrix([[0, 1], [a_x, a_v]])
+        return (sympy.eye(2) - self.theta * h * a).inv() * (sympy.eye(2) + (1 - self.theta) * h * a)
+
+
+@pytest.fixture
+def theta_method():
+    register(ThetaMethod)
+    try:
+        yield ThetaMethod
+    finally:
+        del METHODS[ThetaMethod.name]
+
+
+def test_a_new_integrator_is_one_class_and_its_registration(theta_method):
+    """Every generic check passes on a method defined and registered here, with nothing
+    else added: its analysis (R(z), increments, determinant) is derived from its step."""
+    for params in theta_method.examples:
+        it = get(theta_method.name, **params)
+        for check in GENERIC_CHECKS:
+            check(it)
+        for a_x, a_v in SYSTEMS:
+            check_amplification_matrix_matches_reference(it, a_x, a_v)
+        for a_x, a_v in [(-4.0, -0.4), (-1.0, -3.0)]:
+            check_time_stepping_reproduces_amplification_matrix(it, a_x, a_v)
+        for omega_h, zeta in STIFF:
+            check_amplification_matrix_accurate_at_stiff_steps(it, omega_h, zeta)
+        check_increments_and_modulus_excess_match_mpmath_at_tiny_steps(it)
+        # derived with θ as a symbol: R(z) = (1 + (1 − θ)z)/(1 − θz)
+        r = it.rational_stability_function()
+        theta = it.theta
+        np.testing.assert_allclose(r.numerator, (1.0, 1 - theta), rtol=1e-15)
+        np.testing.assert_allclose(r.denominator, (1.0, -theta), rtol=1e-15)
+    assert theta_method.name not in NAMES  # the parametrized tests never saw it

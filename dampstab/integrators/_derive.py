@@ -185,7 +185,8 @@ class Derivation:
     determinant : sympy.Expr or None
         ``det G̃`` (k = 2).
     stability : tuple or None
-        ``(numerator, denominator, ray)`` of ``R(z)`` where ``G̃ = R(Ã)``:
+        ``(numerator, denominator, ray)`` of ``R(z)`` where ``G̃ = R(Ã)`` (with
+        parameters: found at their values, by :func:`analysis`):
         coefficients ascending in ``z`` (``denominator[0] = 1``) and the
         coefficients ascending in ``τ`` of ``(|N(τe^{iθ})|² − |D(τe^{iθ})|²)/τ``
         as polynomials in ``c = cos θ``.
@@ -236,7 +237,7 @@ def _derive(integrator: Integrator, symbols: tuple[sympy.Symbol, ...]) -> Deriva
         matrix=g,
         increment_forms=_increment_forms(g),
         determinant=sympy.cancel(g.det()) if k == 2 else None,
-        stability=_stability_function(g) if k == 2 else None,
+        stability=_stability_function(g) if k == 2 and not symbols else None,
     )
 
 
@@ -303,70 +304,66 @@ class Analysis:
     stability: StabilityFunction | None
 
 
-def _bind(function: Callable[..., Any], values: tuple[float, ...]) -> Callable[[Any, Any], Any]:
-    return functools.partial(function, *values) if values else function
-
-
-@functools.cache
-def _lambdified(d: Derivation) -> tuple[Any, Any, Any, Any]:
-    """Float functions of the parameters (then ``p, q`` or ``c``), compiled once per class."""
-    args = d.symbols
-    forms = None if d.increment_forms is None else sympy.lambdify(
-        args, d.increment_forms.tolist(), modules="numpy"
-    )
-    det = None if d.determinant is None else sympy.lambdify(
-        (*args, P, Q), d.determinant, modules="numpy"
-    )
-    matrix = sympy.lambdify((*args, P, Q), d.matrix.tolist(), modules="numpy", cse=True)
-    stability = None
-    if d.stability is not None:
-        num, den, ray = d.stability
-        stability = (
-            sympy.lambdify(args, list(num), modules="numpy"),
-            sympy.lambdify(args, list(den), modules="numpy"),
-            sympy.lambdify((*args, C), list(ray), modules="numpy"),
-        )
-    return forms, det, matrix, stability
-
-
 @functools.lru_cache(maxsize=1024)
 def _analysis(cls: type[Integrator], params: tuple[tuple[str, Any], ...]) -> Analysis:
+    """The derivation at exact parameter values, compiled to float functions.
+
+    The parameters are substituted as the exact rationals they stand for and
+    each expression collected again before it is rounded to floats: a
+    coefficient such as ``β − γ/2`` of Newmark's ``G̃`` is then exactly 0 at
+    ``β = 0.3``, ``γ = 0.6``, where the expanded ``βpq − γpq/2`` evaluated in
+    floats would lose every digit at ``ωh = 1e8``.
+    """
     d, values = derivation(cls(**dict(params)))
-    forms, det, matrix, stability = _lambdified(d)
+    exact = {s: exact_rational(v) for s, v in zip(d.symbols, values, strict=True)}
+
+    def at(expr: Any) -> Any:
+        return sympy.cancel(sympy.sympify(expr).xreplace(exact)) if exact else expr
+
     k = d.matrix.shape[0]
+    entries = sympy.lambdify(
+        (P, Q), [[at(e) for e in row] for row in d.matrix.tolist()], modules="numpy", cse=True
+    )
 
     def unit_step_matrix(p: Any, q: Any) -> NDArray[np.float64]:
         p, q = np.asarray(p, dtype=float), np.asarray(q, dtype=float)
-        shape = np.broadcast_shapes(p.shape, q.shape)
-        entries = matrix(*values, p, q)
-        g = np.empty(shape + (k, k))
-        for i in range(k):
-            for j in range(k):
-                g[..., i, j] = entries[i][j]
+        g = np.empty(np.broadcast_shapes(p.shape, q.shape) + (k, k))
+        for i, row in enumerate(entries(p, q)):
+            for j, entry in enumerate(row):
+                g[..., i, j] = entry
         return g
 
     function = None
+    # R(z) at the values: G̃ = R(Ã) can hold at some parameters only (Newmark at β = ¼, γ = ½)
+    stability = d.stability if not exact or k != 2 else _stability_function(
+        sympy.ImmutableMatrix(k, k, [at(e) for e in d.matrix])
+    )
     if stability is not None:
         num, den, ray = stability
+        ray_function = sympy.lambdify(C, [at(e) for e in ray], modules="numpy")
         function = StabilityFunction(
-            tuple(float(c) for c in num(*values)),
-            tuple(float(c) for c in den(*values)),
-            ray=functools.partial(_ray_coefficients, ray, values),
+            tuple(float(at(c)) for c in num),
+            tuple(float(at(c)) for c in den),
+            ray=functools.partial(_ray_coefficients, ray_function),
         )
+    forms = d.increment_forms
     return Analysis(
-        increment_polynomial=None if forms is None else np.array(forms(*values), dtype=float),
-        determinant=None if det is None else _bind(det, values),
+        increment_polynomial=None if forms is None else np.array(
+            [[float(at(e)) for e in row] for row in forms.tolist()], dtype=float
+        ),
+        determinant=None if d.determinant is None else sympy.lambdify(
+            (P, Q), at(d.determinant), modules="numpy"
+        ),
         matrix=unit_step_matrix,
         stability=function,
     )
 
 
 def _ray_coefficients(
-    ray: Callable[..., Any], values: tuple[float, ...], cos_theta: NDArray[np.float64]
+    ray: Callable[..., Any], cos_theta: NDArray[np.float64]
 ) -> NDArray[np.float64]:
     c = np.asarray(cos_theta, dtype=float)
-    return np.stack([np.broadcast_to(np.asarray(v, float), c.shape) for v in ray(*values, c)],
-                    axis=-1)
+    return np.stack([np.broadcast_to(np.asarray(v, float), c.shape) for v in ray(c)], axis=-1)
 
 
 def analysis(integrator: Integrator) -> Analysis:
