@@ -272,14 +272,7 @@ def test_a_runtime_disabled_jit_keeps_the_numpy_path(monkeypatch):
     "viscosity",
     [
         "1e300",
-        pytest.param(
-            "1e200",
-            marks=pytest.mark.xfail(
-                reason="the divergence message's predicted step warns (RuntimeWarning: "
-                "overflow in particles/_modes.py's time-unit scaling), not this task's file",
-                strict=False,
-            ),
-        ),
+        "1e200",
         "1e20",
     ],
 )

@@ -17,6 +17,7 @@ import scipy.linalg as la
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from dampstab._validation import InvalidParameterError
 from dampstab.particles import _whole_system
 from dampstab.particles._whole_system import StepContext
 
@@ -47,11 +48,28 @@ class _Modes:
     eigenvalue_modes: NDArray[np.intp] = field(default_factory=lambda: np.zeros(0, np.intp))
 
     def rescaled(self, tau: float) -> _Modes:
-        """The modes in seconds, from modes computed in time units of ``tau`` (a power of 2)."""
+        """The modes in seconds, from modes computed in time units of ``tau`` (a power of 2).
+
+        Raises
+        ------
+        InvalidParameterError
+            If a mode's ``a_x`` or ``a_v`` leaves the float range in seconds: a scene whose
+            damping rates are within a factor ~1e154 of the float range pairs two of its
+            fastest roots into one mode (``a_x = −λ₁λ₂``), which cannot be represented.
+        """
+        with np.errstate(over="ignore"):
+            a_x = (self.a_x / tau) / tau  # τ² alone may underflow
+            a_v = self.a_v / tau
+        if not (np.isfinite(a_x).all() and np.isfinite(a_v).all()):
+            raise InvalidParameterError(
+                "a mode's stiffness or damping per unit mass (a_x = -lambda1*lambda2, "
+                "a_v = lambda1 + lambda2) overflows the float range: the scene's rates are too "
+                f"large (fastest rate {1.0 / tau:.3g} 1/s)"
+            )
         return replace(
             self,
-            a_x=(self.a_x / tau) / tau,  # τ² alone may underflow
-            a_v=self.a_v / tau,
+            a_x=a_x,
+            a_v=a_v,
             eigenvalues=self.eigenvalues / tau,
             omega_max=self.omega_max / tau,
             omega_max_bound=None if self.omega_max_bound is None else self.omega_max_bound / tau,
