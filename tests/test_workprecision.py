@@ -320,8 +320,9 @@ def _least_work(pool):
 def test_without_tolerance_the_least_work_stable_is_recommended():
     result = tradeoff((-4.0, -0.4), methods=RECOMMENDATION_METHODS, **FAST)
     usable = [c for c in result.candidates if c.stable and math.isfinite(c.measured_error)]
+    # in the order of methods: a tie in work goes to the method given first
     coarsest = [min((c for c in usable if c.method == m), key=lambda c: c.steps)
-                for m in {c.method for c in usable}]
+                for m in dict.fromkeys(c.method for c in usable)]
     assert result.recommended is _least_work(coarsest)
     assert result.tol is None and result.margin is None
 
