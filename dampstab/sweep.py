@@ -372,6 +372,88 @@ def _point_scene(scene: Scene, point: _Point) -> Scene:
     return scene.replace(**replaced)
 
 
+class _OneThread:
+    """BLAS and dampstab's kernels on one thread while points run in this process.
+
+    Part of what makes a point a pure function: a dense eigensolver's last bits depend
+    on the BLAS thread count, so every point runs with one BLAS thread wherever it runs
+    (the parallelism is across points). OpenBLAS takes the setting from the main
+    thread only -- set from another thread it does not apply, and it made an ``eigh``
+    100× slower here -- so it is set from a process's main thread: around the whole
+    computation by the local runner, by :class:`_OneThreadPlugin` on a cluster's
+    workers, and here for a point that runs on the main thread (a local worker
+    process, the synchronous scheduler). Reference-counted, so that nested or
+    concurrent uses neither race on the process-wide setting nor restore it early.
+    """
+
+    def __init__(self) -> None:
+        import threading
+
+        self._lock = threading.Lock()
+        self._active = 0
+        self._restore: Callable[[], None] | None = None
+
+    def __enter__(self) -> None:
+        import threading
+
+        if threading.current_thread() is not threading.main_thread():
+            return
+        with self._lock:
+            if self._active == 0:
+                self._restore = _limit_threads()
+            self._active += 1
+
+    def __exit__(self, *exc: object) -> None:
+        import threading
+
+        if threading.current_thread() is not threading.main_thread():
+            return
+        with self._lock:
+            self._active -= 1
+            if self._active == 0 and self._restore is not None:
+                restore, self._restore = self._restore, None
+                restore()
+
+
+def _limit_threads() -> Callable[[], None]:
+    from threadpoolctl import threadpool_limits
+
+    from dampstab._kernels import set_num_threads
+
+    limits = threadpool_limits(1)
+    previous = set_num_threads(1)
+
+    def restore() -> None:
+        set_num_threads(previous)
+        limits.restore_original_limits()
+
+    return restore
+
+
+_ONE_THREAD = _OneThread()
+
+
+def _one_thread_plugin() -> Any:
+    """A worker plugin: one BLAS thread on every worker (also one that joins) during a sweep."""
+    from distributed import WorkerPlugin
+
+    class _OneThreadPlugin(WorkerPlugin):
+        name = "dampstab-sweep-one-thread"
+
+        # sent by value (a class made here): it finds the counter by importing it there
+        def setup(self, worker: Any) -> None:
+            from dampstab.sweep import _ONE_THREAD
+
+            _ONE_THREAD.__enter__()  # on the worker's event loop: its main thread
+
+        def teardown(self, worker: Any) -> None:
+            from dampstab.sweep import _ONE_THREAD
+
+            _ONE_THREAD.__exit__()
+
+    return _OneThreadPlugin()
+
+
 def _run_point(scene: Scene, point: _Point, methods: Any, tol: float | None) -> dict[str, Any]:
     """The result columns of one point (not its parameters): a pure function of its arguments.
 
@@ -380,28 +462,35 @@ def _run_point(scene: Scene, point: _Point, methods: Any, tol: float | None) -> 
     """
     names = _method_names(methods)
     try:
-        variant = _point_scene(scene, point)
-        analysis = variant.analyze(methods=methods)
-        row: dict[str, Any] = {}
-        for m in names:
-            row[f"stable_step[{m}]"] = float(analysis.stable_step[m])
-        for m in names:
-            row[f"step_kind[{m}]"] = str(analysis.step_kind[m])
-        row["limited_by"] = analysis.limited_by
-        counts = analysis.regime_counts
-        for label in _regime_labels():
-            row[f"regime_count[{label}]"] = int(counts.get(label, 0))
-        if tol is not None:
-            from dampstab import tradeoff
-
-            recommended = tradeoff(variant, methods=methods, tol=tol).recommended
-            row["recommended"] = None if recommended is None else str(recommended.method)
-            row["dt"] = math.nan if recommended is None else float(recommended.dt)
-        row["error"] = None
-        return row
+        with _ONE_THREAD:
+            return _point_row(scene, point, methods, names, tol)
     except Exception as exc:  # noqa: BLE001 - recorded in the row, the sweep goes on
         text = str(exc).strip().splitlines()
         return {"error": f"{type(exc).__name__}: {text[0] if text else ''}".rstrip(": ")}
+
+
+def _point_row(
+    scene: Scene, point: _Point, methods: Any, names: Sequence[str], tol: float | None
+) -> dict[str, Any]:
+    variant = _point_scene(scene, point)
+    analysis = variant.analyze(methods=methods)
+    row: dict[str, Any] = {}
+    for m in names:
+        row[f"stable_step[{m}]"] = float(analysis.stable_step[m])
+    for m in names:
+        row[f"step_kind[{m}]"] = str(analysis.step_kind[m])
+    row["limited_by"] = analysis.limited_by
+    counts = analysis.regime_counts
+    for label in _regime_labels():
+        row[f"regime_count[{label}]"] = int(counts.get(label, 0))
+    if tol is not None:
+        from dampstab import tradeoff
+
+        recommended = tradeoff(variant, methods=methods, tol=tol).recommended
+        row["recommended"] = None if recommended is None else str(recommended.method)
+        row["dt"] = math.nan if recommended is None else float(recommended.dt)
+    row["error"] = None
+    return row
 
 
 # --------------------------------------------------------------------------- running
@@ -415,19 +504,10 @@ def _available_cpus() -> int:
 
 
 def _init_worker() -> None:
-    """A local worker process: Ctrl-C is the parent's to handle; one thread per worker."""
+    """A local worker process: Ctrl-C is the parent's to handle (it ends the pool)."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)  # the workers are the parallelism: no BLAS oversubscription
-    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
-        pass
-    from dampstab._kernels import set_num_threads
-
-    set_num_threads(1)
 
 
 Report = Callable[[int, dict[str, Any]], None]
@@ -460,7 +540,7 @@ def _run_local(
                 report(keys[key], result)
 
     if scheduler != "processes":
-        with _Collect():
+        with _ONE_THREAD, _Collect():
             dask.compute(*tasks, scheduler=scheduler, num_workers=num_workers)
         return
     pool = _process_pool(num_workers)
@@ -507,6 +587,23 @@ def _end_pool(pool: Any) -> None:
 
 
 def _run_distributed(
+    client: Any,
+    scene: Scene,
+    points: Sequence[_Point],
+    methods: Any,
+    tol: float | None,
+    report: Report,
+    retries: int,
+) -> None:
+    plugin = _one_thread_plugin()
+    client.register_plugin(plugin, name=plugin.name)
+    try:
+        _submit_all(client, scene, points, methods, tol, report, retries)
+    finally:
+        client.unregister_worker_plugin(plugin.name)
+
+
+def _submit_all(
     client: Any,
     scene: Scene,
     points: Sequence[_Point],
@@ -723,8 +820,8 @@ def write_results(frame: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
 def read_results(path: str | os.PathLike[str]) -> pd.DataFrame:
     """Read what :func:`write_results` wrote, with the column dtypes of :func:`sweep`.
 
-    A CSV's floats are parsed exactly (``float_precision="round_trip"``) and only an
-    empty field is missing, so a force named ``"NA"`` stays a name.
+    A CSV's floats are parsed exactly (pandas' round-trip parser) and only an empty
+    field is missing, so a force named ``"NA"`` stays a name.
     """
     import pandas as pd
 
@@ -745,12 +842,14 @@ def read_results(path: str | os.PathLike[str]) -> pd.DataFrame:
             dtypes[name] = "Int64"
         else:
             dtypes[name] = "float64"
+    # exact float parsing: the default from pandas 3 on (which deprecates the option)
+    exact = {"float_precision": "round_trip"} if int(pd.__version__.split(".")[0]) < 3 else {}
     return pd.read_csv(
         io.BytesIO(data),
         dtype=dtypes,
         keep_default_na=False,
         na_values=[""],
-        float_precision="round_trip",
+        **exact,
     )
 
 

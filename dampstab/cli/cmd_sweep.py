@@ -152,7 +152,9 @@ def _connect(address: str) -> Any:
     except ImportError as exc:
         raise CLIError(f"--scheduler {address}: needs the sweep extra ({exc})") from None
     try:
-        return Client(address, timeout="20s")
+        # the connect timeout is Dask's (distributed.comm.timeouts.connect, e.g. the
+        # environment variable DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT=10s)
+        return Client(address)
     except (OSError, TimeoutError, ValueError) as exc:
         raise CLIError(f"--scheduler {address}: cannot connect ({_first_line(exc)})") from None
 
