@@ -883,3 +883,88 @@ def test_a_new_integrator_is_one_class_and_its_registration(theta_method):
         np.testing.assert_allclose(r.numerator, (1.0, 1 - theta), rtol=1e-15)
         np.testing.assert_allclose(r.denominator, (1.0, -theta), rtol=1e-15)
     assert theta_method.name not in NAMES  # the parametrized tests never saw it
+
+
+# ---------------------------------------------------------------- why the closed forms stay
+
+
+def _mp_spectral_radius(it, h, a_x, a_v):
+    """ρ(G) of the integrator's own step in 320-digit mpmath (unit states of LinearOscillator;
+    ``ρ − 1`` is ~1e-209 a relative 1e-9 off the limit at ζ = 1e-100)."""
+    with mpmath.workdps(320):
+        hh = mpmath.mpf(h)
+        problem = LinearOscillator(mpmath.mpf(a_x) * hh * hh, mpmath.mpf(a_v) * hh)
+        k = it.state_size
+        columns = [it.step(problem, tuple(mpmath.mpf(int(i == j)) for i in range(k)),
+                           mpmath.mpf(1)) for j in range(k)]
+        g = mpmath.matrix([[columns[j][i] for j in range(k)] for i in range(k)])
+        return max(abs(r) for r in mpmath.eig(g, left=False, right=False))
+
+
+@pytest.mark.parametrize("name", ["forward_euler", "heun", "midpoint"])
+@pytest.mark.parametrize("zeta", [1e-30, 1e-100])
+def test_closed_form_limit_where_the_boundary_search_cannot_reach(name, zeta):
+    """Nearly undamped, these are stable only below ``ωh ≈ 2ζ`` (Heun: ``∛(8ζ)``), far below
+    the start of the numeric search's scan, which reports 0; the closed form (ray root) is
+    the boundary of the step's own spectral radius in 320-digit arithmetic."""
+    it = get(name)
+    a_x, a_v = np.array([-1.0]), np.array([-2.0 * zeta])
+    closed = float(it.closed_form_max_stable_step(a_x, a_v)[0])
+    assert float(search_max_stable_step(it, a_x, a_v)[0]) == 0.0 < closed
+    assert _mp_spectral_radius(it, closed * (1 - 1e-9), -1.0, -2.0 * zeta) <= 1
+    assert _mp_spectral_radius(it, closed * (1 + 1e-9), -1.0, -2.0 * zeta) > 1
+
+
+CLOSED_FORM_LIMITS = [
+    name for name in NAMES
+    if not METHODS[name].unconditionally_stable
+    and get(name).closed_form_max_stable_step(np.array([-1.0]), np.array([-0.1])) is not None
+]
+
+
+@pytest.mark.parametrize("name", CLOSED_FORM_LIMITS)
+def test_closed_form_limit_is_the_search_at_a_fraction_of_its_cost(name):
+    """Where the search reaches, the closed forms (symplectic Euler, Newmark, the ray roots)
+    agree with it to rounding: they stay for speed (10⁴ systems: under 10 ms against
+    2-4 s for the search, measured), not accuracy."""
+    rng = np.random.default_rng(7)
+    a_x, a_v = -(10 ** rng.uniform(-4, 4, 200)), -(10 ** rng.uniform(-4, 4, 200))
+    it = get(name)
+    np.testing.assert_allclose(
+        it.closed_form_max_stable_step(a_x, a_v), search_max_stable_step(it, a_x, a_v),
+        rtol=1e-12,
+    )
+
+
+@pytest.mark.parametrize("name", [n for n in NAMES if METHODS[n].collected_unit_step])
+def test_collected_unit_step_where_stepping_the_unit_states_cancels(name):
+    """The float step applied to the unit states loses entries (relative to each entry: at
+    ``ωh = 1e8`` undamped or ``ωh = 1e4``, ``ζ = 1e8``) in predictor–corrector forms and in
+    ``v₁ = v + h y``; the derived, collected G̃ keeps every entry to a few ulps."""
+    it = get(name)
+    worst_stepped = 0.0
+    for p, q in [(-1e16, 0.0), (-1e8, -2e12)]:
+        p, q = np.array(p), np.array(q)
+        expected = _mp_unit_step_matrix(it, float(p), float(q))
+        problem = LinearOscillator(p[..., None], q[..., None])
+        stepped = np.stack(it.step(problem, tuple(np.eye(2)), 1.0), axis=-2)
+        size = np.where(expected == 0, 1.0, np.abs(expected))
+        worst_stepped = max(worst_stepped, float(np.max(np.abs(stepped - expected) / size)))
+        assert np.max(np.abs(it.unit_step_matrix(p, q) - expected) / size) <= 1e-14
+    assert worst_stepped > 1e-6
+
+
+def test_bdf2_root_formulas_where_the_eigenvalues_of_g_lose_the_increment():
+    """BDF2's principal root − 1 from its closed form (``multistep_increment``) is exact to
+    1e-14 at ``z = 1e-9``; the same from the eigenvalues of the derived G̃ keeps only
+    ~√eps of it (four roots of ``I + O(z)``)."""
+    it = get("bdf2")
+    zz = 1e-9 * np.exp(0.6j * np.pi)
+    a_x, a_v = -abs(zz) ** 2, 2 * zz.real  # the system with eigenvalues z, z̄ (h = 1)
+    with mpmath.workdps(50):
+        exact = complex(_mp_reference_principal_root(it, mpmath.mpc(zz.real, zz.imag)) - 1)
+    closed = complex(it.multistep_increment(np.array(zz)))
+    eig = np.linalg.eigvals(it.unit_step_matrix(np.array(a_x), np.array(a_v)))
+    from_matrix = eig[np.argmin(np.abs(eig - np.exp(zz)))] - 1
+    assert abs(closed - exact) <= 1e-14 * abs(exact)
+    assert abs(from_matrix - exact) > 1e-6 * abs(exact)

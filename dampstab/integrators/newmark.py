@@ -231,6 +231,8 @@ class CentralDifference(Newmark):
 
     name: ClassVar[str] = "central_difference"
     description: ClassVar[str] = "central difference (Newmark beta=0, gamma=1/2)"
+    #: explicit in position: stepping the unit states does not cancel (no βh²a₁ correction)
+    collected_unit_step: ClassVar[bool] = False
     examples: ClassVar[tuple[dict[str, Any], ...]] = ({},)
     implicit: ClassVar[bool] = False
     symplectic: ClassVar[bool] = True
