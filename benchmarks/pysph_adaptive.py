@@ -12,6 +12,19 @@ optional and never a dependency of dampstab: this file imports only numpy at
 module level (the lattice and the energy below are shared with the dampstab
 side) and PySPH inside :func:`run_pysph`.
 
+PySPH 1.0b2 builds from its sdist in a virtual environment of its own (numpy
+1.26.4, Cython < 3, cyarray 1.2), without its OpenCL modules, which do not compile
+against numpy 1.26::
+
+    python3 -m venv /tmp/pysph-venv && . /tmp/pysph-venv/bin/activate
+    pip install "numpy==1.26.4" "cython<3" "cyarray==1.2" mako setuptools wheel \
+        pytools compyle beaker
+    pip download --no-deps --no-binary :all: --no-build-isolation pysph==1.0b2 -d /tmp
+    tar xzf /tmp/pysph-1.0b2.tar.gz -C /tmp && cd /tmp/pysph-1.0b2
+    # setup.py: delete the "OpenCL related modules" ext_modules.extend((...)) block
+    pip install --no-build-isolation --no-deps .
+    export DAMPSTAB_PYSPH_PYTHON=/tmp/pysph-venv/bin/python
+
 The problem (a 2-D WCSPH column collapse in a tank), term for term as
 :class:`dampstab.sph.SPHForce` computes it (``eos="tait"``, ``exponent=7``,
 ``viscosity=0.1``, ``viscosity_model="laminar"``, ``clamp_negative_pressure=True``):
