@@ -1577,3 +1577,135 @@ def work_precision(
         _legend(ax, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     ax.grid(True, which="both", alpha=0.25)
     return ax
+
+
+# --------------------------------------------------------------------------- parameter sweeps
+
+
+def _geometric(values: NDArray[np.float64]) -> bool:
+    """True for positive values spaced by a constant ratio (a log axis shows them evenly)."""
+    if values.size < 2 or np.any(values <= 0):
+        return False
+    steps = np.diff(np.log(values))
+    if values.size == 2:
+        return bool(values[1] / values[0] >= 10.0)
+    return bool(np.all(steps > 0) and np.allclose(steps, steps[0], rtol=1e-6, atol=0.0))
+
+
+def _cell_edges(values: NDArray[np.float64], log: bool) -> NDArray[np.float64]:
+    """Edges of the cells centred on sorted ``values`` (geometric midpoints on a log axis)."""
+    v = np.log(values) if log else values
+    if v.size == 1:
+        half = 0.5 if log else max(abs(float(v[0])) * 0.1, 0.5)
+        edges = np.array([v[0] - half, v[0] + half])
+    else:
+        middle = 0.5 * (v[1:] + v[:-1])
+        edges = np.concatenate([[2 * v[0] - middle[0]], middle, [2 * v[-1] - middle[-1]]])
+    return np.exp(edges) if log else edges
+
+
+def sweep_map(
+    df: Any,
+    x: str,
+    y: str,
+    value: str,
+    ax: Axes | None = None,
+) -> Axes:
+    """A sweep's result over two of its parameters: one coloured cell per grid point.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        A table of :func:`dampstab.sweep.sweep` (or :func:`dampstab.sweep.read_results`).
+    x, y : str
+        Two parameter columns (``"springs.k"``, ``"drag.k"``); every other parameter
+        must be fixed (select a slice first): one row per ``(x, y)``.
+    value : str
+        A numeric column (``"stable_step[symplectic_euler]"``, ``"regime_count[over-damped]"``,
+        ``"dt"``), drawn on a colour scale -- logarithmic for positive values spanning more
+        than a decade -- or a text column (``"limited_by"``, ``"recommended"``,
+        ``"step_kind[rk4]"``), one colour per label. Missing and infinite values (a failed
+        point, an unconditionally stable method) are left blank.
+    ax : Axes, optional
+
+    Returns
+    -------
+    Axes
+
+    Raises
+    ------
+    InvalidParameterError
+        For a column that is not in ``df``, or several rows at one ``(x, y)``.
+
+    Notes
+    -----
+    An axis is logarithmic when its values are positive and geometrically spaced
+    (``start:stop:count:log``); cells are centred on the values, with edges at the
+    (geometric) midpoints.
+    """
+    from matplotlib import colors
+
+    for name in (x, y, value):
+        if name not in df.columns:
+            raise InvalidParameterError(
+                f"sweep_map: no column {name!r}; columns: {', '.join(map(str, df.columns))}"
+            )
+    if x == y:
+        raise InvalidParameterError(f"sweep_map: x and y are the same column {x!r}")
+    xs = np.asarray(df[x], dtype=float)
+    ys = np.asarray(df[y], dtype=float)
+    if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(ys))):
+        raise InvalidParameterError(f"sweep_map: {x!r} and {y!r} must be finite parameters")
+    ux, ix = np.unique(xs, return_inverse=True)
+    uy, iy = np.unique(ys, return_inverse=True)
+    cell = iy * ux.size + ix
+    if np.unique(cell).size != cell.size:
+        raise InvalidParameterError(
+            f"sweep_map: several rows at one ({x}, {y}): another parameter varies; "
+            "select one value of it first (df[df['<path>'] == value])"
+        )
+    raw = df[value]
+    numeric = raw.dtype.kind in "fiu"  # also pandas' nullable Int64
+    grid = np.full((uy.size, ux.size), np.nan)
+    labels: list[str] = []
+    if numeric:
+        data = np.array(raw.astype("float64").to_numpy(na_value=np.nan), dtype=float)
+        data[~np.isfinite(data)] = np.nan
+    else:
+        present = [str(v) for v in raw if isinstance(v, str)]
+        labels = sorted(set(present))
+        code = {label: i for i, label in enumerate(labels)}
+        data = np.array([code[v] if isinstance(v, str) else np.nan for v in raw], dtype=float)
+    grid[iy, ix] = data
+    masked = np.ma.masked_invalid(grid)
+    log_x, log_y = _geometric(ux), _geometric(uy)
+    ax = _new_axes(ax)
+    kwargs: dict[str, Any] = {"shading": "flat"}
+    if numeric:
+        finite = grid[np.isfinite(grid)]
+        if finite.size and finite.min() > 0 and finite.max() / finite.min() >= 10.0:
+            kwargs["norm"] = colors.LogNorm(vmin=finite.min(), vmax=finite.max())
+        kwargs["cmap"] = "viridis"
+    else:
+        base = matplotlib.colormaps["tab10" if len(labels) <= 10 else "tab20"]
+        n_labels = max(len(labels), 1)
+        kwargs["cmap"] = colors.ListedColormap([base(i % base.N) for i in range(n_labels)])
+        kwargs["norm"] = colors.BoundaryNorm(np.arange(-0.5, n_labels), n_labels)
+    mesh = ax.pcolormesh(_cell_edges(ux, log_x), _cell_edges(uy, log_y), masked, **kwargs)
+    if log_x:
+        ax.set_xscale("log")
+    if log_y:
+        ax.set_yscale("log")
+    bar = ax.figure.colorbar(mesh, ax=ax)
+    if not numeric:
+        bar.set_ticks(range(len(labels)))
+        bar.set_ticklabels(labels)
+    bar.set_label(value)
+    ax.set_xlabel(x)
+    ax.set_ylabel(y)
+    blank = int(np.count_nonzero(~np.isfinite(grid)))
+    ax.set_title(value + (f"  ({blank} blank: missing or infinite)" if blank else ""), fontsize=10)
+    return ax
+
+
+__all__.append("sweep_map")

@@ -534,3 +534,53 @@ def test_cli_sigint_exits_130_with_one_line_and_keeps_the_finished_rows(tmp_path
         assert done == sorted(done) and set(done) <= set(np.linspace(1, 100, 400).tolist())
         assert f"wrote the {len(done)} finished of 400 points" in lines[0]
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+# --------------------------------------------------------------------------- the figure
+
+
+@pytest.fixture(scope="module")
+def map_table() -> pd.DataFrame:
+    vary = {"springs.k": np.geomspace(1.0, 100.0, 3), "particles.mass": [0.5, 1.0, 1.5, 2.0]}
+    return sweep(small_chain(), vary, methods=METHODS, scheduler="synchronous")
+
+
+@pytest.mark.parametrize(
+    "value", ["stable_step[rk4]", "regime_count[under-damped]", "limited_by", "step_kind[rk4]"]
+)
+def test_sweep_map_draws_the_grid_with_log_axes_where_geometric(map_table, value):
+    from dampstab import plots
+
+    assert "sweep_map" in plots.__all__
+    ax = plots.sweep_map(map_table, "springs.k", "particles.mass", value)
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "linear"
+    assert ax.get_xlabel() == "springs.k" and ax.get_ylabel() == "particles.mass"
+    (mesh,) = ax.collections
+    assert mesh.get_array().shape == (4, 3)  # (y, x)
+    assert len(ax.figure.axes) == 2  # the colorbar
+    assert ax.figure.axes[1].get_ylabel() == value
+    import matplotlib.pyplot as plt
+
+    plt.close(ax.figure)
+
+
+def test_sweep_map_refuses_unknown_columns_and_a_third_varying_parameter(map_table):
+    from dampstab import plots
+
+    with pytest.raises(InvalidParameterError, match="no column 'drag.k'"):
+        plots.sweep_map(map_table, "springs.k", "drag.k", "limited_by")
+    three = sweep(
+        small_chain(),
+        {"springs.k": [1.0, 2.0], "springs.c": [0.0, 0.1], "particles.mass": [1.0, 2.0]},
+        methods=["rk4"],
+        scheduler="synchronous",
+    )
+    with pytest.raises(InvalidParameterError, match="several rows"):
+        plots.sweep_map(three, "springs.k", "particles.mass", "stable_step[rk4]")
+    ax = plots.sweep_map(
+        three[three["springs.c"] == 0.1], "springs.k", "particles.mass", "stable_step[rk4]"
+    )
+    assert ax.get_xscale() == "linear"
+    import matplotlib.pyplot as plt
+
+    plt.close("all")
