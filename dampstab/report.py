@@ -431,6 +431,7 @@ def compose_report(
     fmt: str = "png",
     quick: bool = False,
     workprecision: bool | None = None,
+    sweep: Any = None,
 ) -> Report:
     """Compute the numbers and draw the figures of a report, in memory.
 
@@ -459,6 +460,9 @@ def compose_report(
     workprecision : bool, optional
         Include the work-precision figure (needs :func:`dampstab.tradeoff`);
         default: when it is available.
+    sweep : path-like or pandas.DataFrame, optional
+        A parameter sweep (:func:`dampstab.sweep.sweep`, or the ``.parquet``/``.csv``
+        that ``dampstab sweep`` wrote): adds its map (:func:`sweep_figures`).
 
     Returns
     -------
@@ -496,6 +500,7 @@ def compose_report(
     h = as_finite_float(h, "h")
     trajectory_steps(systems, h)
     scene_obj, source = _resolve_scene(scene, default=not systems_given)
+    sweep_table = None if sweep is None else _read_sweep(sweep)  # bad input fails fast
 
     figures = [
         _regime_map_entry(systems, settings),
@@ -511,6 +516,8 @@ def compose_report(
         workprecision = _tradeoff_available()
     if workprecision:
         figures += _workprecision_figures(primary, methods, settings)
+    if sweep_table is not None:
+        figures += _sweep_figures(sweep_table, settings)
 
     title = "dampstab stability report"
     draft = Report(title, tuple(figures), (), "", "", summary=_key_numbers(figures))
@@ -1185,6 +1192,77 @@ def _workprecision_figures(
             f"tolerance {format_number(WORKPRECISION_TOL)}. " + summary,
             _render(draw, (15.0, 6.0), settings),
             (workprecision_table(result, system.name),),
+        )
+    ]
+
+
+# --------------------------------------------------------------------------- parameter sweeps
+
+
+def _read_sweep(sweep: Any) -> Any:
+    if isinstance(sweep, (str, os.PathLike)):
+        from dampstab.sweep import read_results
+
+        return read_results(sweep)
+    return sweep
+
+
+def _sweep_figures(table: Any, settings: _Settings) -> list[FigureEntry]:
+    """The map of a sweep: the first method's stable step and ``limited_by`` over two
+    parameters (the first two; further ones at their first value), or lines for one."""
+    from dampstab import plots
+
+    columns = list(table.columns)
+    steps = [c for c in columns if c.startswith("stable_step[")]
+    if not steps or "limited_by" not in columns or len(table) == 0:
+        raise InvalidParameterError("sweep: not a table of dampstab.sweep (no stable_step column)")
+    params = columns[: columns.index(steps[0])]
+    fixed = {p: table[p].iloc[0] for p in params[2:]}
+    for p, v in fixed.items():
+        table = table[table[p] == v]
+    if len(params) >= 2:
+        x, y = params[0], params[1]
+
+        def draw(fig: Any) -> None:
+            left, right = fig.subplots(1, 2)
+            plots.sweep_map(table, x, y, steps[0], ax=left)
+            plots.sweep_map(table, x, y, "limited_by", ax=right)
+
+        shape = f"{steps[0]} and limited_by over {x} and {y}"
+    else:
+        x = params[0]
+
+        def draw(fig: Any) -> None:
+            ax = fig.add_subplot()
+            for column in steps:
+                ax.plot(table[x], table[column], marker="o", label=column)
+            ax.set_xlabel(x)
+            ax.set_ylabel("stable step (s)")
+            ax.set_yscale("log")
+            values = np.asarray(table[x], dtype=float)
+            if values.min() > 0 and values.max() >= 10 * values.min():
+                ax.set_xscale("log")
+            ax.legend(fontsize=8)
+
+        shape = f"the stable step per method over {x}"
+    step = np.asarray(table[steps[0]], dtype=float)
+    finite = step[np.isfinite(step)]
+    where = "; ".join(f"{p} = {format_number(v)}" for p, v in fixed.items())
+    caption = (
+        f"A parameter sweep of {len(table)} points (dampstab.sweep): {shape}"
+        + (f", at {where}" if where else "")
+        + (
+            f". {steps[0]} from {format_number(finite.min())} to {format_number(finite.max())} s."
+            if finite.size
+            else "."
+        )
+    )
+    return [
+        FigureEntry(
+            "sweep_map." + settings.fmt,
+            "Parameter sweep",
+            caption,
+            _render(draw, (13.0, 5.0), settings),
         )
     ]
 

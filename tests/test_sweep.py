@@ -584,3 +584,32 @@ def test_sweep_map_refuses_unknown_columns_and_a_third_varying_parameter(map_tab
     import matplotlib.pyplot as plt
 
     plt.close("all")
+
+
+def test_report_sweep_adds_the_map(tmp_path):
+    file = scene_file(tmp_path)
+    results = tmp_path / "r.parquet"
+    proc = cli(
+        str(file), "--vary", "springs.k=1:100:3:log", "--vary", "particles.mass=0.5,1",
+        "--methods", "rk4", "--scheduler", "synchronous", "--out", str(results),
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    out = tmp_path / "report"
+    args = ["--out", str(out), "--quick", "--no-workprecision", "--no-scene", "--json"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "dampstab", "report", *args, "--sweep", str(results)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "sweep_map.png").is_file()
+    index = (out / "index.md").read_text(encoding="utf-8")
+    assert "Parameter sweep" in index and "sweep_map.png" in index
+    proc = subprocess.run(
+        [sys.executable, "-m", "dampstab", "report", *args, "--sweep", str(tmp_path / "no.csv")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1

@@ -64,6 +64,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="leave out the work-precision figure (it times real runs)",
     )
+    parser.add_argument(
+        "--sweep",
+        metavar="RESULTS",
+        help="add the map of a parameter sweep (the .parquet or .csv of dampstab sweep)",
+    )
     parser.add_argument("--json", action="store_true", help="print the written files as JSON")
 
 
@@ -104,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
         fmt=args.format,
         quick=args.quick,
         workprecision=False if args.no_workprecision else None,
+        sweep=args.sweep,
         force=args.force,
     )
     files = [str(p) for p in report.files]
