@@ -43,8 +43,8 @@ Conventions
   constant term), BDF2's principal root minus 1 in closed form, and for the
   Newmark family, the symplectic Euler variants, HHT and generalized-α the
   characteristic polynomial of ``G̃ − I`` in ``w``, whose coefficients are
-  exact linear forms in ``(1, p, q)``
-  (:meth:`~dampstab.integrators.Integrator.increment_polynomial`). Then
+  exact linear forms in ``(1, p, q)`` (derived from the step with sympy,
+  :meth:`~dampstab.integrators.Integrator.increment_polynomial`). Then
   ``ln|g|`` is ``log1p``-accurate and ``s = ln(g)/h`` gives ``ω̄``, ``ζ̄`` to
   full relative accuracy at ``ωh = 1e-16`` as at ``ωh = 1``.
 * **Stability.** ρ ≤ 1 with every unit-modulus root simple; a double root on
@@ -704,88 +704,124 @@ def _spectrum(
     *,
     continuation: bool = True,
 ) -> _Spectrum:
-    """Principal roots, spectral radius and stability of one step; z = λh (..., 2)."""
+    """Principal roots, spectral radius and stability of one step; z = λh (..., 2).
+
+    One path per kind of G, by what the integrator's (derived) analysis gives:
+    ``R(z)`` where ``G = R(hA)``; the roots per eigenvalue of a multistep method
+    whose G decouples (BDF2); for k = 2 the polynomial in ``w = g − 1`` (or, where
+    its coefficients are not linear forms, the roots of ``G̃``); for k ≥ 3 the
+    roots of ``G̃`` followed from small steps.
+    """
     with np.errstate(all="ignore"):
-        double_z = z[..., 0] == z[..., 1]
-        r = integrator.stability_function(z)
-        if r is not None:
-            g = np.asarray(r, dtype=complex)
-            rho = np.max(np.abs(g), axis=-1)
-            rho = np.where(np.isnan(rho), np.inf, rho)
-            increment = integrator.stability_function_increment(z)
-            if increment is None:
-                on_circle = np.abs(g[..., 0]) >= 1.0 - 4.0 * _EPS
-                stable = (rho <= 1.0 + 4.0 * _EPS) & ~(double_z & on_circle)
-                return _Spectrum(g, rho, stable)
-            log_mod, tol = _log_modulus_from_increment(np.asarray(increment, dtype=complex), g)
-            excess = integrator.stability_modulus_excess(z)
-            if excess is not None:
-                # |R|² − 1 from a cancellation-free formula: its sign is the verdict
-                excess = np.asarray(excess, dtype=float)
-                usable = np.isfinite(excess) & (np.abs(excess) < 0.5)
-                log_mod = np.where(usable, 0.5 * np.log1p(np.where(usable, excess, 0.0)), log_mod)
-                tol = np.where(usable, 0.0, tol)
-            log_mod = np.where(np.isnan(log_mod), np.inf, log_mod)
-            on_circle = np.abs(log_mod[..., 0]) <= tol[..., 0]
-            stable = np.all(log_mod <= tol, axis=-1) & ~(double_z & on_circle)
-            return _Spectrum(g, rho, stable, tol, log_modulus=log_mod)
+        stability_function = integrator.rational_stability_function()
+        if stability_function is not None:
+            return _spectrum_of_stability_function(stability_function, z)
         roots = integrator.multistep_roots(z)
         if roots is not None:
-            principal, spurious = (np.asarray(a, dtype=complex) for a in roots)
-            spurious_radius = np.max(np.abs(spurious), axis=-1)
-            rho = np.maximum(np.max(np.abs(principal), axis=-1), spurious_radius)
-            rho = np.where(np.isnan(rho), np.inf, rho)
-            log_mod, tol = _log_modulus_from_increment(integrator.multistep_increment(z), principal)
-            log_mod = np.where(np.isnan(log_mod), np.inf, log_mod)
-            on_circle = np.abs(log_mod[..., 0]) <= tol[..., 0]
-            stable = (
-                np.all(log_mod <= tol, axis=-1)
-                & (spurious_radius <= 1.0 + 4.0 * _EPS)
-                & ~(double_z & on_circle)
-            )
-            return _Spectrum(principal, rho, stable, tol, log_modulus=log_mod)
-        if integrator.state_size == 2 and np.all(np.isfinite(p)) and np.all(np.isfinite(q)):
-            quadratic = _increment_quadratic(integrator, p, q)
-            if quadratic is not None:
-                return quadratic
-        g_matrix = integrator.unit_step_matrix(p, q)
+            return _spectrum_of_multistep_roots(integrator, roots, z)
         if integrator.state_size == 2:
-            g, double, tol = _quadratic_roots(g_matrix, integrator.unit_step_determinant(p, q))
-            rho = np.max(np.abs(g), axis=-1)
-            rho = np.where(np.isnan(rho), np.inf, rho)
-            on_circle = np.abs(g[..., 0]) >= 1.0 - tol
-            stable = (rho <= 1.0 + tol) & ~(double & on_circle)
-            return _Spectrum(g, rho, stable, tol[..., None])
-        free = (p == 0) & (q == 0)
-        finite = np.all(np.isfinite(g_matrix), axis=(-2, -1))
-        nu = np.max(np.abs(z), axis=-1)
-        if integrator.state_size == 3:
-            # one matrix serves the predicate (the similarity keeps the polynomial)
-            stable = _jury_cubic_stable(_balanced_matrix(integrator, p, q, nu, g_matrix), 1e-12)
-        if continuation:
-            roots, principal = _continued_roots(integrator, p, q, z)
-        elif integrator.state_size == 3:  # the boundary search needs only the predicate
-            return _Spectrum(
-                np.full(p.shape + (2,), np.nan + 0j),
-                np.full(p.shape, np.nan),
-                stable & finite & ~free,
-                1e-12,
-            )
-        else:
-            roots = _balanced_eigvals(integrator, p, q, nu)
-            principal = roots[..., :2]
-        rho = np.where(finite, np.max(np.abs(roots), axis=-1), np.inf)
-        if integrator.state_size != 3:
-            stable = rho <= 1.0 + 1e-12
-            return _Spectrum(principal, rho, stable & finite & ~free, 1e-12)
-        principal, log_mod, tol, disc = _deflated_principal_pair(integrator, p, q, roots, principal)
-        # h²a_x or h a_v beyond the float range: the step matrix is not representable,
-        # and its placeholder roots mean nothing (NaN, documented in analyze_step)
-        representable = np.isfinite(p) & np.isfinite(q)
-        principal = np.where(representable[..., None], principal, np.nan + 0j)
-        rho = np.where(representable, rho, np.nan)
-        return _Spectrum(principal, rho, stable & finite & ~free & representable, tol,
-                         log_modulus=log_mod, discriminant=disc)
+            if np.all(np.isfinite(p)) and np.all(np.isfinite(q)):
+                quadratic = _increment_quadratic(integrator, p, q)
+                if quadratic is not None:
+                    return quadratic
+            return _spectrum_of_quadratic(integrator, p, q)
+        return _spectrum_of_matrix(integrator, p, q, z, continuation=continuation)
+
+
+def _spectrum_of_stability_function(r: Any, z: NDArray[np.complex128]) -> _Spectrum:
+    """``g = R(λh)`` at the accurate eigenvalues; ``ln|g|`` from ``R − 1``; the verdict
+    from the sign of the cancellation-free ``|R|² − 1``."""
+    double_z = z[..., 0] == z[..., 1]
+    g = np.asarray(r(z), dtype=complex)
+    rho = np.max(np.abs(g), axis=-1)
+    rho = np.where(np.isnan(rho), np.inf, rho)
+    log_mod, tol = _log_modulus_from_increment(np.asarray(r.increment(z), dtype=complex), g)
+    excess = np.asarray(r.modulus_excess(z), dtype=float)
+    usable = np.isfinite(excess) & (np.abs(excess) < 0.5)
+    log_mod = np.where(usable, 0.5 * np.log1p(np.where(usable, excess, 0.0)), log_mod)
+    tol = np.where(usable, 0.0, tol)
+    log_mod = np.where(np.isnan(log_mod), np.inf, log_mod)
+    on_circle = np.abs(log_mod[..., 0]) <= tol[..., 0]
+    stable = np.all(log_mod <= tol, axis=-1) & ~(double_z & on_circle)
+    return _Spectrum(g, rho, stable, tol, log_modulus=log_mod)
+
+
+def _spectrum_of_multistep_roots(
+    integrator: Integrator, roots: Any, z: NDArray[np.complex128]
+) -> _Spectrum:
+    """The principal roots per eigenvalue, ``ln|g|`` from the principal increment; the
+    spurious roots count for the spectral radius and stability only."""
+    double_z = z[..., 0] == z[..., 1]
+    principal, spurious = (np.asarray(a, dtype=complex) for a in roots)
+    spurious_radius = np.max(np.abs(spurious), axis=-1)
+    rho = np.maximum(np.max(np.abs(principal), axis=-1), spurious_radius)
+    rho = np.where(np.isnan(rho), np.inf, rho)
+    log_mod, tol = _log_modulus_from_increment(integrator.multistep_increment(z), principal)
+    log_mod = np.where(np.isnan(log_mod), np.inf, log_mod)
+    on_circle = np.abs(log_mod[..., 0]) <= tol[..., 0]
+    stable = (
+        np.all(log_mod <= tol, axis=-1)
+        & (spurious_radius <= 1.0 + 4.0 * _EPS)
+        & ~(double_z & on_circle)
+    )
+    return _Spectrum(principal, rho, stable, tol, log_modulus=log_mod)
+
+
+def _spectrum_of_quadratic(
+    integrator: Integrator, p: NDArray[np.float64], q: NDArray[np.float64]
+) -> _Spectrum:
+    """k = 2 from the roots of ``G̃`` itself (the determinant for the small root)."""
+    g, double, tol = _quadratic_roots(
+        integrator.unit_step_matrix(p, q), integrator.unit_step_determinant(p, q)
+    )
+    rho = np.max(np.abs(g), axis=-1)
+    rho = np.where(np.isnan(rho), np.inf, rho)
+    on_circle = np.abs(g[..., 0]) >= 1.0 - tol
+    stable = (rho <= 1.0 + tol) & ~(double & on_circle)
+    return _Spectrum(g, rho, stable, tol[..., None])
+
+
+def _spectrum_of_matrix(
+    integrator: Integrator,
+    p: NDArray[np.float64],
+    q: NDArray[np.float64],
+    z: NDArray[np.complex128],
+    *,
+    continuation: bool,
+) -> _Spectrum:
+    """k ≥ 3: the roots of ``G̃`` (followed from small steps by continuation), the
+    Jury predicate for k = 3 and the principal pair from the deflated cubic."""
+    g_matrix = integrator.unit_step_matrix(p, q)
+    free = (p == 0) & (q == 0)
+    finite = np.all(np.isfinite(g_matrix), axis=(-2, -1))
+    nu = np.max(np.abs(z), axis=-1)
+    if integrator.state_size == 3:
+        # one matrix serves the predicate (the similarity keeps the polynomial)
+        stable = _jury_cubic_stable(_balanced_matrix(integrator, p, q, nu, g_matrix), 1e-12)
+    if continuation:
+        roots, principal = _continued_roots(integrator, p, q, z)
+    elif integrator.state_size == 3:  # the boundary search needs only the predicate
+        return _Spectrum(
+            np.full(p.shape + (2,), np.nan + 0j),
+            np.full(p.shape, np.nan),
+            stable & finite & ~free,
+            1e-12,
+        )
+    else:
+        roots = _balanced_eigvals(integrator, p, q, nu)
+        principal = roots[..., :2]
+    rho = np.where(finite, np.max(np.abs(roots), axis=-1), np.inf)
+    if integrator.state_size != 3:
+        stable = rho <= 1.0 + 1e-12
+        return _Spectrum(principal, rho, stable & finite & ~free, 1e-12)
+    principal, log_mod, tol, disc = _deflated_principal_pair(integrator, p, q, roots, principal)
+    # h²a_x or h a_v beyond the float range: the step matrix is not representable,
+    # and its placeholder roots mean nothing (NaN, documented in analyze_step)
+    representable = np.isfinite(p) & np.isfinite(q)
+    principal = np.where(representable[..., None], principal, np.nan + 0j)
+    rho = np.where(representable, rho, np.nan)
+    return _Spectrum(principal, rho, stable & finite & ~free & representable, tol,
+                     log_modulus=log_mod, discriminant=disc)
 
 
 def _deflated_principal_pair(

@@ -15,7 +15,17 @@ through a tiny problem interface (:class:`SecondOrderProblem`): the acceleration
 So the analysis (:mod:`dampstab.accuracy`) and the simulation cannot disagree,
 and adding an integrator is one class plus one registry entry (see
 :class:`Integrator`). :data:`METHODS` is the single registry used by the
-dispatcher :func:`get`, the CLI choices and the documentation.
+dispatcher :func:`get`, the CLI choices, the documentation and the tests.
+
+What the analysis needs beyond ``G`` (its characteristic polynomial, ``det G``,
+``R(z)`` where ``G = R(hA)``) is derived from the same ``step`` once per class,
+with sympy, on the first analysis of a method (:mod:`._derive`); ``import
+dampstab.integrators`` does not import sympy.
+
+Modules: ``_problem`` (the problem interface, :func:`solve_stage`), ``_base``
+(:class:`Integrator`, the registry, :func:`amplification_matrix`), ``euler``,
+``newmark`` (with HHT-α and generalized-α), ``rk`` (tableaus and
+:class:`~dampstab.integrators.rk.StabilityFunction`), ``bdf``, ``_derive``.
 
 The step code is plain arithmetic on what the problem returns (no ``np.asarray``
 on the linear path), so a :class:`LinearOscillator` with sympy entries and a

@@ -90,6 +90,11 @@ class BDF2(Integrator):
         real axis beyond ``z = −½``, where the two roots are a complex-conjugate
         pair and the one with positive imaginary part is called principal. The
         spurious root is ``1/((3 − 2z)·principal)`` (product of the roots).
+
+        Kept as a closed form (with :meth:`multistep_increment`): from the
+        eigenvalues of the derived G̃, four roots of ``I + O(z)``, the increment
+        ``g − 1`` keeps only ~√eps at small steps
+        (``test_bdf2_root_formulas_where_the_eigenvalues_of_g_lose_the_increment``).
         """
         z = np.asarray(z, dtype=complex)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):

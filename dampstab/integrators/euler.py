@@ -52,6 +52,10 @@ class ForwardEuler(ExplicitRungeKutta):
         ``h = |a_v|/|a_x|``, i.e. ``ωh ≤ 2ζ`` (never stable undamped); for real
         roots ``h = 2/|λ_min| = 4/(|a_v| + √(a_v² + 4a_x))``. See Hairer &
         Wanner, *Solving ODEs II*, §IV.2.
+
+        Kept because the derived path (the boundary search) cannot reach nearly
+        undamped systems, stable only below ``ωh ≈ 2ζ``, under the start of its
+        scan (``test_closed_form_limit_where_the_boundary_search_cannot_reach``).
         """
         # the eigenvalues are accurate at every scale (power-of-two scaling and an
         # error-free discriminant): a_v² + 4a_x itself overflows already at
@@ -134,6 +138,11 @@ class SymplecticEuler(Integrator):
         ``|D| ≤ 1`` and ``p(−1) = 4 + h²a_x + 2h a_v ≥ 0`` (the binding one);
         undamped this is the classic ``ωh < 2`` (Hairer, Lubich & Wanner,
         *Geometric Numerical Integration*, §I.1).
+
+        Kept (the derived path is the boundary search on the step's analysis, which
+        agrees to rounding): a few vectorized operations instead of the search's
+        scan, 10⁴ systems in under 10 ms against seconds
+        (``test_closed_form_limit_is_the_search_at_a_fraction_of_its_cost``).
         """
         kx, kv = _magnitudes(a_x, a_v)
         # halved (2/(|a_v|/2 + √((a_v/2)² + |a_x|))) so that |a_v| near the float
@@ -205,6 +214,11 @@ class SymplecticEulerImplicitDamping(Integrator):
         Jury conditions on ``g² − T g + D`` with ``D = 1/(1 − h a_v)`` (≤ 1),
         ``p(1) ∝ −h²a_x ≥ 0`` and ``p(−1) ∝ 4 − 2h a_v + h²a_x ≥ 0`` (binding):
         damping raises the limit; unbounded when ``a_x = 0``.
+
+        Kept (the derived path is the boundary search on the step's analysis, which
+        agrees to rounding): a few vectorized operations instead of the search's
+        scan, 10⁴ systems in under 10 ms against seconds
+        (``test_closed_form_limit_is_the_search_at_a_fraction_of_its_cost``).
         """
         kx, kv = _magnitudes(a_x, a_v)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):

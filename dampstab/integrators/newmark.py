@@ -183,6 +183,11 @@ class Newmark(Integrator):
         ``Ω_crit = 1/√(γ/2 − β)``; damped it is Hughes' (9.1.36)
         ``Ω_crit = (ζ(γ − ½) + √(γ/2 − β + ζ²(γ − ½)²))/(γ/2 − β)``
         (Hughes 2000, §9.1). Derived with sympy; tested against the numeric search.
+
+        Kept (the derived path is the boundary search on the step's analysis, which
+        agrees to rounding): a few vectorized operations instead of the search's
+        scan, 10⁴ systems in under 10 ms against seconds
+        (``test_closed_form_limit_is_the_search_at_a_fraction_of_its_cost``).
         """
         beta, gamma = float(self.beta), float(self.gamma)
         kx, kv = _magnitudes(a_x, a_v)

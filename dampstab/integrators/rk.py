@@ -234,6 +234,10 @@ class ExplicitRungeKutta(Integrator):
         table for ``s = 4`` (:func:`dampstab._rk_rays.ray_limit`, about fifty
         vectorized operations per system, within 8 ulps of a 50-digit reference).
         Any other tableau scans its ray polynomial (:meth:`_scanned_max_stable_step`).
+
+        Kept: Heun and midpoint nearly undamped are stable only below the
+        boundary search's reach (``test_closed_form_limit_where_the_boundary_search_cannot_reach``),
+        and the ray roots cost 10⁻⁴ of the search elsewhere.
         """
         degree = _rk_rays.truncated_exponential_degree(self.stability_polynomial())
         if degree is None:
