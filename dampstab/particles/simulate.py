@@ -110,7 +110,8 @@ class Trajectory:
         ``i`` to ``i + 1``): ``dt`` throughout for a fixed step (a read-only
         broadcast view, no memory), the chosen steps for ``dt="auto"``.
     rejected_steps : int
-        Steps tried and rejected by the accuracy control (``tol``); 0 otherwise.
+        Steps of a ``dt="auto"`` run tried and rejected: by the accuracy control
+        (``tol``), or because the state reached is too stiff for the step; 0 otherwise.
     adaptive : bool
         True for a ``dt="auto"`` run; ``dt`` is then its first step.
     reanalyses : int
@@ -734,6 +735,12 @@ def simulate(
        with ``‖·‖ = min(‖·‖_F, √(‖·‖₁‖·‖_∞))``, an upper bound of the spectral norm
        (one Jacobian assembly, O(nnz); a change from zero is infinite).
     3. ``dt_n = min(safety · L_ref, dt_tol, max_dt, t_end − t_n)``.
+    4. The state the step reaches is checked the same way (steps 1–2 at ``n + 1``): if
+       ``dt_n`` is above ``safety`` times its limit, the step is rejected (counted in
+       ``rejected_steps``) and retried from ``(x_n, v_n)`` with that smaller step. A
+       soft start -- pressure clamped at zero, a contact about to close -- cannot launch
+       a step that the state it reaches cannot take (on the PySPH column collapse of
+       the benchmarks the energy then rises no more than PySPH's).
 
     Why the current limit ``L_n`` is not exceeded: for a symmetric undamped
     linearization and the explicit methods, whose limit is ``κ/ω_max`` (κ = 2 for
@@ -972,6 +979,7 @@ class _StabilityControl:
         self._inv_sqrt_mass = sp.diags(1.0 / np.sqrt(problem.mass))
         self.analyses = 0
         self.limit = math.inf
+        self._checked: tuple[Any, Any] = (None, None)  # the state the limit was checked at
         self.kind = ""
         self.omega_max = 0.0
 
@@ -1010,9 +1018,18 @@ class _StabilityControl:
 
     def step(self, q: NDArray[np.float64], u: NDArray[np.float64], first: bool) -> float:
         """``safety · L_ref``, re-analysing first when ``δ > δ*`` (or at the first step)."""
-        if first or self.change(q, u) > self.threshold:
-            self.analyse(q, u)
+        if first or not (q is self._checked[0] and u is self._checked[1]):
+            if first or self.change(q, u) > self.threshold:
+                self.analyse(q, u)
+        self._checked = (q, u)
         return self.safety * self.limit
+
+    def admits(self, h: float, q: NDArray[np.float64], u: NDArray[np.float64]) -> bool:
+        """Whether a step ``h`` that reached ``(q, u)`` is within ``safety`` of that state's
+        stable step too (re-analysed there when ``δ > δ*``): a step is checked at both of
+        its ends, so a soft start cannot launch a step the state it reaches cannot take."""
+        self.step(q, u, first=False)
+        return h <= self.safety * self.limit * (1.0 + 1e-12)
 
 
 class _ErrorNorm:
@@ -1204,6 +1221,23 @@ def _simulate_auto(
                         # starter, the α methods with the consistent acceleration a(x, v)
                         step_state, state_step = integrator.start(problem, q, u, h), h
                     trial = integrator.step(problem, step_state, h)
+                    q_end, u_end = integrator.unpack(trial)
+                    if (
+                        np.isfinite(q_end).all()
+                        and np.isfinite(u_end).all()
+                        and not control.admits(h, q_end, u_end)
+                    ):
+                        # the state reached is stiffer than the step: redo it from the start
+                        rejected += 1
+                        if k + rejected > 10 * max_steps:
+                            raise integrators.NewtonConvergenceError(
+                                "the stability control rejected too many steps"
+                            )
+                        if not control.limit > 0.0:
+                            failure = f"no step of {method} is stable at the state reached"
+                            break
+                        allowed = min(allowed, control.safety * control.limit)
+                        continue
                     if errors is None:
                         break
                     half = integrator.start(problem, q, u, 0.5 * h)
