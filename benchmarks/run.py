@@ -51,6 +51,7 @@ AREAS: dict[str, str] = {
     "adaptive": "benchmarks.bench_adaptive",
     "symbolic": "benchmarks.bench_symbolic",
     "tradeoff": "benchmarks.bench_tradeoff",
+    "sweep": "benchmarks.bench_sweep",
 }
 
 DEFAULT_OUT = {

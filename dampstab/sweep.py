@@ -550,35 +550,47 @@ def _run_local(
     except BaseException:
         _end_pool(pool)
         raise
-    else:
-        pool.shutdown(wait=True)
 
 
 #: modules the local worker processes start with (imported once, by the fork server)
 _WORKER_PRELOAD = ["dampstab.sweep", "dampstab.particles.analysis", "scipy.sparse.linalg"]
 
 
+#: the local worker processes, by their number: kept for the next sweep (their imports and
+#: the integrators' derived coefficients are warm), ended at exit or on an interrupt
+_POOLS: dict[int, Any] = {}
+
+
 def _process_pool(workers: int) -> Any:
-    """A pool of local worker processes for Dask's "processes" scheduler.
+    """The pool of ``workers`` local worker processes for Dask's "processes" scheduler.
 
     Workers are forked from a fork server that has imported dampstab once (fast to
     start, never a fork of this possibly threaded process; spawned where there is no
     fork server). It is a :class:`~concurrent.futures.ProcessPoolExecutor`: a worker
-    that dies breaks the sweep with an error instead of hanging it.
+    that dies breaks the sweep with an error instead of hanging it. The pool is kept
+    for the next sweep of this process, as Dask keeps its default thread pool.
     """
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
+    pool = _POOLS.get(workers)
+    if pool is not None:
+        return pool
     try:
         context = multiprocessing.get_context("forkserver")
         context.set_forkserver_preload(_WORKER_PRELOAD)
     except ValueError:  # no fork server on this platform
         context = multiprocessing.get_context("spawn")
-    return ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker)
+    pool = ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker)
+    _POOLS[workers] = pool
+    return pool
 
 
 def _end_pool(pool: Any) -> None:
     """Stop at once (an interrupt): drop the queued points and end the running analyses."""
+    for workers, kept in list(_POOLS.items()):
+        if kept is pool:
+            del _POOLS[workers]
     pool.shutdown(wait=False, cancel_futures=True)
     # ProcessPoolExecutor has no public terminate; its workers ignore SIGINT
     for process in list((getattr(pool, "_processes", None) or {}).values()):
@@ -697,7 +709,9 @@ def sweep(
         ``retries`` times). Default: this machine.
     scheduler : {"processes", "threads", "synchronous"}, optional
         Without a client, Dask's local scheduler: default "processes" (a pool of
-        ``num_workers`` worker processes), or "synchronous" for a single point or CPU.
+        ``num_workers`` worker processes, kept for the next sweep), or "synchronous"
+        for a single point or CPU. As with any multiprocessing, a script that sweeps
+        with processes needs the ``if __name__ == "__main__":`` guard.
         The analysis is Python-bound between its numpy/scipy calls (assembly, the
         Lanczos iteration's Python loop, the 2×2 analysis of the modes), so threads
         share one GIL; processes scale with the cores.
