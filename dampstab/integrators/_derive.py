@@ -208,10 +208,12 @@ def _class_derivation(cls: type[Integrator]) -> Derivation | None:
     """The derivation with the parameters as symbols, or None if the step needs values."""
     names = _parameter_names(cls)
     symbols = tuple(sympy.Symbol(name, real=True) for name in names)
-    template = exact_integrator(cls())
     try:
+        template = exact_integrator(cls())
         return _derive(_clone(template, dict(zip(names, symbols, strict=True))), symbols)
-    except TypeError:  # a branch on a parameter's value ("cannot determine truth value")
+    except (TypeError, ValueError, AttributeError):
+        # no defaults, or the step needs values (a branch on a parameter: "cannot
+        # determine truth value of Relational", math.sqrt of a symbol, ...)
         return None
 
 
