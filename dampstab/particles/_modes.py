@@ -121,7 +121,18 @@ def _snap(values: FloatArray, rtol: float) -> FloatArray:
     return out
 
 
-def _is_modal(stiffness: FloatArray, damping: FloatArray, rtol: float) -> bool:
+def _is_modal(
+    stiffness: FloatArray,
+    damping: FloatArray,
+    rtol: float,
+    *,
+    products: tuple[sp.csr_matrix, sp.csr_matrix] | None = None,
+) -> bool:
+    """Caughey and O'Kelly's test: both symmetric and commuting, to ``rtol``.
+
+    ``products`` are the same matrices in sparse form, for the commutator's products
+    (O(nnz·n) in place of O(n³): on a 1000-coordinate cloth most of the dense analysis).
+    """
     # (norms that do not underflow: the slower of the two rates may be ~1e-150 in the unit τ)
     k_norm = _norm(stiffness.ravel())
     c_norm = _norm(damping.ravel())
@@ -132,7 +143,11 @@ def _is_modal(stiffness: FloatArray, damping: FloatArray, rtol: float) -> bool:
         return False
     if k_norm == 0 or c_norm == 0:
         return True
-    commutator = stiffness @ damping - damping @ stiffness
+    if products is not None:
+        k_sparse, c_sparse = products
+        commutator = (k_sparse @ c_sparse - c_sparse @ k_sparse).toarray()
+    else:
+        commutator = stiffness @ damping - damping @ stiffness
     return (_norm(commutator.ravel()) / k_norm) / c_norm <= rtol
 
 
@@ -182,14 +197,33 @@ def _omega_max(sym_k: FloatArray, zero_rtol: float) -> float:
     return math.sqrt(top) if top > zero_rtol * omega2_scale else 0.0
 
 
-def _dense_modal_modes(stiffness: FloatArray, damping: FloatArray, zero_rtol: float) -> _Modes:
+def _dense_modal_modes(
+    stiffness: FloatArray,
+    damping: FloatArray,
+    zero_rtol: float,
+    *,
+    products: tuple[sp.csr_matrix, sp.csr_matrix] | None = None,
+    exponents: tuple[int, int] = (0, 0),
+) -> _Modes:
+    """The modes of a modal scene: one basis diagonalizes ``K̃`` and ``C̃``.
+
+    ``stiffness`` and ``damping`` are ``2^e_K K̃`` and ``2^e_C C̃`` for ``exponents =
+    (e_K, e_C)``: each scaled by its own power of two (exact) to entries of order one, so
+    that neither is subnormal however far apart the two rates are (c = 1e160 with k = 1:
+    in one common time unit ``K̃τ²`` would be ~1e-320 and lose its digits). The modes are
+    returned in seconds.
+    """
     sym_k = 0.5 * (stiffness + stiffness.T)
-    omega_max = _omega_max(sym_k, zero_rtol)
     shapes = _simultaneous_basis(sym_k, 0.5 * (damping + damping.T))
-    omega2 = np.einsum("ij,ij->j", shapes, sym_k @ shapes)
-    rates = np.einsum("ij,ij->j", shapes, damping @ shapes)
-    omega2 = _snap(omega2, zero_rtol)
-    rates = _snap(rates, zero_rtol)
+    k_op, c_op = products if products is not None else (sym_k, damping)
+    # (K̃ itself, symmetric to rounding: the modal test passed)
+    omega2 = np.einsum("ij,ij->j", shapes, np.asarray(k_op @ shapes))
+    rates = np.einsum("ij,ij->j", shapes, np.asarray(c_op @ shapes))
+    omega2 = np.ldexp(_snap(omega2, zero_rtol), -exponents[0])
+    rates = np.ldexp(_snap(rates, zero_rtol), -exponents[1])
+    # the Rayleigh quotients of exact eigenvectors: ω_max without a second eigen-solve
+    top = float(omega2.max()) if omega2.size else 0.0
+    omega_max = math.sqrt(top) if top > 0 else 0.0
     order = np.argsort(omega2, kind="stable")
     return _Modes(
         0.0 - omega2[order],
@@ -261,22 +295,24 @@ def _dense_quadratic_modes(stiffness: FloatArray, damping: FloatArray, zero_rtol
 def _simultaneous_basis(stiffness: FloatArray, damping: FloatArray) -> FloatArray:
     """An orthonormal basis diagonalizing two commuting symmetric matrices.
 
-    The eigenvectors of ``K̃`` diagonalize ``C̃`` unless ``K̃`` has repeated
-    eigenvalues; then those of ``K̃ + α C̃`` for an irrational-looking ``α``
-    (scaled to the norms) separate the degenerate subspaces.
+    One symmetric eigen-solve: the eigenvectors of ``K̃ + α C̃`` for an irrational-looking
+    ``α`` (scaled to the norms) diagonalize both, the degenerate subspaces of ``K̃`` split
+    by ``C̃``; an accidental degeneracy of ``K̃ + αC̃`` that does not diagonalize ``C̃`` (never
+    seen) is retried with a second ``α``, then with the eigenvectors of ``K̃`` themselves.
+    (Three decompositions before -- ``eigvalsh(K̃)`` for ω_max, ``eigh(K̃)``, then
+    ``eigh(K̃ + αC̃)`` whenever ``K̃`` was degenerate, as a cloth's is: 3× the time.)
     """
-    _, basis = la.eigh(stiffness)
     c_norm = _norm(damping.ravel())
     if c_norm == 0:
-        return basis
-    projected = basis.T @ damping @ basis
-    off = projected - np.diag(np.diag(projected))
-    if _norm(off.ravel()) <= 1e-10 * c_norm:
-        return basis
+        return la.eigh(stiffness)[1]
     k_norm = _norm(stiffness.ravel()) or 1.0
-    alpha = 0.6180339887498949 * k_norm / c_norm
-    _, basis = la.eigh(stiffness + alpha * damping)
-    return basis
+    for golden in (0.6180339887498949, 0.4142135623730951):
+        basis = la.eigh(stiffness + (golden * k_norm / c_norm) * damping)[1]
+        projected = basis.T @ damping @ basis
+        off = projected - np.diag(np.diag(projected))
+        if _norm(off.ravel()) <= 1e-10 * c_norm:
+            return basis
+    return la.eigh(stiffness)[1]
 
 
 #: Quadratic eigenvalues closer than this (relative to the largest) are one cluster: LAPACK

@@ -161,6 +161,7 @@ from dampstab.particles._modes import (
     _dense_quadratic_modes,
     _is_modal,
     _Modes,
+    _unit_scale_exponent,
 )
 from dampstab.particles._whole_system import StepContext
 
@@ -274,6 +275,40 @@ class SceneAnalysis:
     ill_posed: int
     method: str
     step_context: StepContext = field(repr=False)
+
+    def __repr__(self) -> str:
+        """One screen: the scalars, per-method steps, and each array as shape and range."""
+
+        def arr(a: Any) -> str:
+            a = np.asarray(a)
+            if a.size == 0 or not np.issubdtype(a.dtype, np.floating):
+                return f"array(shape={a.shape}, dtype={a.dtype})"
+            with np.errstate(invalid="ignore"):
+                return f"array(shape={a.shape}, min={np.nanmin(a):.6g}, max={np.nanmax(a):.6g})"
+
+        steps = ", ".join(
+            f"{m}: {float(h):.6g} ({self.step_kind.get(m, '?')})"
+            for m, h in self.stable_step.items()
+        )
+        counts = ", ".join(f"{label} {n}" for label, n in self.regime_counts.items() if n)
+        fields = [
+            f"n_free={self.n_free}",
+            f"complete={self.complete}",
+            f"modal={self.modal}",
+            f"method={self.method!r}",
+            f"modes: {counts or 'none'}",
+            f"a_x={arr(self.a_x)}",
+            f"a_v={arr(self.a_v)}",
+            f"omega_max={self.omega_max:.6g}",
+            f"stable_step={{{steps}}}",
+            f"reference_method={self.reference_method!r}",
+            f"limited_by={self.limited_by!r}",
+            "force_shares={"
+            + ", ".join(f"{k!r}: {v:.3g}" for k, v in self.force_shares.items())
+            + "}",
+            f"ill_posed={self.ill_posed}",
+        ]
+        return "SceneAnalysis(" + ",\n              ".join(fields) + ")"
 
     @property
     def regime_counts(self) -> dict[str, int]:
@@ -414,13 +449,24 @@ def analyze_scene(
         # measure time in units τ = 2^e (exact) so that ‖K̃‖τ² and ‖C̃‖τ are O(1): products
         # and the eigen-solvers can neither overflow nor underflow (k from 1e-300 to 1e300)
         tau = _time_unit(stiffness_max, damping_max)
-        # (K̃·τ)·τ: τ² alone underflows for rates above ~1e154
-        dense_k, dense_c = (stiffness.toarray() * tau) * tau, damping.toarray() * tau
-        if _is_modal(dense_k, dense_c, modal_rtol):
-            modes = _dense_modal_modes(dense_k, dense_c, zero_rtol).rescaled(tau)
+        # the modal test and modes: K̃ and C̃ each scaled by its own power of two (exact)
+        # to entries of order one, so neither is subnormal however far apart the rates are;
+        # the products of the test and of the Rayleigh quotients use the sparse copies
+        # (O(nnz·n), not O(n³): 6.8x on a 1000-coordinate cloth)
+        exponents = (_unit_scale_exponent(stiffness.data), _unit_scale_exponent(damping.data))
+        unit_k = _times(stiffness.copy(), math.ldexp(1.0, exponents[0]))
+        unit_c = _times(damping.copy(), math.ldexp(1.0, exponents[1]))
+        products = (unit_k, unit_c)
+        if _is_modal(unit_k.toarray(), unit_c.toarray(), modal_rtol, products=products):
+            modes = _dense_modal_modes(
+                unit_k.toarray(), unit_c.toarray(), zero_rtol, products=products,
+                exponents=exponents,
+            )
             # one basis diagonalizes K̃ and C̃: G is block-diagonal, one 2×2 block per mode
             context = StepContext(decoupled=True, complete=True)
         elif size <= min(qep_limit, dense_limit):
+            # (K̃·τ)·τ: τ² alone underflows for rates above ~1e154
+            dense_k, dense_c = (stiffness.toarray() * tau) * tau, damping.toarray() * tau
             modes = _dense_quadratic_modes(dense_k, dense_c, zero_rtol).rescaled(tau)
             context = _dense_context(dense_k, dense_c, tau, modal_rtol, zero_rtol)
     if modes is None:
@@ -431,7 +477,7 @@ def analyze_scene(
         # ‖C̃‖τ is O(1); the other may be far from it (k = 1e-160 with c = 1: ‖K̃‖τ² ≈ 1e-160),
         # so each eigen-solve also scales its own operator to unit size (_extreme_eigenpair):
         # at 1e-160 the tridiagonal eigen-solve returned a top Ritz value 27 % low
-        tau = _time_unit(stiffness_max, damping_max)
+        tau = _time_unit(stiffness_max, damping_max, prefer_stiffness=True)
         # (stiffness and damping are this call's own copies: edited in place.) Explicit
         # zeros go (a flat cloth's out-of-plane entries: its z rows are then empty, exact
         # zero modes left out of the Lanczos, and 5/9 of its entries are not streamed)
@@ -489,9 +535,21 @@ def _check_representable(raw: sp.csr_matrix, scaled: sp.csr_matrix, what: str) -
     return scaled_max
 
 
-def _time_unit(stiffness_max: float, damping_max: float) -> float:
+def _time_unit(
+    stiffness_max: float, damping_max: float, *, prefer_stiffness: bool = False
+) -> float:
     """A power of two ``τ`` with ``max|K̃|·τ² ≈ 1`` or ``max|C̃|·τ ≈ 1``, whichever rate is
-    larger, from ``max|K̃|`` and ``max|C̃|``."""
+    larger, from ``max|K̃|`` and ``max|C̃|``.
+
+    With ``prefer_stiffness`` (the sparse estimate), ``max|K̃|·τ² ≈ 1`` whenever ``C̃τ`` then
+    stays below ``2^900``: a stiffness 1e-320 of a time unit fitted to the damping (c = 1e160
+    with k = 1) would be subnormal and lose its digits, while the damping side is scaled to
+    unit size by each eigen-solve anyway.
+    """
+    if prefer_stiffness and stiffness_max > 0.0:
+        tau = math.ldexp(1.0, -math.frexp(math.sqrt(stiffness_max))[1])
+        if damping_max * tau < math.ldexp(1.0, 900):
+            return tau
     rate = max(math.sqrt(stiffness_max), damping_max)
     if rate == 0.0:
         return 1.0
