@@ -367,7 +367,7 @@ def run(quick: bool) -> AreaResult:
     if block is not None:
         dt_cfl = sph_parameters["dt"]  # the CFL rule dt = C h / c, C = 0.25
         parameters["sph_dt"] = dt_cfl
-        try:  # one untimed step: loads the SPH force's optional compiled loops (numba)
+        try:  # one untimed step (builds the Verlet list)
             simulate(block, "symplectic_euler", dt_cfl, dt_cfl, max_energy_growth=None)
         except Exception as exc:
             notes.append(f"SPH warm-up step: {type(exc).__name__}: {exc}")

@@ -1,11 +1,9 @@
-"""The SPH force's fast paths: the Verlet list, the memo and the optional numba loops.
+"""The SPH force's fast paths: the Verlet list and the memo.
 
 Each fast path is held against an independent reference:
 - the pair set against a brute-force distance matrix (scipy.spatial.distance.cdist);
 - the Verlet list and the memo against a *fresh* force (no history) at the same state,
   bit for bit: the pairs are kept in one canonical order, so history cannot change a sum;
-- the numba loops against the numpy path: bit for bit for the cubic spline, to round-off
-  for the kernels whose numpy shapes use ``pow``;
 - the folded kernel scale factors against the general ``Kernel._evaluate`` at every scale.
 """
 
@@ -17,22 +15,9 @@ from scipy.spatial.distance import cdist
 
 from dampstab._validation import InvalidParameterError
 from dampstab.sph import KERNELS, kernel
-from dampstab.sph import _pair_loops as loops
 from dampstab.sph import force as force_module
 from dampstab.sph.force import SPHForce
 
-VARIANTS = {
-    "tait": {"eos": "tait"},
-    "linear_laminar": {"eos": "linear", "viscosity": 0.2},
-    "artificial_beta_clamped": {
-        "viscosity": 0.3,
-        "viscosity_model": "artificial",
-        "viscosity_beta": 0.5,
-        "clamp_negative_pressure": True,
-    },
-    "artificial": {"viscosity": 0.1, "viscosity_model": "artificial"},
-    "subset": {"viscosity": 0.2, "particles": np.arange(0, 300, 3)},
-}
 H = 0.06
 
 
@@ -53,17 +38,8 @@ def fresh(**options) -> SPHForce:
     return SPHForce.with_sound_speed(H, 1000.0, 10.0, **options)
 
 
-@pytest.fixture
-def numpy_path(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(loops, "AVAILABLE", False)
-
-
 @pytest.mark.parametrize("dim", (1, 2, 3))
-@pytest.mark.parametrize("use_loops", (False, True))
-def test_the_pairs_are_exactly_those_inside_the_support(dim, use_loops, monkeypatch):
-    if use_loops and not loops.AVAILABLE:
-        pytest.skip("numba not installed (or DAMPSTAB_DISABLE_NUMBA set)")
-    monkeypatch.setattr(loops, "MIN_PARTICLES", 0 if use_loops else 10**12)
+def test_the_pairs_are_exactly_those_inside_the_support(dim):
     x, _, m = cloud(dim)
     force = fresh()
     geo = force._geometry(x, m, kernel("cubic_spline", dim))
@@ -74,7 +50,7 @@ def test_the_pairs_are_exactly_those_inside_the_support(dim, use_loops, monkeypa
 
 
 @pytest.mark.parametrize("dim", (1, 2, 3))
-def test_the_verlet_list_gives_the_fresh_result_bit_for_bit(dim, numpy_path):
+def test_the_verlet_list_gives_the_fresh_result_bit_for_bit(dim):
     x, v, m = cloud(dim)
     force = fresh(viscosity=0.2)
     force.evaluate(x, v, m)
@@ -98,7 +74,7 @@ def test_the_verlet_list_gives_the_fresh_result_bit_for_bit(dim, numpy_path):
         assert np.array_equal(a, b)
 
 
-def test_the_memo_sees_changes_made_in_place(numpy_path):
+def test_the_memo_sees_changes_made_in_place():
     x, v, m = cloud(2)
     force = fresh(viscosity=0.2)
     force.evaluate(x, v, m)
@@ -109,32 +85,12 @@ def test_the_memo_sees_changes_made_in_place(numpy_path):
         assert np.array_equal(a, b)
 
 
-def test_a_force_reused_across_dimensions_and_sizes(numpy_path):
+def test_a_force_reused_across_dimensions_and_sizes():
     force = fresh()
     for dim, n in ((2, 300), (3, 300), (2, 120)):
         x, v, m = cloud(dim, n)
         for a, b in zip(outputs(force, x, v, m), outputs(fresh(), x, v, m), strict=True):
             assert np.array_equal(a, b)
-
-
-@pytest.mark.skipif(
-    not loops.AVAILABLE, reason="numba not installed (or DAMPSTAB_DISABLE_NUMBA set)"
-)
-@pytest.mark.parametrize("dim", (1, 2, 3))
-@pytest.mark.parametrize("kernel_name", tuple(KERNELS))
-@pytest.mark.parametrize("variant", tuple(VARIANTS))
-def test_the_numba_loops_match_the_numpy_path(dim, kernel_name, variant, monkeypatch):
-    x, v, m = cloud(dim)
-    options = {"kernel": kernel_name, **VARIANTS[variant]}
-    monkeypatch.setattr(loops, "MIN_PARTICLES", 0)
-    compiled = outputs(fresh(**options), x, v, m)
-    monkeypatch.setattr(loops, "AVAILABLE", False)
-    reference = outputs(fresh(**options), x, v, m)
-    for a, b in zip(compiled, reference, strict=True):
-        if kernel_name == "cubic_spline":
-            assert np.array_equal(a, b)
-        else:  # the numpy shapes use pow (t**3), the loops multiply
-            np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * np.max(np.abs(b)))
 
 
 @pytest.mark.parametrize("name", tuple(KERNELS))
@@ -190,15 +146,11 @@ def test_non_finite_state_is_refused_by_name(which, bad):
         fresh().evaluate(arrays["x"], arrays["v"], arrays["masses"])
 
 
-@pytest.mark.skipif(
-    not loops.AVAILABLE, reason="numba not installed (or DAMPSTAB_DISABLE_NUMBA set)"
-)
 @pytest.mark.parametrize("kernel_name", tuple(KERNELS))
-def test_the_path_taken_does_not_depend_on_the_forces_history(kernel_name, monkeypatch):
-    # the loops are chosen by particle count; a Verlet list built at another state (more
-    # or fewer candidate pairs) must not switch paths, so the bits match a fresh force
+def test_the_path_taken_does_not_depend_on_the_forces_history(kernel_name):
+    # a Verlet list built at another state (more or fewer candidate pairs) must not
+    # change a sum, so the bits match a fresh force
     x, v, m = cloud(2)
-    monkeypatch.setattr(loops, "MIN_PARTICLES", x.shape[0])
     used = fresh(kernel=kernel_name)
     used.evaluate(x, v, m)  # a history: the Verlet list is built here, then reused
     moved = x + 0.01 * H * np.random.default_rng(5).standard_normal(x.shape)

@@ -27,7 +27,6 @@ from ..particles.forces import (
     SceneInfo,
     assemble_pair_blocks,
 )
-from . import _pair_loops
 from .kernels import KERNELS, Kernel
 from .kernels import kernel as get_kernel
 from .neighbours import check_pair_count
@@ -259,10 +258,7 @@ class SPHForce(Force):
     fresh one does. The pairs, kernel values and densities of the last state are
     memoized on its exact positions and masses, so :meth:`potential_energy` (the
     simulator's energy meter) and :meth:`evaluate` at the same state share one
-    neighbour pass. Where numba is installed (the ``fast`` extra) and the force
-    has at least :data:`dampstab.sph._pair_loops.MIN_PARTICLES` particles, the two
-    pair passes run as compiled loops, identical bit for bit for the cubic spline
-    (to round-off for the other kernels); ``DAMPSTAB_DISABLE_NUMBA=1`` keeps numpy.
+    neighbour pass.
 
     References
     ----------
@@ -475,32 +471,6 @@ class SPHForce(Force):
         x, v, masses = self._check(x, v, masses)
         n, d = x.shape
         geo = self._geometry(self._fluid(x), self._fluid(masses), get_kernel(self.kernel, d))
-        if _pair_loops.wanted(geo.density.size, self.kernel):
-            rho = geo.density
-            if self.particles is None:
-                gi, gj = geo.first, geo.second
-            else:
-                gi, gj = self.particles.take(geo.first), self.particles.take(geo.second)
-            return _pair_loops.pair_forces(
-                geo.first,
-                geo.second,
-                gi,
-                gj,
-                geo.displacement,
-                geo.distance,
-                geo.mass_product,
-                geo.over_r,
-                self._pressure_term(self._pressure(rho), rho),
-                rho,
-                self._fluid(v),
-                self.h,
-                self.epsilon * self.h**2,
-                self.viscosity * self.sound_speed,
-                self.viscosity_beta,
-                self.viscosity > 0 or self.viscosity_beta > 0,
-                self.viscosity_model != "laminar",
-                n,
-            )
         factors = self._force_factors(geo, n)
         # pair force on `first` = coefficient * x_ij (the pressure and viscosity terms share ∇W),
         # on `second` its opposite: one bincount over the (particle, component) targets of both
@@ -718,14 +688,6 @@ class SPHForce(Force):
         support = w.support_factor * self.h
         first, second = self._candidate_pairs(xs, support)
         k, d = xs.shape
-        scales = w._scale_factors(support)
-        if scales is not None and _pair_loops.wanted(k, self.kernel):
-            arrays = _pair_loops.geometry(
-                xs, ms, first, second, support, self.kernel, *scales, self._self_value(w, support)
-            )
-            geometry = _Geometry(xs.copy(), ms.copy(), *arrays)
-            self._memo.geometry = geometry
-            return geometry
         columns = np.ascontiguousarray(xs.T)  # (d, k): np.take on rows of 1-D arrays is fast
         displacement = np.empty((d, first.size))
         for c in range(d):
