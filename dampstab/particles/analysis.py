@@ -86,8 +86,7 @@ computed from scaled vectors. Should neither the recurrence nor its fallback
 The Lanczos is the plain three-term recurrence without re-orthogonalization [6]_; it
 keeps its basis vectors while they fit ``LANCZOS_BASIS_BYTES`` and assembles ψ from them,
 replaying in a second pass the steps of a longer run beyond them. Its cost is its
-mat-vecs (split over threads for large matrices, and there, with numba, formed from the
-upper triangle alone: half the bytes), about ``c/√gap`` of them for the
+mat-vecs (split over threads for large matrices), about ``c/√gap`` of them for the
 relative gap below the top of the spectrum -- a few dozen for a random network, whose
 stiffest modes are localized (40 at 10⁵ springs, 80 at 10⁶, as the top two come closer),
 and growing with n for a regular cloth, whose top is clustered (gap ∝ 1/n; 632 and 1000
@@ -740,14 +739,10 @@ def _mass_scaled(matrix: sp.csr_matrix, inv_sqrt_mass: FloatArray) -> sp.csr_mat
     leave the float range (masses beyond ~1e±300), the entry is ``−(a_ij s_i) s_j``
     instead. The entries are scaled in blocks of ``_SCALE_BLOCK`` rows' worth, so the
     temporaries stay in cache (a whole-array expression made five of the size of the
-    matrix, and at 10⁶ springs paid the page faults of each); with numba, from
-    ``_assembly.MIN_ENTRIES`` float64 entries, in one pass (:func:`_assembly.mass_scaled`:
-    the same operations on each entry, so the same bits).
+    matrix, and at 10⁶ springs paid the page faults of each).
     """
     scale = np.asarray(inv_sqrt_mass, dtype=float)
     paired = bool(scale.size) and 2.0**-500 < float(scale.min()) and float(scale.max()) < 2.0**500
-    if matrix.dtype == np.float64 and _assembly.wanted(matrix.nnz, _assembly.MIN_ENTRIES):
-        return _assembly.mass_scaled(_assembly.as_csr(matrix), scale, paired)  # same bits
     out = sp.csr_matrix(matrix, copy=True)
     indptr, indices, data = out.indptr, out.indices, out.data
     cuts = np.searchsorted(indptr, np.arange(0, out.nnz, _SCALE_BLOCK), side="right") - 1

@@ -691,7 +691,6 @@ class SceneProblem:
         self._v_full = scene.velocities.ravel().copy()
         self._factor_cache: dict[tuple[float, float], Any] = {}
         self._jacobian_cache: tuple[sp.csr_matrix, sp.csr_matrix] | None = None
-        self._new_index: NDArray[np.int64] | None = None  # (for restrict: -1 where fixed)
 
     # -- conversions --------------------------------------------------------------------
 
@@ -737,11 +736,6 @@ class SceneProblem:
             )
         if self._all_free:
             return matrix
-        if _assembly.wanted(matrix.nnz, _assembly.MIN_ENTRIES):  # one pass (the same arrays)
-            if self._new_index is None:
-                self._new_index = np.full(self.scene.positions.size, -1, dtype=np.int64)
-                self._new_index[self.free_dofs] = np.arange(self.size)
-            return _assembly.restricted(matrix, self.free_dofs, self._new_index)
         return sp.csr_matrix(matrix[self.free_dofs][:, self.free_dofs])
 
     def jacobians(

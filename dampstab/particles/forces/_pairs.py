@@ -15,8 +15,6 @@ from numpy.typing import NDArray
 
 from dampstab._validation import InvalidParameterError
 
-from .. import _assembly
-
 __all__ = ["assemble_pair_blocks"]
 
 FloatArray = NDArray[np.float64]
@@ -97,19 +95,6 @@ def _pair_pattern(first: IntArray, second: IntArray, n: int, d: int) -> _PairPat
         if side.size and (int(side.min()) < 0 or int(side.max()) >= n):
             raise InvalidParameterError(f"pair particles ({name}) must be in [0, {n})")
     index_dtype = np.int32 if n * d < 2**31 - 1 else np.int64
-    if _assembly.wanted(first.size):  # the same arrays by a counting sort, O(m)
-        paired, order, starts, block_cols, block_indptr = _assembly.pair_pattern(first, second, n)
-        return _PairPattern(
-            n,
-            d,
-            first,
-            second,
-            paired,
-            order,
-            starts,
-            block_cols.astype(index_dtype),
-            block_indptr.astype(index_dtype),
-        )
     paired = np.flatnonzero(np.bincount(first, minlength=n) + np.bincount(second, minlength=n))
     block_rows = np.concatenate([first, second, paired])
     block_cols = np.concatenate([second, first, paired])
@@ -135,24 +120,6 @@ def _assemble_on_pattern(pattern: _PairPattern, blocks: FloatArray, sign: float)
             f"blocks must have shape ({pattern.first.size}, {d}, {d}), one per pair, "
             f"got {blocks.shape}"
         )
-    if pattern.distinct and _assembly.wanted(pattern.first.size):
-        data, indices, indptr = _assembly.pair_csr(
-            pattern.first,
-            pattern.second,
-            pattern.paired,
-            pattern.order,
-            pattern.block_indptr,
-            pattern.block_indices,
-            blocks,
-            sign,
-        )
-        matrix = sp.csr_matrix((data, indices, indptr), shape=(size, size))
-        if matrix.indices.dtype != indices.dtype:
-            # scipy narrowed int64 arrays whose values fit int32; the numpy path's keep the
-            # type of its full pattern's count (≥ 2³¹ entries before the zeros are dropped)
-            matrix.indices, matrix.indptr = indices, indptr
-        matrix.has_sorted_indices = True  # (and no exact zeros: not written)
-        return matrix
     flat = blocks.reshape(-1, d * d)
     by_entry = np.ascontiguousarray(flat.T)  # contiguous weights for bincount
     diagonal = np.empty((pattern.paired.size, d * d))
