@@ -17,7 +17,6 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from dampstab.particles import _symmetric
 from dampstab.particles._modes import (
     _SCALE_BLOCK,
     ZERO_RTOL,
@@ -26,7 +25,6 @@ from dampstab.particles._modes import (
     _norm,
     _unit_scale_exponent,
 )
-from dampstab.particles._symmetric import SymmetricSplit
 
 FloatArray = NDArray[np.float64]
 
@@ -61,9 +59,7 @@ LANCZOS_BASIS_BYTES: int = 512 * 2**20
 #: The Lanczos mat-vec is split over threads in row blocks of at least this many entries:
 #: handing a block to a thread costs ~0.2-0.4 ms here, and below ~2·10⁶ entries a serial
 #: mat-vec, cache-resident, is as fast (measured on 2 cores: 0.8·10⁶ entries 0.83×,
-#: 1.6·10⁶ 0.99×, 3.2·10⁶ 1.56×, 6.3·10⁶ 1.70×, 12.6·10⁶ 1.53× with two threads). From
-#: ``2 · PARALLEL_MIN_ENTRIES`` entries on, with numba, it is the upper-triangle product
-#: (:mod:`dampstab.particles._symmetric`).
+#: 1.6·10⁶ 0.99×, 3.2·10⁶ 1.56×, 6.3·10⁶ 1.70×, 12.6·10⁶ 1.53× with two threads).
 PARALLEL_MIN_ENTRIES: int = 1 << 20
 
 
@@ -303,9 +299,7 @@ def _lanczos_top(
     then decides; should it miss the tolerance, the recurrence restarts from ψ.
     Each step's vector work is the operator's (``lanczos_product``,
     ``orthogonalize``, ``normalize``; ``replay_product`` in the second pass): BLAS-1
-    calls around scipy's product (:class:`_RowSplit`), or, for the upper-triangle
-    product (:class:`~dampstab.particles._symmetric.SymmetricSplit`), fused into its
-    row loop -- 1.5× the whole run on a 10⁶-spring cloth, 1.3× on a random network.
+    calls around scipy's product (:class:`_RowSplit`).
 
     Why not ARPACK (:func:`scipy.sparse.linalg.eigsh`): its implicit restarts keep
     a basis of ``ncv`` vectors and re-orthogonalize against it, which on a 10⁶-spring
@@ -340,7 +334,7 @@ def _lanczos_top(
 
 
 def _lanczos_first_pass(
-    matrix: _RowSplit | SymmetricSplit,
+    matrix: _RowSplit,
     start: FloatArray,
     tol: float,
     steps_cap: int,
@@ -403,7 +397,7 @@ def _ritz_terms(alphas: FloatArray, betas: FloatArray, z: FloatArray, residual_t
 
 
 def _lanczos_ritz_vector(
-    matrix: _RowSplit | SymmetricSplit,
+    matrix: _RowSplit,
     basis: FloatArray,
     start: FloatArray,
     alphas: FloatArray,
@@ -444,22 +438,11 @@ def _split_pieces(nnz: int) -> int:
     return max(1, min(get_num_threads(), nnz // PARALLEL_MIN_ENTRIES))
 
 
-def _lanczos_operator(matrix: sp.csr_matrix) -> _RowSplit | SymmetricSplit:
-    """The mat-vec of :func:`_lanczos_top` for the symmetric ``matrix``.
-
-    From the diagonal and upper triangle alone (:class:`SymmetricSplit`, numba) for a
-    banded matrix of ``2 · PARALLEL_MIN_ENTRIES`` entries or more -- half the bytes
-    streamed per mat-vec, 1.6-1.7× the split scipy product at 10⁶ springs (random network
-    7.9 → 4.9 ms, cloth 4.4 → 2.6 ms) --, else scipy's CSR product split by rows
-    (:class:`_RowSplit`). Both give the same bits whatever the number of threads (the two
-    differ from each other by rounding), and one object serves the whole recurrence, so
-    every mat-vec of a run (the first pass, the replay, the explicit residual) is the same
-    sequence of operations.
-    """
-    if _symmetric.wanted(matrix, 2 * PARALLEL_MIN_ENTRIES):
-        split = SymmetricSplit.build(matrix, _split_pieces(matrix.nnz))
-        if split is not None:
-            return split
+def _lanczos_operator(matrix: sp.csr_matrix) -> _RowSplit:
+    """The mat-vec of :func:`_lanczos_top` for the symmetric ``matrix``: scipy's CSR
+    product split by rows (:class:`_RowSplit`), the same bits whatever the number of
+    threads; one object serves the whole recurrence, so every mat-vec of a run (the first
+    pass, the replay, the explicit residual) is the same sequence of operations."""
     return _RowSplit(matrix)
 
 
@@ -508,7 +491,7 @@ class _RowSplit:
         _run_pieces(piece, self._blocks)
         return out
 
-    # the Lanczos recurrence's vector work (SymmetricSplit has the same methods, fused)
+    # the Lanczos recurrence's vector work
     def lanczos_product(
         self, current: FloatArray, previous: FloatArray, beta: float
     ) -> tuple[FloatArray, float]:
