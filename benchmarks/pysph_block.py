@@ -32,7 +32,8 @@ The problem, term for term as :class:`dampstab.sph.SPHForce` computes it
   per step, then the velocity update, then the position update with the new
   velocity).
 
-Timing: PySPH's serial Cython backend, OpenMP off (``get_config().use_openmp =
+Timing: PySPH's serial Cython backend with ``LinkedListNNPS(cache=True)`` (its fastest
+neighbour search on a CPU), OpenMP off (``get_config().use_openmp =
 False``; ``--openmp`` turns it on, for reference), the code generated and
 compiled (or loaded from PySPH's cache) before the clock starts; the clock
 covers ``steps`` calls of ``Integrator.step`` (the lean path under PySPH's
@@ -240,7 +241,11 @@ def run_pysph(side: int, steps: int, repeats: int, *, openmp: bool = False) -> d
         evaluator = AccelerationEval([fluid, solid], equations, kernel, backend="cython")
         compiler = SPHCompiler(evaluator, integrator)
         compiler.compile()
-        nnps = LinkedListNNPS(dim=2, particles=[fluid, solid], radius_scale=kernel.radius_scale)
+        # PySPH's fastest CPU neighbour search: the linked list with its neighbour lists
+        # cached between the equation groups of a step (cache=True)
+        nnps = LinkedListNNPS(
+            dim=2, particles=[fluid, solid], radius_scale=kernel.radius_scale, cache=True
+        )
         evaluator.set_nnps(nnps)
         integrator.set_nnps(nnps)
         start = time.perf_counter()
