@@ -26,8 +26,8 @@ THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"
 for _name in THREAD_VARIABLES:
     os.environ.setdefault(_name, "1")
 
-# dampstab's kernels read OMP_NUM_THREADS when DAMPSTAB_NUM_THREADS is unset; the run
-# measures them as a plain session runs them (every CPU), and on one thread separately
+# dampstab reads OMP_NUM_THREADS when DAMPSTAB_NUM_THREADS is unset (the threads of the sparse
+# analysis's mat-vecs); the run measures them as a plain session runs them (every CPU)
 from dampstab._kernels import _available_cpus  # noqa: E402 - after the thread variables
 
 os.environ.setdefault("DAMPSTAB_NUM_THREADS", str(_available_cpus()))

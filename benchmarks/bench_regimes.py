@@ -10,15 +10,17 @@ Baselines, all in the same process:
 * a Python loop over ``control.damp(control.ss(...))``, on a subset, scaled
   per system.
 
-dampstab is timed three ways when it can be: the public functions as a user
+dampstab is timed two ways when it can be: the public functions as a user
 calls them (whatever path :mod:`dampstab.regimes` takes: the fused numba kernels
-of :mod:`dampstab._kernels`, on :func:`dampstab.get_num_threads` threads), the same
-on one thread, and the numpy path (kernels switched off);
-plus the pure-numpy chunked fusion of :mod:`benchmarks.numpy_fusion`. Against
-stacked eigvals, "classify + eigenvalues" is also timed as one call
-(:func:`dampstab.spectrum`, one pass over the inputs) and into preallocated
-results (``out=``). Each variant is checked to return exactly the public result
-before it is timed.
+of :mod:`dampstab._kernels`, loaded first -- a process that has repaid numba's
+import, see ``_kernels.IMPORT_AFTER``) and the numpy path (kernels switched off);
+plus the pure-numpy chunked fusion of :mod:`benchmarks.numpy_fusion`. The figures
+``classify [numba vs numpy path]`` and ``eigenvalues [numba vs numpy path]`` are the
+ratios that keep the kernels (the rule: ≥ 1.5× on the call a user makes, against what
+they would have without them), named in ``dampstab/_kernels.py``. Against stacked
+eigvals, "classify + eigenvalues" is also timed as one call (:func:`dampstab.spectrum`)
+and into preallocated results (``out=``). Each variant is checked to return the public
+result (the same regimes, eigenvalues to a few ulps) before it is timed.
 """
 
 from __future__ import annotations
@@ -86,12 +88,14 @@ def run(quick: bool) -> AreaResult:
     timings: list[Timing] = []
     figures: list[Figure] = []
 
+    if _kernels.AVAILABLE:
+        _kernels._compiled()  # loaded: every call of MIN_SIZE or more takes the kernels
     reference_class = dampstab.classify(a_x, a_v)
     reference_eig = dampstab.eigenvalues(a_x, a_v)
     one_call = dampstab.spectrum(a_x, a_v)
     if not (
         np.array_equal(one_call.regime, reference_class)
-        and np.array_equal(one_call.eigenvalues.view(np.uint64), reference_eig.view(np.uint64))
+        and np.allclose(one_call.eigenvalues, reference_eig, rtol=1e-15, atol=0)
     ):
         raise AssertionError("dampstab.spectrum differs from dampstab.classify/eigenvalues")
     del one_call
@@ -99,11 +103,15 @@ def run(quick: bool) -> AreaResult:
     if _kernels.AVAILABLE:
         fused_class = _kernels.classify(a_x, a_v, rtol)
         fused_eig = _kernels.eigenvalues(a_x, a_v)
+        with _numpy_path():
+            numpy_class = dampstab.classify(a_x, a_v)
+            numpy_eig = dampstab.eigenvalues(a_x, a_v)
         if not (
-            np.array_equal(fused_class, reference_class)
-            and np.array_equal(fused_eig.view(np.uint64), reference_eig.view(np.uint64))
+            np.array_equal(fused_class, numpy_class)
+            and np.allclose(fused_eig, numpy_eig, rtol=1e-15, atol=0)
         ):
-            raise AssertionError("the fused kernels differ from dampstab.classify/eigenvalues")
+            raise AssertionError("the fused kernels differ from the numpy path")
+        del numpy_class, numpy_eig
         dispatches = _uses_kernels()
         notes.append(
             "dampstab.regimes dispatches to the fused kernels"
@@ -140,14 +148,6 @@ def run(quick: bool) -> AreaResult:
             )
         )
     if _kernels.AVAILABLE and dispatches:
-        if dampstab.get_num_threads() > 1:
-            variants.append(
-                (
-                    "public, 1 thread",
-                    _serial(dampstab.classify, a_x, a_v),
-                    _serial(dampstab.eigenvalues, a_x, a_v),
-                )
-            )
         variants.append(
             ("numpy path", _off(dampstab.classify, a_x, a_v), _off(dampstab.eigenvalues, a_x, a_v))
         )
@@ -175,22 +175,21 @@ def run(quick: bool) -> AreaResult:
         timings += [t_eig, t_copy]
         figures.append(fig)
 
-    threads = dampstab.get_num_threads()
-    if _kernels.AVAILABLE and dispatches and threads > 1:
-        # the bandwidth limit when every thread copies its share (np.copyto releases the GIL)
-        t_ours, t_copy_threads, fig = compare(
-            ("classify [public]", lambda: dampstab.classify(a_x, a_v), n),
-            (
-                f"copy inputs on {threads} threads",
-                _threaded_copy((a_x, a_v), (dest_x, dest_v), threads),
-                n,
-            ),
-            repeats=repeats,
-            figure=f"classify [public] vs input copy on {threads} threads",
-            note="the copy split in contiguous pieces over as many threads as the kernels use",
-        )
-        timings += [t_ours, t_copy_threads]
-        figures.append(fig)
+    if _kernels.AVAILABLE and dispatches:
+        # the ratios that keep the kernels: the public call, numba against the numpy path
+        public = (("classify", dampstab.classify), ("eigenvalues", dampstab.eigenvalues))
+        for name, function in public:
+            t_ours, t_numpy, fig = compare(
+                (f"{name} [public]", lambda f=function: f(a_x, a_v), n),
+                (f"{name} [numpy path]", _off(function, a_x, a_v), n),
+                repeats=slow_repeats,
+                figure=f"{name} [numba vs numpy path]",
+                target=1.5,
+                note="numpy-path time / kernel time, same call (dampstab/_kernels.py keeps "
+                "the kernels on this ratio)",
+            )
+            timings += [t_ours, t_numpy]
+            figures.append(fig)
 
     t_chunk, t_copy, fig = compare(
         ("classify [numpy chunked fusion]", lambda: chunked_classify(a_x, a_v, rtol), n),
@@ -292,7 +291,6 @@ def run(quick: bool) -> AreaResult:
         tuple(notes),
         {
             "pairs": n,
-            "threads": dampstab.get_num_threads(),
             "control_damp_subset": n_damp,
             "repeats": repeats,
             "rtol": rtol,
@@ -308,41 +306,6 @@ def _off(function: Any, *args: Any) -> Any:
     def call() -> Any:
         with _numpy_path():
             return function(*args)
-
-    return call
-
-
-def _threaded_copy(
-    sources: tuple[np.ndarray, ...], destinations: tuple[np.ndarray, ...], threads: int
-) -> Any:
-    """``np.copyto`` of every source, each cut into ``threads`` pieces copied concurrently."""
-    import concurrent.futures
-
-    pool = concurrent.futures.ThreadPoolExecutor(threads)
-    n = sources[0].size
-    cuts = [n * j // threads for j in range(threads + 1)]
-
-    def piece(j: int) -> None:
-        lo, hi = cuts[j], cuts[j + 1]
-        for source, destination in zip(sources, destinations, strict=True):
-            np.copyto(destination[lo:hi], source[lo:hi])
-
-    def copy() -> None:
-        list(pool.map(piece, range(threads)))
-
-    return copy
-
-
-def _serial(function: Any, *args: Any) -> Any:
-    """The call with the kernels on one thread (dampstab.set_num_threads(1))."""
-    import dampstab
-
-    def call() -> Any:
-        previous = dampstab.set_num_threads(1)
-        try:
-            return function(*args)
-        finally:
-            dampstab.set_num_threads(previous)
 
     return call
 

@@ -4,68 +4,56 @@ The numpy path of :func:`dampstab.regimes.classify` and
 :func:`dampstab.regimes.eigenvalues` makes one pass over memory per ufunc
 (validation, ``frexp``, two ``ldexp``, the error-free square, four or five
 ``np.where``): about twenty passes and as many temporaries of the input's size.
-The kernels here do the same arithmetic, operation for operation, in *one* pass
-per element, including the finiteness check, so they run at (or above) the
-speed of copying the inputs; :func:`spectrum` (behind
-:func:`dampstab.regimes.spectrum`) does both in one pass, reading each input
-pair once. They are used only when numba is importable and
-the input is large enough to amortize the call (:data:`MIN_SIZE`); otherwise
-:mod:`dampstab.regimes` keeps its numpy path. numba itself (~1 s to import) and
-the jitted code (:mod:`dampstab._kernels_numba`) are imported on the first
-large call, never by ``import dampstab``.
+The kernels here do the same arithmetic in *one* pass per element, including the
+finiteness check.
+
+What they pay (``benchmarks/bench_regimes.py``, the figures ``classify [numba vs numpy
+path]`` and ``eigenvalues [numba vs numpy path]``, each the numpy path's time over the
+kernels' in one process; measured on 2 cores, interleaved medians, 10⁶ and 10⁷ pairs):
+``classify`` 35-70×, ``eigenvalues`` 35-40×; at 4096 elements (:data:`MIN_SIZE`) still
+8× (5× at 1024), and :func:`dampstab.regimes.propagator`, which once took a third kernel
+for its eigenvalues, only 1.48× (deleted). numba itself costs ≈ 0.3 s to import and load
+the cached code, once per process, which a few small calls would never repay: the kernels
+are imported only once a process has sent :data:`IMPORT_AFTER` elements through the numpy
+path in calls of :data:`MIN_SIZE` or more (≈ 0.2-1 s of its work, about the import's
+cost), so a script that classifies 10⁶ pairs once stays on numpy, and a long run pays at
+most about twice what it would with foresight. Never at ``import dampstab``.
 
 Each kernel is two loops. The first is branch-free (selects only, so LLVM
 vectorizes it) and handles every *ordinary* lane -- finite, with the scaling
-exponent ``k`` of ``max(|a_v|, √|a_x|)`` in [-510, 511] -- and counts the
-others; the second, run only when that count is not zero, redoes the rare lanes
-(zeros of both inputs, subnormal or huge scales, NaN/inf) with general code.
+exponent ``k`` of ``max(|a_v|, √|a_x|)`` in [-510, 511] -- reading ``frexp``'s
+exponent from the float's bits and forming ``ldexp`` as a product by a power of two
+built from bits (register bit casts), and the rounding error of ``a_v²`` as one fused
+multiply-add; it counts the other lanes. The second, run only when that count is not
+zero, redoes the rare lanes (zeros of both inputs, subnormal or huge scales, NaN/inf)
+with ``math.frexp``/``math.ldexp``. These intrinsics are what the kernels' speed rests
+on: a plain numba loop of the same arithmetic with ``math.frexp``/``math.ldexp`` and
+Dekker's splitting (no vectorization) measured 9-19× slower, only 2-5× the numpy path.
 
-Guarantee: the results are **bit-for-bit identical** to the numpy path, signed
-zeros included (``tests/test_kernels.py`` holds them against each other on
-random, adversarial and extreme inputs). That holds because
-
-* every floating-point operation is the numpy one, in the same order, with no
-  ``fastmath`` (so LLVM neither contracts ``a*b + c`` into FMAs of its choosing --
-  which would break the Dekker splitting -- nor reassociates), with one deliberate
-  exception: the rounding error of ``a_v²`` is one explicit fused multiply-add,
-  equal to Dekker's term wherever the result depends on it (see
-  ``_kernels_numba._scaled_discriminant``);
-* ``ldexp(x, e)`` is computed as ``x * 2**e`` when ``2**e`` is a normal
-  number: a product by a power of two is exact, or rounded once, correctly,
-  when it lands in the subnormal range -- exactly ``ldexp``'s result; other
-  exponents call ``math.ldexp``;
-* ``frexp``'s exponent of ``max(|a_v|, √|a_x|)`` is read from the exponent
-  fields (no square root; see ``_fast_exponent``), ``math.frexp`` in the rare
-  lanes;
-* ``np.maximum``/``np.minimum`` ties keep the first argument, as in numpy;
-* the complex outputs are assembled as numpy assembles ``re + 1j*im`` and
-  ``re - 1j*im`` (``re + 0.0``, ``0.0 - im``), which fixes the signs of zeros.
-
-Invalid input raises exactly the numpy path's error (the message is built by
-:func:`dampstab._validation.as_finite_array`).
+Agreement with the numpy path: the same regimes, and the same eigenvalues to a few ulps
+(``tests/test_kernels.py``, on random, adversarial and extreme inputs; in fact the
+operations are the numpy path's, in the same order, with no ``fastmath``, and the FMA's
+error term equals Dekker's wherever the result depends on it, so today they agree bit
+for bit -- but that is not a promise). Invalid input raises exactly the numpy path's
+error (the message is built by :func:`dampstab._validation.as_finite_array`).
 
 Set the environment variable ``DAMPSTAB_DISABLE_NUMBA=1`` to force the numpy
 path (for comparisons and debugging); numba's own ``NUMBA_DISABLE_JIT=1`` (or
 ``numba.config.DISABLE_JIT``) does the same, since the kernels cannot run uncompiled.
+The kernels run on the calling thread and release the GIL (``nogil``), so a caller's
+own threads can run them concurrently. (They were once split over a thread pool: on
+this memory-bound work two threads gave 0.8-1.0× one, and the split was deleted.)
 
 Threads
 -------
-An array of at least :data:`PARALLEL_MIN_SIZE` elements per thread is cut into
-contiguous pieces, one per thread, that run concurrently: the kernels release
-the GIL (``nogil``), the main thread works on the first piece and a small
-persistent pool (``concurrent.futures``) on the others. Each element is
-computed by the same code whichever piece holds it, so the results stay bit-for-bit
-those of one serial pass, and deterministic. The number of threads is
-:func:`get_num_threads`: what :func:`set_num_threads` set, else the environment
-variable ``DAMPSTAB_NUM_THREADS``, else ``OMP_NUM_THREADS`` (which joblib/loky and
-most job schedulers set in their workers, so that parallel callers do not
-oversubscribe the machine), else the CPUs this process may run on
-(``set_num_threads(1)`` makes every call serial, e.g. when the caller runs its
-own threads). The pool only grows: a call that needs more workers gets a new,
-larger pool, and the old one is left to finish (never shut down under a
-concurrent caller); a forked child starts without one. numba's own
-``parallel=True`` was not used: its default threading layer may not be entered
-from two Python threads at once, and this pool needs no layer at all.
+:func:`get_num_threads` and :func:`set_num_threads` set the threads of the sparse scene
+analysis's row-split mat-vec (``dampstab.particles._lanczos._RowSplit``), whose pool,
+:func:`_run_pieces`, lives here: what :func:`set_num_threads` set, else the environment
+variable ``DAMPSTAB_NUM_THREADS``, else ``OMP_NUM_THREADS`` (which joblib/loky and most
+job schedulers set in their workers), else the CPUs this process may run on. The pool
+only grows: a call that needs more workers gets a new, larger pool, and the old one is
+left to finish (never shut down under a concurrent caller); a forked child starts
+without one.
 
 Notes
 -----
@@ -77,9 +65,9 @@ of compilation).
 from __future__ import annotations
 
 import concurrent.futures
-import functools
 import importlib.util
 import os
+import sys
 import threading
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -89,28 +77,25 @@ from numpy.typing import NDArray
 
 __all__ = [
     "AVAILABLE",
+    "IMPORT_AFTER",
     "MIN_SIZE",
     "classify",
-    "eigen_parts",
     "eigenvalues",
     "get_num_threads",
     "set_num_threads",
-    "spectrum",
     "try_classify",
-    "try_eigen_parts",
     "try_eigenvalues",
-    "try_spectrum",
 ]
 
-#: Below this many elements the numpy path is as fast (the kernels' call overhead
-#: is a few microseconds) and small calls never trigger a JIT compilation.
+#: Below this many elements the kernels are not called (their ratio to the numpy path
+#: falls below 1.5× in the small arrays where numpy's per-call overhead dominates).
 MIN_SIZE: int = 4096
 
-#: Below this many elements per thread a call is not split: handing a piece to a
-#: thread costs some 10-50 microseconds, the time of ~10^4-10^5 elements.
-PARALLEL_MIN_SIZE: int = 1 << 17
+#: The kernels (and numba) are imported once the calls that could have taken them have
+#: sent this many elements through the numpy path: about the import's cost in numpy work.
+IMPORT_AFTER: int = 1 << 23
 
-_ALIGN = 64  # piece boundaries fall on multiples of 64 elements (whole cache lines of output)
+_numpy_elements = 0  # elements of MIN_SIZE-or-larger calls taken by numpy before the import
 
 _thread_setting: int | None = None  # set_num_threads; None: the environment or the CPU count
 _pool: concurrent.futures.ThreadPoolExecutor | None = None
@@ -161,18 +146,6 @@ def _numba_module(name: str) -> Any:
     return module
 
 
-@functools.cache
-def _numba_importable(name: str) -> bool:
-    """Whether the module ``name`` of jitted code imports (:func:`_numba_module`); a numba
-    that is found but broken makes it False, remembered: its callers stay on the numpy
-    path. For the ``wanted`` gates of the optional loops, after their size tests."""
-    try:
-        _numba_module(name)
-    except ImportError:  # pragma: no cover - numba found but broken
-        return False
-    return True
-
-
 def _compiled() -> Any:
     """The jitted kernels (:mod:`dampstab._kernels_numba`), imported on the first large call."""
     return _numba_module("dampstab._kernels_numba")
@@ -206,7 +179,7 @@ def _environment_threads() -> int | None:
 
 
 def get_num_threads() -> int:
-    """The number of threads the fused kernels split a large array over.
+    """The number of threads the sparse scene analysis splits a large mat-vec over.
 
     Returns
     -------
@@ -223,11 +196,8 @@ def get_num_threads() -> int:
 
     Notes
     -----
-    The numba kernels (large float64 arrays in :func:`dampstab.classify`,
-    :func:`dampstab.eigenvalues` and what builds on them) use threads, and so do the
-    mat-vecs of the sparse scene analysis (:func:`dampstab.particles.analyze_scene`,
-    matrices of ≥ 2·10⁶ entries); the numpy kernel path is serial. Arrays shorter than
-    ``PARALLEL_MIN_SIZE`` (131072) elements per thread are not split.
+    The threads split the mat-vecs of the sparse scene analysis
+    (:func:`dampstab.particles.analyze_scene`, matrices of ≥ 2·10⁶ entries).
 
     Examples
     --------
@@ -242,7 +212,8 @@ def get_num_threads() -> int:
 
 
 def set_num_threads(threads: int | None) -> int | None:
-    """Set the number of threads of the fused kernels; ``None`` restores the default.
+    """Set the number of threads of the sparse analysis's mat-vecs; ``None`` restores the
+    default.
 
     Parameters
     ----------
@@ -313,35 +284,19 @@ def _run_pieces(piece: Callable[..., Any], items: Sequence[Sequence[Any]]) -> li
     return [first] + [future.result() for future in futures]
 
 
-def _piece_bounds(n: int) -> list[tuple[int, int]]:
-    """Contiguous pieces of ``range(n)``, one per thread, each at least PARALLEL_MIN_SIZE long."""
-    pieces = max(1, min(get_num_threads(), n // PARALLEL_MIN_SIZE))
-    cuts = [0] + [(n * j // pieces) // _ALIGN * _ALIGN for j in range(1, pieces)] + [n]
-    return list(zip(cuts[:-1], cuts[1:], strict=True))
-
-
 def _run(
     kernel: str,
     inputs: Sequence[NDArray[Any]],
     scalars: Sequence[float],
     outputs: Sequence[NDArray[Any]],
 ) -> bool:
-    """Run ``_<kernel>_fast`` (then ``_exact`` where needed) piece by piece over threads.
-
-    ``inputs`` and ``outputs`` share their first axis (length n); each piece passes
-    flat, contiguous views ``a[lo:hi].reshape(-1)`` to the kernels, in the order
-    inputs, scalars, outputs. Returns False if a non-finite input was met.
-    """
+    """Run ``_<kernel>_fast`` (then ``_exact`` where needed) on flat, contiguous arrays, in
+    the order inputs, scalars, outputs. Returns False if a non-finite input was met."""
     compiled = _require()
-    fast = getattr(compiled, f"_{kernel}_fast")
-    exact = getattr(compiled, f"_{kernel}_exact")
-
-    def piece(lo: int, hi: int) -> bool:
-        args = [a[lo:hi] for a in inputs] + list(scalars)
-        args += [out[lo:hi].reshape(-1) for out in outputs]
-        return not (fast(*args) and exact(*args) >= 0)
-
-    return all(_run_pieces(piece, _piece_bounds(inputs[0].shape[0])))
+    args = [*inputs, *scalars, *(out.reshape(-1) for out in outputs)]
+    if getattr(compiled, f"_{kernel}_fast")(*args) == 0:
+        return True  # no rare lane
+    return getattr(compiled, f"_{kernel}_exact")(*args) < 0
 
 
 def _flat_pair(
@@ -412,7 +367,8 @@ def classify(
     Returns
     -------
     ndarray of int8, shape (...)
-        Identical, bit for bit, to the numpy path (``out`` if given).
+        The numpy path's result (``out`` if given): the same regimes, eigenvalues to a
+        few ulps.
 
     Raises
     ------
@@ -441,7 +397,8 @@ def eigenvalues(
     Returns
     -------
     ndarray of complex128, shape (..., 2)
-        Identical, bit for bit, to the numpy path (``out`` if given).
+        The numpy path's result (``out`` if given): the same regimes, eigenvalues to a
+        few ulps.
     """
     fx, fv, shape = _flat_pair(ax, av)
     result, copy = _output(out, fx.size, np.complex128, 2)
@@ -451,75 +408,25 @@ def eigenvalues(
     return _delivered(result.reshape(shape + (2,)), out, copy)
 
 
-def spectrum(
-    ax: NDArray[Any],
-    av: NDArray[Any],
-    rtol: float,
-    out_regime: NDArray[np.int8] | None = None,
-    out_eigenvalues: NDArray[np.complex128] | None = None,
-) -> tuple[NDArray[np.int8], NDArray[np.complex128]]:
-    """Fused :func:`dampstab.regimes.spectrum`: :func:`classify` and :func:`eigenvalues`
-    in one pass over the inputs.
-
-    Parameters
-    ----------
-    ax, av : ndarray of float64, shape (...)
-        Broadcast against each other; finiteness is checked in the same pass.
-    rtol : float
-        Already validated.
-    out_regime : ndarray of int8, shape (...), optional
-    out_eigenvalues : ndarray of complex128, shape (..., 2), optional
-        Already validated (dtype, shape, no overlap); written in place.
-
-    Returns
-    -------
-    regime : ndarray of int8, shape (...)
-        Identical, bit for bit, to :func:`classify` (``out_regime`` if given).
-    eigenvalues : ndarray of complex128, shape (..., 2)
-        Identical, bit for bit, to :func:`eigenvalues` (``out_eigenvalues`` if given).
-
-    Raises
-    ------
-    InvalidParameterError
-        With the numpy path's message, if an entry is not finite (the outputs' contents
-        are then unspecified).
-    """
-    fx, fv, shape = _flat_pair(ax, av)
-    regime, copy_regime = _output(out_regime, fx.size, np.int8)
-    lam, copy_lam = _output(out_eigenvalues, fx.size, np.complex128, 2)
-    if not _run("spectrum", (fx, fv), (float(rtol),), (regime, lam.view(np.float64))):
-        _raise_not_finite(ax, av)
-    return (
-        _delivered(regime.reshape(shape), out_regime, copy_regime),
-        _delivered(lam.reshape(shape + (2,)), out_eigenvalues, copy_lam),
-    )
-
-
-def eigen_parts(
-    ax: NDArray[Any], av: NDArray[Any]
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
-    """Fused ``dampstab.regimes._eigen_parts``: ``(re1, re2, im, real)``, shape (...) each."""
-    fx, fv, shape = _flat_pair(ax, av)
-    n = fx.size
-    re1, re2, im = np.empty(n), np.empty(n), np.empty(n)
-    real = np.empty(n, dtype=np.bool_)
-    if not _run("eigen_parts", (fx, fv), (), (re1, re2, im, real)):
-        _raise_not_finite(ax, av)
-    return re1.reshape(shape), re2.reshape(shape), im.reshape(shape), real.reshape(shape)
-
-
 def _accepts(*arrays: Any) -> bool:
-    """Whether the kernels should take this call: numba present, float64 arrays, large enough.
+    """Whether the kernels should take this call: numba present, float64 arrays of at least
+    :data:`MIN_SIZE` elements, and the kernels loaded or :data:`IMPORT_AFTER` reached.
 
     Anything else (lists, scalars, other dtypes, small arrays) stays on the numpy path,
     which converts and validates it.
     """
+    global _numpy_elements
     if not AVAILABLE:
         return False
     if not all(isinstance(a, np.ndarray) and a.dtype == np.float64 for a in arrays):
         return False
-    if max(a.size for a in arrays) < MIN_SIZE:
+    size = max(a.size for a in arrays)
+    if size < MIN_SIZE:
         return False
+    if "dampstab._kernels_numba" not in sys.modules:
+        _numpy_elements += size
+        if _numpy_elements < IMPORT_AFTER:
+            return False
     try:
         _compiled()
     except ImportError:  # pragma: no cover - numba found but broken: stay on the numpy path
@@ -545,23 +452,3 @@ def try_eigenvalues(
 ) -> NDArray[np.complex128] | None:
     """:func:`eigenvalues` if the kernels take this call, else None."""
     return eigenvalues(a_x, a_v, out) if _accepts(a_x, a_v) else None
-
-
-def try_spectrum(
-    a_x: Any,
-    a_v: Any,
-    rtol: float,
-    out_regime: NDArray[np.int8] | None = None,
-    out_eigenvalues: NDArray[np.complex128] | None = None,
-) -> tuple[NDArray[np.int8], NDArray[np.complex128]] | None:
-    """:func:`spectrum` if the kernels take this call, else None."""
-    if not _accepts(a_x, a_v):
-        return None
-    return spectrum(a_x, a_v, rtol, out_regime, out_eigenvalues)
-
-
-def try_eigen_parts(
-    a_x: Any, a_v: Any
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]] | None:
-    """:func:`eigen_parts` if the kernels take this call, else None."""
-    return eigen_parts(a_x, a_v) if _accepts(a_x, a_v) else None

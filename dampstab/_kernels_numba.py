@@ -1,12 +1,11 @@
 """The numba side of :mod:`dampstab._kernels` (imported on first use, never at ``import dampstab``).
 
-Every function here mirrors, operation for operation, the numpy path of
+Every function here follows, operation for operation, the numpy path of
 :mod:`dampstab.regimes` -- with one exception, the rounding error of ``a_v²``, taken
 from a fused multiply-add instead of Dekker's splitting (``_scaled_discriminant``
-shows why the two are equal). See :mod:`dampstab._kernels` for the design and the
-bit-for-bit guarantee, and ``tests/test_kernels.py`` for the checks. Every kernel
-releases the GIL (``nogil``), so that :mod:`dampstab._kernels` can run the pieces of
-one large array on several threads.
+shows why the two agree). See :mod:`dampstab._kernels` for the design and what it
+pays, and ``tests/test_kernels.py`` for the checks. Every kernel releases the GIL
+(``nogil``), so that a caller's threads can run them concurrently.
 """
 
 from __future__ import annotations
@@ -89,7 +88,7 @@ if numba is not None:  # pragma: no branch - everything below needs numba
     def _scaled_discriminant(x_s: float, v_s: float) -> float:
         # dampstab.regimes._square_error_free gives p = fl(v_s²) and its error e = v_s² - p
         # by Dekker's splitting; here e is one fused multiply-add, fma(v_s, v_s, -p), which is
-        # exact whenever e is representable. The two agree bit for bit: on the scaled pair
+        # exact whenever e is representable. The two agree: on the scaled pair
         # (max(|v_s|, √|x_s|) in [1/2, 1)) Dekker's e is exact too unless |v_s| < 2**-480,
         # and then |e| < 2**-960 while |4 x_s| >= 1, so either e leaves (p + 4 x_s) + e at
         # p + 4 x_s. One instruction instead of eleven: 1.3-2x the kernels' throughput.
@@ -250,55 +249,4 @@ if numba is not None:  # pragma: no branch - everything below needs numba
                 return i
             re1, re2, im, _ = _eigen_exact_one(x, v)
             _store_complex_pair(out, i, re1, re2, im)
-        return -1
-
-    @_jit
-    def _spectrum_fast(ax: Any, av: Any, rtol: float, regime: Any, out: Any) -> int:
-        # _classify_fast and _eigenvalues_fast in one pass over the inputs: the regime into
-        # ``regime`` (int8, (n,)), the eigenvalues into ``out`` (the flat float64 view (4n,)).
-        # (Inlined, the two lanes' scaled pair and discriminant are one computation to LLVM.)
-        n_special = 0
-        for i in range(ax.size):
-            x = ax[i]
-            v = av[i]
-            k = _fast_exponent(x, v)
-            regime[i] = _classify_fast_one(x, v, k, rtol)
-            re1, re2, im, _ = _eigen_fast_one(x, v, k)
-            _store_complex_pair(out, i, re1, re2, im)
-            n_special += not _is_ordinary(k)
-        return n_special
-
-    @_jit
-    def _spectrum_exact(ax: Any, av: Any, rtol: float, regime: Any, out: Any) -> int:
-        for i in range(ax.size):
-            x = ax[i]
-            v = av[i]
-            if _is_ordinary(_fast_exponent(x, v)):
-                continue
-            if not (math.isfinite(x) and math.isfinite(v)):
-                return i
-            regime[i] = _classify_exact_one(x, v, rtol)
-            re1, re2, im, _ = _eigen_exact_one(x, v)
-            _store_complex_pair(out, i, re1, re2, im)
-        return -1
-
-    @_jit
-    def _eigen_parts_fast(ax: Any, av: Any, re1: Any, re2: Any, im: Any, real: Any) -> int:
-        n_special = 0
-        for i in range(ax.size):
-            k = _fast_exponent(ax[i], av[i])
-            re1[i], re2[i], im[i], real[i] = _eigen_fast_one(ax[i], av[i], k)
-            n_special += not _is_ordinary(k)
-        return n_special
-
-    @_jit
-    def _eigen_parts_exact(ax: Any, av: Any, re1: Any, re2: Any, im: Any, real: Any) -> int:
-        for i in range(ax.size):
-            x = ax[i]
-            v = av[i]
-            if _is_ordinary(_fast_exponent(x, v)):
-                continue
-            if not (math.isfinite(x) and math.isfinite(v)):
-                return i
-            re1[i], re2[i], im[i], real[i] = _eigen_exact_one(x, v)
         return -1

@@ -290,8 +290,9 @@ def classify(
     ``a_v → s a_v`` keeps the regime) and valid over the whole float range.
 
     With numba installed, float64 arrays of 4096 elements or more take one fused
-    pass (:mod:`dampstab._kernels`), split over :func:`dampstab.get_num_threads`
-    threads from 2**17 elements per thread; the result is bit for bit the same.
+    pass (:mod:`dampstab._kernels`; 35-70× the numpy path at 10⁶-10⁷ pairs, once a
+    process has sent 2²³ elements through numpy, which repays numba's import): the
+    same regimes.
 
     Examples
     --------
@@ -306,7 +307,7 @@ def classify(
     if rtol_arr.ndim or rtol_arr < 0:
         raise InvalidParameterError(f"rtol must be a scalar >= 0, got {rtol!r}")
     # Large float64 arrays with numba installed: one fused pass, validation included,
-    # bit-for-bit this function's numpy path (dampstab._kernels, tests/test_kernels.py).
+    # the same result as this function's numpy path (dampstab._kernels, tests/test_kernels.py).
     target = _checked_out(out, a_x, a_v, np.int8)
     fused = _kernels.try_classify(a_x, a_v, float(rtol_arr), target)
     if fused is not None:
@@ -336,9 +337,6 @@ def _eigen_parts(
 
     For real roots (``real``) λ1 ≥ λ2 and im = 0; for complex roots re1 = re2 = a_v/2.
     """
-    fused = _kernels.try_eigen_parts(ax, av)  # see classify
-    if fused is not None:
-        return fused
     ax_s, av_s, k = _scaled(ax, av)
     d = _scaled_discriminant(ax_s, av_s)
     real = d >= 0
@@ -383,8 +381,8 @@ def eigenvalues(
     two, the discriminant is computed error-free (Kahan), the larger-magnitude
     root comes from the formula and the smaller from ``λ1·λ2 = −a_x``. Compare
     LAPACK, whose eigenvalues of an exactly critical matrix are split by about
-    ``√eps`` or come back complex. Large float64 arrays take the fused, threaded
-    pass described in :func:`classify`, with bit-for-bit the same result.
+    ``√eps`` or come back complex. Large float64 arrays take the fused pass
+    described in :func:`classify`, with the same result to a few ulps.
 
     Examples
     --------
@@ -433,9 +431,8 @@ def spectrum(
 ) -> Spectrum:
     """The regime and the eigenvalues of ``x'' = a_x x + a_v v`` in one call.
 
-    The same values, bit for bit, as :func:`classify` and :func:`eigenvalues`
-    called one after the other -- in one pass over the inputs where those take
-    two, for large arrays.
+    The values of :func:`classify` and :func:`eigenvalues` called one after the
+    other.
 
     Parameters
     ----------
@@ -464,13 +461,9 @@ def spectrum(
 
     Notes
     -----
-    With numba installed, float64 arrays of 4096 elements or more take one fused,
-    threaded pass (:mod:`dampstab._kernels`) that reads each ``(a_x, a_v)`` once
-    and writes both results, where the two separate calls read the 160 MB of
-    inputs of 10⁷ pairs twice: 1.05-1.3× their speed with fresh results, 1.3-1.9×
-    with ``out`` (measured on two cores). With fresh results most of the time is
-    the operating system's zeroing of the 330 MB of new pages, which ``out``
-    avoids when the arrays are reused across calls.
+    It is the two calls, validated first. (A numba kernel computing both in one pass
+    over the inputs was 1.17-1.35× the two calls' kernels at 10⁶-10⁷ pairs, below the
+    1.5× an optimization must pay, and was deleted.)
 
     Examples
     --------
@@ -497,12 +490,6 @@ def spectrum(
     lam_target = _checked_out(out_lam, a_x, a_v, np.complex128, (2,))
     if regime_target is not None and lam_target is not None and _overlap(regime_target, lam_target):
         raise InvalidParameterError("the two arrays of out must not share memory")
-    fused = _kernels.try_spectrum(a_x, a_v, float(rtol_arr), regime_target, lam_target)
-    if fused is not None:
-        return Spectrum(
-            out_regime if out_regime is not None else fused[0],
-            out_lam if out_lam is not None else fused[1],
-        )
     # (everything is validated: the two calls below cannot fail half-way)
     return Spectrum(
         classify(a_x, a_v, float(rtol_arr), out=out_regime),

@@ -169,24 +169,3 @@ def test_python_m_and_console_script_agree():
     b = run("--ax", "-1", "--av", "-1", "--json")
     assert a.returncode == b.returncode == 0
     assert json.loads(a.stdout) == json.loads(b.stdout)
-
-
-def test_a_bad_thread_count_in_the_environment_is_one_line_exit_2(tmp_path):
-    pytest.importorskip("numba")  # only the fused kernels read it
-    import os
-
-    from dampstab import _kernels
-
-    if not _kernels.AVAILABLE:
-        pytest.skip("dampstab kernels disabled")
-    batch = tmp_path / "big.csv"
-    batch.write_text("ax,av\n" + "".join(f"-{1 + i / 1e4},-0.5\n" for i in range(5000)))
-    proc = subprocess.run(
-        [sys.executable, "-m", "dampstab", "classify", "--csv", str(batch), "--json"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env={**os.environ, "DAMPSTAB_NUM_THREADS": "many"},
-    )
-    assert_one_line_error(proc, "DAMPSTAB_NUM_THREADS", "positive integer", "'many'")
-    assert proc.stdout == ""

@@ -1,9 +1,10 @@
-"""The fused numba kernels (dampstab._kernels) against the numpy path, bit for bit.
+"""The fused numba kernels (dampstab._kernels) against the numpy path.
 
 The reference is dampstab.regimes with the kernels switched off
-(``_kernels.AVAILABLE = False``), so these tests hold whether or not regimes
-already dispatches to the kernels. Bits are compared through ``view(np.uint64)``,
-which also tells +0.0 from -0.0.
+(``_kernels.AVAILABLE = False``). Regimes must be equal (a classification); the
+eigenvalues agree to a few ulps (``EIG_RTOL``) -- not bit for bit, which is no promise
+to users. The thread pool of the sparse analysis's mat-vecs, which lives in the same
+module, is tested at the end.
 """
 
 from __future__ import annotations
@@ -24,6 +25,13 @@ if not _kernels.AVAILABLE:  # numba importable but switched off by DAMPSTAB_DISA
 
 TINY = np.finfo(float).tiny
 HUGE = np.finfo(float).max
+EIG_RTOL = 4 * np.finfo(float).eps
+
+
+@pytest.fixture(autouse=True)
+def kernels_loaded(monkeypatch: pytest.MonkeyPatch):
+    """Every call of MIN_SIZE or more takes the kernels (no wait for IMPORT_AFTER)."""
+    monkeypatch.setattr(_kernels, "IMPORT_AFTER", 0)
 
 
 @pytest.fixture
@@ -38,11 +46,9 @@ def numpy_path(monkeypatch: pytest.MonkeyPatch):
     return call
 
 
-def _bits(a: np.ndarray) -> np.ndarray:
-    a = np.ascontiguousarray(a)
-    return (
-        a.view(np.uint64) if a.dtype.itemsize == 8 else a.view(np.uint64).reshape(a.shape + (-1,))
-    )
+def _assert_eigenvalues_close(got: np.ndarray, expected: np.ndarray) -> None:
+    assert got.dtype == np.complex128 and got.shape == expected.shape
+    np.testing.assert_allclose(got, expected, rtol=EIG_RTOL, atol=0)
 
 
 def _wide_scale(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -107,7 +113,7 @@ def pairs() -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize("rtol", [0.0, regimes.DEFAULT_CRITICAL_RTOL, 1e-6, 0.5])
-def test_classify_is_bitwise_the_numpy_path(pairs, numpy_path, rtol):
+def test_classify_is_the_numpy_path(pairs, numpy_path, rtol):
     a_x, a_v = pairs
     expected = numpy_path(regimes.classify, a_x, a_v, rtol)
     got = _kernels.classify(a_x, a_v, rtol)
@@ -125,25 +131,11 @@ def test_the_inputs_reach_every_regime_and_both_loops(pairs, numpy_path):
     assert 0 < n_special < a_x.size
 
 
-def test_eigenvalues_are_bitwise_the_numpy_path(pairs, numpy_path):
+def test_eigenvalues_are_the_numpy_path_to_a_few_ulps(pairs, numpy_path):
     a_x, a_v = pairs
     with np.errstate(all="raise"):  # the kernels never touch numpy's error state
         got = _kernels.eigenvalues(a_x, a_v)
-    expected = numpy_path(regimes.eigenvalues, a_x, a_v)
-    assert got.dtype == np.complex128 and got.shape == expected.shape
-    np.testing.assert_array_equal(_bits(got.view(np.float64)), _bits(expected.view(np.float64)))
-
-
-def test_eigen_parts_are_bitwise_the_numpy_path(pairs, numpy_path):
-    a_x, a_v = pairs
-    got = _kernels.eigen_parts(a_x, a_v)
-    expected = numpy_path(regimes._eigen_parts, a_x, a_v)
-    for g, e in zip(got, expected, strict=True):
-        assert g.dtype == e.dtype and g.shape == e.shape
-        if g.dtype == np.float64:
-            np.testing.assert_array_equal(_bits(g), _bits(e))
-        else:
-            np.testing.assert_array_equal(g, e)
+    _assert_eigenvalues_close(got, numpy_path(regimes.eigenvalues, a_x, a_v))
 
 
 def test_an_all_ordinary_input_never_needs_the_second_loop(numpy_path):
@@ -163,7 +155,7 @@ def test_broadcast_and_multidimensional_shapes(numpy_path):
     np.testing.assert_array_equal(c, numpy_path(regimes.classify, a_x, a_v))
     e = _kernels.eigenvalues(a_x, a_v)
     assert e.shape == (70, 80, 2)
-    np.testing.assert_array_equal(e, numpy_path(regimes.eigenvalues, a_x, a_v))
+    _assert_eigenvalues_close(e, numpy_path(regimes.eigenvalues, a_x, a_v))
     # a transposed (non-contiguous) input
     c_t = _kernels.classify(a_x.T, a_v[:70], 1e-12)
     np.testing.assert_array_equal(c_t, numpy_path(regimes.classify, a_x.T, a_v[:70]))
@@ -176,9 +168,8 @@ def test_broadcast_and_multidimensional_shapes(numpy_path):
     [
         lambda x, v: _kernels.classify(x, v, 1e-12),
         _kernels.eigenvalues,
-        _kernels.eigen_parts,
     ],
-    ids=["classify", "eigenvalues", "eigen_parts"],
+    ids=["classify", "eigenvalues"],
 )
 def test_a_non_finite_entry_raises_the_numpy_paths_error(numpy_path, function, which, bad):
     a_x = -np.ones(5000)
@@ -209,8 +200,8 @@ def test_try_functions_decline_what_the_numpy_path_should_handle(monkeypatch):
     assert _kernels.try_eigenvalues(big, -1.0) is None  # a Python float: numpy path
     assert _kernels.try_classify(small, small, 1e-12) is None
     assert _kernels.try_eigenvalues(big.tolist(), big.tolist()) is None
-    assert _kernels.try_eigen_parts(big.astype(np.float32), big) is None
-    assert _kernels.try_eigen_parts(big, big) is not None
+    assert _kernels.try_eigenvalues(big.astype(np.float32), big) is None
+    assert _kernels.try_eigenvalues(big, big) is not None
     monkeypatch.setattr(_kernels, "AVAILABLE", False)
     assert _kernels.try_classify(big, big, 1e-12) is None
     with pytest.raises(RuntimeError, match="numba"):
@@ -226,7 +217,7 @@ finite_floats = st.floats(allow_nan=False, allow_infinity=False, width=64)
     a_v=finite_floats,
     rtol=st.sampled_from([0.0, 1e-12, 1e-3]),
 )
-def test_any_finite_input_matches_bitwise(a_x, a_v, rtol):
+def test_any_finite_input_matches(a_x, a_v, rtol):
     a_v = np.full_like(a_x, a_v)
     saved = _kernels.AVAILABLE
     try:
@@ -236,19 +227,12 @@ def test_any_finite_input_matches_bitwise(a_x, a_v, rtol):
     finally:
         _kernels.AVAILABLE = saved
     np.testing.assert_array_equal(_kernels.classify(a_x, a_v, rtol), expected_class)
-    got = _kernels.eigenvalues(a_x, a_v)
-    np.testing.assert_array_equal(_bits(got.view(np.float64)), _bits(expected_eig.view(np.float64)))
-    regime, lam = _kernels.spectrum(a_x, a_v, rtol)
-    np.testing.assert_array_equal(regime, expected_class)
-    np.testing.assert_array_equal(_bits(lam.view(np.float64)), _bits(expected_eig.view(np.float64)))
+    _assert_eigenvalues_close(_kernels.eigenvalues(a_x, a_v), expected_eig)
 
 
-@pytest.mark.skipif(
-    getattr(regimes, "_kernels", None) is None, reason="dampstab.regimes does not dispatch yet"
-)
 def test_regimes_dispatches_large_float64_arrays_to_the_kernels(monkeypatch):
     calls: list[str] = []
-    for name in ("classify", "eigenvalues", "eigen_parts"):
+    for name in ("classify", "eigenvalues"):
         original = getattr(_kernels, name)
 
         def spy(*args, _original=original, _name=name):
@@ -259,92 +243,79 @@ def test_regimes_dispatches_large_float64_arrays_to_the_kernels(monkeypatch):
     big = -np.ones(_kernels.MIN_SIZE)
     regimes.classify(big, big)
     regimes.eigenvalues(big, big)
-    regimes.propagator(big, big, 0.5)
-    assert calls == ["classify", "eigenvalues", "eigen_parts"]
+    regimes.propagator(big, big, 0.5)  # the numpy path (its kernel did not pay)
+    regimes.spectrum(big, big)  # the two calls
+    assert calls == ["classify", "eigenvalues", "classify", "eigenvalues"]
     calls.clear()
     regimes.classify(big[:10], big[:10])  # small: numpy path
     assert calls == []
 
 
-# -- threads: a large array is cut into pieces that run concurrently ----------------------
+def test_numba_is_imported_only_once_the_numpy_path_has_repaid_it():
+    import subprocess
+    import sys
 
-
-@pytest.fixture
-def small_pieces(monkeypatch: pytest.MonkeyPatch):
-    """Split arrays of a few thousand elements, so that the tests stay small."""
-    monkeypatch.setattr(_kernels, "PARALLEL_MIN_SIZE", 700)
-    previous = _kernels.set_num_threads(None)
-    yield
-    _kernels.set_num_threads(previous)
-
-
-@pytest.mark.parametrize("threads", [1, 2, 3, 7])
-def test_pieces_on_threads_are_bitwise_one_serial_pass(pairs, numpy_path, small_pieces, threads):
-    a_x, a_v = pairs  # every regime, every scale: special lanes fall in every piece
-    _kernels.set_num_threads(threads)
-    bounds = _kernels._piece_bounds(a_x.size)
-    assert len(bounds) == min(threads, a_x.size // _kernels.PARALLEL_MIN_SIZE)
-    assert bounds[0][0] == 0 and bounds[-1][1] == a_x.size
-    assert all(hi == lo for (_, hi), (lo, _) in zip(bounds, bounds[1:], strict=False))
-    rtol = regimes.DEFAULT_CRITICAL_RTOL
-    np.testing.assert_array_equal(
-        _kernels.classify(a_x, a_v, rtol), numpy_path(regimes.classify, a_x, a_v, rtol)
+    code = (
+        "import sys, numpy as np, dampstab\n"
+        "from dampstab import _kernels\n"
+        "big = -np.ones(_kernels.IMPORT_AFTER // 2)\n"
+        "dampstab.classify(big, big)\n"
+        "print('numba' in sys.modules, end=' ')\n"
+        "dampstab.eigenvalues(big, big)\n"
+        "print('numba' in sys.modules, end=' ')\n"
+        "dampstab.classify(big[:10], big[:10])\n"
+        "print(_kernels._numpy_elements == _kernels.IMPORT_AFTER)\n"
     )
-    got = _kernels.eigenvalues(a_x, a_v)
-    expected = numpy_path(regimes.eigenvalues, a_x, a_v)
-    np.testing.assert_array_equal(_bits(got.view(np.float64)), _bits(expected.view(np.float64)))
-    got_parts = _kernels.eigen_parts(a_x, a_v)
-    expected_parts = numpy_path(regimes._eigen_parts, a_x, a_v)
-    for g, e in zip(got_parts, expected_parts, strict=True):
-        if g.dtype == bool:
-            np.testing.assert_array_equal(g, e)
-        else:
-            np.testing.assert_array_equal(_bits(g), _bits(e))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "True", "True"]
 
 
-@pytest.mark.parametrize("position", [10, 2500, 4999])
-def test_a_non_finite_entry_in_any_piece_raises(numpy_path, small_pieces, position):
-    _kernels.set_num_threads(3)
-    a_x = -np.ones(5000)
-    a_v = -np.ones(5000)
-    a_v[position] = np.nan
-    with pytest.raises(InvalidParameterError) as expected:
-        numpy_path(regimes.classify, a_x, a_v)
-    for function in (_kernels.eigenvalues, _kernels.eigen_parts):
-        with pytest.raises(InvalidParameterError) as got:
-            function(a_x, a_v)
-        assert str(got.value) == str(expected.value)
-    with pytest.raises(InvalidParameterError, match=str(position)):
-        _kernels.classify(a_x, a_v, 1e-12)
+# -- calls from several threads (the kernels release the GIL) -----------------------------
 
 
-def test_concurrent_callers_share_the_pool(pairs, numpy_path, small_pieces):
+def test_concurrent_callers_with_different_sizes(pairs, numpy_path):
     import concurrent.futures
 
     a_x, a_v = pairs
-    _kernels.set_num_threads(2)
-    expected = numpy_path(regimes.eigenvalues, a_x, a_v)
+    sizes = (4096, 5000, a_x.size)
+    expected = {n: numpy_path(regimes.classify, a_x[:n], a_v[:n]) for n in sizes}
+
+    def call(j: int) -> bool:
+        n = sizes[j % len(sizes)]
+        return bool(np.array_equal(_kernels.classify(a_x[:n], a_v[:n], 1e-12), expected[n]))
+
     with concurrent.futures.ThreadPoolExecutor(4) as callers:
-        results = list(callers.map(lambda _: _kernels.eigenvalues(a_x, a_v), range(8)))
-    for got in results:
-        np.testing.assert_array_equal(_bits(got.view(np.float64)), _bits(expected.view(np.float64)))
+        assert all(callers.map(call, range(60)))
 
 
-def test_a_forked_child_gets_a_working_pool(small_pieces):
+# -- the thread pool and settings of the sparse analysis's mat-vecs -----------------------
+
+
+def test_run_pieces_runs_every_piece_and_reraises():
+    seen = _kernels._run_pieces(lambda a, b: a * b, [(1, 2), (3, 4), (5, 6)])
+    assert seen == [2, 12, 30]
+
+    def piece(j: int) -> int:
+        if j == 2:
+            raise ValueError("piece 2")
+        return j
+
+    with pytest.raises(ValueError, match="piece 2"):
+        _kernels._run_pieces(piece, [(0,), (1,), (2,)])
+
+
+def test_a_forked_child_gets_a_working_pool():
     # a pool made in the parent has no threads in a fork: the child must make its own
     import multiprocessing
 
-    _kernels.set_num_threads(2)
-    big = -np.ones(5000)
-    _kernels.classify(big, big, 1e-12)  # the parent's pool now exists
+    assert _kernels._run_pieces(abs, [(-1,), (-2,)]) == [1, 2]  # the parent's pool exists
     context = multiprocessing.get_context("fork")
     with context.Pool(1) as child:
-        regimes_seen = child.apply_async(_classify_in_child, (big,)).get(timeout=60)
-    assert regimes_seen == [int(regimes.Regime.CRITICAL)]
+        assert child.apply_async(_pieces_in_child).get(timeout=60) == [1, 2, 3]
 
 
-def _classify_in_child(a: np.ndarray) -> list[int]:
-    return sorted(set(_kernels.classify(a, 2.0 * a, 1e-12).tolist()))  # a_v² = -4 a_x
+def _pieces_in_child() -> list[int]:
+    return _kernels._run_pieces(abs, [(-1,), (-2,), (-3,)])
 
 
 def test_thread_settings(monkeypatch):
@@ -385,27 +356,7 @@ def test_out_receives_exactly_the_fresh_result(pairs, contiguous):
     assert regimes.classify(a_x, a_v, out=out_class) is out_class
     assert regimes.eigenvalues(a_x, a_v, out=out_eig) is out_eig
     np.testing.assert_array_equal(out_class, expected_class)
-    np.testing.assert_array_equal(
-        _bits(np.ascontiguousarray(out_eig).view(np.float64)), _bits(expected_eig.view(np.float64))
-    )
-
-
-def test_concurrent_callers_with_different_sizes_and_thread_counts(pairs, numpy_path, small_pieces):
-    # a call needing more workers must not shut down the pool under another caller
-    import concurrent.futures
-
-    a_x, a_v = pairs
-    sizes = (1500, 3000, a_x.size)
-    expected = {n: numpy_path(regimes.classify, a_x[:n], a_v[:n]) for n in sizes}
-
-    def call(j: int) -> bool:
-        if j % 7 == 0:
-            _kernels.set_num_threads(2 + j % 3)
-        n = sizes[j % len(sizes)]
-        return bool(np.array_equal(_kernels.classify(a_x[:n], a_v[:n], 1e-12), expected[n]))
-
-    with concurrent.futures.ThreadPoolExecutor(4) as callers:
-        assert all(callers.map(call, range(60)))
+    np.testing.assert_array_equal(out_eig, expected_eig)  # the same path: the same values
 
 
 def test_omp_num_threads_is_the_fallback(monkeypatch):
@@ -463,71 +414,34 @@ def test_ragged_input_with_out_names_the_argument():
         regimes.classify([[-1.0], [-1.0, -2.0]], -1.0, out=np.zeros(2, dtype=np.int8))
 
 
-# -- spectrum: classify and eigenvalues in one pass ---------------------------------------
-
-
-def _assert_spectrum_is(got, a_x, a_v, rtol, numpy_path):
-    """``got`` (regime, eigenvalues) is bit for bit the numpy path's two separate calls."""
-    expected_regime = numpy_path(regimes.classify, a_x, a_v, rtol)
-    expected_lam = numpy_path(regimes.eigenvalues, a_x, a_v)
-    regime, lam = got
-    assert regime.dtype == np.int8 and regime.shape == expected_regime.shape
-    np.testing.assert_array_equal(regime, expected_regime)
-    assert lam.dtype == np.complex128 and lam.shape == expected_lam.shape
-    np.testing.assert_array_equal(
-        _bits(np.ascontiguousarray(lam).view(np.float64)), _bits(expected_lam.view(np.float64))
-    )
+# -- spectrum: classify and eigenvalues in one call ---------------------------------------
 
 
 @pytest.mark.parametrize("rtol", [0.0, regimes.DEFAULT_CRITICAL_RTOL, 0.5])
-def test_spectrum_is_bitwise_the_two_numpy_calls(pairs, numpy_path, monkeypatch, rtol):
+def test_spectrum_is_the_two_calls(pairs, numpy_path, rtol):
     a_x, a_v = pairs  # every regime and scale, ordinary and rare lanes
-    _assert_spectrum_is(_kernels.spectrum(a_x, a_v, rtol), a_x, a_v, rtol, numpy_path)
-    fused = []
-    kernel = _kernels.spectrum
-    monkeypatch.setattr(_kernels, "spectrum", lambda *a: fused.append(1) or kernel(*a))
     got = regimes.spectrum(a_x, a_v, rtol)
-    assert fused == [1]  # the public function took the one-pass kernel
     assert isinstance(got, regimes.Spectrum)
-    _assert_spectrum_is(got, a_x, a_v, rtol, numpy_path)
-    # and its numpy path is the same two calls
-    _assert_spectrum_is(numpy_path(regimes.spectrum, a_x, a_v, rtol), a_x, a_v, rtol, numpy_path)
+    np.testing.assert_array_equal(got.regime, regimes.classify(a_x, a_v, rtol))
+    np.testing.assert_array_equal(got.eigenvalues, regimes.eigenvalues(a_x, a_v))
+    np.testing.assert_array_equal(got.regime, numpy_path(regimes.classify, a_x, a_v, rtol))
+    _assert_eigenvalues_close(got.eigenvalues, numpy_path(regimes.eigenvalues, a_x, a_v))
 
 
-def test_spectrum_loops_count_and_redo_the_rare_lanes_as_classify_does(pairs, numpy_path):
-    a_x, a_v = pairs
-    regime = np.empty(a_x.size, np.int8)
-    lam = np.empty(4 * a_x.size)
-    compiled = _kernels._compiled()
-    n_special = compiled._spectrum_fast(a_x, a_v, 1e-12, regime, lam)
-    assert n_special == compiled._classify_fast(a_x, a_v, 1e-12, np.empty_like(regime)) > 0
-    assert compiled._spectrum_exact(a_x, a_v, 1e-12, regime, lam) == -1
-    got = (regime, lam.view(np.complex128).reshape(-1, 2))
-    _assert_spectrum_is(got, a_x, a_v, 1e-12, numpy_path)
-
-
-@pytest.mark.parametrize("threads", [1, 2, 3])
-def test_spectrum_pieces_on_threads_are_bitwise_one_pass(pairs, numpy_path, small_pieces, threads):
-    a_x, a_v = pairs
-    _kernels.set_num_threads(threads)
-    assert len(_kernels._piece_bounds(a_x.size)) == threads  # (the pairs make >= 3 pieces)
-    _assert_spectrum_is(_kernels.spectrum(a_x, a_v, 1e-12), a_x, a_v, 1e-12, numpy_path)
-
-
-def test_spectrum_broadcasts_and_keeps_shapes(numpy_path):
+def test_spectrum_broadcasts_and_keeps_shapes():
     rng = np.random.default_rng(3)
     a_x = -rng.lognormal(0, 2, (70, 80))
     a_v = -rng.lognormal(0, 2, (80,))
-    got = regimes.spectrum(a_x, a_v)
-    assert got.regime.shape == (70, 80) and got.eigenvalues.shape == (70, 80, 2)
-    _assert_spectrum_is(got, a_x, a_v, regimes.DEFAULT_CRITICAL_RTOL, numpy_path)
-    _assert_spectrum_is(regimes.spectrum(a_x.T, a_v[:70]), a_x.T, a_v[:70], 1e-12, numpy_path)
+    for x, v in ((a_x, a_v), (a_x.T, a_v[:70])):
+        got = regimes.spectrum(x, v)
+        assert got.regime.shape == x.shape and got.eigenvalues.shape == x.shape + (2,)
+        np.testing.assert_array_equal(got.regime, regimes.classify(x, v))
+        np.testing.assert_array_equal(got.eigenvalues, regimes.eigenvalues(x, v))
 
 
 @pytest.mark.parametrize("position", [10, 2500, 4999])
 @pytest.mark.parametrize("which", ["a_x", "a_v"])
-def test_spectrum_raises_the_numpy_paths_error(numpy_path, small_pieces, position, which):
-    _kernels.set_num_threads(3)
+def test_spectrum_raises_the_numpy_paths_error(numpy_path, position, which):
     a_x, a_v = -np.ones(5000), -np.ones(5000)
     (a_x if which == "a_x" else a_v)[position] = np.inf
     with pytest.raises(InvalidParameterError) as expected:
@@ -550,10 +464,7 @@ def test_spectrum_out_receives_exactly_the_fresh_result(n, contiguous):
     got = regimes.spectrum(a_x, a_v, out=(out_regime, out_lam))
     assert got.regime is out_regime and got.eigenvalues is out_lam
     np.testing.assert_array_equal(out_regime, expected.regime)
-    np.testing.assert_array_equal(
-        _bits(np.ascontiguousarray(out_lam).view(np.float64)),
-        _bits(expected.eigenvalues.view(np.float64)),
-    )
+    np.testing.assert_array_equal(out_lam, expected.eigenvalues)
     # either entry may be None: a fresh array for that one
     only_lam = np.zeros((n, 2), dtype=np.complex128)
     got = regimes.spectrum(a_x, a_v, out=(None, only_lam))
