@@ -43,6 +43,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
+from matplotlib.ticker import NullFormatter
 from numpy.typing import ArrayLike, NDArray
 
 from dampstab._validation import InvalidParameterError, as_finite_array, as_finite_float
@@ -70,6 +71,15 @@ __all__ = [
     "MAX_TRAJECTORY_TIME",
     "stable_steps",
     "work_precision",
+    "work_precision_by_family",
+    "accuracy_by_family",
+    "trajectories_by_family",
+    "trajectory",
+    "FAMILIES",
+    "COINCIDE_RTOL",
+    "method_family",
+    "group_by_family",
+    "coinciding",
     "ACCURACY_QUANTITIES",
 ]
 
@@ -185,6 +195,161 @@ def _get(candidate: Any, key: str) -> Any:
     if isinstance(candidate, Mapping):
         return candidate[key]
     return getattr(candidate, key)
+
+
+# --------------------------------------------------------------------------- families and labels
+
+#: The method families the comparison figures group by, in display order. A method's
+#: family comes from its integrator class' metadata (:func:`method_family`).
+FAMILIES: tuple[str, ...] = ("explicit", "symplectic and central", "Newmark / α", "implicit")
+
+#: Line styles cycled within a family panel, so close curves stay distinguishable.
+_FAMILY_LINESTYLES = ("-", "--", "-.", ":")
+
+#: Curves whose largest relative difference is below this are drawn once, labelled
+#: ``a = b`` (:func:`coinciding`).
+COINCIDE_RTOL: float = 1e-9
+
+
+def method_family(name: str) -> str:
+    """The family of an integrator, from its class' metadata.
+
+    ``"symplectic and central"`` for an explicit symplectic method (symplectic Euler,
+    central difference, Verlet); ``"Newmark / α"`` for the other members of the Newmark
+    module (trapezoidal, linear acceleration, HHT, generalized-α); ``"implicit"`` for the
+    other implicit methods (backward Euler, BDF2, implicit midpoint); ``"explicit"``
+    otherwise (forward Euler, the Runge–Kutta methods, unknown names).
+
+    Examples
+    --------
+    >>> method_family("rk4"), method_family("verlet"), method_family("hht")
+    ('explicit', 'symplectic and central', 'Newmark / α')
+    """
+    try:
+        from dampstab.integrators import METHODS
+    except ImportError:  # pragma: no cover - the integrators are part of the package
+        return FAMILIES[0]
+    cls = METHODS.get(name)
+    if cls is None:
+        return FAMILIES[0]
+    implicit = bool(getattr(cls, "implicit", False))
+    if bool(getattr(cls, "symplectic", False)) and not implicit:
+        return FAMILIES[1]
+    if cls.__module__.endswith(".newmark"):
+        return FAMILIES[2]
+    return FAMILIES[3] if implicit else FAMILIES[0]
+
+
+def group_by_family(methods: Iterable[str]) -> dict[str, list[str]]:
+    """``{family: [methods]}`` in :data:`FAMILIES` order, only the families present."""
+    methods = list(dict.fromkeys(methods))
+    groups = {f: [m for m in methods if method_family(m) == f] for f in FAMILIES}
+    return {f: ms for f, ms in groups.items() if ms}
+
+
+def coinciding(curves: Mapping[str, ArrayLike], rtol: float = COINCIDE_RTOL) -> list[list[str]]:
+    """Group curves that coincide: largest relative difference below ``rtol``.
+
+    Two curves coincide when they have the same shape, the same non-finite entries
+    and ``|a − b| ≤ rtol·max(|a|, |b|)`` elsewhere. Groups keep the order of ``curves``
+    (a group is listed at its first member).
+
+    Examples
+    --------
+    >>> coinciding({"a": [1.0, 2.0], "b": [1.0, 2.0 + 1e-12], "c": [1.0, 3.0]})
+    [['a', 'b'], ['c']]
+    """
+    arrays = {n: np.asarray(v, dtype=float) for n, v in curves.items()}
+    groups: list[list[str]] = []
+    for name, y in arrays.items():
+        for group in groups:
+            ref = arrays[group[0]]
+            if ref.shape != y.shape:
+                continue
+            finite = np.isfinite(ref)
+            if not np.array_equal(finite, np.isfinite(y)):
+                continue
+            if not np.array_equal(ref[~finite], y[~finite], equal_nan=True):
+                continue
+            a, b = ref[finite], y[finite]
+            scale = np.maximum(np.abs(a), np.abs(b))
+            if np.all(np.abs(a - b) <= rtol * scale):
+                group.append(name)
+                break
+        else:
+            groups.append([name])
+    return groups
+
+
+def _group_label(group: Sequence[str]) -> str:
+    return " = ".join(group)
+
+
+def _label_ends(
+    ax: Axes,
+    items: Sequence[tuple[float, float, str, str]],
+    *,
+    fontsize: float = 8.0,
+    side: str = "right",
+) -> None:
+    """Direct labels: each ``(x, y, text, colour)`` written beside its line's end point.
+
+    The axes limits must be final. Labels are spread vertically so that none overlaps
+    the next (in display units), and they may extend past the axes (constrained layout
+    makes room for them).
+    """
+    if not items:
+        return
+    fig = ax.figure
+    xmin, xmax = ax.get_xlim()
+    ymin, ymax = ax.get_ylim()
+    rows = []
+    for x, y, text, color in items:
+        if not (math.isfinite(x) and math.isfinite(y)):
+            continue
+        x = min(max(x, min(xmin, xmax)), max(xmin, xmax))
+        y = min(max(y, min(ymin, ymax)), max(ymin, ymax))
+        px, py = ax.transData.transform((x, y))
+        rows.append([px, py, x, y, text, color])
+    if not rows:
+        return
+    rows.sort(key=lambda r: r[1])
+    step = 1.25 * fontsize * fig.dpi / 72.0 * 1.0
+    heights = [step * (1 + r[4].count("\n")) for r in rows]
+    placed = [rows[0][1]]
+    for i in range(1, len(rows)):
+        placed.append(max(rows[i][1], placed[-1] + 0.5 * (heights[i - 1] + heights[i])))
+    # shift the stack down if it ran over the top, keeping the spacing
+    _, top = ax.transAxes.transform((0.0, 1.0))
+    overflow = placed[-1] - (top + 0.5 * step)
+    if overflow > 0:
+        placed = [p - overflow for p in placed]
+    for row, py in zip(rows, placed, strict=True):
+        px, py0, x, y, text, color = row
+        ax.annotate(
+            text,
+            (x, y),
+            xytext=(5 if side == "right" else -5, (py - py0) * 72.0 / fig.dpi),
+            textcoords="offset points",
+            ha="left" if side == "right" else "right",
+            va="center",
+            fontsize=fontsize,
+            color=color,
+            annotation_clip=False,
+            arrowprops=(
+                {"arrowstyle": "-", "color": color, "lw": 0.5, "alpha": 0.6}
+                if abs(py - py0) > 0.5 * step
+                else None
+            ),
+        )
+
+
+def _last_finite(x: NDArray[np.float64], y: NDArray[np.float64]) -> tuple[float, float]:
+    ok = np.isfinite(x) & np.isfinite(y)
+    if not np.any(ok):
+        return math.nan, math.nan
+    i = int(np.flatnonzero(ok)[-1])
+    return float(x[i]), float(y[i])
 
 
 def new_figure(figsize: tuple[float, float] = (6.4, 4.8)) -> Figure:
@@ -497,10 +662,17 @@ def mode_spectrum(
     a_x: ArrayLike,
     a_v: ArrayLike,
     *,
-    title: str = "Scene mode spectrum on the regime map",
+    title: str = "Scene modes: damping ratio against natural frequency",
     ax: Axes | None = None,
 ) -> Axes:
-    """Every mode's (a_x, a_v) of a scene on a symmetric-log regime map.
+    """Every mode of a scene as a point (ω_n, ζ), coloured by regime, with the counts.
+
+    A scene's modes lie on one curve of the (a_x, a_v) plane (Rayleigh damping: a
+    line), so they are drawn where they spread out: natural frequency ``ω_n = √(−a_x)``
+    (log axis) against damping ratio ``ζ = −a_v/(2ω_n)`` (symmetric-log axis, so
+    undamped modes sit on ζ = 0), with the critical line ζ = 1. The legend gives the
+    number of modes per regime; free and ill-posed modes (no ω_n) are counted in it
+    but not drawn.
 
     Parameters
     ----------
@@ -513,17 +685,57 @@ def mode_spectrum(
     -------
     Axes
     """
-    n = np.size(a_x)
-    size = 40.0 if n < 30 else 14.0
-    return regime_map(
-        a_x,
-        a_v,
-        symlog=True,
-        marker_size=size,
-        title=title,
-        marker_label="modes (fill = regime)",
-        ax=ax,
-    )
+    from dampstab.regimes import damping_ratio
+
+    ax = _new_axes(ax, (7.5, 5.0))
+    xs = np.atleast_1d(as_finite_array(a_x, "a_x")).ravel()
+    vs = np.atleast_1d(as_finite_array(a_v, "a_v")).ravel()
+    if xs.shape != vs.shape:
+        raise InvalidParameterError(
+            f"a_x and a_v must have the same length, got {xs.size} and {vs.size}"
+        )
+    regimes = np.atleast_1d(classify(xs, vs)) if xs.size else np.zeros(0, int)
+    with np.errstate(all="ignore"):
+        omega = np.atleast_1d(np.asarray(natural_frequency(xs), dtype=float)) if xs.size else xs
+        zeta = np.atleast_1d(np.asarray(damping_ratio(xs, vs), dtype=float)) if xs.size else xs
+    drawn = np.isfinite(omega) & (omega > 0) & np.isfinite(zeta)
+    zeta = np.where(drawn, np.minimum(zeta, _AXIS_LIMIT), np.nan)
+    size = 40.0 if xs.size < 30 else 18.0
+    for regime in Regime:
+        here = regimes == int(regime)
+        n = int(np.count_nonzero(here))
+        if not n:
+            continue
+        shown = here & drawn
+        label = f"{regime.label}: {n}" + ("" if np.all(drawn[here]) else " (not drawn: no ω_n)")
+        ax.scatter(
+            omega[shown] if np.any(shown) else [],
+            zeta[shown] if np.any(shown) else [],
+            s=size,
+            color=regime_color(regime),
+            edgecolors="black",
+            linewidths=0.5,
+            label=label,
+            zorder=4,
+        )
+    ax.set_autoscale_on(False)
+    if np.any(drawn):
+        lo, hi = float(np.min(omega[drawn])), float(np.max(omega[drawn]))
+        z_hi = float(np.max(zeta[drawn]))
+    else:
+        lo, hi, z_hi = 1.0, 1.0, 1.0
+    lo, hi = max(lo / 2.0, 1e-300), min(hi * 2.0, _AXIS_LIMIT)
+    ax.set_xscale("log")
+    ax.set_xlim(lo, hi)
+    ax.set_yscale("symlog", linthresh=1e-2, linscale=0.5)
+    ax.set_ylim(0.0, min(max(3.0 * z_hi, 3.0), _AXIS_LIMIT))
+    ax.axhline(1.0, color=regime_color(Regime.CRITICAL), lw=1.6, label="critical: ζ = 1")
+    ax.set_xlabel(r"natural frequency $\omega_n = \sqrt{-a_x}$  (rad/s)")
+    ax.set_ylabel(r"damping ratio $\zeta = -a_v / (2\omega_n)$  (–, symlog)")
+    ax.set_title(f"{title}\n{xs.size} modes")
+    _legend(ax, fontsize=8, loc="upper left", title="modes per regime", title_fontsize=8)
+    ax.grid(True, which="both", alpha=0.25)
+    return ax
 
 
 # --------------------------------------------------------------------------- eigenvalues
@@ -1062,8 +1274,11 @@ def stability_regions(
 
     Each method's boundary is ``ω_n h_max(ζ) = ω_n · max_stable_step(method, −ω_n², −2ζω_n)``
     (ω_n = 1): every step left of its curve is stable. The curve's ζ = 0 value,
-    the undamped max stable step, is marked and written in the legend.
-    Unconditionally stable methods have no curve and say so in the legend.
+    the undamped max stable step, is marked (a dot) and written in its label, which
+    sits at the curve's upper end (no legend). Curves that coincide
+    (:func:`coinciding`) are drawn once, labelled ``a = b``; the line style gives the
+    method family (:func:`method_family`). Unconditionally stable methods have no
+    curve: a box lists them.
 
     Parameters
     ----------
@@ -1104,20 +1319,27 @@ def stability_regions(
         )
         omega_h_range = (1e-2, float(np.clip(3.0 * finite_all.max(), 10.0, 1e4)))
     lo, hi = omega_h_range
-    for name in methods:
-        style = method_style(name)
+    unconditional = [n for n in methods if not np.any(np.isfinite(limits[n]))]
+    drawn = {n: limits[n] for n in methods if n not in unconditional}
+    ends = []
+    family_index: dict[str, int] = {}
+    for group in coinciding(drawn):
+        name = group[0]
+        family = method_family(name)
+        style = _family_style(name, family_index.get(family, 0))
+        style["linestyle"] = _FAMILY_LINESTYLES[FAMILIES.index(family) % len(_FAMILY_LINESTYLES)]
+        family_index[family] = family_index.get(family, 0) + 1
         limit = limits[name]
         finite = np.isfinite(limit)
         at_zero = float(limit[np.argmin(z)])
-        if not np.any(finite):
-            ax.plot([], [], label=f"{name}: unconditionally stable", **style)
-            continue
         shown = np.where(finite, np.clip(limit, lo, hi), np.nan)
-        if math.isfinite(at_zero):
-            label = f"{name}: $\\omega_n h_{{max}}(\\zeta=0)$ = {at_zero:.4g}"
-        else:
-            label = f"{name}: unbounded at ζ = 0"
+        value = f"{at_zero:.4g}" if math.isfinite(at_zero) else "∞"
+        label = f"{_group_label(group)} ({value} at ζ = 0)"
         ax.plot(shown, z, lw=1.8, label=label, **style)
+        inside = np.where((shown > lo) & (shown < hi), shown, np.nan)
+        top = np.flatnonzero(np.isfinite(inside))
+        if top.size:  # label at the curve's upper end within the axes
+            ends.append((float(inside[top[-1]]), float(z[top[-1]]), label, style["color"]))
         if math.isfinite(at_zero) and lo <= at_zero <= hi:
             ax.plot(
                 [at_zero],
@@ -1129,6 +1351,17 @@ def stability_regions(
                 clip_on=False,
                 zorder=5,
             )
+    if unconditional:
+        ax.text(
+            0.98,
+            0.03,
+            "unconditionally stable (no curve):\n" + "\n".join(unconditional),
+            transform=ax.transAxes,
+            va="bottom",
+            ha="right",
+            fontsize=8,
+            bbox={"boxstyle": "round,pad=0.3", "fc": "white", "ec": "0.7", "alpha": 0.9},
+        )
     for mark in mark_zetas:
         zm = float(mark) + 0.0  # no "-0"
         if zm <= 0:  # the bottom edge already is ζ = 0
@@ -1153,8 +1386,8 @@ def stability_regions(
         r"Stability regions: stable left of each curve (dots: max stable $\omega_n h$ at $\zeta "
         r"= 0$)"
     )
-    _legend(ax, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     ax.grid(True, which="both", alpha=0.25)
+    _label_ends(ax, ends, fontsize=8)
     return ax
 
 
@@ -1434,20 +1667,27 @@ def stable_steps(
     *,
     limited_by: str | None = None,
     dt: float | None = None,
+    kinds: Mapping[str, str] | None = None,
     title: str | None = None,
     ax: Axes | None = None,
 ) -> Axes:
-    """Horizontal bars: the largest stable step of each method for a scene.
+    """Horizontal bars on a linear axis: the largest stable step of each method, sorted.
+
+    Bars are sorted by step, the largest on top; unconditionally stable methods
+    (``inf``) come first, drawn to the edge, hatched; never-stable ones (0) last.
 
     Parameters
     ----------
     steps : mapping of str to float
         Method name → largest stable step (s): ``inf`` when unconditionally
-        stable (drawn to the edge, hatched), 0 when never stable. ``None`` counts as inf.
+        stable, 0 when never stable. ``None`` counts as inf.
     limited_by : str, optional
         Name of the force entry that limits the step; shown in the title.
     dt : float, optional
         A step to compare with (e.g. the scene's configured dt), a vertical line.
+    kinds : mapping of str to str, optional
+        What each step is (``SceneAnalysis.step_kind``: "exact", "lower bound",
+        "estimate"), written after its value.
     title : str, optional
     ax : Axes, optional
 
@@ -1455,45 +1695,46 @@ def stable_steps(
     -------
     Axes
     """
-    names = list(steps)
-    values = np.asarray([math.inf if steps[n] is None else float(steps[n]) for n in names])
-    ax = _new_axes(ax, (7.0, 0.45 * len(names) + 1.8))
-    finite = values[np.isfinite(values) & (values > 0)]
-    if finite.size:
-        lo, hi = float(finite.min()) / 10.0, float(finite.max()) * 30.0
-    else:
-        lo, hi = 1e-3, 1e3
-    if dt is not None and dt > 0:
-        lo, hi = min(lo, dt / 10.0), max(hi, dt * 30.0)
-    y = np.arange(len(names))
-    for yi, name, value in zip(y, names, values, strict=True):
+    values = {n: math.inf if steps[n] is None else float(steps[n]) for n in steps}
+    # largest first (inf on top), ties in the given order
+    order = sorted(values, key=lambda n: -values[n] if values[n] == values[n] else 0.0)
+    ax = _new_axes(ax, (7.0, 0.45 * len(order) + 1.8))
+    finite = np.asarray([v for v in values.values() if math.isfinite(v) and v > 0])
+    hi = float(finite.max()) if finite.size else 1.0
+    if dt is not None and math.isfinite(dt) and dt > 0:
+        hi = max(hi, float(dt))
+    hi = min(1.35 * hi, _AXIS_LIMIT)
+    y = np.arange(len(order))
+    for yi, name in zip(y, order, strict=True):
+        value = values[name]
         color = method_style(name)["color"]
+        kind = f" ({kinds[name]})" if kinds and name in kinds else ""
         if math.isinf(value):
-            ax.barh(yi, hi - lo, left=lo, color=color, alpha=0.35, hatch="//", edgecolor=color)
-            ax.text(lo * 1.3, yi, "unconditionally stable", va="center", fontsize=8)
+            ax.barh(yi, hi, color=color, alpha=0.3, hatch="//", edgecolor=color)
+            ax.text(0.01 * hi, yi, "unconditionally stable" + kind, va="center", fontsize=8)
         elif value <= 0:
-            ax.text(lo * 1.3, yi, "never stable", va="center", fontsize=8, color="#D55E00")
+            ax.text(0.01 * hi, yi, "never stable" + kind, va="center", fontsize=8, color="#D55E00")
         else:
-            ax.barh(yi, value - lo, left=lo, color=color, alpha=0.85)
-            ax.text(value * 1.15, yi, f"{value:.3g} s", va="center", fontsize=8)
+            ax.barh(yi, value, color=color, alpha=0.85)
+            ax.text(value + 0.01 * hi, yi, f"{value:.3g} s{kind}", va="center", fontsize=8)
     if dt is not None:
         ax.axvline(dt, color="black", ls="--", lw=1, label=f"configured dt = {dt:.3g} s")
         _legend(ax, fontsize=8, loc="lower right")
-    ax.set_yticks(y, names)
+    ax.set_yticks(y, order)
     ax.invert_yaxis()
-    ax.set_xscale("log")
-    ax.set_xlim(lo, hi)
+    ax.set_xlim(0.0, hi)
     ax.set_xlabel("largest stable step  (s)")
     if title is None:
-        title = "Largest stable step per method"
+        title = "Largest stable step per method (sorted)"
         if limited_by:
-            title += f"\nlimited by force '{limited_by}'"
+            title += f"\nlimiting force: '{limited_by}'"
     ax.set_title(title)
-    ax.grid(True, axis="x", which="both", alpha=0.25)
+    ax.grid(True, axis="x", alpha=0.25)
     return ax
 
 
 _COST_LABELS: dict[str, str] = {
+    "work_per_simulated_second": "work per simulated second  (cost-model units/s)",
     "seconds_per_simulated_second": "cost: wall time per simulated second  (s/s)",
     "force_evaluations_per_simulated_second": "work: force evaluations per simulated second  (1/s)",
 }
@@ -1503,7 +1744,8 @@ def _cost_of(candidate: Any, cost: str) -> float:
     try:
         return float(_get(candidate, cost))
     except (KeyError, AttributeError):
-        if cost == "force_evaluations_per_simulated_second":  # a plain dict (e.g. the CLI's JSON)
+        if cost in ("force_evaluations_per_simulated_second", "work_per_simulated_second"):
+            # a plain dict (e.g. the CLI's JSON): the metadata's force evaluations per second
             return float(_get(candidate, "force_evaluations")) / float(_get(candidate, "dt"))
         raise
 
@@ -1577,6 +1819,393 @@ def work_precision(
         _legend(ax, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     ax.grid(True, which="both", alpha=0.25)
     return ax
+
+
+def _family_style(name: str, index: int) -> dict[str, Any]:
+    """The palette colour of ``name`` with the ``index``-th line style of its family panel."""
+    return {
+        "color": method_style(name)["color"],
+        "linestyle": _FAMILY_LINESTYLES[index % len(_FAMILY_LINESTYLES)],
+    }
+
+
+def accuracy_by_family(
+    methods: Sequence[str],
+    zeta: float = 0.0,
+    *,
+    omega_h: ArrayLike | None = None,
+    params: Mapping[str, Mapping[str, Any]] | None = None,
+    fig: Figure | None = None,
+) -> Figure:
+    """Accuracy against ``ω_n h`` at one ζ: a row per measure, a column per method family.
+
+    Rows: spectral radius ρ, numerical damping ratio ζ̄ and period error (as
+    :func:`accuracy_curve`); columns: the families of :func:`group_by_family`. Each
+    curve is labelled at its end (the last stable step drawn); methods whose three
+    curves coincide (:func:`coinciding`) are drawn once and labelled ``a = b``.
+    Faint: unstable steps; dotted black: exact.
+
+    Parameters
+    ----------
+    methods : sequence of str
+    zeta : float, optional
+        Damping ratio of the test system ``a_x = −1, a_v = −2ζ``.
+    omega_h : array_like, optional
+        Default 400 points log-spaced on [1e-2, 1e2].
+    params : mapping, optional
+    fig : Figure, optional
+
+    Returns
+    -------
+    Figure
+    """
+    zeta = _damping_ratio_argument(zeta)
+    groups = group_by_family(methods)
+    fig = _new_figure(fig, (4.2 * max(len(groups), 1), 9.5))
+    axes = fig.subplots(3, max(len(groups), 1), squeeze=False, sharex=True, sharey="row")
+    wh = _default_omega_h() if omega_h is None else as_finite_array(omega_h, "omega_h")
+    analyses = _accuracy_analyses(methods, wh, zeta, params)
+    rows = (
+        ("spectral_radius", (0.0, 1.5)),
+        ("numerical_damping_ratio", (-0.25, max(0.8, min(1.5 * zeta + 0.2, _AXIS_LIMIT)))),
+        ("period_error", (-0.3, 1.0)),
+    )
+
+    def curve(name: str, quantity: str) -> NDArray[np.float64]:
+        y = np.asarray(getattr(analyses[name], quantity), dtype=float)
+        return y[..., 0] if y.ndim > 1 else y
+
+    exact = {
+        "spectral_radius": np.exp(-_slowest_decay_rate(zeta) * wh),
+        "numerical_damping_ratio": np.full_like(wh, zeta),
+        "period_error": np.zeros_like(wh),
+    }
+    for j, (family, names) in enumerate(groups.items()):
+        joint = {
+            n: np.concatenate(
+                [curve(n, q) for q, _ in rows] + [np.asarray(analyses[n].stable, float)]
+            )
+            for n in names
+        }
+        merged = coinciding(joint)
+        for i, (quantity, ylim) in enumerate(rows):
+            ax = axes[i, j]
+            ends = []
+            for k, group in enumerate(merged):
+                name = group[0]
+                y = curve(name, quantity)
+                stable = np.asarray(analyses[name].stable, dtype=bool)
+                style = _family_style(name, k)
+                shown = np.where(stable, y, np.nan)
+                ax.plot(wh, shown, lw=1.6, **style)
+                ax.plot(wh, np.where(stable, np.nan, y), lw=1.0, alpha=0.3, **style)
+                lo, hi = ylim
+                inside = np.where((shown >= lo) & (shown <= hi), shown, np.nan)
+                ends.append((*_last_finite(wh, inside), _group_label(group), style["color"]))
+            ax.plot(wh, exact[quantity], color=PALETTE["exact"]["line"], lw=1.0, ls=":")
+            ax.set_xscale("log")
+            ax.set_xlim(wh.min(), wh.max())
+            ax.set_ylim(*ylim)
+            ax.grid(True, which="both", alpha=0.25)
+            if i == 0:
+                ax.set_title(family)
+            if i == len(rows) - 1:
+                ax.set_xlabel(_OMEGA_H_LABEL)
+            if j == 0:
+                ax.set_ylabel(ACCURACY_QUANTITIES[quantity] + "  (–)")
+            _label_ends(ax, ends, fontsize=7.5)
+    fig.suptitle(
+        f"Integrator accuracy at ζ = {zeta:g} against the step "
+        r"(dotted: exact $e^{\lambda h}$; faint: unstable step)"
+    )
+    return fig
+
+
+def trajectories_by_family(
+    methods: Sequence[str],
+    h: float,
+    a_x: float,
+    a_v: float,
+    *,
+    x0: float = 1.0,
+    v0: float = 0.0,
+    t_end: float | None = None,
+    params: Mapping[str, Mapping[str, Any]] | None = None,
+    fig: Figure | None = None,
+) -> Figure:
+    """Exact x(t) against each integrator's x_n, a column per method family.
+
+    Top row: positions (divergent runs leave the clipped axes; their label sits where
+    they leave); bottom row: the position error ``|x_n − x(t_n)|`` (log axis). Each
+    curve is labelled at its end; coinciding runs (:func:`coinciding`) are drawn once.
+
+    Returns
+    -------
+    Figure
+    """
+    groups = group_by_family(methods)
+    fig = _new_figure(fig, (4.2 * max(len(groups), 1), 7.5))
+    axes = fig.subplots(2, max(len(groups), 1), squeeze=False, sharex=True, sharey="row")
+    t_fine, exact_fine, t_steps, exact_steps, numerical = _trajectory_data(
+        list(methods), h, a_x, a_v, x0, v0, t_end, params
+    )
+    amp = _finite_peak(exact_fine)
+    smallest = amp
+    errors = {}
+    for name in methods:
+        with np.errstate(over="ignore", invalid="ignore"):
+            err = np.abs(numerical[name] - exact_steps)
+        errors[name] = np.where((err > 0) & np.isfinite(err), err, np.nan)
+        if np.any(np.isfinite(errors[name])):
+            smallest = min(smallest, float(np.nanmin(errors[name])))
+    ylim_err = (max(smallest / 3.0, 1e-16 * amp), 30.0 * amp)
+    for j, (family, names) in enumerate(groups.items()):
+        top, bottom = axes[0, j], axes[1, j]
+        for a in (top, bottom):
+            a.set_autoscaley_on(False)
+        top.set_ylim(-1.6 * amp, 1.6 * amp)
+        bottom.set_yscale("log")
+        bottom.set_ylim(*ylim_err)
+        top.set_xlim(0, t_steps[-1])
+        top.plot(t_fine, exact_fine, color=PALETTE["exact"]["line"], lw=2.0, zorder=5)
+        bottom.axhline(amp, color="0.3", lw=0.8, ls=":")
+        ends_x, ends_e = [], []
+        for k, group in enumerate(coinciding({n: numerical[n] for n in names})):
+            name = group[0]
+            style = _family_style(name, k)
+            x = numerical[name]
+            top.plot(t_steps, x, marker=".", ms=3, lw=1.1, **style)
+            bottom.plot(t_steps, errors[name], marker=".", ms=3, lw=1.1, **style)
+            label = _group_label(group)
+            inside = np.where(np.abs(x) <= 1.6 * amp, x, np.nan)
+            first_out = np.flatnonzero(~(np.abs(x) <= 1.6 * amp))
+            if first_out.size:  # diverged: label where it leaves the axes
+                i = int(first_out[0])
+                ends_x.append(
+                    (
+                        float(t_steps[i]),
+                        float(np.clip(x[i], -1.6 * amp, 1.6 * amp)),
+                        label,
+                        style["color"],
+                    )
+                )
+            else:
+                ends_x.append((*_last_finite(t_steps, inside), label, style["color"]))
+            ends_e.append((*_last_finite(t_steps, errors[name]), label, style["color"]))
+        top.set_title(family)
+        bottom.set_xlabel("t  (s)")
+        if j == 0:
+            top.set_ylabel("x  (m)")
+            bottom.set_ylabel(r"$|x_n - x(t_n)|$  (m)")
+        top.grid(True, alpha=0.3)
+        bottom.grid(True, which="both", alpha=0.25)
+        _label_ends(top, ends_x, fontsize=7.5)
+        _label_ends(bottom, ends_e, fontsize=7.5)
+    regime = classify(a_x, a_v)
+    fig.suptitle(
+        f"Exact (black) vs numerical, h = {h:.4g} s, $a_x$ = {a_x:g}, $a_v$ = {a_v:g} "
+        f"({regime.label}); bottom: position error (dotted: max |x| exact)"
+    )
+    return fig
+
+
+def work_precision_by_family(
+    candidates: Iterable[Any],
+    tol: float | None = None,
+    *,
+    recommended: Any | None = None,
+    fig: Figure | None = None,
+) -> Figure:
+    """Error against counted work, a panel per method family.
+
+    x: the cost model's work per simulated second (``work_per_simulated_second``, or
+    ``force_evaluations/dt`` for a candidate without it); y: the predicted error (line
+    through a method's steps, by decreasing dt) and, for the verified candidates, the
+    measured error (filled markers). Coinciding methods are drawn once, labelled
+    ``a = b``; dashed: the tolerance; star: the recommendation. No clock is involved.
+
+    Returns
+    -------
+    Figure
+    """
+    cands = list(candidates)
+    by_method: dict[str, list[tuple[float, float, float, float]]] = {}
+    for c in cands:
+        verified = bool(_get(c, "verified")) if _has(c, "verified") else True
+        measured = float(_get(c, "measured_error")) if verified else math.nan
+        predicted = float(_get(c, "predicted_error")) if _has(c, "predicted_error") else measured
+        by_method.setdefault(str(_get(c, "method")), []).append(
+            (float(_get(c, "dt")), _cost_of(c, "work_per_simulated_second"), predicted, measured)
+        )
+    groups = group_by_family(by_method)
+    fig = _new_figure(fig, (4.3 * max(len(groups), 1), 5.2))
+    axes = fig.subplots(1, max(len(groups), 1), squeeze=False, sharex=True, sharey=True)[0]
+    arrays = {}
+    for name, rows in by_method.items():
+        rows.sort(key=lambda r: -r[0])
+        arrays[name] = np.asarray(rows, dtype=float)
+    positive = [
+        a[:, k][np.isfinite(a[:, k]) & (a[:, k] > 0)] for a in arrays.values() for k in (1, 2, 3)
+    ]
+    rec_method = str(_get(recommended, "method")) if recommended is not None else None
+    all_ends = []
+    for ax, (family, names) in zip(axes, groups.items(), strict=False):
+        ends: list[tuple[float, float, str, str]] = []
+        all_ends.append((ax, ends))
+        for k, group in enumerate(coinciding({n: arrays[n][:, 1:] for n in names})):
+            a = arrays[group[0]]
+            style = _family_style(group[0], k)
+            ok = np.isfinite(a[:, 1]) & np.isfinite(a[:, 2]) & (a[:, 1] > 0) & (a[:, 2] > 0)
+            if np.any(ok):
+                ax.plot(a[ok, 1], a[ok, 2], marker="o", ms=4, mfc="white", lw=1.3, **style)
+            measured = np.isfinite(a[:, 3]) & (a[:, 3] > 0) & (a[:, 1] > 0)
+            if np.any(measured):
+                ax.plot(a[measured, 1], a[measured, 3], "o", ms=6, color=style["color"], zorder=4)
+            last = np.flatnonzero(ok)
+            if last.size:
+                ends.append((a[last[-1], 1], a[last[-1], 2], _group_label(group), style["color"]))
+        if tol is not None:
+            ax.axhline(float(tol), color="black", ls="--", lw=1)
+        if recommended is not None and method_family(rec_method) == family:
+            ax.plot(
+                [_cost_of(recommended, "work_per_simulated_second")],
+                [
+                    float(_get(recommended, "measured_error"))
+                    if math.isfinite(float(_get(recommended, "measured_error")))
+                    else float(_get(recommended, "predicted_error"))
+                ],
+                "*",
+                ms=16,
+                color="gold",
+                mec="black",
+                zorder=6,
+            )
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.set_title(family)
+        ax.set_xlabel(_COST_LABELS["work_per_simulated_second"])
+        ax.grid(True, which="both", alpha=0.25)
+    if any(p.size for p in positive):
+        xs = np.concatenate(
+            [a[:, 1][np.isfinite(a[:, 1]) & (a[:, 1] > 0)] for a in arrays.values()]
+        )
+        ys = np.concatenate(
+            [a[:, k][np.isfinite(a[:, k]) & (a[:, k] > 0)] for a in arrays.values() for k in (2, 3)]
+            + [np.ones(0)]
+        )
+        if tol is not None:
+            ys = np.append(ys, float(tol))
+        if xs.size and ys.size:
+            axes[0].set_xlim(float(xs.min()) / 1.5, float(xs.max()) * 1.5)
+            axes[0].set_ylim(
+                max(float(ys.min()) / 3.0, 1e-300), min(float(ys.max()) * 3.0, _AXIS_LIMIT)
+            )
+    for ax, ends in all_ends:
+        _label_ends(ax, ends, fontsize=7.5)
+    axes[0].set_ylabel("error: max |x − x_ref| / max |x_ref − x_eq|  (–)")
+    handles = [
+        Line2D([], [], color="0.3", marker="o", mfc="white", lw=1.3, label="predicted (from G)"),
+        Line2D([], [], color="0.3", marker="o", lw=0, ms=6, label="measured (verified runs)"),
+    ]
+    if tol is not None:
+        handles.append(Line2D([], [], color="black", ls="--", label=f"tolerance {float(tol):.3g}"))
+    if recommended is not None:
+        handles.append(
+            Line2D(
+                [],
+                [],
+                marker="*",
+                ms=12,
+                color="gold",
+                mec="black",
+                lw=0,
+                label=f"recommended: {rec_method}, dt = {float(_get(recommended, 'dt')):.3g} s",
+            )
+        )
+    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8)
+    fig.suptitle("Work-precision: error against counted work (cost model, no clock)")
+    return fig
+
+
+def _has(candidate: Any, key: str) -> bool:
+    if isinstance(candidate, Mapping):
+        return key in candidate
+    return hasattr(candidate, key)
+
+
+# --------------------------------------------------------------------------- simulated runs
+
+
+def trajectory(traj: Any, ax: Axes | Sequence[Axes] | None = None) -> Axes | Sequence[Axes]:
+    """A simulated run (:class:`dampstab.particles.Trajectory`): positions and energy.
+
+    Two panels: the particles' positions (first two coordinates; the path of each
+    particle faint, the start as open circles, the end filled; a 1-D scene: each
+    particle's position against time) and the energy over time (kinetic, potential
+    and their sum).
+
+    Parameters
+    ----------
+    traj : Trajectory
+    ax : Axes or pair of Axes, optional
+        ``None``: a new figure with both panels; one Axes: the energy panel only;
+        a pair ``(positions_ax, energy_ax)``: both panels there.
+
+    Returns
+    -------
+    Axes or tuple of Axes
+        The energy Axes when one was given; the pair otherwise.
+    """
+    if ax is None:
+        import matplotlib.pyplot as plt
+
+        _, pair = plt.subplots(1, 2, figsize=(11.0, 4.5), layout="constrained")
+        positions_ax, energy_ax = pair
+    elif isinstance(ax, Axes):
+        positions_ax, energy_ax = None, ax
+    else:
+        positions_ax, energy_ax = ax
+    t = np.asarray(traj.t, dtype=float)
+    kinetic = np.asarray(traj.kinetic_energy, dtype=float)
+    potential = np.asarray(traj.potential_energy, dtype=float)
+    total = kinetic + potential
+    energy_ax.plot(t, total, color="black", lw=1.8, label="total")
+    energy_ax.plot(t, kinetic, color="#0072B2", lw=1.2, label="kinetic")
+    energy_ax.plot(t, potential, color="#009E73", lw=1.2, label="potential")
+    energy_ax.set_xlabel("t  (s)")
+    energy_ax.set_ylabel("energy  (J)")
+    state = " — diverged" if traj.diverged else ""
+    step = "adaptive dt" if getattr(traj, "adaptive", False) else f"dt = {traj.dt:.4g} s"
+    energy_ax.set_title(f"Energy: {traj.method}, {step}, {traj.steps} steps{state}")
+    energy_ax.legend(fontsize=8)
+    energy_ax.grid(True, alpha=0.3)
+    if positions_ax is None:
+        return energy_ax
+    x = np.asarray(traj.x, dtype=float)
+    if x.ndim == 3 and x.shape[2] >= 2:
+        for i in range(x.shape[1]):
+            positions_ax.plot(x[:, i, 0], x[:, i, 1], color="0.6", lw=0.6, alpha=0.6)
+        positions_ax.plot(
+            x[0, :, 0], x[0, :, 1], "o", ms=5, mfc="white", mec="#0072B2", label="start (t = 0)"
+        )
+        positions_ax.plot(
+            x[-1, :, 0], x[-1, :, 1], "o", ms=4, color="#D55E00", label=f"end (t = {t[-1]:.3g} s)"
+        )
+        positions_ax.set_xlabel("x  (m)")
+        positions_ax.set_ylabel("y  (m)")
+        positions_ax.set_aspect("equal", adjustable="datalim")
+        positions_ax.set_title("Positions: start, end and paths (faint)")
+    else:
+        flat = x.reshape(x.shape[0], -1)
+        for i in range(flat.shape[1]):
+            positions_ax.plot(t, flat[:, i], lw=0.8)
+        positions_ax.set_xlabel("t  (s)")
+        positions_ax.set_ylabel("x  (m)")
+        positions_ax.set_title("Positions over time")
+    _legend(positions_ax, fontsize=8)
+    positions_ax.grid(True, alpha=0.3)
+    return positions_ax, energy_ax
 
 
 # --------------------------------------------------------------------------- parameter sweeps

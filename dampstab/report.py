@@ -61,7 +61,7 @@ import shutil
 import stat
 import sys
 import tempfile
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -182,6 +182,10 @@ class Report:
     html: str
     directory: Path | None = None
     summary: tuple[str, ...] = ()
+    #: how the report was made: the command line, or the equivalent library call
+    command: str = ""
+    #: the header lines: the command, the scene file and its SHA-256, the systems
+    about: tuple[str, ...] = ()
 
     @property
     def files(self) -> tuple[Path, ...]:
@@ -432,6 +436,8 @@ def compose_report(
     quick: bool = False,
     workprecision: bool | None = None,
     sweep: Any = None,
+    tol: float | None = None,
+    command: str | None = None,
 ) -> Report:
     """Compute the numbers and draw the figures of a report, in memory.
 
@@ -458,16 +464,33 @@ def compose_report(
         Coarser grids and lower resolution (for tests); the numbers in the
         tables are the same.
     workprecision : bool, optional
-        Include the work-precision figure (needs :func:`dampstab.tradeoff`);
-        default: when it is available.
+        Include the trade-off (work-precision) figure and, for a scene, the run at
+        the recommended step (needs :func:`dampstab.tradeoff`); default: when it is
+        available. The trade-off is the scene's when there is a scene, else the
+        primary system's.
     sweep : path-like or pandas.DataFrame, optional
         A parameter sweep (:func:`dampstab.sweep.sweep`, or the ``.parquet``/``.csv``
         that ``dampstab sweep`` wrote): adds its map (:func:`sweep_figures`).
+    tol : float, optional
+        The trade-off's error tolerance; default :data:`WORKPRECISION_TOL` (1e-3:
+        the largest position error at most 0.1 % of the largest displacement).
+    command : str, optional
+        How the report was made, for its header (the CLI passes its command line);
+        default: the equivalent library call.
 
     Returns
     -------
     Report
         With ``directory=None``; pass it to :func:`write_report`.
+
+    Notes
+    -----
+    What is reported: the systems' figures (regime map, eigenvalue loci, free
+    responses, accuracy, stability regions, trajectories) when ``systems`` are
+    given or no scene is (then :data:`DEFAULT_SYSTEMS`, with the demo scene when
+    neither is given); the scene's figures (modes, stable steps, its trade-off,
+    a run at the recommended step) when there is a scene. Nothing in a report
+    comes from a clock: the same call gives the same bytes.
 
     Raises
     ------
@@ -483,7 +506,23 @@ def compose_report(
     from dampstab.integrators import METHODS
 
     # Validate everything before the (slow) drawing, so bad input fails fast.
+    if command is None:
+        command = _library_call(
+            "compose_report",
+            {
+                "systems": systems,
+                "methods": methods,
+                "scene": scene,
+                "h": h,
+                "fmt": fmt if fmt != "png" else None,
+                "quick": quick or None,
+                "workprecision": workprecision,
+                "sweep": sweep,
+                "tol": tol,
+            },
+        )
     systems_given = systems is not None
+    scene_given = scene is not None and scene is not False
     systems = tuple(DEFAULT_SYSTEMS if systems is None else systems)
     if not systems:
         raise InvalidParameterError("systems must not be empty")
@@ -499,29 +538,78 @@ def compose_report(
         h = _default_step(primary)
     h = as_finite_float(h, "h")
     trajectory_steps(systems, h)
-    scene_obj, source = _resolve_scene(scene, default=not systems_given)
+    tol = WORKPRECISION_TOL if tol is None else as_finite_float(tol, "tol")
+    if not tol > 0:
+        raise InvalidParameterError(f"tol must be > 0, got {tol:g}")
+    scene_obj, source, digest = _resolve_scene(scene, default=not systems_given and not scene_given)
     sweep_table = None if sweep is None else _read_sweep(sweep)  # bad input fails fast
-
-    figures = [
-        _regime_map_entry(systems, settings),
-        _loci_entry(primary, settings),
-        _free_response_entry(systems, primary, settings),
-        _accuracy_entry(primary, methods, settings),
-        _stability_entry(systems, methods, settings),
-        _trajectory_entry(primary, h, methods, settings),
-    ]
-    if scene_obj is not None:
-        figures += _scene_figures(scene_obj, source, methods, settings)
+    show_systems = systems_given or not scene_given
     if workprecision is None:
         workprecision = _tradeoff_available()
-    if workprecision:
-        figures += _workprecision_figures(primary, methods, settings)
+
+    figures: list[FigureEntry] = []
+    if show_systems:
+        figures += [
+            _regime_map_entry(systems, settings),
+            _loci_entry(primary, settings),
+            _free_response_entry(systems, primary, settings),
+            _accuracy_entry(primary, methods, settings),
+            _stability_entry(systems, methods, settings),
+            _trajectory_entry(primary, h, methods, settings),
+        ]
+    if scene_obj is not None:
+        figures += _scene_figures(
+            scene_obj, source, methods, settings, tradeoff=bool(workprecision), tol=tol
+        )
+    elif workprecision:
+        figures += _workprecision_figures(primary, methods, settings, tol)
     if sweep_table is not None:
         figures += _sweep_figures(sweep_table, settings)
 
-    title = "dampstab stability report"
-    draft = Report(title, tuple(figures), (), "", "", summary=_key_numbers(figures))
+    name = _scene_name(source) if scene_obj is not None else ""
+    title = f"dampstab stability report: {name}" if scene_given else "dampstab stability report"
+    about = [f"Command: `{command}`"]
+    if scene_obj is not None:
+        about.append(f"Scene: {name}" + (f", SHA-256 `{digest}`" if digest else ""))
+    if show_systems:
+        about.append(
+            "Systems: "
+            + ", ".join(s.name for s in systems)
+            + (" (the demo systems, one per regime)" if not systems_given else "")
+        )
+    draft = Report(
+        title,
+        tuple(figures),
+        (),
+        "",
+        "",
+        summary=_key_numbers(figures),
+        command=command,
+        about=tuple(about),
+    )
     return dataclasses.replace(draft, markdown=_markdown(draft), html=_html(draft))
+
+
+def _scene_name(source: str) -> str:
+    return Path(source).name if source.endswith(".toml") else source
+
+
+def _library_call(function: str, kwargs: Mapping[str, Any], args: Sequence[Any] = ()) -> str:
+    """``dampstab.report.function(...)`` with the arguments given (None ones left out)."""
+
+    def text(value: Any) -> str:
+        if isinstance(value, System):
+            return f"System({value.name!r}, {value.a_x!r}, {value.a_v!r})"
+        if isinstance(value, (str, int, float, bool)):
+            return repr(value)
+        if isinstance(value, os.PathLike):
+            return repr(os.fspath(value))
+        if isinstance(value, (list, tuple)):
+            return "[" + ", ".join(text(v) for v in value) + "]"
+        return f"<{type(value).__name__}>"
+
+    parts = [text(a) for a in args] + [f"{k}={text(v)}" for k, v in kwargs.items() if v is not None]
+    return f"dampstab.report.{function}({', '.join(parts)})"
 
 
 def trajectory_steps(
@@ -575,17 +663,22 @@ def _default_step(primary: System) -> float:
     return plots.default_trajectory_end(primary.a_x, primary.a_v) / (12.0 * math.pi)
 
 
-def _resolve_scene(scene: Any, *, default: bool) -> tuple[Any, str]:
-    """The Scene to report on (or None) and how to name it."""
+def _resolve_scene(scene: Any, *, default: bool) -> tuple[Any, str, str]:
+    """The Scene to report on (or None), how to name it, and its file's SHA-256 (or "")."""
+    import hashlib
+
     if scene is None and default:
         scene = default_scene()
     if scene is None or scene is False:
-        return None, ""
+        return None, "", ""
     from dampstab.particles import Scene, load_scene
 
     if isinstance(scene, Scene):
-        return scene, str(scene.source or "scene")
-    return load_scene(scene), str(scene)
+        return scene, str(scene.source or "scene"), ""
+    loaded = load_scene(scene)
+    with open(scene, "rb") as fh:
+        digest = hashlib.sha256(fh.read()).hexdigest()
+    return loaded, os.fspath(scene), digest
 
 
 def _seconds(cell: str) -> str:
@@ -596,40 +689,39 @@ def _key_numbers(figures: Sequence[FigureEntry]) -> tuple[str, ...]:
     """One line per headline number, read back from the figures' tables."""
     tables = {t.title: t for f in figures for t in f.tables}
     lines = []
-    systems = tables["Systems"]
-    lines.append(
-        "Systems: "
-        + "; ".join(f"{r[0]} (a_x = {r[1]}, a_v = {r[2]}) is {r[3]}" for r in systems.rows)
-        + "."
-    )
-    (step_title,) = [t for t in tables if t.startswith("One step h =")]
-    step = tables[step_title]
-    unstable = [r[0] for r in step.rows if r[3] == "no"]
-    changed = [r[0] for r in step.rows if r[3] == "yes" and r[10] == "no"]
-    lines.append(
-        f"{step_title}: unstable: {', '.join(unstable) or 'none'}; "
-        f"stable but changing the regime: {', '.join(changed) or 'none'}."
-    )
-    (mss_title,) = [t for t in tables if t.startswith("Largest stable step")]
-    mss = tables[mss_title]
-    column = mss.headers.index(step.rows[0][1]) if step.rows[0][1] in mss.headers else 1
-    lines.append(
-        f"Largest stable step on the {mss.headers[column]} system: "
-        + ", ".join(f"{r[0]} {_seconds(r[column])}" for r in mss.rows)
-        + "."
-    )
+    if "Systems" in tables:
+        systems = tables["Systems"]
+        lines.append(
+            "Systems: "
+            + "; ".join(f"{r[0]} (a_x = {r[1]}, a_v = {r[2]}) is {r[3]}" for r in systems.rows)
+            + "."
+        )
+    step_titles = [t for t in tables if t.startswith("One step h =")]
+    if step_titles:
+        step = tables[step_titles[0]]
+        unstable = [r[0] for r in step.rows if r[3] == "no"]
+        changed = [r[0] for r in step.rows if r[3] == "yes" and r[10] == "no"]
+        lines.append(
+            f"{step_titles[0]}: unstable: {', '.join(unstable) or 'none'}; "
+            f"stable but changing the regime: {', '.join(changed) or 'none'}."
+        )
+        (mss_title,) = [t for t in tables if t.startswith("Largest stable step")]
+        mss = tables[mss_title]
+        column = mss.headers.index(step.rows[0][1]) if step.rows[0][1] in mss.headers else 1
+        lines.append(
+            f"Largest stable step on the {mss.headers[column]} system: "
+            + ", ".join(f"{r[0]} {_seconds(r[column])}" for r in mss.rows)
+            + "."
+        )
     if "Scene stable step per method (s)" in tables:
         scene_steps = tables["Scene stable step per method (s)"]
         lines.append(
             "Scene: stable step "
-            + ", ".join(f"{r[0]} {_seconds(r[1])}" for r in scene_steps.rows)
+            + ", ".join(f"{r[0]} {_seconds(r[1])} ({r[2]})" for r in scene_steps.rows)
             + f"; {scene_steps.note}"
         )
     for f in figures:
         lines.extend(f.summary)
-    wp = [t for t in tables if t.startswith("Work-precision")]
-    if wp:
-        lines.append("Work-precision: " + tables[wp[0]].note.split(". ")[0] + ".")
     return tuple(lines)
 
 
@@ -719,12 +811,16 @@ def _accuracy_entry(primary: System, methods: Sequence[str], settings: _Settings
     return FigureEntry(
         f"accuracy.{settings.fmt}",
         "Integrator accuracy",
-        "Spectral radius ρ (spurious roots included), numerical damping ratio ζ̄ and relative "
-        f"period error against ω_n h, for ζ = 0 and ζ = {format_number(damped)}; dotted black: "
-        "exact. Faint parts: unstable steps. Dashed lines: implicit methods.",
+        "How much does each integrator damp the motion and shift its period as the step "
+        f"grows? At ζ = {format_number(damped)} (the primary system's damping): rows, the "
+        "spectral radius ρ (spurious roots included), the numerical damping ratio ζ̄ and the "
+        "relative period error against ω_n h; columns, the method families (explicit, "
+        "symplectic and central, Newmark/α, implicit). Each curve is labelled at its end; "
+        "methods whose curves coincide are drawn once, labelled a = b. Dotted black: exact; "
+        "faint: unstable steps.",
         _render(
-            lambda fig: plots.accuracy_figure(methods, (0.0, damped), omega_h=omega_h, fig=fig),
-            (12.0, 11.0),
+            lambda fig: plots.accuracy_by_family(methods, damped, omega_h=omega_h, fig=fig),
+            (4.2 * len(plots.group_by_family(methods)) + 1.5, 10.0),
             settings,
         ),
     )
@@ -741,9 +837,12 @@ def _stability_entry(
     return FigureEntry(
         f"stability_regions.{settings.fmt}",
         "Stability regions",
-        "Every step left of a method's curve is stable: ω_n h_max(ζ) from max_stable_step with "
-        "ω_n = 1. Dots (and the legend) give the undamped limit; unconditionally stable methods "
-        "have no curve. Dash-dotted guides: the ζ of the reported systems.",
+        "Up to which step is each method stable, as damping grows? Every step left of a "
+        "method's curve is stable: ω_n h_max(ζ) from max_stable_step with ω_n = 1. Each curve "
+        "is labelled at its upper end with its undamped limit (the dot at ζ = 0); the line "
+        "style gives the family; coinciding curves are drawn once (a = b). Unconditionally "
+        "stable methods have no curve: the box names them. Dash-dotted guides: the ζ of the "
+        "reported systems.",
         _render(
             _one_axes(
                 lambda ax: plots.stability_regions(methods, zeta=zeta, mark_zetas=marks, ax=ax)
@@ -761,10 +860,7 @@ def _trajectory_entry(
     from dampstab import plots
 
     def draw(fig: Any) -> None:
-        top, bottom = fig.subplots(2, 1, sharex=True)
-        plots.trajectories(methods, h, primary.a_x, primary.a_v, ax=top)
-        plots.trajectory_errors(methods, h, primary.a_x, primary.a_v, legend=False, ax=bottom)
-        top.set_xlabel("")
+        plots.trajectories_by_family(methods, h, primary.a_x, primary.a_v, fig=fig)
 
     omega_h = _reference_frequency(primary) * h
     return FigureEntry(
@@ -772,10 +868,12 @@ def _trajectory_entry(
         "Exact against numerical trajectories",
         f"The {primary.name} system (a_x = {format_number(primary.a_x)}, a_v = "
         f"{format_number(primary.a_v)}) from x0 = 1 m, v0 = 0 at h = {format_number(h)} s "
-        f"(ω h = {format_number(omega_h)}): the exact propagator against each integrator's own "
-        "steps (top), and the position error (bottom). Amplitude drift shows as a steady climb "
+        f"(ω h = {format_number(omega_h)}): how closely does each integrator follow the exact "
+        "solution? A column per method family: the exact propagator (black) against each "
+        "integrator's own steps (top; a divergent run is labelled where it leaves the axes) "
+        "and the position error (bottom, log axis). Amplitude drift shows as a steady climb "
         "of the error, phase drift as the error growing to the size of the solution.",
-        _render(draw, (11.0, 9.0), settings),
+        _render(draw, (4.2 * len(plots.group_by_family(methods)) + 1.5, 7.5), settings),
         (step_analysis_table(primary, h, methods),),
     )
 
@@ -881,7 +979,13 @@ def scene_figures(
 
 
 def _scene_figures(
-    scene: Any, source: str, methods: Sequence[str], settings: _Settings
+    scene: Any,
+    source: str,
+    methods: Sequence[str],
+    settings: _Settings,
+    *,
+    tradeoff: bool = False,
+    tol: float | None = None,
 ) -> list[FigureEntry]:
     from dampstab import plots
     from dampstab.particles.analysis import analyze_scene
@@ -898,11 +1002,13 @@ def _scene_figures(
     }[analysis.modal]
     present = ", ".join(f"{n} {label}" for label, n in analysis.regime_counts.items() if n)
     dt = scene.integrator.dt if scene.integrator is not None else None
-    name = Path(source).name if source.endswith(".toml") else source
+    name = _scene_name(source)
     modes_caption = (
-        f"Every mode's (a_x, a_v) of {name} on the regime map (symmetric-log axes), linearized "
-        f"about its initial state over {analysis.n_free} free coordinates; {modal}. "
-        f"Modes: {present or 'none'}. ω_max = {format_number(analysis.omega_max)} rad/s."
+        f"What regimes are the modes of {name} in? Each mode of the linearization about the "
+        f"initial state ({analysis.n_free} free coordinates; {modal}) at its natural "
+        "frequency ω_n and damping ratio ζ, coloured by regime; the legend counts the modes "
+        f"per regime. Modes: {present or 'none'}. ω_max = "
+        f"{format_number(analysis.omega_max)} rad/s."
     )
     if not analysis.complete:
         modes_caption += " Large scene: only the candidate limiting modes are shown."
@@ -911,15 +1017,16 @@ def _scene_figures(
             f" {analysis.ill_posed} ill-posed (growing) modes: no step keeps them bounded, so "
             "they are left out of the stable steps."
         )
+    kinds = sorted(set(analysis.step_kind[m] for m in methods))
     figures = [
         FigureEntry(
             "scene_modes." + settings.fmt,
-            f"Scene {name}: mode spectrum",
+            f"Scene {name}: modes by regime",
             modes_caption,
             _render(
                 _one_axes(
                     lambda ax: plots.mode_spectrum(
-                        analysis.a_x, analysis.a_v, title=f"Mode spectrum of {name}", ax=ax
+                        analysis.a_x, analysis.a_v, title=f"Modes of {name}", ax=ax
                     )
                 ),
                 (8.4, 5.2),
@@ -930,9 +1037,11 @@ def _scene_figures(
         FigureEntry(
             "scene_stable_steps." + settings.fmt,
             f"Scene {name}: stable step per method",
-            "The largest stable step of each integrator for the whole linearized scene (exact, "
-            "or a proven lower bound where the modes do not decouple the method and the scene "
-            f"is too large: see the table's kind column); limited by force '{analysis.limited_by}'"
+            "How large a step does each integrator take on this scene? The largest stable "
+            "step of the whole linearized scene, sorted (linear axis); each value carries its "
+            f"kind ({', '.join(kinds)}: exact is the whole system's limit, a lower bound is "
+            "proven below it, an estimate is not proven); limiting force "
+            f"'{analysis.limited_by}' (reference method {analysis.reference_method})"
             + (f"; dashed: the scene's configured dt = {format_number(dt)} s." if dt else ".")
             + (
                 " The scene has an SPH force: the tables below compare these steps with the "
@@ -946,6 +1055,7 @@ def _scene_figures(
                         {m: analysis.stable_step[m] for m in methods},
                         limited_by=analysis.limited_by,
                         dt=dt,
+                        kinds={m: analysis.step_kind[m] for m in methods},
                         ax=ax,
                     )
                 ),
@@ -956,7 +1066,117 @@ def _scene_figures(
             cfl_summary,
         ),
     ]
+    if tradeoff:
+        figures += _scene_tradeoff_figures(
+            scene, name, analysis, methods, settings, WORKPRECISION_TOL if tol is None else tol
+        )
     return figures
+
+
+def _scene_tradeoff_figures(
+    scene: Any,
+    name: str,
+    analysis: Any,
+    methods: Sequence[str],
+    settings: _Settings,
+    tol: float,
+) -> list[FigureEntry]:
+    """The scene's trade-off (predicted vs measured, by counted work) and a run at its pick."""
+    from dampstab import plots
+    from dampstab.particles import simulate
+    from dampstab.workprecision import tradeoff
+
+    result = tradeoff(scene, methods=list(methods), tol=tol, repeats=1)
+    rec = result.recommended
+    subject = f"the scene {name}"
+    table = workprecision_table(result, subject, stable_steps=analysis.stable_step)
+    summary = (_recommended_line(result, subject, analysis.stable_step),)
+    figures = [
+        FigureEntry(
+            "scene_tradeoff." + settings.fmt,
+            f"Scene {name}: trade-off",
+            f"Which method and step reach the tolerance {format_number(tol)} for the least "
+            f"work on {name}? dampstab.tradeoff over {format_number(result.duration)} s: "
+            "the error predicted from the linearization (open markers, a line per method) "
+            "and, for the candidates run against a converged reference (verified), the "
+            "measured error (filled), against the cost model's work per simulated second "
+            "(counted operations, no clock); a panel per method family; dashed: the "
+            "tolerance; star: the recommendation. " + summary[0],
+            _render(
+                lambda fig: plots.work_precision_by_family(
+                    result.candidates, result.tol, recommended=rec, fig=fig
+                ),
+                (15.0, 5.6),
+                settings,
+            ),
+            (table,),
+            summary,
+        )
+    ]
+    if rec is not None:
+        traj = simulate(
+            scene,
+            method=rec.method,
+            dt=rec.dt,
+            duration=result.duration,
+            params=dict(rec.params),
+            record_every=max(1, rec.steps // 400),
+            raise_on_divergence=False,
+        )
+        energy0 = float(traj.kinetic_energy[0] + traj.potential_energy[0])
+        energy1 = float(traj.kinetic_energy[-1] + traj.potential_energy[-1])
+        run_table = Table(
+            "Run at the recommended step",
+            ("method", "dt (s)", "steps", "t_end (s)", "E(0) (J)", "E(t_end) (J)", "diverged"),
+            (
+                (
+                    traj.method,
+                    format_number(traj.dt),
+                    str(traj.steps),
+                    format_number(float(traj.t[-1])),
+                    format_number(energy0),
+                    format_number(energy1),
+                    format_number(bool(traj.diverged)),
+                ),
+            ),
+            note="dampstab.simulate of the scene with the recommended method and step; "
+            "E = kinetic + potential energy (J).",
+        )
+        figures.append(
+            FigureEntry(
+                "scene_run." + settings.fmt,
+                f"Scene {name}: run at the recommended step",
+                f"Does the recommended step run well? dampstab.simulate with {rec.method} at "
+                f"dt = {format_number(rec.dt)} s for {format_number(float(traj.t[-1]))} s: "
+                "left, the particles at the start (open) and the end (filled) with their "
+                "paths (faint); right, the kinetic, potential and total energy over time.",
+                _render(
+                    lambda fig: plots.trajectory(traj, ax=fig.subplots(1, 2)),
+                    (12.0, 4.8),
+                    settings,
+                ),
+                (run_table,),
+            )
+        )
+    return figures
+
+
+def _recommended_line(result: Any, subject: str, stable_steps: Mapping[str, float] | None) -> str:
+    """The key number of a trade-off: its recommendation, for which system, within which limit."""
+    rec = result.recommended
+    if rec is None:
+        return f"Trade-off on {subject}: no recommendation: {result.reason}."
+    limit = float(rec.max_stable_step if stable_steps is None else stable_steps[rec.method])
+    if not rec.dt <= limit:  # the trade-off never recommends this; the report never shows it
+        raise AssertionError(
+            f"recommended dt {rec.dt} above the stable step {limit} of {rec.method}"
+        )
+    return (
+        f"Recommended for {subject} at tolerance {format_number(result.tol)}: {rec.method} at "
+        f"dt = {format_number(rec.dt)} s (its stable step there: {_seconds(format_number(limit))}"
+        f"; measured error {format_number(rec.measured_error)}, predicted "
+        f"{format_number(rec.predicted_error)})."
+    )
 
 
 #: Title of the table comparing a scene's stable steps with the CFL rule (one SPH force).
@@ -1103,23 +1323,34 @@ def cfl_tables(
     return (unit, *tables), tuple(summary)
 
 
-#: Tolerance of the report's work-precision figure (relative position error).
+#: Tolerance of the report's trade-off (relative position error: the largest position
+#: error at most 0.1 % of the largest displacement over the run); ``--tol`` changes it.
 WORKPRECISION_TOL: float = 1e-3
 
 
-def workprecision_table(result: Any, system_name: str = "") -> Table:
-    """The Pareto front (error against cost) of a :func:`dampstab.tradeoff` result, by cost."""
+def workprecision_table(
+    result: Any, system_name: str = "", *, stable_steps: Mapping[str, float] | None = None
+) -> Table:
+    """The candidates of a :func:`dampstab.tradeoff` result on its Pareto front, by work.
+
+    Every number is counted or predicted, none timed: the same result gives the same
+    table. ``stable_steps`` (a scene's) gives the stable-step column; default each
+    candidate's ``max_stable_step``.
+    """
     rows = []
-    for c in sorted(result.pareto, key=lambda c: c.seconds_per_simulated_second):
+    for c in sorted(result.pareto, key=lambda c: (c.work_per_simulated_second, -c.dt)):
+        limit = c.max_stable_step if stable_steps is None else stable_steps[c.method]
         rows.append(
             (
                 c.method,
                 format_number(c.dt),
+                format_number(float(limit)),
                 format_number(bool(c.stable)),
                 format_number(c.predicted_error),
                 format_number(c.measured_error),
-                format_number(c.force_evaluations / c.dt),
-                format_number(c.seconds_per_simulated_second, 3),
+                format_number(bool(c.verified)),
+                format_number(c.work_per_simulated_second),
+                c.status,
             )
         )
     rec = result.recommended
@@ -1129,69 +1360,56 @@ def workprecision_table(result: Any, system_name: str = "") -> Table:
         else f"no recommendation: {result.reason}"
     )
     return Table(
-        "Work-precision Pareto front" + (f" of the {system_name} system" if system_name else ""),
+        "Trade-off Pareto front" + (f" of {system_name}" if system_name else ""),
         (
             "method",
             "dt (s)",
+            "stable step (s)",
             "stable",
             "predicted error",
             "measured error",
-            "force evaluations per s",
-            "wall time (s/s)",
+            "verified",
+            "work per simulated s",
+            "status",
         ),
         tuple(rows),
-        note=note + f". {len(result.candidates)} candidates in the sweep; shown: the Pareto front. "
-        "Cost is measured wall time per simulated second (it varies run to run).",
+        note=note + f". {len(result.candidates)} candidates; shown: the Pareto front (error "
+        "against work). Work is the cost model's count of operations per simulated second "
+        "(dampstab.workprecision), not a clock; measured error n/a: not run.",
     )
 
 
 def _workprecision_figures(
-    system: System, methods: Sequence[str], settings: _Settings
+    system: System, methods: Sequence[str], settings: _Settings, tol: float = WORKPRECISION_TOL
 ) -> list[FigureEntry]:
     from dampstab import plots
     from dampstab.workprecision import tradeoff
 
-    result = tradeoff(
-        (system.a_x, system.a_v),
-        methods=list(methods),
-        tol=WORKPRECISION_TOL,
-        **({"repeats": 1} if settings.quick else {}),
-    )
+    result = tradeoff((system.a_x, system.a_v), methods=list(methods), tol=tol, repeats=1)
     rec = result.recommended
-
-    def draw(fig: Any) -> None:
-        left, right = fig.subplots(1, 2, sharey=True)
-        plots.work_precision(
-            result.candidates,
-            result.tol,
-            recommended=rec,
-            cost="force_evaluations_per_simulated_second",
-            legend=False,
-            ax=left,
-        )
-        plots.work_precision(result.candidates, result.tol, recommended=rec, ax=right)
-        right.set_ylabel("")
-
-    summary = (
-        f"Recommended: {rec.method} at dt = {format_number(rec.dt)} s "
-        f"(measured error {format_number(rec.measured_error)})."
-        if rec is not None
-        else f"No recommendation: {result.reason}."
+    subject = (
+        f"the {system.name} system (a_x = {format_number(system.a_x)}, "
+        f"a_v = {format_number(system.a_v)})"
     )
+    summary = _recommended_line(result, subject, None)
     return [
         FigureEntry(
             "work_precision." + settings.fmt,
-            "Work-precision",
-            f"dampstab.tradeoff on the {system.name} system (a_x = {format_number(system.a_x)}, "
-            f"a_v = {format_number(system.a_v)}) over {format_number(result.duration)} s: "
-            "measured error "
-            "(max position error relative to the largest exact displacement) against work (force "
-            "evaluations per simulated second, left; machine-independent) and measured wall time "
-            "per "
-            "simulated second (right; varies run to run), one line per method; dashed: the "
-            f"tolerance {format_number(WORKPRECISION_TOL)}. " + summary,
-            _render(draw, (15.0, 6.0), settings),
-            (workprecision_table(result, system.name),),
+            "Trade-off",
+            f"Which method and step reach the tolerance {format_number(tol)} for the least "
+            f"work on {subject}? dampstab.tradeoff over {format_number(result.duration)} s: "
+            "predicted error (open markers, from the amplification matrix) and measured error "
+            "(filled) against the cost model's work per simulated second (counted operations, "
+            "no clock), a panel per method family; dashed: the tolerance. " + summary,
+            _render(
+                lambda fig: plots.work_precision_by_family(
+                    result.candidates, result.tol, recommended=rec, fig=fig
+                ),
+                (15.0, 5.6),
+                settings,
+            ),
+            (workprecision_table(result, subject),),
+            (summary,),
         )
     ]
 
@@ -1270,6 +1488,7 @@ def _sweep_figures(table: Any, settings: _Settings) -> list[FigureEntry]:
 # --------------------------------------------------------------------------- rendering
 
 
+#: the command that regenerates the committed default report (the README's quick start)
 _REGENERATE = "dampstab report --out reports"
 
 
@@ -1291,11 +1510,13 @@ def _markdown(report: Report) -> str:
     parts = [
         f"# {report.title}",
         "",
-        f"Generated by `{_REGENERATE}` (see `dampstab report --help`). "
+        "Generated by `dampstab report` (see `dampstab report --help`). "
         "Figures are the files beside this page; `index.html` is the same report as one "
         "self-contained page.",
         "",
     ]
+    if report.about:
+        parts += [f"- {line}" for line in report.about] + [""]
     if report.summary:
         parts += ["## Key numbers", ""] + [f"- {line}" for line in report.summary] + [""]
     parts += ["## Contents", ""]
@@ -1332,6 +1553,14 @@ code { background: #f5f5f5; padding: 0 0.2em; }
 """
 
 
+def _html_code(text: str) -> str:
+    """Escaped text with its `backtick` spans as <code>."""
+    pieces = text.split("`")
+    return "".join(
+        f"<code>{html.escape(p)}</code>" if i % 2 else html.escape(p) for i, p in enumerate(pieces)
+    )
+
+
 def _html_table(table: Table) -> str:
     e = html.escape
     head = "".join(f"<th>{e(h)}</th>" for h in table.headers)
@@ -1352,15 +1581,20 @@ def _html(report: Report) -> str:
         '<html lang="en">',
         "<head>",
         '<meta charset="utf-8">',
+        # no favicon request (a browser would ask the server for /favicon.ico)
+        '<link rel="icon" href="data:,">',
         f"<title>{e(report.title)}</title>",
         f"<style>{_CSS}</style>",
         "</head>",
         "<body>",
         f"<h1>{e(report.title)}</h1>",
-        f"<p>Generated by <code>{e(_REGENERATE)}</code>. This page is self-contained: "
+        "<p>Generated by <code>dampstab report</code>. This page is self-contained: "
         "the figures are embedded inline (base64 data URIs); the same images are also "
         "files beside it.</p>",
     ]
+    if report.about:
+        parts.append("<ul>" + "".join(f"<li>{_html_code(line)}</li>" for line in report.about))
+        parts.append("</ul>")
     if report.summary:
         parts += ["<h2>Key numbers</h2>", "<ul>"]
         parts += [f"<li>{e(line)}</li>" for line in report.summary]
@@ -1818,6 +2052,12 @@ def build_report(
         The written report; ``report.files`` lists the paths.
     """
     check_report_directory(directory, force=force)  # fail before the (slow) composition
+    if options.get("command") is None:
+        options["command"] = _library_call(
+            "build_report",
+            {**{k: v for k, v in options.items() if k != "command"}, "force": force or None},
+            (directory,),
+        )
     return write_report(compose_report(**options), directory, force=force)
 
 

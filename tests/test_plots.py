@@ -159,11 +159,20 @@ def test_regime_map_shows_ill_posed_systems(ax, symlog):
     assert np.all((x0 < a_x) & (a_x < x1)) and np.all((y0 < a_v) & (a_v < y1))
 
 
-def test_mode_spectrum_symlog_over_decades(ax):
+def test_mode_spectrum_zeta_against_omega_with_counts(ax):
     omega = np.geomspace(1.0, 1e4, 25)
-    plots.mode_spectrum(-(omega**2), -0.02 * omega, ax=ax)
-    assert ax.get_xscale() == "symlog" and ax.get_yscale() == "symlog"
-    assert ax.get_xlim()[0] < -1e8
+    a_x = np.append(-(omega**2), 0.0)  # one free mode: counted, not drawn
+    a_v = np.append(-0.026 * omega * omega, 0.0)  # ζ = 0.013 ω: both damped regimes
+    plots.mode_spectrum(a_x, a_v, ax=ax)
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "symlog"
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    under = int(np.sum(0.013 * omega < 1.0))
+    assert f"under-damped: {under}" in labels
+    assert f"over-damped: {25 - under}" in labels
+    assert any(lab.startswith("free: 1") for lab in labels)
+    points = np.concatenate([c.get_offsets() for c in ax.collections if len(c.get_offsets())])
+    np.testing.assert_allclose(np.sort(points[:, 0]), omega, rtol=1e-12)
+    np.testing.assert_allclose(np.sort(points[:, 1]), 0.013 * omega, rtol=1e-12)
 
 
 # --------------------------------------------------------------------------- eigenvalues
@@ -297,12 +306,17 @@ def test_stability_regions_boundaries(ax):
     _assert_readable(ax)
     lines = _lines_by_label(ax)
     cd = next(ln for lab, ln in lines.items() if lab.startswith("central_difference"))
-    assert "= 2" in cd.get_label()  # ω h < 2 undamped
+    assert "(2 at ζ = 0)" in cd.get_label()  # ω h < 2 undamped
+    assert ax.get_legend() is None  # labelled directly
+    assert any(t.get_text() == cd.get_label() for t in ax.texts)
     fe = next(ln for lab, ln in lines.items() if lab.startswith("forward_euler"))
     x, z = (np.asarray(a, dtype=float) for a in fe.get_data())
     shown = (z > 0.01) & np.isfinite(x)
     np.testing.assert_allclose(x[shown], 2 * z[shown], rtol=1e-6)  # |1 + hλ| ≤ 1 ⇔ ωh ≤ 2ζ
-    assert any("trapezoidal: unconditionally stable" == lab for lab in lines)
+    assert not any(lab.startswith("trapezoidal") for lab in lines)  # no curve, no entry
+    assert any(
+        "unconditionally stable" in t.get_text() and "trapezoidal" in t.get_text() for t in ax.texts
+    )
 
 
 # --------------------------------------------------------------------------- trajectories
@@ -338,16 +352,99 @@ def test_trajectory_errors_is_log_scaled(ax):
 # --------------------------------------------------------------------------- scenes, work-precision
 
 
-def test_stable_steps_bars(ax):
-    steps = {"forward_euler": 0.0, "symplectic_euler": 0.01, "trapezoidal": math.inf, "rk4": None}
-    plots.stable_steps(steps, limited_by="springs", dt=0.005, ax=ax)
+def test_stable_steps_bars_sorted_on_a_linear_axis(ax):
+    steps = {
+        "forward_euler": 0.0,
+        "symplectic_euler": 0.01,
+        "trapezoidal": math.inf,
+        "rk4": None,
+        "central_difference": 0.03,
+    }
+    kinds = dict.fromkeys(steps, "exact") | {"central_difference": "lower bound"}
+    plots.stable_steps(steps, limited_by="springs", dt=0.005, kinds=kinds, ax=ax)
     assert "springs" in ax.get_title()
     assert ax.get_xlabel() == "largest stable step  (s)"
+    assert ax.get_xscale() == "linear" and ax.get_xlim()[0] == 0.0
     texts = [t.get_text() for t in ax.texts]
-    assert texts.count("unconditionally stable") == 2
-    assert "never stable" in texts
-    assert any(t.startswith("0.01 s") for t in texts)
-    assert [t.get_text() for t in ax.get_yticklabels()] == list(steps)
+    assert texts.count("unconditionally stable (exact)") == 2
+    assert "never stable (exact)" in texts
+    assert "0.03 s (lower bound)" in texts and "0.01 s (exact)" in texts
+    order = [t.get_text() for t in ax.get_yticklabels()]
+    assert order == [
+        "trapezoidal",
+        "rk4",
+        "central_difference",
+        "symplectic_euler",
+        "forward_euler",
+    ]
+
+
+def test_method_families_from_metadata():
+    from dampstab.integrators import METHODS
+
+    families = {m: plots.method_family(m) for m in METHODS}
+    assert set(families.values()) == set(plots.FAMILIES)
+    assert families["symplectic_euler"] == families["central_difference"] == families["verlet"]
+    assert families["hht"] == families["generalized_alpha"] == families["trapezoidal"]
+    assert families["backward_euler"] == families["bdf2"] == "implicit"
+    assert families["rk4"] == families["forward_euler"] == "explicit"
+
+
+def test_coinciding_curves_are_merged():
+    a = np.array([1.0, 2.0, np.inf])
+    groups = plots.coinciding({"x": a, "y": a * (1 + 1e-12), "z": a * (1 + 1e-6)})
+    assert groups == [["x", "y"], ["z"]]
+    fig = plots.new_figure((12, 6))
+    # the same method twice: its curves coincide, drawn once with an "a = b" label
+    plots.trajectories_by_family(["rk4", "heun", "midpoint"], 0.1, -4.0, -0.4, fig=fig)
+    labels = [t.get_text() for ax in fig.axes for t in ax.texts]
+    assert "heun = midpoint" in labels  # two-stage RK methods agree on a linear system
+    assert "rk4" in labels
+
+
+def test_accuracy_by_family_columns_and_labels():
+    fig = plots.new_figure((12, 9))
+    plots.accuracy_by_family(["rk4", "symplectic_euler", "hht", "bdf2"], 0.1, fig=fig)
+    titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
+    assert titles == list(plots.FAMILIES)
+    assert all(ax.get_legend() is None for ax in fig.axes)
+    assert {"rk4", "symplectic_euler", "hht", "bdf2"} <= {
+        t.get_text() for ax in fig.axes for t in ax.texts
+    }
+
+
+def test_trajectory_of_a_simulated_run():
+    from dampstab.particles import chain, grid, simulate
+
+    traj = simulate(
+        grid(3, 3, k=10.0, mass=0.1, dimension=2, pinned="top-row"), "symplectic_euler", 0.01, 0.2
+    )
+    positions, energy = plots.trajectory(traj)
+    assert energy.get_xlabel() == "t  (s)" and "(J)" in energy.get_ylabel()
+    total = _lines_by_label(energy)["total"]
+    np.testing.assert_allclose(total.get_ydata(), traj.kinetic_energy + traj.potential_energy)
+    assert "start" in _lines_by_label(positions)["start (t = 0)"].get_label()
+    fig = plots.new_figure()
+    one = fig.add_subplot()
+    assert plots.trajectory(traj, ax=one) is one  # one Axes: the energy only
+    line = simulate(chain(4, k=1.0), "rk4", 0.1, 0.5)
+    fig = plots.new_figure()
+    pair = plots.trajectory(line, ax=fig.subplots(1, 2))
+    assert pair[0].get_xlabel() == "t  (s)"  # a 1-D scene: positions over time
+
+
+def test_all_lists_the_public_functions():
+    for name in (
+        "trajectory",
+        "stable_steps",
+        "mode_spectrum",
+        "work_precision_by_family",
+        "accuracy_by_family",
+        "trajectories_by_family",
+        "method_family",
+    ):
+        assert name in plots.__all__
+    assert all(hasattr(plots, name) for name in plots.__all__)
 
 
 @dataclass(frozen=True)

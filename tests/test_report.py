@@ -71,7 +71,13 @@ def check_tables_against_library(tables: dict[str, list[dict[str, str]]], scene=
 
     checked = 0
     systems = {}
-    for row in tables["Systems"]:
+    if "Systems" not in tables:  # a scene report: no systems' tables
+        checked += check_scene_tables(tables, scene)
+        wp = [t for t in tables if t.startswith("Trade-off Pareto front")]
+        if wp:
+            checked += check_workprecision_table(wp[0], tables[wp[0]], systems, scene)
+        return checked
+    for row in tables.get("Systems", []):
         a_x, a_v = float(row["a_x (1/s²)"]), float(row["a_v (1/s)"])
         systems[row["system"]] = (a_x, a_v)
         assert row["regime"] == classify(a_x, a_v).label
@@ -107,9 +113,9 @@ def check_tables_against_library(tables: dict[str, list[dict[str, str]]], scene=
 
     if "Scene stable step per method (s)" in tables:
         checked += check_scene_tables(tables, scene)
-    wp = [t for t in tables if t.startswith("Work-precision Pareto front")]
+    wp = [t for t in tables if t.startswith("Trade-off Pareto front")]
     if wp:
-        checked += check_workprecision_table(wp[0], tables[wp[0]], systems)
+        checked += check_workprecision_table(wp[0], tables[wp[0]], systems, scene)
 
     for row in tables["Decay of the free responses"]:
         a_x, a_v = float(row["a_x (1/s²)"]), float(row["a_v (1/s)"])
@@ -194,29 +200,36 @@ def check_cfl_tables(tables: dict[str, list[dict[str, str]]], scene) -> int:
     return checked
 
 
-def check_workprecision_table(title: str, rows: list[dict[str, str]], systems: dict) -> int:
-    """Errors of the Pareto front, re-measured at the same (method, dt); costs are timings."""
+def check_workprecision_table(
+    title: str, rows: list[dict[str, str]], systems: dict, scene=None
+) -> int:
+    """The Pareto front re-predicted and re-measured at the same (method, dt): no timings."""
     from dampstab.workprecision import default_linear_duration, tradeoff
 
-    name = re.match(r"Work-precision Pareto front of the (.+) system$", title).group(1)
-    a_x, a_v = systems[name]
-    duration = default_linear_duration(a_x, a_v)
+    match = re.match(r"Trade-off Pareto front of the (.+) system \(", title)
+    if match:
+        a_x, a_v = systems[match.group(1)]
+        subject, duration = (a_x, a_v), default_linear_duration(a_x, a_v)
+    else:
+        subject = rep.default_scene() if scene is None else scene
+        duration = None
     for row in rows:
         dt = float(row["dt (s)"])
         (again,) = tradeoff(
-            (a_x, a_v), methods=[row["method"]], steps=[dt], duration=duration, repeats=1
+            subject, methods=[row["method"]], steps=[dt], duration=duration, repeats=1
         ).candidates
         assert rep.parse_number(row["stable"]) == again.stable
-        assert (
-            abs(rep.parse_number(row["measured error"]) - again.measured_error)
-            <= 1e-4 * again.measured_error
+        assert abs(rep.parse_number(row["predicted error"]) - again.predicted_error) <= (
+            1e-4 * again.predicted_error
         )
-        assert (
-            abs(rep.parse_number(row["predicted error"]) - again.predicted_error)
-            <= 1e-4 * again.predicted_error
-        )
-        assert close(row["force evaluations per s"], again.force_evaluations / again.dt)
-    return 3 * len(rows)
+        if rep.parse_number(row["verified"]):
+            # a scene's reference run depends on the candidates swept: 1 % (its own error)
+            rtol = 1e-4 if match else 1e-2
+            assert abs(rep.parse_number(row["measured error"]) - again.measured_error) <= (
+                rtol * again.measured_error
+            )
+        assert rep.parse_number(row["dt (s)"]) <= rep.parse_number(row["stable step (s)"])
+    return 2 * len(rows)
 
 
 def check_report_directory(directory: Path) -> tuple[list[str], dict]:
@@ -269,8 +282,9 @@ def test_report_generates_and_lists_existing_figures(quick_report):
         "scene_stable_steps",
     ):
         assert f"{stem}.png" in figures
-    if rep._tradeoff_available():
-        assert "work_precision.png" in figures
+    if rep._tradeoff_available():  # the default report's trade-off is the demo scene's
+        assert "scene_tradeoff.png" in figures and "scene_run.png" in figures
+        assert "work_precision.png" not in figures
     assert {p.name for p in written.files} <= {p.name for p in out.iterdir()}
 
 
@@ -580,3 +594,100 @@ def test_cli_out_is_a_file(tmp_path):
     proc = _cli("--out", str(target), "--quick")
     assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
     assert target.read_text() == "x"
+
+
+# --------------------------------------------------------------------------- issue 20
+
+
+def _run_cli(args, cwd, timeout=600):
+    proc = subprocess.run(
+        [sys.executable, "-W", "error", "-m", "dampstab", "report", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=cwd,
+    )
+    assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def test_scene_report_is_about_the_scene(tmp_path):
+    """--scene: the header names the command as run and the file's SHA-256; no demo
+    systems; the recommendation is for the scene and within its stable step."""
+    import hashlib
+    import shlex
+
+    scene_file = tmp_path / "my cloth.toml"
+    scene_file.write_bytes((REPO / "examples" / "cloth.toml").read_bytes())
+    args = ["--scene", scene_file.name, "--out", "r", "--quick"]
+    _run_cli(args, tmp_path)
+    out = tmp_path / "r"
+    md = (out / "index.md").read_text(encoding="utf-8")
+    assert f"Command: `{shlex.join(['dampstab', 'report', *args])}`" in md
+    assert hashlib.sha256(scene_file.read_bytes()).hexdigest() in md
+    assert "my cloth.toml" in md
+    figures, tables = check_report_directory(out)
+    assert "Systems" not in tables and "regime_map.png" not in figures
+    assert {"scene_modes.png", "scene_stable_steps.png"} <= set(figures)
+    from dampstab.particles import load_scene
+
+    scene = load_scene(scene_file)
+    check_tables_against_library(tables, scene)
+    steps = {
+        r["method"]: float(r["stable step (s)"]) for r in tables["Scene stable step per method (s)"]
+    }
+    if rep._tradeoff_available():
+        assert {"scene_tradeoff.png", "scene_run.png"} <= set(figures)
+        (line,) = [ln for ln in md.splitlines() if ln.startswith("- Recommended for")]
+        assert "the scene my cloth.toml" in line
+        m = re.search(r": (\w+) at dt = (\S+) s", line)
+        assert float(m.group(2)) <= steps[m.group(1)]
+    # the run at the recommended step, every cell from simulate
+    if "Run at the recommended step" in tables:
+        from dampstab.particles import simulate
+
+        (row,) = tables["Run at the recommended step"]
+        traj = simulate(
+            scene,
+            row["method"],
+            float(row["dt (s)"]),
+            raise_on_divergence=False,
+            duration=float(row["t_end (s)"]),
+        )
+        assert int(row["steps"]) == traj.steps
+        assert close(row["E(t_end) (J)"], traj.final_energy)
+
+
+def test_library_call_is_named_in_the_header(tmp_path):
+    written = rep.build_report(
+        tmp_path / "r",
+        systems=[rep.System("s", -4.0, -0.4)],
+        methods=["rk4"],
+        quick=True,
+        workprecision=False,
+    )
+    assert written.command.startswith("dampstab.report.build_report(")
+    assert "System('s', -4.0, -0.4)" in written.command
+    assert f"`{written.command}`" in written.markdown
+
+
+def _files(directory: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(directory.iterdir()) if p.is_file()}
+
+
+@pytest.mark.slow
+def test_default_report_is_byte_reproducible_and_committed(tmp_path):
+    """The quick start twice, in two directories: the same bytes, equal to reports/."""
+    runs = []
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        _run_cli(["--out", "reports"], tmp_path / name, timeout=1200)
+        runs.append(_files(tmp_path / name / "reports"))
+    assert runs[0].keys() == runs[1].keys()
+    differ = [n for n in runs[0] if runs[0][n] != runs[1][n]]
+    assert differ == [], f"not reproducible: {differ}"
+    committed = {n: b for n, b in _files(COMMITTED).items() if n != ".gitignore"}
+    stale = sorted(
+        n for n in runs[0].keys() | committed.keys() if runs[0].get(n) != committed.get(n)
+    )
+    assert stale == [], f"reports/ is not what `dampstab report --out reports` writes: {stale}"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from dampstab.cli._common import CLIError, finite_float, print_json, print_text, split_list
 
@@ -69,6 +70,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="RESULTS",
         help="add the map of a parameter sweep (the .parquet or .csv of dampstab sweep)",
     )
+    parser.add_argument(
+        "--tol",
+        type=finite_float("--tol"),
+        metavar="TOL",
+        help="error tolerance of the trade-off (relative position error; default 1e-3, "
+        "dampstab.report.WORKPRECISION_TOL)",
+    )
     parser.add_argument("--json", action="store_true", help="print the written files as JSON")
 
 
@@ -94,6 +102,45 @@ def _systems(args: argparse.Namespace):
     return None
 
 
+def _command(args: argparse.Namespace) -> str:
+    """The command line as run (shlex-quoted) when this process is the CLI running it;
+    otherwise (an in-process ``main([...])``) the same options in ``--help`` order."""
+    import shlex
+
+    raw = sys.argv[1:]
+    if raw and raw[0] == NAME:
+        from dampstab.cli import _glue_dash_values, _value_options, build_parser
+
+        parser = build_parser()
+        try:
+            parsed = parser.parse_args(_glue_dash_values(raw, _value_options(parser)))
+        except SystemExit:
+            parsed = None
+        if parsed is not None and _same(vars(parsed), vars(args)):
+            return shlex.join(["dampstab", *raw])
+    words = ["dampstab", NAME]
+    for action in _actions():
+        value = getattr(args, action.dest, None)
+        if action.nargs == 0:
+            if value:
+                words.append(action.option_strings[0])
+        elif value is not None and (value != action.default or action.dest == "out"):
+            words += [action.option_strings[0], str(value)]
+    return shlex.join(words)
+
+
+def _same(a: dict, b: dict) -> bool:
+    keys = {k for k in a.keys() | b.keys() if not k.startswith("_")}
+    return all(a.get(k) == b.get(k) for k in keys)
+
+
+def _actions() -> list[argparse.Action]:
+    """The options of ``dampstab report`` in the order ``--help`` lists them."""
+    parser = argparse.ArgumentParser(add_help=False)
+    add_arguments(parser)
+    return [a for a in parser._actions if a.option_strings]
+
+
 def run(args: argparse.Namespace) -> int:
     from dampstab.report import build_report, trajectory_steps
 
@@ -110,6 +157,8 @@ def run(args: argparse.Namespace) -> int:
         quick=args.quick,
         workprecision=False if args.no_workprecision else None,
         sweep=args.sweep,
+        tol=args.tol,
+        command=_command(args),
         force=args.force,
     )
     files = [str(p) for p in report.files]

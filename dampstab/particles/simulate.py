@@ -13,6 +13,7 @@ vectorized over particles, springs and degrees of freedom.
 from __future__ import annotations
 
 import dataclasses
+from contextlib import suppress
 import math
 import os
 import types
@@ -59,6 +60,14 @@ _WHOLE_STEPS_RTOL = 1e-9
 #: duration/dt typed wrong by a few orders of magnitude is refused before the loop starts
 #: instead of running for days (10^7 steps of a small scene take minutes).
 DEFAULT_MAX_STEPS = 10_000_000
+
+#: Steps between two energy measurements of a fixed-step run (for the runaway-energy test;
+#: every recorded frame is measured too): a potential energy is one more pass over the
+#: forces' geometry, as costly as the force itself for springs. A runaway energy then
+#: stops the run at most this many steps late (an unstable mode grows by a factor per
+#: step: a few more steps of growth, never a missed divergence; non-finite states are
+#: caught at every step).
+ENERGY_EVERY = 16
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -143,6 +152,40 @@ class Trajectory:
     adaptive: bool = False
     reanalyses: int = 0
     defaults: Mapping[str, Any] | None = None
+
+    def __repr__(self) -> str:
+        """One screen: the scalars, and each array as its shape and range."""
+
+        def arr(a: Any) -> str:
+            a = np.asarray(a)
+            if a.size == 0:
+                return f"array(shape={a.shape})"
+            with np.errstate(invalid="ignore"):
+                return f"array(shape={a.shape}, min={np.nanmin(a):.6g}, max={np.nanmax(a):.6g})"
+
+        fields = [
+            f"method={self.method!r}",
+            f"params={dict(self.params)!r}",
+            f"dt={self.dt!r}",
+            f"steps={self.steps}",
+            f"t={arr(self.t)}",
+            f"x={arr(self.x)}",
+            f"v={arr(self.v)}",
+            f"energy={arr(self.kinetic_energy + self.potential_energy)}",
+            f"diverged={self.diverged}",
+        ]
+        if self.divergence:
+            fields.append(f"divergence={self.divergence!r}")
+        fields.append(f"momentum_drift={self.momentum_drift:.6g}")
+        if self.adaptive:
+            fields += [
+                f"adaptive=True, steps_dt={arr(self.steps_dt)}",
+                f"rejected_steps={self.rejected_steps}",
+                f"reanalyses={self.reanalyses}",
+            ]
+        if self.defaults:
+            fields.append(f"defaults={dict(self.defaults)!r}")
+        return "Trajectory(" + ",\n           ".join(fields) + ")"
 
     def __post_init__(self) -> None:
         if self.steps_dt is None:  # a fixed step: every step is dt
@@ -275,10 +318,18 @@ class _EnergyMeter:
 
     def measure(self, step: int, x: NDArray[np.float64], v: NDArray[np.float64]) -> _Frame:
         """The frame of the state (x, v) reached at ``step``; call once per step, in order."""
+        self.advance(step, x, v)
+        return self.frame(step, x, v)
+
+    def advance(self, step: int, x: NDArray[np.float64], v: NDArray[np.float64]) -> None:
+        """Accumulate the work of the forces without a potential; once per step, in order."""
         if self._by_work and step > 0:
             f_now = self._work_forces(x, v)
             self._work += 0.5 * float(np.vdot(self._f_prev + f_now, x - self._x_prev))
             self._x_prev, self._f_prev = x, f_now
+
+    def frame(self, step: int, x: NDArray[np.float64], v: NDArray[np.float64]) -> _Frame:
+        """The frame of (x, v) at ``step``, after :meth:`advance` has reached it."""
         masses = self._scene.masses
         potential = sum(float(f.potential_energy(x, masses)) for f in self._with_potential)
         return _Frame(
@@ -721,7 +772,10 @@ def simulate(
     the energy error a bounded multiple of ``S``; an unstable mode grows
     geometrically and crosses ``G S`` soon after it emerges from round-off.
     A potential measured from a distant origin (gravity ``-m g·x``) makes ``S``
-    larger and the criterion more lenient, never stricter.
+    larger and the criterion more lenient, never stricter. A fixed-step run measures
+    the energy at every recorded frame and every :data:`ENERGY_EVERY` (16) steps, so
+    a runaway is stopped at most 15 steps after it crosses ``G S``; the other
+    criteria, and the momentum drift, at every step.
 
     **Adaptive steps** (``dt="auto"``). With ``K̃ = M^{-1/2}(−F_x)M^{-1/2}`` and
     ``C̃ = M^{-1/2}(−F_v)M^{-1/2}`` at the state of step n, the rule is:
@@ -834,7 +888,8 @@ def simulate(
     recorder = _Recorder(_frame_steps(steps, record_every), *x0.shape)
     recorder.add(initial)
 
-    current = initial  # the last finite state
+    current = initial  # the last measured state
+    last: tuple[int, Any, Any] | None = None  # the last finite state (step, x, v)
     check_reversal = bool(integrator.implicit)
     momentum_drift = 0.0
     failure: str | None = None
@@ -855,10 +910,18 @@ def simulate(
                 failure = _state_failure(problem, q_before, q, u, check_reversal)
                 if failure is not None:
                     break
-                current = meter.measure(k, problem.positions(q), problem.velocities(u))
+                x_k, v_k = problem.positions(q), problem.velocities(u)
+                meter.advance(k, x_k, v_k)
+                last = (k, x_k, v_k)
                 momentum_drift = max(
-                    momentum_drift, float(np.linalg.norm(current.momentum - initial.momentum))
+                    momentum_drift,
+                    float(np.linalg.norm(scene.masses @ v_k - initial.momentum)),
                 )
+                # the energies (a potential is a pass over the forces' geometry) only where
+                # they are needed: every ENERGY_EVERY-th step for the runaway test, the frames
+                if k % ENERGY_EVERY and not recorder.wants(k) and k != steps:
+                    continue
+                current = meter.frame(k, x_k, v_k)
                 failure = _energy_failure(current, start, max_energy_growth)
                 if failure is not None or recorder.wants(k):
                     recorder.add(current)
@@ -881,6 +944,11 @@ def simulate(
     message = None
     stable_step = None
     if failure is not None:
+        if last is not None and last[0] != current.step:
+            # the last finite state, measured -- unless the scene rejects it (a spring of zero
+            # length): then the partial run ends at the last state that was measured
+            with suppress(DampstabError), np.errstate(over="ignore", invalid="ignore"):
+                current = meter.frame(*last)
         if recorder.last_step != current.step:
             recorder.add(current)  # end the partial trajectory at the last finite state
         stable_step = _predicted_stable_step(scene, method, method_params)
@@ -1205,8 +1273,10 @@ def _simulate_auto(
                 step_start = time
                 while True:
                     h = allowed
-                    if history and step_state is not None and state_step <= h < (
-                        _HISTORY_KEEP * state_step
+                    if (
+                        history
+                        and step_state is not None
+                        and state_step <= h < (_HISTORY_KEEP * state_step)
                     ):
                         h = state_step  # keep the history: no restart
                     # the last step ends exactly at the duration; one within round-off of
