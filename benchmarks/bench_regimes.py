@@ -190,6 +190,20 @@ def run(quick: bool) -> AreaResult:
             )
             timings += [t_ours, t_numpy]
             figures.append(fig)
+        if dampstab.get_num_threads() > 1:
+            # the ratio that keeps the kernels' split over threads (dampstab/_kernels.py)
+            for name, function in public:
+                t_ours, t_serial, fig = compare(
+                    (f"{name} [public]", lambda f=function: f(a_x, a_v), n),
+                    (f"{name} [public, 1 thread]", _serial(function, a_x, a_v), n),
+                    repeats=repeats,
+                    figure=f"{name} [threads vs 1 thread]",
+                    target=1.5 if n >= 2 * _kernels.PARALLEL_MIN_SIZE else None,
+                    note=f"1-thread time / {dampstab.get_num_threads()}-thread time, same call"
+                    + ("" if n >= 2 * _kernels.PARALLEL_MIN_SIZE else " (below the split: ~1)"),
+                )
+                timings += [t_ours, t_serial]
+                figures.append(fig)
 
     t_chunk, t_copy, fig = compare(
         ("classify [numpy chunked fusion]", lambda: chunked_classify(a_x, a_v, rtol), n),
@@ -306,6 +320,20 @@ def _off(function: Any, *args: Any) -> Any:
     def call() -> Any:
         with _numpy_path():
             return function(*args)
+
+    return call
+
+
+def _serial(function: Any, *args: Any) -> Any:
+    """The call with the kernels on one thread (dampstab.set_num_threads(1))."""
+    import dampstab
+
+    def call() -> Any:
+        previous = dampstab.set_num_threads(1)
+        try:
+            return function(*args)
+        finally:
+            dampstab.set_num_threads(previous)
 
     return call
 

@@ -40,20 +40,26 @@ error (the message is built by :func:`dampstab._validation.as_finite_array`).
 Set the environment variable ``DAMPSTAB_DISABLE_NUMBA=1`` to force the numpy
 path (for comparisons and debugging); numba's own ``NUMBA_DISABLE_JIT=1`` (or
 ``numba.config.DISABLE_JIT``) does the same, since the kernels cannot run uncompiled.
-The kernels run on the calling thread and release the GIL (``nogil``), so a caller's
-own threads can run them concurrently. (They were once split over a thread pool: on
-this memory-bound work two threads gave 0.8-1.0× one, and the split was deleted.)
 
 Threads
 -------
-:func:`get_num_threads` and :func:`set_num_threads` set the threads of the sparse scene
-analysis's row-split mat-vec (``dampstab.particles._lanczos._RowSplit``), whose pool,
-:func:`_run_pieces`, lives here: what :func:`set_num_threads` set, else the environment
-variable ``DAMPSTAB_NUM_THREADS``, else ``OMP_NUM_THREADS`` (which joblib/loky and most
-job schedulers set in their workers), else the CPUs this process may run on. The pool
-only grows: a call that needs more workers gets a new, larger pool, and the old one is
-left to finish (never shut down under a concurrent caller); a forked child starts
-without one.
+An array of at least :data:`PARALLEL_MIN_SIZE` (2²⁰) elements per thread is cut into
+contiguous pieces, one per thread, that run concurrently: the kernels release the GIL
+(``nogil``), the main thread works on the first piece and a small persistent pool
+(:func:`_run_pieces`) on the others; each element is computed by the same code whichever
+piece holds it. What it pays (``benchmarks/bench_regimes.py``, the figures ``classify
+[threads vs 1 thread]`` and ``eigenvalues [threads vs 1 thread]``): 1.77× ``classify``
+and 1.84× ``eigenvalues`` on 10⁷ pairs on two idle cores (the full run of 2026-12-12,
+``[public]`` against ``[public, 1 thread]``); on this shared machine under a load of two,
+0.95-1.6×, and 0.8-0.95× on 10⁶ pairs -- hence the threshold, 16× the one before (which
+split from 2¹⁷ per thread). The number of threads is :func:`get_num_threads`: what
+:func:`set_num_threads` set, else the environment variable ``DAMPSTAB_NUM_THREADS``, else
+``OMP_NUM_THREADS`` (which joblib/loky and most job schedulers set in their workers), else
+the CPUs this process may run on (``set_num_threads(1)`` makes every call serial, e.g.
+when the caller runs its own threads). The same pool and setting split the sparse scene
+analysis's mat-vecs (``dampstab.particles._lanczos._RowSplit``). The pool only grows: a
+call that needs more workers gets a new, larger pool, and the old one is left to finish
+(never shut down under a concurrent caller); a forked child starts without one.
 
 Notes
 -----
@@ -96,6 +102,12 @@ MIN_SIZE: int = 4096
 IMPORT_AFTER: int = 1 << 23
 
 _numpy_elements = 0  # elements of MIN_SIZE-or-larger calls taken by numpy before the import
+
+#: Below this many elements per thread a call is not split over threads (see the module's
+#: Threads section: the split pays on 10⁷ pairs, not measurably on 10⁶).
+PARALLEL_MIN_SIZE: int = 1 << 20
+
+_ALIGN = 64  # piece boundaries fall on multiples of 64 elements (whole cache lines of output)
 
 _thread_setting: int | None = None  # set_num_threads; None: the environment or the CPU count
 _pool: concurrent.futures.ThreadPoolExecutor | None = None
@@ -179,7 +191,7 @@ def _environment_threads() -> int | None:
 
 
 def get_num_threads() -> int:
-    """The number of threads the sparse scene analysis splits a large mat-vec over.
+    """The number of threads the fused kernels and the sparse analysis split large work over.
 
     Returns
     -------
@@ -196,8 +208,10 @@ def get_num_threads() -> int:
 
     Notes
     -----
-    The threads split the mat-vecs of the sparse scene analysis
-    (:func:`dampstab.particles.analyze_scene`, matrices of ≥ 2·10⁶ entries).
+    The threads split the numba kernels' large arrays (:func:`dampstab.classify`,
+    :func:`dampstab.eigenvalues` on float64 arrays of ≥ 2²⁰ elements per thread) and the
+    mat-vecs of the sparse scene analysis (:func:`dampstab.particles.analyze_scene`,
+    matrices of ≥ 2·10⁶ entries); the numpy kernel path is serial.
 
     Examples
     --------
@@ -212,8 +226,8 @@ def get_num_threads() -> int:
 
 
 def set_num_threads(threads: int | None) -> int | None:
-    """Set the number of threads of the sparse analysis's mat-vecs; ``None`` restores the
-    default.
+    """Set the number of threads of the fused kernels and the sparse analysis's mat-vecs;
+    ``None`` restores the default.
 
     Parameters
     ----------
@@ -284,19 +298,35 @@ def _run_pieces(piece: Callable[..., Any], items: Sequence[Sequence[Any]]) -> li
     return [first] + [future.result() for future in futures]
 
 
+def _piece_bounds(n: int) -> list[tuple[int, int]]:
+    """Contiguous pieces of ``range(n)``, one per thread, each at least PARALLEL_MIN_SIZE long."""
+    pieces = max(1, min(get_num_threads(), n // PARALLEL_MIN_SIZE))
+    cuts = [0] + [(n * j // pieces) // _ALIGN * _ALIGN for j in range(1, pieces)] + [n]
+    return list(zip(cuts[:-1], cuts[1:], strict=True))
+
+
 def _run(
     kernel: str,
     inputs: Sequence[NDArray[Any]],
     scalars: Sequence[float],
     outputs: Sequence[NDArray[Any]],
 ) -> bool:
-    """Run ``_<kernel>_fast`` (then ``_exact`` where needed) on flat, contiguous arrays, in
-    the order inputs, scalars, outputs. Returns False if a non-finite input was met."""
+    """Run ``_<kernel>_fast`` (then ``_exact`` where needed) piece by piece over threads.
+
+    ``inputs`` and ``outputs`` share their first axis (length n); each piece passes
+    flat, contiguous views ``a[lo:hi].reshape(-1)`` to the kernels, in the order
+    inputs, scalars, outputs. Returns False if a non-finite input was met.
+    """
     compiled = _require()
-    args = [*inputs, *scalars, *(out.reshape(-1) for out in outputs)]
-    if getattr(compiled, f"_{kernel}_fast")(*args) == 0:
-        return True  # no rare lane
-    return getattr(compiled, f"_{kernel}_exact")(*args) < 0
+    fast = getattr(compiled, f"_{kernel}_fast")
+    exact = getattr(compiled, f"_{kernel}_exact")
+
+    def piece(lo: int, hi: int) -> bool:
+        args = [a[lo:hi] for a in inputs] + list(scalars)
+        args += [out[lo:hi].reshape(-1) for out in outputs]
+        return not (fast(*args) and exact(*args) >= 0)
+
+    return all(_run_pieces(piece, _piece_bounds(inputs[0].shape[0])))
 
 
 def _flat_pair(

@@ -291,7 +291,8 @@ def classify(
 
     With numba installed, float64 arrays of 4096 elements or more take one fused
     pass (:mod:`dampstab._kernels`; 35-70× the numpy path at 10⁶-10⁷ pairs, once a
-    process has sent 2²³ elements through numpy, which repays numba's import): the
+    process has sent 2²³ elements through numpy, which repays numba's import), split
+    over :func:`dampstab.get_num_threads` threads from 2²⁰ elements per thread: the
     same regimes.
 
     Examples

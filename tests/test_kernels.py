@@ -4,7 +4,7 @@ The reference is dampstab.regimes with the kernels switched off
 (``_kernels.AVAILABLE = False``). Regimes must be equal (a classification); the
 eigenvalues agree to a few ulps (``EIG_RTOL``) -- not bit for bit, which is no promise
 to users. The thread pool of the sparse analysis's mat-vecs, which lives in the same
-module, is tested at the end.
+module and splits large arrays over threads, is tested at the end.
 """
 
 from __future__ import annotations
@@ -288,7 +288,47 @@ def test_concurrent_callers_with_different_sizes(pairs, numpy_path):
         assert all(callers.map(call, range(60)))
 
 
-# -- the thread pool and settings of the sparse analysis's mat-vecs -----------------------
+@pytest.fixture
+def small_pieces(monkeypatch: pytest.MonkeyPatch):
+    """Split arrays of a few thousand elements, so that the tests stay small."""
+    monkeypatch.setattr(_kernels, "PARALLEL_MIN_SIZE", 700)
+    previous = _kernels.set_num_threads(None)
+    yield
+    _kernels.set_num_threads(previous)
+
+
+@pytest.mark.parametrize("threads", [1, 2, 3, 7])
+def test_pieces_on_threads_are_one_serial_pass(pairs, numpy_path, small_pieces, threads):
+    a_x, a_v = pairs  # every regime, every scale: special lanes fall in every piece
+    serial_class = _kernels.classify(a_x, a_v, 1e-12)
+    serial_eig = _kernels.eigenvalues(a_x, a_v)
+    _kernels.set_num_threads(threads)
+    bounds = _kernels._piece_bounds(a_x.size)
+    assert len(bounds) == min(threads, a_x.size // _kernels.PARALLEL_MIN_SIZE)
+    assert bounds[0][0] == 0 and bounds[-1][1] == a_x.size
+    assert all(hi == lo for (_, hi), (lo, _) in zip(bounds, bounds[1:], strict=False))
+    # the same code on every element whichever piece holds it: the serial pass's values
+    np.testing.assert_array_equal(_kernels.classify(a_x, a_v, 1e-12), serial_class)
+    np.testing.assert_array_equal(_kernels.eigenvalues(a_x, a_v), serial_eig)
+    np.testing.assert_array_equal(serial_class, numpy_path(regimes.classify, a_x, a_v, 1e-12))
+
+
+@pytest.mark.parametrize("position", [10, 2500, 4999])
+def test_a_non_finite_entry_in_any_piece_raises(numpy_path, small_pieces, position):
+    _kernels.set_num_threads(3)
+    a_x = -np.ones(5000)
+    a_v = -np.ones(5000)
+    a_v[position] = np.nan
+    with pytest.raises(InvalidParameterError) as expected:
+        numpy_path(regimes.classify, a_x, a_v)
+    with pytest.raises(InvalidParameterError) as got:
+        _kernels.eigenvalues(a_x, a_v)
+    assert str(got.value) == str(expected.value)
+    with pytest.raises(InvalidParameterError, match=str(position)):
+        _kernels.classify(a_x, a_v, 1e-12)
+
+
+# -- the thread pool and its settings -----------------------------------------------------
 
 
 def test_run_pieces_runs_every_piece_and_reraises():
