@@ -13,11 +13,11 @@ vectorized over particles, springs and degrees of freedom.
 from __future__ import annotations
 
 import dataclasses
-from contextlib import suppress
 import math
 import os
 import types
 from collections.abc import Callable, Iterable, Mapping
+from contextlib import suppress
 from typing import TYPE_CHECKING, Any
 
 import numpy as np

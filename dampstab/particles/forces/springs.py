@@ -151,6 +151,9 @@ class Springs(Force):
         object.__setattr__(self, "c", _per_item(self.c, m, "c"))
         object.__setattr__(self, "rest_length", _per_item(self.rest_length, m, "rest_length"))
         object.__setattr__(self, "clamp_compression", bool(self.clamp_compression))
+        # facts of the parameters read at every evaluation, computed once
+        object.__setattr__(self, "_max_index", int(pairs.max()) if m else -1)
+        object.__setattr__(self, "_damped", bool(np.any(self.c > 0)))
 
     @classmethod
     def at_rest(
@@ -204,9 +207,9 @@ class Springs(Force):
         self._check_indices(n)
 
     def _check_indices(self, n: int) -> None:
-        if self.n_springs and int(self.pairs.max()) >= n:
+        if self._max_index >= n:
             raise InvalidParameterError(
-                f"springs {self.name!r} reference particle {int(self.pairs.max())}, "
+                f"springs {self.name!r} reference particle {self._max_index}, "
                 f"but there are {n}"
             )
 
@@ -232,9 +235,10 @@ class Springs(Force):
     def evaluate(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> FloatArray:
         d, length, u = self._geometry(x)
         i, j = self.pairs[:, 0], self.pairs[:, 1]
-        w = v[j] - v[i]
-        tension = self.k * (length - self.rest_length) + self.c * np.einsum("mk,mk->m", u, w)
-        return _scatter_pair_forces(i, j, tension[:, None] * u, x.shape[0])
+        tension = self.k * (length - self.rest_length)
+        if self._damped:  # (the relative velocities are not gathered for undamped springs)
+            tension += self.c * np.einsum("mk,mk->m", u, v[j] - v[i])
+        return _scatter_pair_forces(i, j, np.multiply(u, tension[:, None], out=u), x.shape[0])
 
     def _blocks(
         self, x: FloatArray, v: FloatArray, *, clamp: bool
