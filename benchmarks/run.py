@@ -49,6 +49,7 @@ AREAS: dict[str, str] = {
     "scene": "benchmarks.bench_scene",
     "simulate": "benchmarks.bench_simulate",
     "adaptive": "benchmarks.bench_adaptive",
+    "explicit": "benchmarks.bench_explicit",
     "symbolic": "benchmarks.bench_symbolic",
     "tradeoff": "benchmarks.bench_tradeoff",
     "sweep": "benchmarks.bench_sweep",

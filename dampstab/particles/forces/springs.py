@@ -12,6 +12,7 @@ from numpy.typing import ArrayLike
 
 from dampstab._validation import InvalidParameterError
 
+from . import _springs_numba
 from ._base import (
     FloatArray,
     Force,
@@ -233,6 +234,20 @@ class Springs(Force):
         return d, length, u
 
     def evaluate(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> FloatArray:
+        if self.n_springs >= _springs_numba.NUMBA_MIN_SPRINGS:
+            compiled = _springs_numba.kernel()
+            if compiled is not None:  # one compiled pass (see _springs_numba)
+                self._check_indices(x.shape[0])
+                out = np.empty((x.shape[0], x.shape[1]))
+                first, second = self.pairs[:, 0], self.pairs[:, 1]
+                bad = compiled(
+                    np.ascontiguousarray(x, dtype=float),
+                    np.ascontiguousarray(v, dtype=float),
+                    first, second, self.k, self.rest_length, self.c, self._damped, out,
+                )
+                if bad < 0:
+                    return out
+                self._geometry(x)  # raises the zero-length error naming the spring
         d, length, u = self._geometry(x)
         i, j = self.pairs[:, 0], self.pairs[:, 1]
         tension = self.k * (length - self.rest_length)
