@@ -560,7 +560,7 @@ def test_any_force_name_round_trips_through_save_and_load(tmp_path, name):
 
 def test_a_lone_surrogate_name_is_refused_on_save(tmp_path):
     from dampstab._validation import InvalidParameterError
-    from dampstab.particles.scene import _toml_string
+    from dampstab.particles._scene_file import _toml_string
 
     with pytest.raises(InvalidParameterError, match="surrogate"):
         _toml_string("a\ud800")
