@@ -376,7 +376,7 @@ def test_amplitude_error_without_underflow():
 
 def test_jury_cubic_predicate_matches_eigenvalues():
     """The k = 3 stability predicate (Jury conditions) against LAPACK's roots."""
-    from dampstab.accuracy import _balanced_matrix, _jury_cubic_stable
+    from dampstab._amplification_roots import _balanced_matrix, _jury_cubic_stable
 
     rng = np.random.default_rng(3)
     for name, params in [("hht", {"alpha": -0.25}), ("generalized_alpha", {"rho_inf": 0.3})]:
@@ -415,7 +415,7 @@ def _point_by_point_continuation(integrator, p, q, z):
     """
     import itertools
 
-    from dampstab.accuracy import _balanced_matrix
+    from dampstab._amplification_roots import _balanced_matrix
 
     k = integrator.state_size
     out = np.empty(p.shape + (2,), dtype=complex)
@@ -471,7 +471,7 @@ def _point_by_point_continuation(integrator, p, q, z):
 )
 def test_vectorized_continuation_equals_point_by_point_reference(name, params):
     """The stacked, sorted continuation gives the roots of the simple per-point loop."""
-    from dampstab.accuracy import _continued_roots
+    from dampstab._amplification_roots import _continued_roots
     from dampstab.integrators import numeric
 
     rng = np.random.default_rng(11)
@@ -559,7 +559,7 @@ def test_alpha_family_stability_on_the_unit_circle(name, params):
     """k = 3 at the boundary: simple unit-modulus roots are stable, the free system's
     defective double root 1 is not; the search's predicate (Jury on one matrix) agrees
     with analyze_step's, whose roots come from LAPACK."""
-    from dampstab.accuracy import _spectrum
+    from dampstab._amplification_roots import _spectrum
     from dampstab.integrators import numeric
 
     it = numeric(get(name, **params))
