@@ -475,8 +475,8 @@ def compose_report(
         The trade-off's error tolerance; default :data:`WORKPRECISION_TOL` (1e-3:
         the largest position error at most 0.1 % of the largest displacement).
     command : str, optional
-        How the report was made, for its header (the CLI passes its command line);
-        default: the equivalent library call.
+        How the report was made, for its header (the CLI passes its command line, an
+        absolute ``--out`` written ``DIR``); default: the equivalent library call.
 
     Returns
     -------
@@ -2053,10 +2053,12 @@ def build_report(
     """
     check_report_directory(directory, force=force)  # fail before the (slow) composition
     if options.get("command") is None:
+        # an absolute directory is written 'DIR': the bytes do not depend on the machine's paths
+        shown = "DIR" if os.path.isabs(os.fspath(directory)) else directory
         options["command"] = _library_call(
             "build_report",
             {**{k: v for k, v in options.items() if k != "command"}, "force": force or None},
-            (directory,),
+            (shown,),
         )
     return write_report(compose_report(**options), directory, force=force)
 

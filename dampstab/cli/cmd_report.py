@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from dampstab.cli._common import CLIError, finite_float, print_json, print_text, split_list
@@ -104,9 +105,27 @@ def _systems(args: argparse.Namespace):
 
 def _command(args: argparse.Namespace) -> str:
     """The command line as run (shlex-quoted) when this process is the CLI running it;
-    otherwise (an in-process ``main([...])``) the same options in ``--help`` order."""
+    otherwise (an in-process ``main([...])``) the same options in ``--help`` order.
+
+    An absolute ``--out`` is written ``DIR``: the report's bytes do not depend on the
+    machine's paths (a relative one, e.g. the quick start's ``reports``, is kept).
+    """
     import shlex
 
+    return shlex.join(_portable_out(_words(args)))
+
+
+def _portable_out(words: list[str]) -> list[str]:
+    out = list(words)
+    for i, word in enumerate(out):
+        if word == "--out" and i + 1 < len(out) and os.path.isabs(out[i + 1]):
+            out[i + 1] = "DIR"
+        elif word.startswith("--out=") and os.path.isabs(word[len("--out=") :]):
+            out[i] = "--out=DIR"
+    return out
+
+
+def _words(args: argparse.Namespace) -> list[str]:
     raw = sys.argv[1:]
     if raw and raw[0] == NAME:
         from dampstab.cli import _glue_dash_values, _value_options, build_parser
@@ -117,7 +136,7 @@ def _command(args: argparse.Namespace) -> str:
         except SystemExit:
             parsed = None
         if parsed is not None and _same(vars(parsed), vars(args)):
-            return shlex.join(["dampstab", *raw])
+            return ["dampstab", *raw]
     words = ["dampstab", NAME]
     for action in _actions():
         value = getattr(args, action.dest, None)
@@ -126,7 +145,7 @@ def _command(args: argparse.Namespace) -> str:
                 words.append(action.option_strings[0])
         elif value is not None and (value != action.default or action.dest == "out"):
             words += [action.option_strings[0], str(value)]
-    return shlex.join(words)
+    return words
 
 
 def _same(a: dict, b: dict) -> bool:
