@@ -1,4 +1,4 @@
-"""Parameter sweeps: two local Dask worker processes against one process.
+"""Parameter sweeps: two local Dask workers (threads, the default; processes) against one process.
 
 The workload is :func:`dampstab.sweep.sweep` over a 4 × 4 grid (``springs.k`` ×
 ``drag.k``) of a mass-spring cloth of 140 × 140 particles with shear springs
@@ -132,7 +132,6 @@ def run(quick: bool) -> AreaResult:
         ("sweep, 1 process (synchronous)", local("synchronous", 1), points),
         repeats=repeats,
         figure="sweep: 2 local worker processes vs 1 process",
-        target=None if quick else TARGET,
         note=f"time of the synchronous sweep / time of the processes sweep, the same {points} "
         "points, interleaved; the fork server is started by the warm-up; on a shared "
         "machine the figure is bounded by the CPU the other processes leave",
@@ -140,9 +139,12 @@ def run(quick: bool) -> AreaResult:
     threads = compare(
         ("sweep, 2 threads", local("threads", 2), points),
         ("sweep, 1 process (synchronous)", local("synchronous", 1), points),
-        repeats=1,
+        repeats=repeats,
         figure="sweep: 2 local threads vs 1 process",
-        note="the threads scheduler: one GIL for the Python-level parts of the analysis",
+        target=None if quick else TARGET,
+        note="the threads scheduler, sweep's default: the analysis spends its time in "
+        "numpy/scipy calls that release the GIL, and threads send no scene or row between "
+        "processes",
     )
     cpu = _cpu_per_point(local("processes", 2), local("synchronous", 1), points)
     control = _capacity(quick, repeats)

@@ -6,8 +6,8 @@ grid (or along a path, ``zip=True``), analyzes every point
 tolerance is given) and returns one row per point in a :class:`pandas.DataFrame`.
 
 The points are independent, so the work is spread by Dask: without a client,
-over the cores of this machine (Dask's local scheduler, with a pool of worker
-processes); with a :class:`distributed.Client`, over its cluster. Each point's
+over the cores of this machine (Dask's local scheduler, threads by default, or a
+pool of worker processes); with a :class:`distributed.Client`, over its cluster. Each point's
 row is a pure function of the scene and the point's parameters, and the rows
 are put back in grid order, so the result is the same wherever it was computed.
 
@@ -707,14 +707,16 @@ def sweep(
         Run on this cluster (the scene is sent once to every worker; a point whose
         worker dies is recomputed elsewhere, and a raising task is retried
         ``retries`` times). Default: this machine.
-    scheduler : {"processes", "threads", "synchronous"}, optional
-        Without a client, Dask's local scheduler: default "processes" (a pool of
-        ``num_workers`` worker processes, kept for the next sweep), or "synchronous"
-        for a single point or CPU. As with any multiprocessing, a script that sweeps
-        with processes needs the ``if __name__ == "__main__":`` guard.
-        The analysis is Python-bound between its numpy/scipy calls (assembly, the
-        Lanczos iteration's Python loop, the 2×2 analysis of the modes), so threads
-        share one GIL; processes scale with the cores.
+    scheduler : {"threads", "processes", "synchronous"}, optional
+        Without a client, Dask's local scheduler: default "threads" (``num_workers``
+        threads; "synchronous" for a single point or CPU), or "processes" (a pool of
+        worker processes, kept for the next sweep; as with any multiprocessing, a script
+        that sweeps with processes needs the ``if __name__ == "__main__":`` guard). On the
+        benchmark's 16 cloths of 77 562 springs two threads ran 1.75× one process and two
+        worker processes 1.48× (``benchmarks/bench_sweep.py``, an idle 2-core machine): the
+        analysis spends its time in numpy/scipy calls that release the GIL, and threads
+        send no scene or row between processes. Processes pay off for many small scenes,
+        whose analysis is mostly Python.
     num_workers : int, optional
         Local workers; default the CPUs this process may use (at most one per point).
     retries : int, optional
@@ -785,7 +787,7 @@ def sweep(
             _run_distributed(client, scene, points, methods, tol, report, int(retries))
         else:
             workers = min(int(num_workers or _available_cpus()), len(points))
-            chosen = scheduler or ("processes" if workers > 1 else "synchronous")
+            chosen = scheduler or ("threads" if workers > 1 else "synchronous")
             _run_local(scene, points, methods, tol, report, chosen, max(workers, 1))
     except KeyboardInterrupt:
         raise SweepInterrupted(_frame(paths, grid, rows, columns), len(points)) from None

@@ -67,7 +67,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--scheduler",
         metavar="ADDRESS",
         help="a Dask scheduler address (tcp://HOST:PORT) to run on its cluster; or a local "
-        "scheduler: processes (default), threads, synchronous",
+        "scheduler: threads (default), processes, synchronous",
     )
     p.add_argument(
         "--out",
@@ -264,7 +264,7 @@ def run(args: argparse.Namespace) -> int:
         "parameters": {path: values for path, values in vary.items()},
         "zip": bool(args.zip),
         "methods": list(methods or METHODS),
-        "scheduler": scheduler or "processes",
+        "scheduler": scheduler or "threads",
         "out": str(out),
         "columns": list(frame.columns),
     }
