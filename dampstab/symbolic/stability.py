@@ -13,14 +13,10 @@ registered steps, not on user text, and are not time-limited.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
-import math
-import threading
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -28,7 +24,8 @@ import sympy
 
 from dampstab import integrators
 from dampstab._validation import InvalidParameterError, check_choice
-from dampstab.integrators import Integrator, LinearOscillator
+from dampstab.integrators import Integrator
+from dampstab.integrators._derive import exact_integrator, exact_rational, unit_step_columns
 from dampstab.symbolic._parse import (
     A_V,
     A_X,
@@ -53,77 +50,10 @@ __all__ = [
 # ------------------------------------------------------ amplification matrices (§4)
 
 
-def _exact_rational(value: float) -> sympy.Expr:
-    """The exact number a float coefficient stands for: ``1/6`` for ``0.1666…``.
-
-    A fraction with denominator ≤ 10⁴ within 8 ulps is taken (integrator
-    coefficients are simple fractions of simple parameters; a random float is
-    that close to one with probability ~1e-7); otherwise the shortest decimal
-    that round-trips (``0.123`` → ``123/1000``). Non-finite values stay Floats.
-
-    Uses :class:`fractions.Fraction` only: it runs inside the float converter of
-    :func:`_exact_floats` and must not sympify a float itself.
-    """
-    if not math.isfinite(value):
-        return sympy.Float(value)
-    exact = Fraction(value)
-    simple = exact.limit_denominator(10_000)
-    if abs(simple - exact) > 8 * math.ulp(value):
-        simple = Fraction(repr(float(value)))
-    return sympy.Rational(simple.numerator, simple.denominator)
-
-
-_FLOAT_CONVERTER_LOCK = threading.Lock()
-
-
-@contextlib.contextmanager
-def _exact_floats() -> Iterator[None]:
-    """Within the block, Python floats meeting sympy objects become exact rationals.
-
-    An integrator's step may contain float literals (``0.5 * h * h``); sympy
-    would turn them into Floats, and ``0.5 - 1/6`` computed with Floats leaves
-    residues such as ``1e-16·h⁴``. sympy's documented extension point
-    ``sympy.core.sympify.converter`` is pointed at :func:`_exact_rational` for
-    the duration (under a lock) and restored afterwards.
-    """
-    from sympy.core.sympify import converter
-
-    with _FLOAT_CONVERTER_LOCK:
-        previous = converter.get(float, None)
-        converter[float] = _exact_rational
-        try:
-            yield
-        finally:
-            if previous is None:
-                del converter[float]
-            else:
-                converter[float] = previous
-
-
 def _exact_integrator(method: str | Integrator, params: Mapping[str, Any]) -> Any:
-    """The registry's integrator, its float fields replaced by exact rationals.
-
-    The integrator validates its parameters (and keeps sympy numbers exact);
-    float fields -- float parameters, and fixed coefficients such as
-    ``newmark_linear``'s β = 1/6 -- are then swapped for exact numbers so that
-    the symbolic step has rational, not float, coefficients. The clone is made
-    field by field (bypassing ``__post_init__``, which would turn them back
-    into floats).
-    """
+    """The registry's integrator (validated), its float fields made exact rationals."""
     integrator = integrators.get(method, **dict(params))
-    if not dataclasses.is_dataclass(integrator):
-        return integrator
-    exact = {
-        f.name: _exact_rational(getattr(integrator, f.name))
-        for f in dataclasses.fields(integrator)
-        if isinstance(getattr(integrator, f.name), float)
-    }
-    if not exact:
-        return integrator
-    clone = object.__new__(type(integrator))
-    for f in dataclasses.fields(integrator):
-        object.__setattr__(clone, f.name, exact.get(f.name, getattr(integrator, f.name)))
-    return clone
+    return exact_integrator(integrator) if dataclasses.is_dataclass(integrator) else integrator
 
 
 @functools.lru_cache(maxsize=256)
@@ -134,20 +64,8 @@ def _amplification_matrix_cached(
     a_x: sympy.Expr,
     a_v: sympy.Expr,
 ) -> sympy.Matrix:
-    integrator = _exact_integrator(method, dict(params))
-    problem = LinearOscillator(a_x, a_v)
-    size = int(integrator.state_size)
-    columns = []
-    for j in range(size):
-        unit = tuple(sympy.Integer(int(i == j)) for i in range(size))
-        with _exact_floats():
-            new_state = integrator.step(problem, unit, h)
-        if len(new_state) != size:
-            raise RuntimeError(
-                f"{method}.step returned {len(new_state)} components, state_size is {size}"
-            )
-        columns.append([sympy.cancel(_as_sympy(c)) for c in new_state])
-    return sympy.ImmutableMatrix(size, size, lambda i, j: columns[j][i])
+    # one derivation of G from the step, shared with the integrators' own analysis
+    return unit_step_columns(_exact_integrator(method, dict(params)), h, a_x, a_v)
 
 
 def amplification_matrix(
@@ -217,7 +135,7 @@ def amplification_matrix(
 
 def _floats_as_decimals(expr: sympy.Expr) -> sympy.Expr:
     """Replace each Float by the simple fraction or decimal it prints as (-0.1 → -1/10)."""
-    return expr.xreplace({f: _exact_rational(float(f)) for f in expr.atoms(sympy.Float)})
+    return expr.xreplace({f: exact_rational(float(f)) for f in expr.atoms(sympy.Float)})
 
 
 def _as_sympy(value: Any) -> sympy.Expr:
@@ -227,7 +145,7 @@ def _as_sympy(value: Any) -> sympy.Expr:
             raise RuntimeError(f"expected a scalar state component, got shape {value.shape}")
         value = value.reshape(()).item()
     if isinstance(value, float):
-        return _exact_rational(value)
+        return exact_rational(value)
     return sympy.sympify(value)
 
 
