@@ -1,5 +1,6 @@
-"""The README's examples run: every ```python block (in order, one namespace) and every
-``$ command`` line of the ```console blocks.
+"""The README's and the user guide's examples run: every ```python block (the README's, then
+the guide pages' in the order of the guide, one namespace) and every ``$ command`` line of the
+```console blocks.
 
 A console line may end with ``# exit N`` to state its expected exit status (default 0).
 Everything runs in a temporary directory where ``examples/`` points at the repository's.
@@ -18,11 +19,22 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+#: the user guide's pages, in the order of docs/index.md's toctree
+GUIDE = [
+    ROOT / "docs" / "guide" / f"{name}.md"
+    for name in ("core", "integrators", "scenes", "sph", "tradeoff", "report", "sweep")
+]
 FENCE = re.compile(r"^```(\w+)\n(.*?)^```", re.S | re.M)
 
 
 def blocks(kind: str) -> list[str]:
-    return [body for lang, body in FENCE.findall(README.read_text()) if lang == kind]
+    pages = [README, *(page for page in GUIDE if page.exists())]
+    return [
+        body
+        for page in pages
+        for lang, body in FENCE.findall(page.read_text())
+        if lang == kind
+    ]
 
 
 def console_commands() -> list[tuple[str, int]]:
@@ -62,7 +74,7 @@ def test_python_examples_run(workdir):
     code = "\n\n".join(blocks("python"))
     assert code.strip(), "the README has python examples"
     env = {"__name__": "__readme__"}
-    exec(compile(code, str(README), "exec"), env)  # noqa: S102 - our own README
+    exec(compile(code, "README.md + docs/guide", "exec"), env)  # noqa: S102 - our own docs
 
 
 @pytest.mark.parametrize(("command", "expected"), console_commands())

@@ -13,7 +13,7 @@ suffix     what is written
 =========  ==========================================================================
 
 Every frame holds the points (padded with zeros to 3-D for 1-D and 2-D scenes)
-and the point data ``velocity`` (n, 3), ``kinetic_energy`` (n,) (½ m |v|² of each
+and the point data ``velocity`` (n, 3), ``kinetic_energy`` (n,) (``½ m |v|²`` of each
 particle) and ``energy`` (n,): the frame's total energy on every point (neither
 meshio's XDMF time series nor its VTU writer has field data). The springs of the
 scene (every :class:`~dampstab.particles.forces.Springs` term) are its line cells;
