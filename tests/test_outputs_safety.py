@@ -23,6 +23,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import dampstab.report as rep
+import dampstab.report._compose as rep_compose
+import dampstab.report._write as rep_write
 from dampstab import _io
 from dampstab._io import InputFileError, OutputPathError
 from dampstab._validation import SceneError
@@ -465,7 +467,7 @@ def test_failed_report_removes_the_parents_it_made(tmp_path, monkeypatch):
     def broken(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(rep, "_stage", broken)
+    monkeypatch.setattr(rep_write, "_stage", broken)
     with pytest.raises(KeyboardInterrupt):
         rep.write_report(tiny, tmp_path / "p" / "q" / "r")
     assert list(tmp_path.iterdir()) == []
@@ -722,7 +724,7 @@ def test_a_swallowed_interrupt_never_exits_0_nor_commits(monkeypatch, capsys, tm
             pass  # what a careless library does
         return real_compose(**options)
 
-    monkeypatch.setattr(rep, "compose_report", compose_and_swallow)
+    monkeypatch.setattr(rep_compose, "compose_report", compose_and_swallow)
     status = main(["report", "--out", str(out), *REPORT_ARGS, *OLD_SYSTEM])
     assert status == 130
     assert capsys.readouterr().err.strip().splitlines() == ["dampstab report: interrupted"]
@@ -766,7 +768,7 @@ def _tiny(tag: str) -> rep.Report:
 def test_swap_without_rename_exchange_moves_the_old_report_aside(tmp_path, monkeypatch):
     out = tmp_path / "out"
     rep.write_report(_tiny("old"), out)
-    monkeypatch.setattr(rep, "_exchange", lambda a, b: False)
+    monkeypatch.setattr(rep_write, "_exchange", lambda a, b: False)
     rep.write_report(_tiny("new"), out)
     assert (out / "a.png").read_bytes() == b"new"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
