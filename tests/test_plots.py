@@ -26,7 +26,8 @@ from dampstab import plots
 from dampstab._validation import InvalidParameterError
 from dampstab.regimes import Regime, classify
 
-PACKAGE = Path(plots.__file__).parent
+PLOTS = Path(plots.__file__).parent  # the dampstab.plots package
+PACKAGE = PLOTS.parent
 
 
 @pytest.fixture
@@ -51,7 +52,7 @@ def _assert_readable(ax: Axes) -> None:
 def test_only_plots_imports_matplotlib():
     offenders = []
     for path in PACKAGE.rglob("*.py"):
-        if path.name == "plots.py" and path.parent == PACKAGE:
+        if PLOTS in path.parents:
             continue
         text = path.read_text(encoding="utf-8")
         if re.search(r"^\s*(import|from)\s+matplotlib", text, flags=re.MULTILINE):
