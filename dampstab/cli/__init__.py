@@ -138,6 +138,10 @@ def _on_signal(signum: int, frame: object) -> None:
     # SIGINT and SIGTERM both become KeyboardInterrupt, so atomic writers clean up their
     # temporary files; the record keeps the exit status nonzero if a library swallows it.
     _io.received_signals.append(signum)
+    if len(_io.received_signals) > 1:
+        # already interrupting: a second signal (SIGTERM then SIGINT) is recorded but must
+        # not interrupt the clean-up -- raised there, it escaped main() as a traceback
+        return
     raise KeyboardInterrupt
 
 
