@@ -54,10 +54,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib.util
-import json
 import math
-import os
-import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -66,7 +63,7 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks import pysph_adaptive
+from benchmarks import _pysph, pysph_adaptive
 from benchmarks._timing import AreaResult, Figure
 
 NAME = "adaptive"
@@ -83,12 +80,8 @@ def _scene(n: int):
     return Scene(x, 1.0, [sph], velocities=-math.sqrt(7.0) * x / x.max())
 
 
-#: names an interpreter with PySPH installed (shared with the SPH block of bench_simulate)
-PYSPH_PYTHON_VARIABLE = "DAMPSTAB_PYSPH_PYTHON"
 #: the PySPH side of the comparison, run by that interpreter
 PYSPH_SCRIPT = Path(__file__).resolve().with_name("pysph_adaptive.py")
-#: a PySPH subprocess that takes longer than this has hung (its first run compiles ~30 s)
-PYSPH_TIMEOUT_S = 900.0
 #: the column's centroid: dampstab against PySPH, over the distance it moved
 CENTROID_TOLERANCE = 0.05
 #: a(x, v) of both codes at one state (the same equations: round-off)
@@ -143,35 +136,16 @@ def pysph_column_runner() -> tuple[PySPHColumnRunner | None, str]:
                 return pysph_adaptive.run_pysph(nx, ny, tank, duration)
 
         return in_process, "in-process"
-    interpreter = os.environ.get(PYSPH_PYTHON_VARIABLE, "").strip()
-    if not interpreter:
-        return None, (
-            f"PySPH not importable and {PYSPH_PYTHON_VARIABLE} not set: the column collapse "
-            "against PySPH's adaptive step was not run (PySPH is optional)"
-        )
-    if not (os.path.isfile(interpreter) and os.access(interpreter, os.X_OK)):
-        return None, (
-            f"{PYSPH_PYTHON_VARIABLE}={interpreter!r} is not an executable file: "
-            "the column collapse against PySPH was not run"
-        )
+    interpreter, why = _pysph.interpreter(
+        "the column collapse against PySPH's adaptive step"
+    )
+    if interpreter is None:
+        return None, why
 
     def by_subprocess(nx: int, ny: int, tank: int, duration: float) -> dict[str, Any]:
-        command = [interpreter, str(PYSPH_SCRIPT), "--json"]
-        command += ["--nx", str(nx), "--ny", str(ny), "--tank", str(tank)]
-        command += ["--duration", repr(float(duration))]
-        env = dict(os.environ)
-        env.setdefault("OMP_NUM_THREADS", "1")
-        proc = subprocess.run(
-            command, capture_output=True, text=True, timeout=PYSPH_TIMEOUT_S, env=env
-        )
-        lines = proc.stdout.strip().splitlines()
-        if proc.returncode != 0 or not lines:
-            tail = " | ".join(proc.stderr.strip().splitlines()[-3:])
-            raise RuntimeError(
-                f"{interpreter} {PYSPH_SCRIPT.name} exited {proc.returncode}: {tail}"
-            )
-        result: dict[str, Any] = json.loads(lines[-1])
-        return result
+        arguments = ["--nx", str(nx), "--ny", str(ny), "--tank", str(tank)]
+        arguments += ["--duration", repr(float(duration))]
+        return _pysph.run_script(interpreter, PYSPH_SCRIPT, arguments)
 
     return by_subprocess, f"subprocess: {interpreter}"
 

@@ -35,11 +35,8 @@ from __future__ import annotations
 
 import contextlib
 import importlib.util
-import json
 import math
-import os
 import statistics
-import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -48,20 +45,16 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks import pysph_block
+from benchmarks import _pysph, pysph_block
 from benchmarks._timing import AreaResult, Figure, Timing, time_call
 
 NAME = "simulate"
 TITLE = "simulator throughput"
 
-#: names an interpreter with PySPH installed (e.g. /tmp/pysph-venv/bin/python)
-PYSPH_PYTHON_VARIABLE = "DAMPSTAB_PYSPH_PYTHON"
 #: the PySPH side of the comparison, run by that interpreter
 PYSPH_SCRIPT = Path(__file__).resolve().with_name("pysph_block.py")
 #: max |x_dampstab - x_PySPH| / max |x_N - x_0| for "the same motion" (round-off is ~1e-14)
 AGREEMENT_TOLERANCE = 1e-9
-#: a PySPH subprocess that takes longer than this has hung (its first run compiles ~30 s)
-PYSPH_TIMEOUT_S = 900.0
 
 #: interleaved (dampstab, PySPH) repeats of the comparison (a PySPH subprocess costs ~2 s)
 PYSPH_REPEATS = 5
@@ -118,43 +111,13 @@ def _pysph_runner() -> tuple[PySPHRunner | None, str]:
                 return pysph_block.run_pysph(side, steps, repeats=1)
 
         return in_process, "in-process"
-    interpreter = os.environ.get(PYSPH_PYTHON_VARIABLE, "").strip()
-    if not interpreter:
-        return None, (
-            f"PySPH not importable and {PYSPH_PYTHON_VARIABLE} not set: the 'SPH >= PySPH' "
-            "comparison was not run (PySPH is optional and not a dependency)"
-        )
-    if not (os.path.isfile(interpreter) and os.access(interpreter, os.X_OK)):
-        return None, (
-            f"{PYSPH_PYTHON_VARIABLE}={interpreter!r} is not an executable file: "
-            "the 'SPH >= PySPH' comparison was not run"
-        )
+    interpreter, why = _pysph.interpreter("the 'SPH >= PySPH' comparison")
+    if interpreter is None:
+        return None, why
 
     def by_subprocess(side: int, steps: int) -> dict[str, Any]:
-        command = [
-            interpreter,
-            str(PYSPH_SCRIPT),
-            "--side",
-            str(side),
-            "--steps",
-            str(steps),
-            "--repeats",
-            "1",
-            "--json",
-        ]
-        env = dict(os.environ)
-        env.setdefault("OMP_NUM_THREADS", "1")
-        proc = subprocess.run(
-            command, capture_output=True, text=True, timeout=PYSPH_TIMEOUT_S, env=env
-        )
-        lines = proc.stdout.strip().splitlines()
-        if proc.returncode != 0 or not lines:
-            tail = " | ".join(proc.stderr.strip().splitlines()[-3:])
-            raise RuntimeError(
-                f"{interpreter} {PYSPH_SCRIPT.name} exited {proc.returncode}: {tail}"
-            )
-        result: dict[str, Any] = json.loads(lines[-1])
-        return result
+        arguments = ["--side", str(side), "--steps", str(steps), "--repeats", "1"]
+        return _pysph.run_script(interpreter, PYSPH_SCRIPT, arguments)
 
     return by_subprocess, f"subprocess: {interpreter}"
 

@@ -23,7 +23,7 @@ import pytest
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from benchmarks import bench_adaptive, pysph_adaptive  # noqa: E402
+from benchmarks import _pysph, bench_adaptive, pysph_adaptive  # noqa: E402
 
 COLUMN = (3, 6, 9)
 
@@ -145,14 +145,14 @@ def test_the_comparison_figures_on_a_fake_pysph():
 def test_the_runner_reports_why_it_cannot_run(monkeypatch, tmp_path):
     if bench_adaptive.importlib.util.find_spec("pysph") is not None:
         pytest.skip("PySPH is importable here")
-    monkeypatch.delenv(bench_adaptive.PYSPH_PYTHON_VARIABLE, raising=False)
+    monkeypatch.delenv(_pysph.PYSPH_PYTHON_VARIABLE, raising=False)
     runner, why = bench_adaptive.pysph_column_runner()
-    assert runner is None and bench_adaptive.PYSPH_PYTHON_VARIABLE in why
-    monkeypatch.setenv(bench_adaptive.PYSPH_PYTHON_VARIABLE, str(tmp_path / "no-python"))
+    assert runner is None and _pysph.PYSPH_PYTHON_VARIABLE in why
+    monkeypatch.setenv(_pysph.PYSPH_PYTHON_VARIABLE, str(tmp_path / "no-python"))
     runner, why = bench_adaptive.pysph_column_runner()
     assert runner is None and "not an executable file" in why
     # an interpreter without PySPH: the script fails, and the error says so
-    monkeypatch.setenv(bench_adaptive.PYSPH_PYTHON_VARIABLE, sys.executable)
+    monkeypatch.setenv(_pysph.PYSPH_PYTHON_VARIABLE, sys.executable)
     runner, how = bench_adaptive.pysph_column_runner()
     assert runner is not None and how.startswith("subprocess")
     with pytest.raises(RuntimeError, match="pysph_adaptive.py exited 1.*pysph"):
@@ -172,8 +172,8 @@ def test_the_pysph_script_needs_numpy_only_to_import():
 
 
 @pytest.mark.skipif(
-    not os.environ.get(bench_adaptive.PYSPH_PYTHON_VARIABLE),
-    reason=f"{bench_adaptive.PYSPH_PYTHON_VARIABLE} not set (PySPH is optional)",
+    not os.environ.get(_pysph.PYSPH_PYTHON_VARIABLE),
+    reason=f"{_pysph.PYSPH_PYTHON_VARIABLE} not set (PySPH is optional)",
 )
 def test_pysph_adaptive_column_side_by_side():
     runner, how = bench_adaptive.pysph_column_runner()
