@@ -21,17 +21,18 @@ from numpy.typing import NDArray
 
 from dampstab import integrators
 from dampstab._validation import (
-    DampstabError,
     InvalidParameterError,
     as_finite_float,
     check_positive,
 )
 from dampstab.particles._run import (
+    STEP_FAILURES,
     _energy_failure,
     _ListRecorder,
     _prepare,
     _read_only,
     _state_failure,
+    step_failure,
 )
 from dampstab.particles.trajectory import SimulationDiverged, Trajectory
 from dampstab.regimes import Regime
@@ -383,12 +384,8 @@ def _simulate_auto(
                     recorder.add(current, time)
                 if failure is not None:
                     break
-    except integrators.RejectedRootError as exc:
-        failure = f"the implicit step has no acceptable root: {exc}"
-    except integrators.NewtonConvergenceError as exc:
-        failure = f"the implicit step failed: {exc}"
-    except DampstabError as exc:
-        failure = f"the step reached a state the scene rejects: {exc}"
+    except STEP_FAILURES as exc:
+        failure = step_failure(exc)
     finally:
         close = getattr(step_indices, "close", None)
         if callable(close):

@@ -17,7 +17,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from dampstab._validation import InvalidParameterError
+from dampstab import integrators
+from dampstab._validation import DampstabError, InvalidParameterError
 
 if TYPE_CHECKING:
     from dampstab.particles.scene import Scene
@@ -305,3 +306,19 @@ class _ListRecorder:
             "potential_energy": np.array([f.potential for f in frames]),
             "momentum": np.array([f.momentum for f in frames]),
         }
+
+
+#: What a step raises when it fails: Newton found no (acceptable) root, or the step reached a
+#: state the scene rejects. The initial state passed every check before the first step, so
+#: either is a failure of the run (a divergence), not bad input.
+STEP_FAILURES = (integrators.NewtonConvergenceError, DampstabError)
+
+
+def step_failure(exc: BaseException) -> str:
+    """The divergence reason of an exception of :data:`STEP_FAILURES` raised by a step."""
+    if isinstance(exc, integrators.RejectedRootError):
+        return f"the implicit step has no acceptable root: {exc}"
+    if isinstance(exc, integrators.NewtonConvergenceError):
+        return f"the implicit step failed: {exc}"
+    # e.g. a spring collapsed to zero length, a singular Newton matrix
+    return f"the step reached a state the scene rejects: {exc}"

@@ -36,12 +36,14 @@ from dampstab._validation import (
 )
 from dampstab.particles._adaptive import _check_auto_options, _simulate_auto, reanalysis_threshold
 from dampstab.particles._run import (
+    STEP_FAILURES,
     _check_recording_fits,
     _energy_failure,
     _prepare,
     _read_only,
     _Recorder,
     _state_failure,
+    step_failure,
 )
 from dampstab.particles.scene import IntegratorSettings
 from dampstab.particles.trajectory import SimulationDiverged, Trajectory
@@ -493,15 +495,8 @@ def simulate(
                     recorder.add(current)
                 if failure is not None:
                     break
-    except integrators.RejectedRootError as exc:
-        failure = f"the implicit step has no acceptable root: {exc}"
-    except integrators.NewtonConvergenceError as exc:
-        failure = f"the implicit step failed: {exc}"
-    except DampstabError as exc:
-        # The initial state passed every check above, so this state was produced
-        # by the integrator (e.g. a spring collapsed to zero length, a singular
-        # Newton matrix): a failure of the run, not bad input.
-        failure = f"the step reached a state the scene rejects: {exc}"
+    except STEP_FAILURES as exc:
+        failure = step_failure(exc)
     finally:
         close = getattr(step_indices, "close", None)
         if callable(close):
