@@ -829,18 +829,18 @@ def test_the_compiled_spring_pass_is_the_numpy_path_to_rounding(monkeypatch, dam
     damped and undamped, and a zero-length spring refused the same way on both."""
     pytest.importorskip("numba")
     from dampstab.particles import grid
-    from dampstab.particles.forces import _springs_numba
+    from dampstab.particles.forces import springs as springs_module
 
-    if _springs_numba.kernel() is None:
+    if springs_module._compiled_pass() is None:
         pytest.skip("numba's JIT is disabled")
     scene = grid(50, 50, k=100.0, c=damping, drag=0.1, dimension=3)
     springs = next(f for f in scene.force_terms if isinstance(f, Springs))
-    assert springs.n_springs >= _springs_numba.NUMBA_MIN_SPRINGS
+    assert springs.n_springs >= springs_module.NUMBA_MIN_SPRINGS
     rng = np.random.default_rng(4)
     x = scene.positions + 0.01 * rng.standard_normal(scene.positions.shape)
     v = rng.standard_normal(x.shape)
     fast = springs.evaluate(x, v, scene.masses)
-    monkeypatch.setattr(_springs_numba, "NUMBA_MIN_SPRINGS", 10**12)  # the numpy path
+    monkeypatch.setattr(springs_module, "NUMBA_MIN_SPRINGS", 10**12)  # the numpy path
     slow = springs.evaluate(x, v, scene.masses)
     np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-12 * np.abs(slow).max())
     monkeypatch.undo()

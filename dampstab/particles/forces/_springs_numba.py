@@ -1,47 +1,29 @@
 """The spring force in one compiled pass (numba, optional): gather, tension, scatter.
 
+Imported on first use through :func:`dampstab._kernels._numba_module`, never at ``import
+dampstab`` (it imports without numba, with ``numba = None``, as the other jitted modules do).
 :meth:`Springs.evaluate <dampstab.particles.forces.Springs.evaluate>` takes this path for
-:data:`NUMBA_MIN_SPRINGS` springs or more when numba can be imported (and its JIT is not
-disabled): one loop over the springs that reads both ends, forms the tension and adds
-``± (tension / ℓ) d`` to both particles, with no temporaries. On the 80 × 80 cloth of
-``benchmarks/bench_explicit.py`` (37 446 springs) the force is 6.5–11× the numpy path's
-(gathers, ``einsum``, the division by ℓ, two ``bincount`` per component), which takes explicit
-stepping from 0.8× to above the 1.5× target against a plain numpy loop of the same forces
-(``explicit cloth: numpy loop / simulate``). The values are the numpy path's to rounding (the
-same operations in another order: ``(k(ℓ − L)/ℓ)·d`` for ``k(ℓ − L)·(d/ℓ)``), held to 1e-12
-relative by ``tests/test_forces.py``. A spring of zero length is reported, not skipped: the
-loop returns its index, and the caller raises the numpy path's error.
+``NUMBA_MIN_SPRINGS`` springs or more (see ``springs.py``): one loop over the springs that
+reads both ends, forms the tension and adds ``± (tension / ℓ) d`` to both particles, with no
+temporaries. On the 80 × 80 cloth of ``benchmarks/bench_explicit.py`` (37 446 springs) the
+force is 6.5–11× the numpy path's (gathers, ``einsum``, the division by ℓ, two ``bincount`` per
+component), which takes explicit stepping from 0.8× to 1.9× a plain numpy loop of the same
+forces (``explicit cloth: numpy loop / simulate``, target 1.5). The values are the numpy path's
+to rounding (the same operations in another order: ``(k(ℓ − L)/ℓ)·d`` for ``k(ℓ − L)·(d/ℓ)``),
+held to 1e-12 relative by ``tests/test_forces.py``. A spring of zero length is reported, not
+skipped: the loop returns its index, and the caller raises the numpy path's error.
 """
 
 from __future__ import annotations
 
-import os
-from typing import Any
-
 import numpy as np
 
-#: Springs from which the compiled pass is used: below it the numpy path is as fast and
-#: importing numba (~0.3 s, once per process) would not pay.
-NUMBA_MIN_SPRINGS: int = 4096
+try:
+    import numba
+except ImportError:  # importable without numba (pytest's doctest collection imports every module)
+    numba = None
 
-_KERNEL: Any = None
-_TRIED = False
-
-
-def kernel() -> Any:
-    """The compiled force loop, or None where numba is missing or its JIT is disabled."""
-    global _KERNEL, _TRIED
-    if _TRIED:
-        return _KERNEL
-    _TRIED = True
-    if os.environ.get("NUMBA_DISABLE_JIT", "0").strip() not in ("", "0"):
-        return None
-    try:
-        import numba
-    except ImportError:
-        return None
-    if numba.config.DISABLE_JIT:
-        return None
+if numba is not None:  # pragma: no branch - everything below needs numba
 
     @numba.njit(cache=True, nogil=True)
     def spring_forces(x, v, first, second, k, rest, c, damped, out):  # pragma: no cover
@@ -71,6 +53,3 @@ def kernel() -> Any:
                 out[a, q] += f
                 out[b, q] -= f
         return -1
-
-    _KERNEL = spring_forces
-    return _KERNEL

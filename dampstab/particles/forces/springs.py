@@ -10,9 +10,9 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike
 
+from dampstab import _kernels
 from dampstab._validation import InvalidParameterError
 
-from . import _springs_numba
 from ._base import (
     FloatArray,
     Force,
@@ -38,6 +38,22 @@ from ._config import (
 from ._pairs import _assemble_on_pattern, _pair_pattern, _scatter_pair_forces
 
 __all__ = ["AnchorSprings", "Springs"]
+
+#: Springs from which :meth:`Springs.evaluate` takes the compiled pass of
+#: :mod:`~dampstab.particles.forces._springs_numba` (6.5–11× the numpy path on 37 446 springs):
+#: below it the numpy path is as fast and importing numba (~0.3 s, once per process) does not pay.
+NUMBA_MIN_SPRINGS: int = 4096
+
+
+def _compiled_pass() -> Any:
+    """The jitted spring-force loop, or None where numba is missing or disabled (the gate and
+    the loader of the other jitted code, :mod:`dampstab._kernels`)."""
+    if not _kernels._numba_wanted():
+        return None
+    try:
+        return _kernels._numba_module("dampstab.particles.forces._springs_numba").spring_forces
+    except ImportError:
+        return None
 
 
 @register_force
@@ -234,8 +250,8 @@ class Springs(Force):
         return d, length, u
 
     def evaluate(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> FloatArray:
-        if self.n_springs >= _springs_numba.NUMBA_MIN_SPRINGS:
-            compiled = _springs_numba.kernel()
+        if self.n_springs >= NUMBA_MIN_SPRINGS:
+            compiled = _compiled_pass()
             if compiled is not None:  # one compiled pass (see _springs_numba)
                 self._check_indices(x.shape[0])
                 out = np.empty((x.shape[0], x.shape[1]))
