@@ -29,6 +29,7 @@ from dampstab.integrators import (
     NewtonConvergenceError,
     amplification_matrix,
     get,
+    method_parameters,
     register,
     solve_stage,
 )
@@ -336,6 +337,49 @@ def test_derived_parameters():
         assert ga.gamma == pytest.approx(0.5 - am + af)
         assert ga.beta == pytest.approx(0.25 * (1 - am + af) ** 2)
     assert get("newmark", gamma=0.6).order == 1 and get("newmark").order == 2
+
+
+def test_method_parameters_accepts_every_form_of_a_selection():
+    assert method_parameters(None) == {name: {} for name in METHODS}
+    assert list(method_parameters(None)) == list(METHODS)  # registry order
+    assert method_parameters("rk4") == {"rk4": {}}
+    assert method_parameters(["verlet", "rk4"]) == {"verlet": {}, "rk4": {}}
+    assert list(method_parameters(("rk4", "verlet"))) == ["rk4", "verlet"]  # the order given
+    given = {"newmark": {"beta": 0.3}, "rk4": None, "verlet": {}}
+    got = method_parameters(given)
+    assert got == {"newmark": {"beta": 0.3}, "rk4": {}, "verlet": {}}
+    got["newmark"]["beta"] = 0.4  # a new dict: the caller's mapping is not shared
+    assert given["newmark"] == {"beta": 0.3}
+    assert method_parameters([]) == {} and method_parameters({}) == {}
+
+
+@pytest.mark.parametrize(
+    ("methods", "error", "match"),
+    [
+        (["rk4", 3], InvalidParameterError, "methods must be names, got 3"),
+        ({1: {}}, InvalidParameterError, "methods must be names, got 1"),
+        (b"rk4", InvalidParameterError, "methods must be a method name"),
+        (4, InvalidParameterError, "methods must be a method name"),
+        (["rk5"], UnknownMethodError, "unknown method 'rk5'; choose one of: .*rk4"),
+        ({"rk5": {}}, UnknownMethodError, "unknown method 'rk5'"),
+        ("rk5", UnknownMethodError, "unknown method 'rk5'"),
+        (["rk4", "verlet", "rk4"], InvalidParameterError, "method 'rk4' is given twice"),
+        ({"newmark": 0.25}, InvalidParameterError, "parameters of method 'newmark' must be"),
+    ],
+)
+def test_method_parameters_refuses(methods, error, match):
+    with pytest.raises(error, match=match):
+        method_parameters(methods)
+    assert issubclass(error, ValueError)
+
+
+def test_method_parameters_at_least_one():
+    for empty in ([], (), {}):
+        assert method_parameters(empty) == {}
+        with pytest.raises(InvalidParameterError, match="at least one integrator"):
+            method_parameters(empty, at_least_one=True)
+    assert method_parameters("rk4", at_least_one=True) == {"rk4": {}}
+    assert method_parameters(None, at_least_one=True) == {name: {} for name in METHODS}
 
 
 

@@ -15,7 +15,9 @@ through a tiny problem interface (:class:`SecondOrderProblem`): the acceleration
 So the analysis (:mod:`dampstab.accuracy`) and the simulation cannot disagree,
 and adding an integrator is one class plus one registry entry (see
 :class:`Integrator`). :data:`METHODS` is the single registry used by the
-dispatcher :func:`get`, the CLI choices, the documentation and the tests.
+dispatcher :func:`get`, the CLI choices, the documentation and the tests;
+:func:`method_parameters` reads a selection of its methods (names, or names with
+parameters) the one way every caller accepts it.
 
 What the analysis needs beyond ``G`` (its characteristic polynomial, ``det G``,
 ``R(z)`` where ``G = R(hA)``) is derived from the same ``step`` once per class,
@@ -51,6 +53,7 @@ from dampstab.integrators._base import (
     amplification_matrix,
     dimensionless_step,
     get,
+    method_parameters,
     numeric,
     register,
 )
@@ -119,6 +122,7 @@ __all__ = [
     "amplification_matrix",
     "dimensionless_step",
     "get",
+    "method_parameters",
     "numeric",
     "register",
     "solve_stage",

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar
 
@@ -19,6 +20,7 @@ from dampstab._validation import (
     UnknownMethodError,
     as_finite_array,
     broadcast_named,
+    check_choice,
     check_in_range,
     check_positive,
 )
@@ -323,6 +325,77 @@ def get(name: str | Integrator, **params: Any) -> Integrator:
     return cls(**params)
 
 
+def method_parameters(
+    methods: str | Sequence[str] | Mapping[str, Mapping[str, Any] | None] | None,
+    *,
+    at_least_one: bool = False,
+) -> dict[str, dict[str, Any]]:
+    """A selection of registry methods as ``{name: parameters}``, validated.
+
+    Parameters
+    ----------
+    methods : None, str, sequence of str or mapping of str to mapping
+        None: every method of :data:`METHODS`, with its default parameters; a
+        name: that method; a sequence of names: those, with default parameters; a
+        mapping: name -> the method's parameters (None or ``{}`` for the defaults).
+    at_least_one : bool, optional
+        Refuse an empty selection (default: an empty one gives ``{}``).
+
+    Returns
+    -------
+    dict of str to dict
+        The names in the order given (registry order for None), each with a new
+        dict of its parameters. The parameters themselves are checked by :func:`get`.
+
+    Raises
+    ------
+    UnknownMethodError
+        For a name that is not in :data:`METHODS` (the message lists the choices).
+    InvalidParameterError
+        For a name that is not a string, a name given twice, parameters that are not
+        a mapping, or (``at_least_one``) an empty selection.
+
+    Examples
+    --------
+    >>> method_parameters(["verlet", "rk4"])
+    {'verlet': {}, 'rk4': {}}
+    >>> method_parameters({"newmark": {"beta": 0.3}, "rk4": None})
+    {'newmark': {'beta': 0.3}, 'rk4': {}}
+    >>> method_parameters(["rk4", "rk4"])
+    Traceback (most recent call last):
+    ...
+    dampstab._validation.InvalidParameterError: method 'rk4' is given twice
+    """
+    if methods is None:
+        return {name: {} for name in METHODS}
+    if isinstance(methods, str):
+        methods = [methods]
+    if isinstance(methods, Mapping):
+        items = list(methods.items())
+    elif isinstance(methods, Iterable) and not isinstance(methods, (bytes, bytearray)):
+        items = [(name, None) for name in methods]
+    else:
+        raise InvalidParameterError(
+            f"methods must be a method name, a sequence of names or a mapping of names to "
+            f"parameters, got {type(methods).__name__}"
+        )
+    out: dict[str, dict[str, Any]] = {}
+    for name, params in items:
+        if not isinstance(name, str):
+            raise InvalidParameterError(f"methods must be names, got {name!r}")
+        check_choice(name, "method", METHODS)
+        if name in out:
+            raise InvalidParameterError(f"method {name!r} is given twice")
+        if params is not None and not isinstance(params, Mapping):
+            raise InvalidParameterError(
+                f"the parameters of method {name!r} must be a mapping, got {params!r}"
+            )
+        out[name] = dict(params or {})
+    if at_least_one and not out:
+        raise InvalidParameterError("methods must name at least one integrator")
+    return out
+
+
 # ---------------------------------------------------------------- helpers for references
 
 
@@ -362,8 +435,9 @@ def _first_root_of_quadratic(b: NDArray[np.float64], c: NDArray[np.float64]) -> 
         bb, cc = np.broadcast_arrays(np.asarray(b, float), np.asarray(c, float))
         half_b = 0.5 * bb
         # √(2|c|), correctly rounded unless 2|c| would overflow
-        r = np.where(np.abs(cc) < 1e300, np.sqrt(2.0 * np.abs(cc)),
-                     math.sqrt(2.0) * np.sqrt(np.abs(cc)))
+        r = np.where(
+            np.abs(cc) < 1e300, np.sqrt(2.0 * np.abs(cc)), math.sqrt(2.0) * np.sqrt(np.abs(cc))
+        )
         s_neg_c = np.hypot(half_b, r)  # c ≤ 0: s/2 = √((b/2)² + 2|c|)
         s_pos_c = np.sqrt(np.clip(np.abs(half_b) - r, 0.0, None)) * np.sqrt(np.abs(half_b) + r)
         real = (cc <= 0) | (np.abs(half_b) >= r)

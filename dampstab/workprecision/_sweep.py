@@ -89,33 +89,6 @@ def _as_linear_system(value: Any) -> LinearSystem | None:
     return None
 
 
-def _method_parameters(
-    methods: Sequence[str] | Mapping[str, Mapping[str, float]] | None,
-) -> dict[str, dict[str, float]]:
-    from dampstab import integrators
-
-    if methods is None:
-        return {name: {} for name in integrators.METHODS}
-    if isinstance(methods, str):
-        methods = [methods]
-    if isinstance(methods, Mapping):
-        items = [(str(k), dict(v or {})) for k, v in methods.items()]
-    else:
-        items = []
-        for name in methods:
-            if not isinstance(name, str):
-                raise InvalidParameterError(f"methods must be names, got {name!r}")
-            items.append((name, {}))
-    if not items:
-        raise InvalidParameterError("methods must name at least one integrator")
-    out: dict[str, dict[str, float]] = {}
-    for name, params in items:
-        if name in out:
-            raise InvalidParameterError(f"method {name!r} is given twice")
-        out[name] = params
-    return out
-
-
 def _bounded_int(value: Any, name: str, limit: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
         raise InvalidParameterError(f"{name} must be an integer >= 1, got {value!r}")
@@ -497,7 +470,7 @@ def tradeoff(
                                     f"got {verify!r}")
     if duration is not None:
         duration = float(check_positive(as_finite_float(duration, "duration"), "duration"))
-    method_params = _method_parameters(methods)
+    method_params = integrators.method_parameters(methods, at_least_one=True)
     instances = {name: integrators.get(name, **params) for name, params in method_params.items()}
     full_params = {
         name: types.MappingProxyType(
