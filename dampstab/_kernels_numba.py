@@ -86,7 +86,7 @@ if numba is not None:  # pragma: no branch - everything below needs numba
 
     @numba.njit(inline="always")
     def _scaled_discriminant(x_s: float, v_s: float) -> float:
-        # dampstab.regimes._square_error_free gives p = fl(v_s²) and its error e = v_s² - p
+        # dampstab._quadratic._square_error_free gives p = fl(v_s²) and its error e = v_s² - p
         # by Dekker's splitting; here e is one fused multiply-add, fma(v_s, v_s, -p), which is
         # exact whenever e is representable. The two agree: on the scaled pair
         # (max(|v_s|, √|x_s|) in [1/2, 1)) Dekker's e is exact too unless |v_s| < 2**-480,
@@ -173,7 +173,7 @@ if numba is not None:  # pragma: no branch - everything below needs numba
 
     @numba.njit(inline="always")
     def _eigen_scaled(x_down: float, x_s: float, v_s: float) -> tuple[float, float, float, bool]:
-        # dampstab.regimes._eigen_parts before scaling back: x_down = ldexp(a_x, -k),
+        # dampstab._quadratic._eigen_parts before scaling back: x_down = ldexp(a_x, -k),
         # (x_s, v_s) the scaled pair. Returns (big, small, sqrt|d|, real) with big still scaled.
         d = _scaled_discriminant(x_s, v_s)
         real = d >= 0.0
