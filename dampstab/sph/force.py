@@ -4,6 +4,11 @@ Pressure from an equation of state plus a Monaghan viscosity, both written in
 pair-antisymmetric form so that linear and angular momentum are conserved
 exactly, with analytic sparse Jacobians (checked against central differences in
 ``tests/test_sph.py``).
+
+:class:`SPHForce` (its parameters, the equation of state, the force and the internal
+energy) is here; the pair search it memoizes (the Verlet list, the pairs inside the
+support with their kernel values and densities) is in ``sph/_pairs.py`` and the
+assembly of its Jacobians in ``sph/_jacobians.py``.
 """
 
 from __future__ import annotations
@@ -17,19 +22,15 @@ from typing import Any, ClassVar
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 
 from .._validation import InvalidParameterError, SceneError, as_finite_array, check_choice
-from ..particles.forces import (
-    ConfigTable,
-    Force,
-    ForceExample,
-    SceneInfo,
-    assemble_pair_blocks,
-)
+from ..particles.forces import ConfigTable, Force, ForceExample, SceneInfo
+from ._jacobians import _PairState, assemble_jacobians
+from ._pairs import _REBUILD_AT as _REBUILD_AT  # noqa: F401  (read here by the tests)
+from ._pairs import _SKIN as _SKIN  # noqa: F401  (read here by the tests)
+from ._pairs import _ForceFactors, _Geometry, _Memo, pair_geometry
 from .kernels import KERNELS, Kernel
 from .kernels import kernel as get_kernel
-from .neighbours import check_pair_count
 
 __all__ = [
     "SPHForce",
@@ -78,112 +79,6 @@ def _stiffness_from_sound_speed(rest_density: float, sound_speed: float, gamma: 
     with np.errstate(all="ignore"):
         value = float(np.float64(rest_density) * np.float64(sound_speed) ** 2 / gamma)
     return _representable(f"sound_speed = {sound_speed:g}", value, "the stiffness ρ0 c²/γ")
-
-
-@dataclass(frozen=True)
-class _PairState:
-    """Everything evaluate() and jacobians() share, on the SPH particles (local indices)."""
-
-    index: IntArray  # global index of each SPH particle
-    first: IntArray  # local indices of the unordered pairs, first < second
-    second: IntArray
-    masses: FloatArray
-    displacement: FloatArray  # x_first - x_second, (p, d)
-    distance: FloatArray
-    w_second: FloatArray  # W''(r)
-    w_over_r: FloatArray  # W'(r)/r
-    grad: FloatArray  # ∇_first W(x_first - x_second), (p, d)
-    density: FloatArray
-    pressure_term: FloatArray  # P = p/ρ²
-    pressure_term_derivative: FloatArray  # dP/dρ
-    pi: FloatArray  # Π_ij
-    dpi_dmu: FloatArray  # ∂Π/∂μ (0 where inactive)
-    relative_velocity: FloatArray  # v_first - v_second
-    vx: FloatArray  # v_ij · x_ij
-    denom: FloatArray  # r² + ε h²
-
-
-#: Verlet skin of the neighbour candidates, as a fraction of the support radius ``H``.
-_SKIN = 0.25
-#: The candidates are rebuilt once a particle has moved this fraction of the skin
-#: (< 1/2, with a margin so that rounding cannot let a pair slip inside ``H`` unseen).
-_REBUILD_AT = 0.45
-
-
-@dataclass(frozen=True)
-class _Candidates:
-    """Pairs closer than ``(1 + _SKIN) H`` at ``anchor``, (first, second) ascending."""
-
-    anchor: FloatArray  # (k, d), a private copy of the positions they were found at
-    first: IntArray
-    second: IntArray
-
-
-@dataclass(frozen=True)
-class _Geometry:
-    """The pairs inside the support at one configuration, their kernel values and the densities.
-
-    Everything the force, the densities and the internal energy share, on the SPH
-    particles (local indices); the pairs are in (first, second) order whichever
-    candidate list they were filtered from, so the sums below are the same, bit
-    for bit, as from a fresh search.
-    """
-
-    positions: FloatArray  # (k, d), private copies of the inputs it was computed from
-    masses: FloatArray
-    first: IntArray  # local indices, first < second, r < H
-    second: IntArray
-    displacement: FloatArray  # (d, p), component-major: x_first - x_second
-    distance: FloatArray
-    value: FloatArray  # W(r)
-    over_r: FloatArray  # W'(r)/r
-    mass_product: FloatArray  # m_first m_second
-    density: FloatArray  # (k,) summation densities, self term included
-
-
-@dataclass(frozen=True)
-class _ForceFactors:
-    """The parts of the pair force fixed by the geometry (velocity-free), for one scene size.
-
-    With them the force is ``c_ij = pressure + viscous · (v_ij·x_ij)`` (laminar,
-    ``β = 0``) scattered along ``±x_ij``: a handful of passes over the pairs.
-    """
-
-    geometry: _Geometry
-    n: int  # number of particles in the scene (rows of the force array)
-    pressure: FloatArray  # -m_i m_j (P_i + P_j) W'/r
-    mm_over_r: FloatArray  # -m_i m_j W'/r
-    h_over_denominator: FloatArray  # h / (r² + ε h²): μ_ij = (v_ij·x_ij) h / (r² + ε h²)
-    inverse_mean_density: FloatArray  # 1 / ρ̄_ij
-    viscous: FloatArray  # -m_i m_j W'/r (-α c) h / ((r² + ε h²) ρ̄_ij): the Π term per v_ij·x_ij
-    scatter_index: IntArray  # (2 d p,): row-major (particle, component) targets of ±x_ij
-    scatter_displacement: FloatArray  # (2, d, p): x_ij for `first`, -x_ij for `second`
-
-
-class _Memo:
-    """The mutable cache of an :class:`SPHForce` (not part of its value).
-
-    ``candidates`` (a Verlet list) lets successive evaluations skip the k-d tree
-    while no particle has moved far; ``geometry`` lets the energy meter and the
-    next force evaluation at the same positions (symplectic Euler measures at
-    ``x_{n+1}``, then evaluates there) share one neighbour pass; ``factors`` holds
-    the velocity-free pair factors of that geometry (numpy path); ``self_values``
-    ``W(0)`` by dimension. Each entry is replaced whole by one assignment, so a
-    concurrent reader sees an old or a new entry, never a mixed one.
-    """
-
-    __slots__ = ("candidates", "geometry", "factors", "self_values")
-
-    def __init__(self) -> None:
-        self.candidates: _Candidates | None = None
-        self.geometry: _Geometry | None = None
-        self.factors: _ForceFactors | None = None
-        self.self_values: dict[int, float] = {}  # W(0) by dimension
-
-    # A pickled or copied force starts with an empty cache: the cached arrays grow with
-    # the number of pairs, and a copy sharing them would share a mutable cache.
-    def __reduce__(self) -> tuple[type[_Memo], tuple[()]]:
-        return (_Memo, ())
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -290,6 +185,7 @@ class SPHForce(Force):
     def __copy__(self) -> SPHForce:
         # a copy gets its own (empty) cache, not a shared mutable one
         return dataclasses.replace(self)
+
     type_name: ClassVar[str] = "sph"
 
     def __post_init__(self) -> None:
@@ -488,86 +384,7 @@ class SPHForce(Force):
         st = self._pair_state(x, v, masses)
         self._check_jacobian_work(st)
         n, d = x.shape
-        gi, gj = st.index[st.first], st.index[st.second]
-        mm = st.masses[st.first] * st.masses[st.second]
-        r = st.distance
-        e = np.divide(
-            st.displacement, r[:, None], out=np.zeros_like(st.displacement), where=r[:, None] > 0
-        )
-        ee = e[:, :, None] * e[:, None, :]
-        eye = np.eye(d)[None, :, :]
-        hess = st.w_second[:, None, None] * ee + st.w_over_r[:, None, None] * (eye - ee)
-        total = st.pressure_term[st.first] + st.pressure_term[st.second] + st.pi
-        h = self.h
-        dpi_dx = (st.dpi_dmu * h)[:, None] * (
-            st.relative_velocity / st.denom[:, None]
-            - (2.0 * st.vx / st.denom**2)[:, None] * st.displacement
-        )
-        dpi_dv = (st.dpi_dmu * h / st.denom)[:, None] * st.displacement
-        # ∂(force on first)/∂x_ij holding the densities fixed
-        direct = -mm[:, None, None] * (
-            total[:, None, None] * hess + st.grad[:, :, None] * dpi_dx[:, None, :]
-        )
-        # assemble_pair_blocks takes B = ∂f/∂(x_second - x_first) = -∂f/∂x_ij
-        f_x = assemble_pair_blocks(gi, gj, -direct, n)
-        if st.dpi_dmu.any():
-            by_velocity = -mm[:, None, None] * (st.grad[:, :, None] * dpi_dv[:, None, :])
-            f_v = assemble_pair_blocks(gi, gj, -by_velocity, n)
-        else:
-            f_v = sp.csr_matrix((n * d, n * d))
-        # density chain: F depends on ρ (through P and ρ̄), ρ depends on x
-        rho_mean = 0.5 * (st.density[st.first] + st.density[st.second])
-        dpi_drho_half = -0.5 * st.pi / rho_mean  # ∂Π/∂ρ_i = ∂Π/∂ρ_j = -Π/(2ρ̄)
-        by_rho_first = (
-            -mm[:, None]
-            * st.grad
-            * (st.pressure_term_derivative[st.first] + dpi_drho_half)[:, None]
-        )
-        by_rho_second = (
-            -mm[:, None]
-            * st.grad
-            * (st.pressure_term_derivative[st.second] + dpi_drho_half)[:, None]
-        )
-        n_fluid = st.index.size
-        comp = np.arange(d)
-        rows_i = (gi[:, None] * d + comp).ravel()
-        rows_j = (gj[:, None] * d + comp).ravel()
-        col_i = np.repeat(st.first, d)
-        col_j = np.repeat(st.second, d)
-        force_by_rho = sp.coo_matrix(
-            (
-                np.concatenate(
-                    [
-                        by_rho_first.ravel(),
-                        by_rho_second.ravel(),
-                        -by_rho_first.ravel(),
-                        -by_rho_second.ravel(),
-                    ]
-                ),
-                (
-                    np.concatenate([rows_i, rows_i, rows_j, rows_j]),
-                    np.concatenate([col_i, col_j, col_i, col_j]),
-                ),
-            ),
-            shape=(n * d, n_fluid),
-        ).tocsr()
-        m_i = st.masses[st.first][:, None] * st.grad
-        m_j = st.masses[st.second][:, None] * st.grad
-        rho_rows_i = np.repeat(st.first, d)
-        rho_rows_j = np.repeat(st.second, d)
-        # ρ_i: +m_j ∇W at x_i, -m_j ∇W at x_j;  ρ_j: +m_i ∇W at x_i, -m_i ∇W at x_j
-        rho_by_x = sp.coo_matrix(
-            (
-                np.concatenate([m_j.ravel(), -m_j.ravel(), m_i.ravel(), -m_i.ravel()]),
-                (
-                    np.concatenate([rho_rows_i, rho_rows_i, rho_rows_j, rho_rows_j]),
-                    np.concatenate([rows_i, rows_j, rows_i, rows_j]),
-                ),
-            ),
-            shape=(n_fluid, n * d),
-        ).tocsr()
-        f_x = (f_x + force_by_rho @ rho_by_x).tocsr()
-        return sp.csr_matrix(f_x), sp.csr_matrix(f_v)
+        return assemble_jacobians(st, n, d, self.h)
 
     def potential_energy(self, x: FloatArray, masses: FloatArray) -> float:
         """Internal energy ``E = Σ_i m_i u(ρ_i)`` with ``u' = p/ρ²``, ``u(ρ0) = 0``.
@@ -644,93 +461,14 @@ class SPHForce(Force):
         """The rows of ``array`` that belong to the SPH particles (``array`` itself for all)."""
         return array if self.particles is None else array[self.particles]
 
-    def _candidate_pairs(self, xs: FloatArray, support: float) -> tuple[IntArray, IntArray]:
-        """A superset of the pairs closer than ``support``: the Verlet list, rebuilt when stale.
-
-        Pairs farther apart than ``(1 + _SKIN) H`` when the list was built are
-        still farther than ``H`` while no particle has moved more than
-        ``_REBUILD_AT · _SKIN · H`` (< half the skin) since then.
-        """
-        skin = _SKIN * support
-        cached = self._memo.candidates
-        if cached is not None and cached.anchor.shape == xs.shape:
-            moved = xs - cached.anchor
-            largest = float(np.max(np.einsum("ik,ik->i", moved, moved), initial=0.0))
-            # `not <=` rebuilds on NaN too (positions are checked finite before this point)
-            if largest <= (_REBUILD_AT * skin) ** 2:
-                return cached.first, cached.second
-        check_pair_count(xs, support + skin, what=f"SPH force {self.name!r}")
-        pairs = cKDTree(xs).query_pairs(support + skin, output_type="ndarray")
-        # a canonical order, (first, second) ascending, so that the sums over pairs do not
-        # depend on which list they came from; sorting one int64 key is 10x faster than lexsort
-        k = np.intp(xs.shape[0])
-        key = np.sort(pairs[:, 0].astype(np.intp) * k + pairs[:, 1])
-        first = key // k
-        second = key - first * k
-        self._memo.candidates = _Candidates(xs.copy(), first, second)
-        return first, second
-
     def _geometry(self, xs: FloatArray, ms: FloatArray, w: Kernel) -> _Geometry:
         """Pairs inside the support, ``W``, ``W'/r`` and the summation densities at ``xs``.
 
         Memoized on the exact positions and masses (one comparison of ``k d``
         numbers), so that the internal energy and the force at the same state
-        share one neighbour pass.
+        share one neighbour pass (:func:`dampstab.sph._pairs.pair_geometry`).
         """
-        cached = self._memo.geometry
-        if (
-            cached is not None
-            and cached.positions.shape == xs.shape
-            and np.array_equal(cached.positions, xs)
-            and np.array_equal(cached.masses, ms)
-        ):
-            return cached
-        support = w.support_factor * self.h
-        first, second = self._candidate_pairs(xs, support)
-        k, d = xs.shape
-        columns = np.ascontiguousarray(xs.T)  # (d, k): np.take on rows of 1-D arrays is fast
-        displacement = np.empty((d, first.size))
-        for c in range(d):
-            np.subtract(columns[c].take(first), columns[c].take(second), out=displacement[c])
-        squared = np.einsum("kp,kp->p", displacement, displacement)
-        # r² < H² keeps exactly the pairs with r < H (sqrt(fl(H²)) = H); those with r = H
-        # or beyond contribute W = W' = 0, and a pair inside gets s = r/H <= 1
-        inside = squared < support * support
-        if not inside.all():
-            keep = np.flatnonzero(inside)
-            first, second = first.take(keep), second.take(keep)
-            displacement = displacement.take(keep, axis=1)
-            squared = squared.take(keep)
-        distance = np.sqrt(squared)
-        value, over_r = w._value_and_gradient_factor(distance / support, support)
-        m_first, m_second = ms.take(first), ms.take(second)
-        density = (
-            ms * self._self_value(w, support)
-            + np.bincount(first, m_second * value, minlength=k)
-            + np.bincount(second, m_first * value, minlength=k)
-        )
-        geometry = _Geometry(
-            positions=xs.copy(),
-            masses=ms.copy(),
-            first=first,
-            second=second,
-            displacement=displacement,
-            distance=distance,
-            value=value,
-            over_r=over_r,
-            mass_product=m_first * m_second,
-            density=density,
-        )
-        self._memo.geometry = geometry
-        return geometry
-
-    def _self_value(self, w: Kernel, support: float) -> float:
-        """``W(0)``, the self term of the summation density (memoized by dimension)."""
-        value = self._memo.self_values.get(w.dim)
-        if value is None:
-            value = float(w._value_and_gradient_factor(np.zeros(1), support)[0][0])
-            self._memo.self_values[w.dim] = value
-        return value
+        return pair_geometry(self._memo, xs, ms, w, self.h, self.name)
 
     def _force_factors(self, geo: _Geometry, n: int) -> _ForceFactors:
         """The velocity-free factors of the pair force at ``geo`` (memoized with it)."""
