@@ -97,7 +97,8 @@ from dampstab.workprecision._results import (
     pareto_front,
     step_ladder,
 )
-from dampstab.workprecision._sweep import VERIFY_CHOICES, _recommend, tradeoff
+from dampstab.workprecision._sweep import VERIFY_CHOICES, tradeoff
+from dampstab.workprecision._verify import _recommend
 
 __all__ = [
     "COUNT_KEYS",
