@@ -186,7 +186,7 @@ def test_the_same_parameter_twice_is_refused():
 
 
 def test_too_many_points_are_refused_before_any_work(monkeypatch):
-    import dampstab.sweep as module
+    from dampstab.sweep import _grid as module  # where sweep_grid reads MAX_POINTS
 
     monkeypatch.setattr(module, "MAX_POINTS", 10)
     with pytest.raises(InvalidParameterError, match="more than the limit of 10"):
