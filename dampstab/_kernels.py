@@ -81,6 +81,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dampstab._validation import InvalidParameterError, as_finite_array, broadcast_named
+
 __all__ = [
     "AVAILABLE",
     "IMPORT_AFTER",
@@ -176,7 +178,6 @@ def _environment_threads() -> int | None:
         # OMP_NUM_THREADS as numexpr reads it: only a plain positive integer counts
         omp = os.environ.get("OMP_NUM_THREADS", "").strip()
         return int(omp) if omp.isascii() and omp.isdigit() and int(omp) > 0 else None
-    from dampstab._validation import InvalidParameterError
 
     try:
         value = int(raw)
@@ -184,8 +185,7 @@ def _environment_threads() -> int | None:
         value = 0
     if value < 1:
         raise InvalidParameterError(
-            f"the environment variable DAMPSTAB_NUM_THREADS must be a positive integer, "
-            f"got {raw!r}"
+            f"the environment variable DAMPSTAB_NUM_THREADS must be a positive integer, got {raw!r}"
         )
     return value
 
@@ -256,8 +256,6 @@ def set_num_threads(threads: int | None) -> int | None:
     """
     global _thread_setting
     if threads is not None:
-        from dampstab._validation import InvalidParameterError
-
         if isinstance(threads, bool) or not isinstance(threads, int | np.integer) or threads < 1:
             raise InvalidParameterError(
                 f"threads must be a positive integer or None, got {threads!r}"
@@ -336,8 +334,6 @@ def _flat_pair(
     ax = np.asarray(ax, dtype=np.float64)
     av = np.asarray(av, dtype=np.float64)
     if ax.shape != av.shape:
-        from dampstab._validation import broadcast_named
-
         ax, av = broadcast_named(a_x=ax, a_v=av)
     shape = ax.shape
     return np.ravel(ax, order="C"), np.ravel(av, order="C"), shape
@@ -345,8 +341,6 @@ def _flat_pair(
 
 def _raise_not_finite(ax: NDArray[Any], av: NDArray[Any]) -> None:
     # Reproduce the numpy path's message exactly (and its argument order).
-    from dampstab._validation import InvalidParameterError, as_finite_array
-
     as_finite_array(ax, "a_x")
     as_finite_array(av, "a_v")
     raise InvalidParameterError("a_x and a_v must be finite")  # pragma: no cover - unreachable
