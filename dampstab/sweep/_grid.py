@@ -7,14 +7,12 @@ import dataclasses
 import itertools
 import math
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from dampstab._validation import InvalidParameterError
-
-if TYPE_CHECKING:
-    from dampstab.particles.scene import Scene
+from dampstab.particles.scene import Scene
 
 __all__ = ["MAX_POINTS", "PARTICLES", "parameter_keys", "sweep_grid"]
 
@@ -163,8 +161,6 @@ def sweep_grid(
     >>> sweep_grid(chain(3, k=1.0), {"springs.k": [1, 2], "particles.mass": [1, 3]})
     (('springs.k', 'particles.mass'), [(1.0, 1.0), (1.0, 3.0), (2.0, 1.0), (2.0, 3.0)])
     """
-    from dampstab.particles.scene import Scene
-
     if not isinstance(scene, Scene):
         raise InvalidParameterError(f"scene must be a Scene, got {type(scene).__name__}")
     if not isinstance(vary, Mapping) or not vary:

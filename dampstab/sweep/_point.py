@@ -3,11 +3,18 @@
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
+from threadpoolctl import threadpool_limits
+
+from dampstab._kernels import set_num_threads
 from dampstab._validation import InvalidParameterError, check_choice
+from dampstab.integrators import METHODS
+from dampstab.regimes import Regime
 from dampstab.sweep._grid import _Point, _point_scene
+from dampstab.workprecision import tradeoff
 
 if TYPE_CHECKING:
     from dampstab.particles.scene import Scene
@@ -16,8 +23,6 @@ __all__ = ["result_columns"]
 
 
 def _method_names(methods: Any) -> list[str]:
-    from dampstab.integrators import METHODS
-
     if methods is None:
         return list(METHODS)
     if isinstance(methods, str):
@@ -33,8 +38,6 @@ def _method_names(methods: Any) -> list[str]:
 
 
 def _regime_labels() -> list[str]:
-    from dampstab.regimes import Regime
-
     return [regime.label for regime in Regime]
 
 
@@ -69,15 +72,11 @@ class _OneThread:
     """
 
     def __init__(self) -> None:
-        import threading
-
         self._lock = threading.Lock()
         self._active = 0
         self._restore: Callable[[], None] | None = None
 
     def __enter__(self) -> None:
-        import threading
-
         if threading.current_thread() is not threading.main_thread():
             return
         with self._lock:
@@ -86,8 +85,6 @@ class _OneThread:
             self._active += 1
 
     def __exit__(self, *exc: object) -> None:
-        import threading
-
         if threading.current_thread() is not threading.main_thread():
             return
         with self._lock:
@@ -98,10 +95,6 @@ class _OneThread:
 
 
 def _limit_threads() -> Callable[[], None]:
-    from threadpoolctl import threadpool_limits
-
-    from dampstab._kernels import set_num_threads
-
     limits = threadpool_limits(1)
     previous = set_num_threads(1)
 
@@ -145,8 +138,6 @@ def _point_row(
     for label in _regime_labels():
         row[f"regime_count[{label}]"] = int(counts.get(label, 0))
     if tol is not None:
-        from dampstab import tradeoff
-
         recommended = tradeoff(variant, methods=methods, tol=tol).recommended
         row["recommended"] = None if recommended is None else str(recommended.method)
         row["dt"] = math.nan if recommended is None else float(recommended.dt)

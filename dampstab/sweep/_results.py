@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import io
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from dampstab._io import CSV_MAX_BYTES, atomic_write, check_output_file, read_limited
 from dampstab._validation import InvalidParameterError
 
 if TYPE_CHECKING:
@@ -24,7 +26,7 @@ def _frame(
     rows: Mapping[int, Mapping[str, Any]],
     columns: Mapping[str, str],
 ) -> pd.DataFrame:
-    import pandas as pd
+    import pandas as pd  # the optional sweep extra
 
     order = sorted(rows)
     records = []
@@ -62,8 +64,6 @@ def write_results(frame: pd.DataFrame, path: str | os.PathLike[str]) -> Path:
     Path
         Where it was written.
     """
-    from dampstab._io import atomic_write, check_output_file
-
     kind = results_format(path)
     dest = check_output_file(path, what="sweep results")
     if kind == "parquet":
@@ -81,14 +81,11 @@ def read_results(path: str | os.PathLike[str]) -> pd.DataFrame:
     A CSV's floats are parsed exactly (pandas' round-trip parser) and only an empty
     field is missing, so a force named ``"NA"`` stays a name.
     """
-    import pandas as pd
-
-    from dampstab._io import CSV_MAX_BYTES, read_limited
+    import pandas as pd  # the optional sweep extra
 
     kind = results_format(path)
     if kind == "parquet":
         return pd.read_parquet(path)
-    import io
 
     data = read_limited(path, CSV_MAX_BYTES, "sweep results")
     header = pd.read_csv(io.BytesIO(data), nrows=0).columns

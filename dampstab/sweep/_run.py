@@ -4,8 +4,11 @@ processes, synchronous) or a ``distributed.Client``; each finished row is report
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
 import os
+import signal
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from typing import TYPE_CHECKING, Any
 
 from dampstab.sweep._grid import _Point
@@ -27,8 +30,6 @@ def _available_cpus() -> int:
 
 def _init_worker() -> None:
     """A local worker process: Ctrl-C is the parent's to handle (it ends the pool)."""
-    import signal
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
@@ -44,6 +45,7 @@ def _run_local(
     scheduler: str,
     num_workers: int,
 ) -> None:
+    # dask, distributed: the optional sweep extra
     import dask
     from dask.callbacks import Callback
 
@@ -92,9 +94,6 @@ def _process_pool(workers: int) -> Any:
     that dies breaks the sweep with an error instead of hanging it. The pool is kept
     for the next sweep of this process, as Dask keeps its default thread pool.
     """
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
     pool = _POOLS.get(workers)
     if pool is not None:
         return pool
@@ -122,7 +121,7 @@ def _end_pool(pool: Any) -> None:
 
 def _one_thread_plugin() -> Any:
     """A worker plugin: one BLAS thread on every worker (also one that joins) during a sweep."""
-    from distributed import WorkerPlugin
+    from distributed import WorkerPlugin  # the optional sweep extra
 
     class _OneThreadPlugin(WorkerPlugin):
         name = "dampstab-sweep-one-thread"
@@ -167,7 +166,7 @@ def _submit_all(
     report: Report,
     retries: int,
 ) -> None:
-    from distributed import as_completed
+    from distributed import as_completed  # the optional sweep extra
 
     # on every worker, so that a worker lost mid-sweep does not take the scene with it
     scene_future = client.scatter(scene, broadcast=True)
