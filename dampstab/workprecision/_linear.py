@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dampstab import accuracy, integrators, regimes
 from dampstab.workprecision._constants import PREDICTION_SIZE_LIMIT, SCALE_SAMPLES
 from dampstab.workprecision._cost import OperationCounter, WorkModel, model_counts
 from dampstab.workprecision._results import OK, UNSTABLE, LinearSystem
@@ -114,8 +115,6 @@ def default_linear_duration(a_x: float, a_v: float) -> float:
     >>> round(default_linear_duration(-1.0, 0.0), 6)   # 5 periods of ω = 1
     31.415927
     """
-    from dampstab import regimes
-
     lam = np.asarray(regimes.eigenvalues(a_x, a_v))
     real, imag = lam.real, lam.imag
     with np.errstate(over="ignore", divide="ignore"):
@@ -201,8 +200,6 @@ class LinearCase:
     prediction = "2x2"
 
     def __init__(self, system: LinearSystem, x0: float, v0: float, duration: float) -> None:
-        from dampstab import integrators, regimes
-
         self.system = system
         self.x0, self.v0 = x0, v0
         self.duration = duration
@@ -248,8 +245,6 @@ class LinearCase:
         return relative_error(difference, self.scale)
 
     def max_stable_step(self, method: str, params: Mapping[str, float]) -> float:
-        from dampstab import accuracy
-
         # as 1-element arrays: accuracy.max_stable_step indexes its inputs on some paths
         limit = accuracy.max_stable_step(method, np.array([self.system.a_x]),
                                          np.array([self.system.a_v]), **params)
@@ -258,8 +253,6 @@ class LinearCase:
     def stable(
         self, method: str, params: Mapping[str, float], dts: FloatArray
     ) -> NDArray[np.bool_]:
-        from dampstab import accuracy
-
         try:
             analysis = accuracy.analyze_step(method, dts, self.system.a_x, self.system.a_v,
                                              **params)

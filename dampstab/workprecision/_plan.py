@@ -59,6 +59,7 @@ def _nearest_ladder_count(count: float) -> int:
 
 
 def _given_counts(case: Any, plan: _Plan, given: Sequence[float], max_steps: int) -> None:
+    # particles (scipy): kept off the automatic steps of a linear system
     from dampstab.particles.simulate import number_of_steps
 
     duration = case.duration

@@ -25,6 +25,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from dampstab import integrators, regimes
+from dampstab._validation import DampstabError
 from dampstab.workprecision._constants import (
     DEFAULT_RANGE_TARGET,
     MODAL_RTOL,
@@ -167,8 +169,6 @@ class SceneCase:
         ``params_by_method`` gives the swept methods' parameters; the
         others (reference candidates) use defaults.
         """
-        from dampstab import integrators
-
         methods = {name: dict(params_by_method.get(name, {})) for name in integrators.METHODS}
         analysis = self.scene.analyze(methods=methods)
         for name, params in methods.items():
@@ -216,8 +216,6 @@ class SceneCase:
 
     def _predict_modal(self, method: str, integrator: Any, params: Mapping[str, float],
                        dt: float, steps: int) -> float:
-        from dampstab import integrators
-
         a_x, a_v = self.mode_a_x, self.mode_a_v
         g = np.asarray(integrators.amplification_matrix(method, dt, a_x, a_v, **params), float)
         oscillator = integrators.LinearOscillator(a_x, a_v)
@@ -251,8 +249,6 @@ class SceneCase:
         (:func:`dampstab.propagator`), applied like ``Gⁿ``: shared by every method
         at this step (the last few are cached).
         """
-        from dampstab import regimes
-
         key = (dt, steps)
         if key not in self._modal_exact_cache:
             if len(self._modal_exact_cache) >= 4:
@@ -273,6 +269,7 @@ class SceneCase:
         return self._exact_steps[dt]
 
     def _predict_whole(self, integrator: Any, dt: float, steps: int) -> float:
+        # particles (scipy): kept off a linear system's tradeoff, which imports this module
         from dampstab.particles._whole_system import DenseLinearization, amplification_matrix
 
         a_x, a_v = self._dense
@@ -350,8 +347,6 @@ class SceneCase:
         (the scene is not affine), up to ``max_reference_steps``. The candidates are
         measured against the finer run itself.
         """
-        from dampstab import integrators
-
         if not counts:
             return
         grid = math.lcm(*counts)
@@ -511,9 +506,6 @@ def march_scene(
     at step N"`` (an implicit step with no acceptable root, as :func:`dampstab.simulate`
     reports it: Newton not converging, a rejected root, a reversed spring).
     """
-    from dampstab import integrators
-    from dampstab._validation import DampstabError
-
     frames = steps // every + 1
     qs = np.full((frames, q0.size), np.nan)
     step, unpack = integrator.step, integrator.unpack

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from dampstab import integrators
 from dampstab._validation import (
     InvalidParameterError,
     SceneError,
@@ -101,6 +102,7 @@ def _steps_for(steps: Any, names: Sequence[str]) -> dict[str, list[float] | None
 
 
 def _as_scene(value: Any) -> Scene | None:
+    # particles (scipy): kept off a linear system's tradeoff
     from dampstab.particles import Scene, load_scene
 
     if isinstance(value, Scene):
@@ -229,8 +231,6 @@ def tradeoff(
     >>> result.recommended.dt        # the least work of a stable one (no tol given)
     0.5
     """
-    from dampstab import integrators
-
     if tol is not None:
         tol = float(check_positive(as_finite_float(tol, "tol"), "tol"))
     repeats = _bounded_int(repeats, "repeats", MAX_REPEATS)
