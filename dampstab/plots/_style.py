@@ -29,6 +29,7 @@ from matplotlib.figure import Figure
 from numpy.typing import ArrayLike, NDArray
 
 from dampstab._validation import InvalidParameterError
+from dampstab.integrators import METHODS
 from dampstab.regimes import Regime
 
 #: The one palette: a colour per regime (Okabe–Ito, colour-blind safe) and per
@@ -109,13 +110,7 @@ def method_style(name: str) -> dict[str, Any]:
     color = PALETTE["method"].get(name)
     if color is None:
         color = _FALLBACK_CYCLE[sum(map(ord, name)) % len(_FALLBACK_CYCLE)]
-    implicit = False
-    try:
-        from dampstab.integrators import METHODS
-
-        implicit = bool(getattr(METHODS.get(name), "implicit", False))
-    except ImportError:  # integrators not available: solid lines
-        pass
+    implicit = bool(getattr(METHODS.get(name), "implicit", False))
     return {"color": color, "linestyle": "--" if implicit else "-"}
 
 
@@ -178,10 +173,6 @@ def method_family(name: str) -> str:
     >>> method_family("rk4"), method_family("verlet"), method_family("hht")
     ('explicit', 'symplectic and central', 'Newmark / α')
     """
-    try:
-        from dampstab.integrators import METHODS
-    except ImportError:  # pragma: no cover - the integrators are part of the package
-        return FAMILIES[0]
     cls = METHODS.get(name)
     if cls is None:
         return FAMILIES[0]

@@ -16,6 +16,7 @@ from matplotlib.ticker import NullFormatter
 from numpy.typing import ArrayLike, NDArray
 
 from dampstab._validation import InvalidParameterError, as_finite_array, as_finite_float
+from dampstab.accuracy import analyze_step, max_stable_step
 from dampstab.plots._style import (
     _AXIS_LIMIT,
     _FAMILY_LINESTYLES,
@@ -165,8 +166,6 @@ def _accuracy_analyses(
     params: Mapping[str, Mapping[str, Any]] | None,
 ) -> dict[str, Any]:
     """``analyze_step`` of each method on the test system ``a_x = −1, a_v = −2ζ``."""
-    from dampstab.accuracy import analyze_step
-
     return {
         name: analyze_step(name, wh, -1.0, -2.0 * zeta, **dict((params or {}).get(name, {})))
         for name in methods
@@ -267,8 +266,6 @@ def stability_regions(
     -------
     Axes
     """
-    from dampstab.accuracy import max_stable_step
-
     ax = _new_axes(ax, (7.0, 5.2))
     z = (
         np.concatenate([[0.0], np.geomspace(1e-3, 1e2, 300)])

@@ -19,7 +19,7 @@ from dampstab.plots._style import (
     method_style,
     regime_color,
 )
-from dampstab.regimes import Regime, classify, natural_frequency
+from dampstab.regimes import Regime, classify, damping_ratio, natural_frequency
 
 
 def mode_spectrum(
@@ -49,8 +49,6 @@ def mode_spectrum(
     -------
     Axes
     """
-    from dampstab.regimes import damping_ratio
-
     ax = _new_axes(ax, (7.5, 5.0))
     xs = np.atleast_1d(as_finite_array(a_x, "a_x")).ravel()
     vs = np.atleast_1d(as_finite_array(a_v, "a_v")).ravel()

@@ -14,6 +14,7 @@ from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
 from dampstab._validation import InvalidParameterError, as_finite_float
+from dampstab.integrators import LinearOscillator, get
 from dampstab.plots._style import (
     PALETTE,
     _family_style,
@@ -41,8 +42,6 @@ def _numerical_trajectory(
     params: Mapping[str, Any],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """x_n of an integrator on the linear oscillator, from its own start/step (as a simulation)."""
-    from dampstab.integrators import LinearOscillator, get
-
     integrator = get(method, **dict(params))
     problem = LinearOscillator(a_x, a_v)
     state = integrator.start(problem, np.asarray([x0], float), np.asarray([v0], float), h)
