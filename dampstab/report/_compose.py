@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from dampstab._validation import InvalidParameterError, as_finite_float, check_choice
+from dampstab.integrators import METHODS
 from dampstab.regimes import Regime, damping_ratio, eigenvalues, natural_frequency
 from dampstab.report._model import (
     DEFAULT_METHODS,
@@ -40,6 +41,9 @@ from dampstab.report._scene import (
     _workprecision_figures,
 )
 from dampstab.report._write import check_report_directory, write_report
+
+# ``from dampstab import plots`` (matplotlib) is done inside the functions that draw, so
+# that ``import dampstab.report`` (and the CLI that builds its parser) loads no matplotlib
 
 
 def _reference_frequency(system: System) -> float:
@@ -151,8 +155,6 @@ def compose_report(
     SceneError, OSError
         For a bad or unreadable scene file.
     """
-    from dampstab.integrators import METHODS
-
     # Validate everything before the (slow) drawing, so bad input fails fast.
     if command is None:
         command = _library_call(

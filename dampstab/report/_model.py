@@ -11,7 +11,11 @@ from typing import Any
 import numpy as np
 
 from dampstab._validation import InvalidParameterError, as_finite_float
+from dampstab.accuracy import analyze_step, max_stable_step, regime_label
 from dampstab.regimes import Regime, classify, damping_ratio, eigenvalues, natural_frequency
+
+# ``from dampstab import plots`` (matplotlib) is done inside the functions that draw, so
+# that ``import dampstab.report`` (and the CLI that builds its parser) loads no matplotlib
 
 
 @dataclass(frozen=True)
@@ -165,8 +169,6 @@ def _first(value: Any) -> Any:
 
 def _regime_label(value: Any) -> str:
     """Label of a ``numerical_regime`` (a Regime code, or "step-ringing" for no real system)."""
-    from dampstab.accuracy import regime_label
-
     if isinstance(value, str):
         return value
     return regime_label(int(_first(value)))
@@ -202,8 +204,6 @@ def systems_table(systems: Sequence[System]) -> Table:
 
 def max_stable_step_table(systems: Sequence[System], methods: Sequence[str]) -> Table:
     """``max_stable_step`` of every method (rows) for every system (columns), in seconds."""
-    from dampstab.accuracy import max_stable_step
-
     a_x = np.asarray([s.a_x for s in systems])
     a_v = np.asarray([s.a_v for s in systems])
     rows = []
@@ -221,8 +221,6 @@ def max_stable_step_table(systems: Sequence[System], methods: Sequence[str]) -> 
 
 def step_analysis_table(system: System, h: float, methods: Sequence[str]) -> Table:
     """``analyze_step`` of every method for one system at step ``h``."""
-    from dampstab.accuracy import analyze_step
-
     rows = []
     for name in methods:
         res = analyze_step(name, h, system.a_x, system.a_v)

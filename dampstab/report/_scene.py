@@ -23,6 +23,13 @@ from dampstab.report._model import (
     format_number,
 )
 
+# Inside functions, as the exceptions to imports at the top: ``dampstab.plots``
+# (matplotlib) where a figure is drawn, so that ``import dampstab.report`` loads no
+# matplotlib; the particle package, its analysis and SPH, which a report of systems only
+# (``scene=False``) never loads; ``workprecision.tradeoff``, which the report treats as
+# optional (``_tradeoff_available``); ``dampstab.sweep`` (the particles, and pandas to
+# read a table).
+
 
 def _scene_name(source: str) -> str:
     return Path(source).name if source.endswith(".toml") else source
