@@ -7,9 +7,11 @@ Part of the scene analysis (:mod:`dampstab.particles.analysis`, whose docstring,
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import Any
 
 import numpy as np
 import scipy.linalg as la
@@ -83,15 +85,26 @@ def _single_blas_thread() -> Iterator[None]:
     ``n × ncv`` re-orthogonalization products, in the fallback) is
     memory-bound, so extra threads gain nothing, and on a loaded machine
     OpenBLAS's spinning threads made ARPACK 4-5× slower than the sparse mat-vec
-    (measured on a 150 × 150 cloth: 27 of 30 s inside ``dsaupd``).
+    (measured on a 150 × 150 cloth: 27 of 30 s inside ``dsaupd``). The controller
+    is made once per process: finding the BLAS libraries reads the process's
+    memory map, ~1 ms with scipy and numba loaded, the Lanczos's own cost on a
+    1000-spring scene.
     """
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # optional: without it, BLAS keeps its default threads
+    controller = _blas_controller()
+    if controller is None:  # optional: without it, BLAS keeps its default threads
         yield
         return
-    with threadpool_limits(limits=1, user_api="blas"):
+    with controller.limit(limits=1, user_api="blas"):
         yield
+
+
+@functools.cache
+def _blas_controller() -> Any:
+    try:
+        from threadpoolctl import ThreadpoolController
+    except ImportError:
+        return None
+    return ThreadpoolController()
 
 
 def _extreme_eigenpair(

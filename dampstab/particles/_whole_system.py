@@ -214,9 +214,7 @@ class Enclosure:
 
     def damping_range(self, stiffness: FloatArray) -> tuple[FloatArray, FloatArray]:
         """The interval of ``c`` over the region at each ``k``."""
-        low = np.maximum(
-            self.alpha * stiffness + (self.diagonal_low - self.remainder), 0.0
-        )
+        low = np.maximum(self.alpha * stiffness + (self.diagonal_low - self.remainder), 0.0)
         high = np.minimum(
             self.alpha * stiffness + (self.diagonal_high + self.remainder), self.damping_max
         )
@@ -232,20 +230,27 @@ def enclosure_of(
     bounded by its largest absolute row sum (Gershgorin: ``‖E‖₂ ≤ max_i Σ_j |E_ij|``
     for symmetric ``E``).
     """
-    k_mat = sp.csr_matrix(stiffness)
-    c_mat = sp.csr_matrix(damping)
+    k_mat, c_mat = _canonical(stiffness), _canonical(damping)
     k_diag, c_diag = k_mat.diagonal(), c_mat.diagonal()
-    k_off = (k_mat - sp.diags(k_diag)).tocsr()
-    c_off = (c_mat - sp.diags(c_diag)).tocsr()
     # exact power-of-two scalings keep the sums of products from underflowing (a heavily
     # damped scene has K̃τ² ≈ 1e-160 in the time unit τ)
     k_exp = _exponent(k_mat)
     c_exp = _exponent(c_mat)
-    k_unit, c_unit = _ldexp(k_off, -k_exp), _ldexp(c_off, -c_exp)
-    k_norm2 = float(k_unit.multiply(k_unit).sum())
-    alpha_unit = max(float(k_unit.multiply(c_unit).sum()) / k_norm2, 0.0) if k_norm2 > 0 else 0.0
-    remainder_unit = abs(c_unit - alpha_unit * k_unit)
-    row_sums = np.asarray(remainder_unit.sum(axis=1)).ravel()
+    k_rows, k_unit = _unit_off_diagonal(k_mat, -k_exp)
+    c_rows, c_unit = _unit_off_diagonal(c_mat, -c_exp)
+    k_norm2 = float(k_unit @ k_unit)
+    if np.array_equal(k_mat.indptr, c_mat.indptr) and np.array_equal(k_mat.indices, c_mat.indices):
+        # one pattern (dashpots on the springs): entry by entry, no sparse merges
+        cross = float(k_unit @ c_unit)
+        alpha_unit = max(cross / k_norm2, 0.0) if k_norm2 > 0 else 0.0
+        remainder_unit = np.abs(c_unit - alpha_unit * k_unit)
+        row_sums = np.bincount(k_rows, weights=remainder_unit, minlength=k_mat.shape[0])
+    else:
+        k_off = sp.csr_matrix((k_unit, k_mat.indices, k_mat.indptr), shape=k_mat.shape)
+        c_off = sp.csr_matrix((c_unit, c_mat.indices, c_mat.indptr), shape=c_mat.shape)
+        cross = float(k_off.multiply(c_off).sum())
+        alpha_unit = max(cross / k_norm2, 0.0) if k_norm2 > 0 else 0.0
+        row_sums = np.asarray(abs(c_off - alpha_unit * k_off).sum(axis=1)).ravel()
     try:
         remainder = math.ldexp(float(row_sums.max()) if row_sums.size else 0.0, c_exp)
         alpha = math.ldexp(alpha_unit, c_exp - k_exp)
@@ -265,11 +270,20 @@ def enclosure_of(
     )
 
 
-def _ldexp(matrix: sp.csr_matrix, exponent: int) -> sp.csr_matrix:
-    """``2^exponent · matrix``, exact (entry by entry: ``2^exponent`` alone may overflow)."""
-    scaled = matrix.copy()
-    scaled.data = np.ldexp(scaled.data, exponent)
-    return scaled
+def _canonical(matrix: Any) -> sp.csr_matrix:
+    """CSR with sorted indices and no duplicates (so two patterns compare as arrays)."""
+    csr = sp.csr_matrix(matrix)
+    if not csr.has_canonical_format:
+        csr = csr.copy()
+        csr.sum_duplicates()
+    return csr
+
+
+def _unit_off_diagonal(matrix: sp.csr_matrix, exponent: int) -> tuple[NDArray[np.intp], FloatArray]:
+    """The row of each stored entry and ``2^exponent`` times its value, 0 on the diagonal
+    (exact, entry by entry: ``2^exponent`` alone may overflow)."""
+    rows = np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))
+    return rows, np.where(rows == matrix.indices, 0.0, np.ldexp(matrix.data, exponent))
 
 
 def _exponent(matrix: sp.csr_matrix) -> int:
