@@ -28,6 +28,14 @@ three, or one run above 20 s): a process's first analysis at 10^6 springs pays t
 first touch of ~1 GB of memory, 30-50 % of its time, and timing that at the largest
 size only would steepen the growth by a process start-up cost.
 
+Against eigsh: at every size, ``scipy.sparse.linalg.eigsh`` for the largest eigenvalue
+of the same mass-scaled stiffness (assembled beforehand, not timed; ``tol=1e-6``, the
+Lanczos path's certified tolerance) is what a user would call instead. Its time over a
+fresh ``stable_step`` is the figure that keeps the plain Lanczos of
+:mod:`dampstab.particles._lanczos` (≥ 1.5× from 10⁴ springs) and the sparse answer of
+small scenes (≥ 1 at 10³ springs). eigsh's 2/ω_max ignores the damping, and is above
+the damped limit.
+
 Sparse against dense: the same scene analyzed with ``dense_limit=0`` (Lanczos)
 and with every mode (dense ``eigh``/``eig``), at the largest size where the
 dense analysis fits the time budget; both answers are recorded, per family.
@@ -97,10 +105,49 @@ def _n_springs(scene: Any) -> int:
 
 def _fresh_stable_step(scene: Any) -> float:
     """``scene.stable_step(METHOD)`` without the scene's analysis cache: what it computes
-    the first time (every registry method, the default options)."""
-    from dampstab.particles import analyze_scene
+    the first time (:func:`dampstab.particles.analysis.scene_stable_step`)."""
+    from dampstab.particles.scene import _ANALYSIS_CACHE
 
-    return float(analyze_scene(scene).stable_step[METHOD])
+    _ANALYSIS_CACHE.pop(scene, None)
+    return float(scene.stable_step(METHOD))
+
+
+def _with_arpack(call: Callable[[], Any]) -> Callable[[], Any]:
+    """``call`` with ARPACK (:func:`scipy.sparse.linalg.eigsh`, from the same start vector
+    and to the same certified tolerance) in place of the plain Lanczos recurrence: the
+    library path the recurrence of :func:`dampstab.particles._lanczos._lanczos_top` has to
+    beat by 1.5x to stay."""
+    from dampstab.particles import _lanczos
+
+    def uncertified(matrix: Any, start: Any, tol: float, **_: Any) -> tuple[Any, ...]:
+        return math.nan, start, math.nan, False  # _extreme_eigenpair then runs ARPACK
+
+    def run() -> Any:
+        original = _lanczos._lanczos_top
+        _lanczos._lanczos_top = uncertified
+        try:
+            return call()
+        finally:
+            _lanczos._lanczos_top = original
+
+    return run
+
+
+def _eigsh_on_the_same_matrix(scene: Any, tol: float = 0.0) -> Callable[[], Any]:
+    """What a user would call instead: ``eigsh`` for the largest eigenvalue of the
+    mass-scaled stiffness ``K̃ = M^{-1/2}(−F_x)M^{-1/2}`` over the free coordinates,
+    assembled beforehand (not timed), to eigsh's default tolerance (machine precision)
+    or to ``tol``."""
+    import numpy as np
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    problem = scene.problem()
+    x, v = scene._state(None, None)
+    f_x = sum(problem.restrict(jx) for jx, _ in scene.force_jacobians(x, v).values())
+    scale = sp.diags(1.0 / np.sqrt(problem.mass))
+    stiffness = sp.csr_matrix(scale @ (-f_x) @ scale)
+    return lambda: spla.eigsh(stiffness, k=1, which="LA", tol=tol)
 
 
 def _growth(
@@ -142,7 +189,49 @@ def _growth(
             repeats=3 if probe_s < 20.0 else 1,
             warmup=False,
         )
-        timings.append(timing)
+        eigsh_timings = [
+            time_call(
+                f"eigsh{label} (largest eigenvalue of K̃), {family.label}, {springs} springs",
+                _eigsh_on_the_same_matrix(scene, tol),
+                items=springs,
+                repeats=3 if probe_s < 20.0 else 1,
+            )
+            for label, tol in (("", 0.0), (" tol=1e-6", 1e-6))
+        ]
+        timings += [timing, *eigsh_timings]
+        for eigsh_timing, (label, target) in zip(
+            eigsh_timings,
+            ((" (defaults)", 1.0 if springs < 9_000 else None), (" tol=1e-6", None)),
+            strict=True,
+        ):
+            figures.append(
+                Figure(
+                    f"{family.key} vs eigsh{label}, {springs} springs",
+                    eigsh_timing.median_s / timing.median_s,
+                    target=target,
+                    note=f"{family.label}s: eigsh time (k=1, which='LA', on K̃ assembled "
+                    "beforehand) / a fresh Scene.stable_step (assembly, analysis, step, "
+                    "certified to 1e-6); a small scene must cost no more than eigsh",
+                )
+            )
+        if (quick or springs >= 9_000) and springs <= 200_000:
+            arpack_timing = time_call(
+                f"stable_step with ARPACK for the plain Lanczos, {family.label}, {springs} springs",
+                _with_arpack(lambda s=scene: _fresh_stable_step(s)),
+                items=springs,
+                repeats=3,
+            )
+            timings.append(arpack_timing)
+            figures.append(
+                Figure(
+                    f"{family.key}: plain Lanczos vs ARPACK, {springs} springs",
+                    arpack_timing.median_s / timing.median_s,
+                    target=1.5 if springs >= 9_000 else None,
+                    note=f"{family.label}s: a fresh Scene.stable_step with ARPACK (eigsh from the "
+                    "same start, same certified tolerance) in place of the plain recurrence "
+                    "of dampstab.particles._lanczos, over the same call with it",
+                )
+            )
         measured.append((springs, timing.median_s))
         results[str(springs)] = {
             "particles": scene.n_particles,

@@ -313,8 +313,14 @@ def test_stable_step_matches_the_2x2_analysis_for_every_method():
     result = scene.analyze(methods=METHODS)
     for method in METHODS:
         direct = float(np.min(max_stable_step(method, result.a_x, result.a_v)))
-        assert scene.stable_step(method) == result.stable_step[method]
         assert result.stable_step[method] == direct or math.isinf(direct)
+        # Scene.stable_step: the sparse path's proven lower bound, within 1e-6 of the exact
+        # step (or the exact step itself); 1 ulp above it is round-off of the eigenvalues
+        quick = scene.stable_step(method)
+        if math.isinf(direct):
+            assert math.isinf(quick), method
+        else:
+            assert direct * (1 - 1e-6) <= quick <= direct * (1 + 1e-15), method
 
 
 def test_stable_step_with_parameters():

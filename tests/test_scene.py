@@ -537,16 +537,16 @@ def test_generators_validate(call, message):
 
 def counting_analyses(monkeypatch):
     """Count the calls of analyze_scene made through Scene.analyze / Scene.stable_step."""
-    from dampstab.particles import analysis
+    from dampstab.particles import scene as scene_module
 
     calls = []
-    original = analysis.analyze_scene
+    original = scene_module.analyze_scene
 
     def counted(*args, **kwargs):
         calls.append(kwargs)
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(analysis, "analyze_scene", counted)
+    monkeypatch.setattr(scene_module, "analyze_scene", counted)
     return calls
 
 
@@ -558,12 +558,16 @@ def test_stable_step_of_every_method_costs_one_analysis(monkeypatch):
     scene = chain(6, k=3.0, c=0.2, mass=0.5)
     steps = {name: scene.stable_step(name) for name in METHODS}
     newmark = scene.stable_step("newmark", beta=1 / 6, gamma=0.5)
-    assert len(calls) == 1
-    # the same numbers as a fresh analysis per method (the cache changes no result)
+    # one sparse analysis (it proves every step to 1e-6 on a spring chain)
+    assert len(calls) == 1 and calls[0]["dense_limit"] == 0
+    # the exact steps of a fresh complete analysis per method, to 1e-6 from below (the
+    # cache changes no result; 1 ulp above is round-off of the eigenvalues)
     for name in METHODS:
-        assert steps[name] == analyze_scene(scene, methods=[name]).stable_step[name], name
+        exact = analyze_scene(scene, methods=[name]).stable_step[name]
+        assert exact * (1 - 1e-6) <= steps[name] <= exact * (1 + 1e-15), name
     fresh = analyze_scene(scene, methods={"newmark": {"beta": 1 / 6, "gamma": 0.5}})
-    assert newmark == fresh.stable_step["newmark"] < math.inf
+    assert newmark == pytest.approx(fresh.stable_step["newmark"], rel=1e-6)
+    assert newmark <= fresh.stable_step["newmark"] * (1 + 1e-15) < math.inf
     with pytest.raises(UnknownMethodError):
         scene.stable_step("leapfrog9")
 

@@ -233,3 +233,35 @@ def test_scene_json_states_the_step_kind_and_counts_the_modes(tmp_path) -> None:
     counted = Counter(mode["regime"] for mode in record["modes"])
     assert {k: v for k, v in record["regimes"].items() if v} == dict(counted)
     assert record["regimes"]["over-damped"] == 3  # the three drag-only coordinates alike
+
+
+def small_cloth() -> Scene:
+    from dampstab.particles import grid
+
+    return grid(6, 6, k=100.0, c=0.05, mass=0.01, spacing=0.1, pinned="top-row")
+
+
+@pytest.mark.parametrize("name", ["small_cloth", *sorted(SCENES)])
+def test_scene_stable_step_is_proven_and_within_1e6_of_the_limit(name, monkeypatch) -> None:
+    scene = small_cloth() if name == "small_cloth" else SCENES[name]()
+    exact = analyze_scene(scene)  # every mode: the reference, computed before the patch
+    if name == "small_cloth":
+        # a passive (spring) scene is answered from one Lanczos run, no dense eigen-solve
+        import dampstab.particles.analysis as analysis_module
+
+        def refuse(*args, **kwargs):
+            raise AssertionError("dense eigen-solve")
+
+        monkeypatch.setattr(analysis_module, "_dense_modal_modes", refuse)
+        monkeypatch.setattr(analysis_module, "_dense_quadratic_modes", refuse)
+    a_x, a_v = linearization(scene)
+    for method in METHODS:
+        step, limit = scene.stable_step(method), exact.stable_step[method]
+        assert exact.step_kind[method] == "exact", (name, method)
+        if not math.isfinite(limit) or limit == 0:
+            assert step == limit, (name, method)
+            continue
+        assert limit * (1 - 1e-6) <= step <= limit * (1 + 1e-9), (name, method, step, limit)
+        assert spectral_radius(integrators.get(method), a_x, a_v, step) <= 1 + TOL, (name, method)
+    newmark = scene.stable_step("newmark", beta=0.0, gamma=0.6)
+    assert newmark == pytest.approx(exact.step_for("newmark", beta=0.0, gamma=0.6), rel=1e-6)

@@ -14,8 +14,7 @@ same integrator objects (:mod:`~dampstab.particles.simulate`).
 
 from __future__ import annotations
 
-from typing import Any
-
+from dampstab.particles.analysis import SceneAnalysis, analyze_scene, scene_stable_step
 from dampstab.particles.forces import (
     FORCE_TYPES,
     AnchorSprings,
@@ -56,25 +55,6 @@ __all__ = [
     "number_of_steps",
     "random_block",
     "scene_from_dict",
+    "scene_stable_step",
     "simulate",
 ]
-
-# the analysis (scipy.linalg's eigen-solvers) loads on first use
-_LAZY = {
-    "SceneAnalysis": "dampstab.particles.analysis",
-    "analyze_scene": "dampstab.particles.analysis",
-}
-
-
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        import importlib
-
-        value = getattr(importlib.import_module(_LAZY[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'dampstab.particles' has no attribute {name!r}")
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))

@@ -102,6 +102,13 @@ Gershgorin upper bounds (``max_i Σ_j |K̃_ij|``), guaranteed ≥ the true
 ``[−ω_G², 0] × [−c_G, 0]``: a conservative step for methods whose limit
 decreases with stiffness and damping.
 
+The stable step of a scene
+--------------------------
+:func:`scene_stable_step` (``Scene.stable_step``) needs no mode but the limiting one: it
+takes the sparse path whatever the size when its step is proven -- exact, or a lower bound
+within ``QUICK_STEP_RTOL`` of the candidate modes' own limit, as on spring networks and
+cloths -- and the complete analysis otherwise.
+
 Limiting force
 --------------
 For the limiting mode ``φ`` (physical coordinates), each force term's share of
@@ -142,6 +149,8 @@ import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
 
 from dampstab._validation import InvalidParameterError, check_choice
+from dampstab.accuracy import max_stable_step
+from dampstab.integrators import METHODS
 from dampstab.particles import _assembly, _whole_system
 from dampstab.particles._lanczos import (  # noqa: F401 - the sparse path's tolerances, documented here
     LANCZOS_BASIS_BYTES,
@@ -163,6 +172,7 @@ from dampstab.particles._modes import (
     _unit_scale_exponent,
 )
 from dampstab.particles._whole_system import StepContext
+from dampstab.regimes import Regime, classify, damping_ratio, natural_frequency
 
 if TYPE_CHECKING:
     from dampstab.particles.scene import Scene
@@ -174,6 +184,7 @@ __all__ = [
     "ZERO_RTOL",
     "SceneAnalysis",
     "analyze_scene",
+    "scene_stable_step",
     "static_equilibrium",
 ]
 
@@ -186,6 +197,9 @@ DENSE_LIMIT: int = 1500
 QEP_LIMIT: int = 600
 #: Relative tolerance of the modal-damping (commutation and symmetry) test.
 MODAL_RTOL: float = 1e-9
+#: Relative gap up to which :func:`scene_stable_step` answers with the sparse analysis's
+#: proven lower bound instead of the complete analysis's exact step.
+QUICK_STEP_RTOL: float = 1e-6
 FloatArray = NDArray[np.float64]
 
 #: Default reference method for ``limited_by`` when the scene names none: the workhorse
@@ -312,8 +326,6 @@ class SceneAnalysis:
     @property
     def regime_counts(self) -> dict[str, int]:
         """Number of modes per regime label (all six labels, zeros included)."""
-        from dampstab.regimes import Regime
-
         counts = np.bincount(np.asarray(self.regimes, dtype=np.intp), minlength=len(Regime))
         return {regime.label: int(counts[regime]) for regime in Regime}
 
@@ -337,8 +349,6 @@ class SceneAnalysis:
 
     def modes(self) -> list[dict[str, Any]]:
         """The modes as a list of ``{"a_x", "a_v", "regime"}`` (regime as its label)."""
-        from dampstab.regimes import Regime
-
         return [
             {"a_x": float(ax), "a_v": float(av), "regime": Regime(int(r)).label}
             for ax, av, r in zip(self.a_x, self.a_v, self.regimes, strict=True)
@@ -458,7 +468,10 @@ def analyze_scene(
         products = (unit_k, unit_c)
         if _is_modal(unit_k.toarray(), unit_c.toarray(), modal_rtol, products=products):
             modes = _dense_modal_modes(
-                unit_k.toarray(), unit_c.toarray(), zero_rtol, products=products,
+                unit_k.toarray(),
+                unit_c.toarray(),
+                zero_rtol,
+                products=products,
                 exponents=exponents,
             )
             # one basis diagonalizes K̃ and C̃: G is block-diagonal, one 2×2 block per mode
@@ -505,6 +518,64 @@ def analyze_scene(
     return _finish(
         scene, modes, shapes, term_jacobians, f_x, f_v, method_params, reference_method, context
     )
+
+
+def scene_stable_step(
+    scene: Scene,
+    method: str,
+    x: ArrayLike | None = None,
+    v: ArrayLike | None = None,
+    **params: Any,
+) -> float:
+    """Largest step of ``method`` proven stable on the scene linearized about ``(x, v)``.
+
+    Parameters
+    ----------
+    scene : Scene
+    method : str
+        Registry name of the integrator.
+    x, v : array_like, shape (n, d), optional
+        The state (the scene's initial state by default).
+    **params
+        The integrator's parameters (e.g. Newmark's ``beta``).
+
+    Returns
+    -------
+    float
+        ``inf`` if unconditionally stable on the scene.
+
+    Notes
+    -----
+    The answer comes from the cheapest analysis that proves it. First the sparse one,
+    whatever the size (the candidate modes of one Lanczos run, ``dense_limit=0`` of
+    :func:`analyze_scene`): its step is taken when it is exact (the enclosure theorem of
+    :mod:`~dampstab.particles._whole_system` proves every step stable), or when it is a
+    proven lower bound ``h_lb`` within ``QUICK_STEP_RTOL`` (1e-6) of ``h_c``, the least 2×2
+    limit over the candidate modes. With modal damping a candidate is a mode of the scene, so
+    ``h_lb ≤ h ≤ h_c`` brackets the exact limit ``h``: the answer is ``h`` to 1e-6, at the
+    cost of an eigsh call. Otherwise -- non-passive forces (an SPH fluid, a compressed
+    spring), or a loose bound -- it is the complete analysis's step (every mode; dense up to
+    ``DENSE_LIMIT`` coordinates), with its :attr:`SceneAnalysis.step_kind`. Either analysis
+    is cached on the scene (:meth:`Scene.analyze`).
+
+    Examples
+    --------
+    >>> from dampstab.particles import chain
+    >>> scene = chain(5, k=1.0)
+    >>> omega_max = 2.0 * math.sin(5 * math.pi / 12)
+    >>> abs(scene_stable_step(scene, "verlet") * omega_max / 2.0 - 1.0) < 1e-6
+    True
+    """
+    ((name, checked),) = _method_parameters({method: params}).items()
+    quick = scene.analyze(x, v, methods=[], dense_limit=0)
+    per_mode = _method_step(name, checked, quick.a_x, quick.a_v, quick.regimes)[0]
+    step, kind = _whole_system.scene_step(name, checked, per_mode, quick.step_context)
+    tight = kind == _whole_system.LOWER_BOUND and step >= per_mode * (1.0 - QUICK_STEP_RTOL)
+    if kind == _whole_system.EXACT or tight or quick.n_free > DENSE_LIMIT:
+        # (above DENSE_LIMIT the complete analysis is this same sparse one)
+        return step
+    full = scene.analyze(x, v)
+    return full.stable_step[name] if not checked else full.step_for(name, **checked)
 
 
 # --------------------------------------------------------------------------------------------
@@ -563,8 +634,6 @@ def _time_unit(
 def _method_parameters(
     methods: Mapping[str, Mapping[str, Any]] | list[str] | tuple[str, ...] | None,
 ) -> dict[str, dict[str, Any]]:
-    from dampstab.integrators import METHODS
-
     if methods is None:
         return {name: {} for name in METHODS}
     if isinstance(methods, Mapping):
@@ -587,8 +656,6 @@ def _finish(
     reference_method: str | None,
     context: StepContext,
 ) -> SceneAnalysis:
-    from dampstab.regimes import Regime, classify, damping_ratio, natural_frequency
-
     a_x, a_v = modes.a_x, modes.a_v
     regimes = np.asarray(classify(a_x, a_v), dtype=np.int8).reshape(a_x.shape)
     ill = regimes == Regime.ILL_POSED
@@ -680,9 +747,6 @@ def _method_step(
     regimes: NDArray[np.int8],
 ) -> tuple[float, int | None]:
     """A method's stable step over the constraining modes, and the limiting mode's index."""
-    from dampstab.accuracy import max_stable_step
-    from dampstab.regimes import Regime
-
     # Ill-posed modes grow whatever the step, and free (rigid) modes drift exactly as the
     # scene does (max_stable_step reports 0 for both): neither constrains the step.
     constraining = (regimes != Regime.ILL_POSED) & (regimes != Regime.FREE)

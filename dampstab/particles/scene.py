@@ -55,7 +55,7 @@ from collections import OrderedDict
 from collections.abc import Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -69,10 +69,11 @@ from dampstab._io import (
     check_toml_depth,
     read_limited,
 )
-from dampstab._validation import DampstabError, InvalidParameterError, SceneError, check_choice
+from dampstab._validation import DampstabError, InvalidParameterError, SceneError
 from dampstab.integrators import METHODS
 from dampstab.particles import _assembly
 from dampstab.particles._scene_file import _compact_masses, _read_particles, _toml_value
+from dampstab.particles.analysis import SceneAnalysis, analyze_scene, scene_stable_step
 from dampstab.particles.forces import (
     ConfigTable,
     Force,
@@ -82,9 +83,6 @@ from dampstab.particles.forces import (
     force_type,
 )
 from dampstab.particles.problem import SceneProblem
-
-if TYPE_CHECKING:
-    from dampstab.particles.analysis import SceneAnalysis
 
 __all__ = ["IntegratorSettings", "Scene", "SceneProblem", "load_scene", "scene_from_dict"]
 
@@ -437,8 +435,6 @@ class Scene:
         last ``ANALYSIS_CACHE_SIZE`` results of each scene and goes with the
         scene.
         """
-        from dampstab.particles.analysis import analyze_scene
-
         xs, vs = self._state(x, v)
         key = _analysis_key(xs, vs, options)
         cached = _ANALYSIS_CACHE.setdefault(self, OrderedDict()) if key is not None else None
@@ -455,11 +451,14 @@ class Scene:
     def stable_step(
         self, method: str, x: ArrayLike | None = None, v: ArrayLike | None = None, **params: Any
     ) -> float:
-        """Largest stable step of ``method`` (``inf`` if unconditionally stable).
+        """Largest step of ``method`` proven stable (``inf`` if unconditionally stable).
 
-        ``params`` are the integrator's parameters (e.g. Newmark's ``beta``).
-        Every method is answered from one (cached) :meth:`analyze` of the
-        state: asking for several methods, or parameters, costs one analysis.
+        ``params`` are the integrator's parameters (e.g. Newmark's ``beta``). The
+        step is that of :func:`dampstab.particles.analysis.scene_stable_step`: from
+        one Lanczos run when it proves the step to 1e-6 (spring networks, cloths:
+        the cost of an eigsh call), else from the complete :meth:`analyze`. Both
+        analyses are cached, so asking for several methods, or parameters, costs
+        no new eigen-solve; :meth:`analyze` has every mode and each step's kind.
 
         Examples
         --------
@@ -468,11 +467,7 @@ class Scene:
         >>> scene.stable_step("verlet") == scene.stable_step("symplectic_euler")
         True
         """
-        check_choice(method, "method", METHODS)
-        analysis = self.analyze(x, v)
-        if not params:
-            return analysis.stable_step[method]
-        return analysis.step_for(method, **params)
+        return scene_stable_step(self, method, x, v, **params)
 
 
 #: Analyses kept per scene by :meth:`Scene.analyze` (least recently used dropped first).
