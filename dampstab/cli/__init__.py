@@ -56,7 +56,7 @@ import pkgutil  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from types import ModuleType  # noqa: E402
 
-from dampstab import _io  # noqa: E402
+from dampstab import __version__, _io  # noqa: E402
 from dampstab.cli._common import CLIError, OneLineArgumentParser, printable  # noqa: E402
 
 __all__ = ["main", "build_parser"]
@@ -68,6 +68,10 @@ EXIT_INTERRUPTED = 130
 _ORDER = ("classify", "stepsize", "compare", "scene", "simulate", "tradeoff", "sweep", "report")
 
 
+# ``dampstab --help`` imports every cmd_*.py: they import the light core (regimes,
+# integrators, accuracy) at the top and, inside ``run``, what is heavy or optional: the
+# particles (scipy), sympy (dampstab.symbolic), dampstab.report, dampstab.sweep,
+# dampstab.workprecision, and dask, pandas, distributed, tqdm.
 def _command_modules() -> list[ModuleType]:
     names = [
         m.name[len("cmd_") :] for m in pkgutil.iter_modules(__path__) if m.name.startswith("cmd_")
@@ -78,8 +82,6 @@ def _command_modules() -> list[ModuleType]:
 
 def build_parser() -> argparse.ArgumentParser:
     """Build the top-level parser with one sub-parser per ``cmd_*`` module."""
-    from dampstab import __version__
-
     parser = OneLineArgumentParser(
         prog="dampstab",
         description="Stability analysis of damped oscillators and particle simulations.",

@@ -12,7 +12,9 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from dampstab._validation import InvalidParameterError
+from dampstab._validation import InvalidParameterError, check_choice
+from dampstab.integrators import METHODS
+from dampstab.regimes import from_mkc
 
 #: characters never printed raw: C0 and C1 controls, DEL, and the bidirectional overrides
 #: and isolates (which reorder what a terminal shows)
@@ -236,8 +238,6 @@ def system_from_args(args: argparse.Namespace) -> SystemChoice:
     CLIError
         If no way or more than one is used, or a way is incomplete.
     """
-    from dampstab.regimes import from_mkc
-
     given = {
         "--ax/--av": args.ax is not None or args.av is not None,
         "--m/--k/--c": any(getattr(args, n) is not None for n in "mkc"),
@@ -266,8 +266,6 @@ def system_from_args(args: argparse.Namespace) -> SystemChoice:
 
 def add_method_options(p: argparse.ArgumentParser, *, help_default: str) -> None:
     """``--method a,b`` (repeatable) and ``--methods a b`` (or ``a,b``): one list of integrators."""
-    from dampstab.integrators import METHODS
-
     p.add_argument(
         "--method",
         action="append",
@@ -293,9 +291,6 @@ def methods_from_args(args: argparse.Namespace) -> list[str] | None:
     UnknownMethodError
         For a name not in the registry.
     """
-    from dampstab._validation import check_choice
-    from dampstab.integrators import METHODS
-
     given = [*(args.method or ()), *(args.methods or ())]
     if not given:
         return None

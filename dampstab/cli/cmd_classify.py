@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from dampstab import regimes
 from dampstab._io import CSV_MAX_BYTES, read_limited, read_limited_stream
 from dampstab.cli._common import (
     CLIError,
@@ -19,6 +20,7 @@ from dampstab.cli._common import (
     parse_number,
     parse_numeric_assignments,
 )
+from dampstab.regimes import DEFAULT_CRITICAL_RTOL
 
 NAME = "classify"
 HELP = "classify the regime of x'' = a_x x + a_v v (from a_x/a_v, m/k/c, a force law or a CSV)"
@@ -56,8 +58,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _record(a_x: float, a_v: float, rtol: float) -> dict[str, Any]:
-    from dampstab import regimes
-
     regime, lam = regimes.spectrum(a_x, a_v, rtol=rtol)
     return {
         "regime": regime.label,
@@ -88,8 +88,6 @@ def _summary(rec: dict[str, Any]) -> str:
 
 
 def _single_system(args: argparse.Namespace) -> tuple[float, float]:
-    from dampstab import regimes
-
     given = {
         "--ax/--av": args.ax is not None or args.av is not None,
         "--m/--k/--c": any(v is not None for v in (args.m, args.k, args.c)),
@@ -115,7 +113,7 @@ def _single_system(args: argparse.Namespace) -> tuple[float, float]:
         if missing:
             raise CLIError(f"missing {', '.join(missing)} (--m, --k and --c go together)")
         return regimes.from_mkc(args.m, args.k, args.c)
-    from dampstab.symbolic import linearize_numeric
+    from dampstab.symbolic import linearize_numeric  # sympy: only for a force law
 
     params = parse_numeric_assignments(args.param, "--param")
     at = parse_numeric_assignments([args.at] if args.at else None, "--at")
@@ -188,8 +186,6 @@ def _read_csv(path: str) -> tuple[list[str], list[tuple[int, dict[str, str] | st
 
 
 def _batch(args: argparse.Namespace, rtol: float) -> int:
-    from dampstab import regimes
-
     fields, rows = _read_csv(args.csv)
     source = "<stdin>" if args.csv == "-" else args.csv
     present = [cols for cols in _COLUMN_SETS if set(cols) <= set(fields)]
@@ -259,8 +255,6 @@ def _batch(args: argparse.Namespace, rtol: float) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dampstab.regimes import DEFAULT_CRITICAL_RTOL
-
     rtol = DEFAULT_CRITICAL_RTOL if args.rtol is None else args.rtol
     if rtol < 0:
         raise CLIError(f"--rtol must be >= 0, got {rtol:g}")

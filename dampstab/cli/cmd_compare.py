@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from dampstab.accuracy import analyze_step, regime_label
 from dampstab.cli._common import (
     CLIError,
     add_method_options,
@@ -25,6 +26,7 @@ from dampstab.cli._common import (
     printable,
     system_from_args,
 )
+from dampstab.integrators import METHODS, get
 
 NAME = "compare"
 HELP = (
@@ -34,8 +36,6 @@ HELP = (
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from dampstab.integrators import METHODS
-
     add_system_options(p)
     p.add_argument("--h", type=finite_float("--h"), required=True, help="time step (s), > 0")
     add_method_options(p, help_default=f"default all: {', '.join(METHODS)}")
@@ -71,9 +71,6 @@ def _scalar(value: Any) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dampstab.accuracy import analyze_step, regime_label
-    from dampstab.integrators import METHODS, get
-
     names = methods_from_args(args) or list(METHODS)
     integrators = [get(name) for name in names]
     system = system_from_args(args)

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
 
 from dampstab.cli._common import CLIError, finite_float, print_json, print_text, split_list
+from dampstab.regimes import from_mkc
 
 NAME = "report"
 HELP = "write a stability report: figures plus index.md and a self-contained index.html"
@@ -82,7 +84,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _systems(args: argparse.Namespace):
-    from dampstab.regimes import from_mkc
     from dampstab.report import System
 
     pair = (args.ax, args.av)
@@ -110,8 +111,6 @@ def _command(args: argparse.Namespace) -> str:
     An absolute ``--out`` is written ``DIR``: the report's bytes do not depend on the
     machine's paths (a relative one, e.g. the quick start's ``reports``, is kept).
     """
-    import shlex
-
     return shlex.join(_portable_out(_words(args)))
 
 
@@ -128,6 +127,7 @@ def _portable_out(words: list[str]) -> list[str]:
 def _words(args: argparse.Namespace) -> list[str]:
     raw = sys.argv[1:]
     if raw and raw[0] == NAME:
+        # import cycle: dampstab.cli imports this module to build its parser
         from dampstab.cli import _glue_dash_values, _value_options, build_parser
 
         parser = build_parser()

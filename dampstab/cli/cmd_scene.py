@@ -15,6 +15,8 @@ from dampstab.cli._common import (
     print_text,
     printable,
 )
+from dampstab.integrators import METHODS
+from dampstab.regimes import Regime
 
 NAME = "scene"
 HELP = (
@@ -65,7 +67,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dampstab.integrators import METHODS
     from dampstab.particles import load_scene
     from dampstab.particles.analysis import DENSE_LIMIT, analyze_scene
 
@@ -144,8 +145,6 @@ def _json_record(
     if analysis.complete and analysis.n_free <= JSON_MODES_LIMIT:
         record["modes"] = analysis.modes()
         if analysis.eigenvalues.size:
-            from dampstab.regimes import Regime
-
             record["eigenvalues"] = [
                 {"re": float(z.real), "im": float(z.imag), "regime": Regime(int(r)).label}
                 for z, r in zip(analysis.eigenvalues, analysis.eigenvalue_regimes, strict=True)
@@ -164,8 +163,6 @@ def _json_record(
 
 
 def _mode_table(analysis: Any) -> str:
-    from dampstab.regimes import Regime
-
     rows = [
         (
             str(i),

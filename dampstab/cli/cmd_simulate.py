@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -111,7 +112,6 @@ def _check_output_path(path: str, scene_file: str) -> Path:
 def _max_steps_option(simulate: Any, max_steps: int | None) -> dict[str, int]:
     if max_steps is None:
         return {}
-    import inspect
 
     if "max_steps" not in inspect.signature(simulate).parameters:
         raise CLIError("--max-steps: this version of dampstab.particles.simulate has no max_steps")

@@ -10,6 +10,7 @@ import argparse
 import math
 from typing import Any
 
+from dampstab.accuracy import max_stable_step
 from dampstab.cli._common import (
     CLIError,
     add_method_options,
@@ -21,6 +22,7 @@ from dampstab.cli._common import (
     print_text,
     system_from_args,
 )
+from dampstab.integrators import get
 
 NAME = "stepsize"
 HELP = "largest stable time step of integrators on x'' = a_x x + a_v v, m/k/c or a scene file"
@@ -62,9 +64,6 @@ def _limit_text(name: str, limit: float, kind: str | None = None) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from dampstab.accuracy import max_stable_step
-    from dampstab.integrators import get
-
     names = methods_from_args(args)
     if names is None:
         raise CLIError("no integrator given: use --method M (or --method a,b / --methods a b)")

@@ -19,6 +19,8 @@ import math
 import sys
 from typing import Any
 
+import numpy as np
+
 from dampstab import _io
 from dampstab.cli._common import (
     CLIError,
@@ -30,6 +32,7 @@ from dampstab.cli._common import (
     print_text,
     printable,
 )
+from dampstab.integrators import METHODS
 
 NAME = "sweep"
 HELP = "analyze a scene over a grid of parameters (stable steps, regimes, method) with Dask"
@@ -88,8 +91,6 @@ def parse_values(text: str, option: str) -> list[float]:
     >>> parse_values("0,0.5", "--vary k")
     [0.0, 0.5]
     """
-    import numpy as np
-
     from dampstab.sweep import MAX_POINTS
 
     text = text.strip()
@@ -197,7 +198,6 @@ def run(args: argparse.Namespace) -> int:
         raise CLIError(
             f"needs the optional sweep extra: pip install 'dampstab[sweep]' ({exc})"
         ) from None
-    from dampstab.integrators import METHODS
     from dampstab.particles import load_scene
     from dampstab.sweep import (
         LOCAL_SCHEDULERS,

@@ -145,9 +145,7 @@ def result_record(result: Any) -> dict[str, Any]:
         "reference_error": result.reference_error,
         "prediction": result.prediction,
         "work_model": dict(result.work_model),
-        "not_run": [
-            {"method": c.method, "dt": c.dt, "status": c.status} for c in result.not_run
-        ],
+        "not_run": [{"method": c.method, "dt": c.dt, "status": c.status} for c in result.not_run],
         "notes": list(result.notes),
     }
 
@@ -219,6 +217,7 @@ def _summary(result: Any) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    # the trade-off machinery (a tenth of ``dampstab --help``'s imports) loads when it runs
     from dampstab.workprecision import (
         DEFAULT_MAX_STEPS,
         DEFAULT_REPEATS,
@@ -278,5 +277,5 @@ def _as_options(message: str) -> str:
     for name in ("max_steps", "max_runs", "max_reference_steps", "time_budget"):
         message = message.replace(name, "--" + name.replace("_", "-"))
     if message.startswith("steps:"):
-        message = "--steps:" + message[len("steps:"):]
+        message = "--steps:" + message[len("steps:") :]
     return message
