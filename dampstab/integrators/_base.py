@@ -164,7 +164,8 @@ class Integrator:
         return None
 
     def _derived(self) -> Any:
-        # sympy is imported here, on the first analysis of a method
+        # sympy is imported here, on the first analysis of a method (and _derive imports this
+        # module: an import cycle)
         from dampstab.integrators import _derive
 
         return _derive.analysis(numeric(self))

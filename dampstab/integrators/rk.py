@@ -194,6 +194,7 @@ class ExplicitRungeKutta(Integrator):
     def reference_amplification(self, h, a_x, a_v):
         """``G = R(hA)``, ``R(z) = 1 + Σ_j bᵀA^{j−1}1 z^j`` from the exact tableau (Hairer,
         Nørsett & Wanner I, §II.1; for ``R = Σ_{k≤s} z^k/k!``, Hairer & Wanner II, §IV.2)."""
+        # sympy (kept off import dampstab), and _derive imports this module: an import cycle
         import sympy
 
         from dampstab.integrators._derive import exact_rational
