@@ -19,6 +19,7 @@ from dampstab.particles import (
     LinearDrag,
     Scene,
     Springs,
+    _candidates,
     _lanczos,
     _modes,
     chain,
@@ -433,7 +434,7 @@ def test_sparse_step_never_exceeds_the_dense_limit_on_a_cloth(c, drag):
 
 
 def test_stiffness_proportional_damping_is_recognized_and_nothing_else():
-    from dampstab.particles._lanczos import _proportional_factor
+    from dampstab.particles._candidates import _proportional_factor
 
     rng = np.random.default_rng(4)
     base = scipy.sparse.random(40, 40, density=0.1, random_state=rng)
@@ -816,7 +817,7 @@ def test_norm_neither_underflows_nor_overflows(scale):
 
 @pytest.mark.parametrize("scale", [1.0, 1e-160, 1e-300, 1e150])
 def test_proportional_damping_is_recognized_at_any_scale(scale):
-    from dampstab.particles._lanczos import _proportional_factor
+    from dampstab.particles._candidates import _proportional_factor
 
     stiffness = _mass_scaled_stiffness(chain(50, k=3.0, mass=0.7)) * scale
     alpha, difference = _proportional_factor(0.37 * stiffness * (1 / scale), stiffness)
@@ -827,7 +828,7 @@ def test_proportional_damping_is_recognized_at_any_scale(scale):
 def test_damping_ratio_beyond_the_float_range_is_treated_on_its_own():
     # C̃ = αK̃ with α > 1.8e308 cannot be represented: the damping is analyzed by itself,
     # with no OverflowError, on the sparse and the guaranteed paths alike
-    from dampstab.particles._lanczos import _proportional_factor
+    from dampstab.particles._candidates import _proportional_factor
 
     unit = _mass_scaled_stiffness(chain(50, k=3.0, mass=0.7))
     assert _proportional_factor(unit * 1e110, unit * 1e-200) is None  # α = 1e310
@@ -921,16 +922,16 @@ def test_row_split_mat_vec_is_the_serial_one_bit_for_bit(monkeypatch, threads):
 
 @pytest.mark.parametrize("mass_range", [(0.1, 10.0), (1e-305, 1e-300), (1e300, 1e305)])
 def test_mass_scaling_is_exactly_symmetric_and_matches_the_products(monkeypatch, mass_range):
-    from dampstab.particles import analysis
+    from dampstab.particles import _linearization
 
-    monkeypatch.setattr(analysis, "_SCALE_BLOCK", 7)  # many blocks, some splitting no row
+    monkeypatch.setattr(_linearization, "_SCALE_BLOCK", 7)  # many blocks, some splitting no row
     rng = np.random.default_rng(5)
     base = scipy.sparse.random(60, 60, density=0.1, random_state=rng, format="csr")
     symmetric = scipy.sparse.csr_matrix(base + base.T + scipy.sparse.identity(60))
     low, high = np.log10(mass_range[0]), np.log10(mass_range[1])
     masses = 10.0 ** rng.uniform(low, high, 60)
     scale = 1.0 / np.sqrt(masses)
-    scaled = analysis._mass_scaled(symmetric, scale)
+    scaled = _linearization._mass_scaled(symmetric, scale)
     dense = scaled.toarray()
     # the reference: dense products in the other association, s_i · (a_ij · s_j) -- within
     # two roundings of −a_ij (s_i s_j), or of −(a_ij s_i) s_j at the extreme masses
@@ -957,7 +958,7 @@ def test_symmetric_permutation_is_the_fancy_indexed_one():
 
 
 def test_times_scales_by_the_product_or_in_turn():
-    from dampstab.particles.analysis import _times
+    from dampstab.particles._linearization import _times
 
     matrix = scipy.sparse.csr_matrix(np.array([[3.0, 0.0], [1e300, 2.0**-1000]]))
     tau = 2.0**-600  # τ² = 2^-1200 is below the float range: two passes, (a·τ)·τ
@@ -974,10 +975,10 @@ def test_times_scales_by_the_product_or_in_turn():
 
 
 def test_difference_norm_in_blocks(monkeypatch):
-    monkeypatch.setattr(_lanczos, "_SCALE_BLOCK", 5)
+    monkeypatch.setattr(_candidates, "_SCALE_BLOCK", 5)
     rng = np.random.default_rng(7)
     k, c = rng.standard_normal(53), rng.standard_normal(53)
-    assert _lanczos._difference_norm(c, k, 0.3) == pytest.approx(
+    assert _candidates._difference_norm(c, k, 0.3) == pytest.approx(
         np.linalg.norm(c - 0.3 * k), rel=1e-14
     )
 
@@ -1014,7 +1015,7 @@ def test_certified_scenes_skip_the_symmetric_part_with_the_same_answer(monkeypat
     block = random_block(600, k=3.0, c=0.02, seed=9, mass_spread=0.4, fixed="boundary")
     methods = ["symplectic_euler", "rk4", "newmark"]
     passed, solved = [], []
-    sparse_modes, extreme_eigenpair = _lanczos._sparse_modes, _lanczos._extreme_eigenpair
+    sparse_modes, extreme_eigenpair = _candidates._sparse_modes, _candidates._extreme_eigenpair
 
     def spy_modes(stiffness, *args, **kwargs):
         passed.append(stiffness)
@@ -1027,7 +1028,7 @@ def test_certified_scenes_skip_the_symmetric_part_with_the_same_answer(monkeypat
     from dampstab.particles import analysis
 
     monkeypatch.setattr(analysis, "_sparse_modes", spy_modes)  # as analyze_scene calls it
-    monkeypatch.setattr(_lanczos, "_extreme_eigenpair", spy_eigenpair)
+    monkeypatch.setattr(_candidates, "_extreme_eigenpair", spy_eigenpair)
     certified = analyze_scene(block, methods=methods, dense_limit=0)
     assert solved[0] is passed[0]  # K̃ itself went to the eigen-solver: no symmetric part
     monkeypatch.setattr(forces.Springs, "stiffness_is_semidefinite", lambda *args: False)

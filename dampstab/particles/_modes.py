@@ -360,8 +360,10 @@ def _pair_eigenvalues(
     lower = set(np.flatnonzero(is_complex & (lam.imag < 0)).tolist())
     for i in np.flatnonzero(is_complex & (lam.imag > 0)):
         # LAPACK returns a real matrix's conjugate pairs side by side; else the nearest
-        j = i + 1 if i + 1 in lower and lam[i + 1] == np.conj(lam[i]) else min(
-            lower, key=lambda c: abs(lam[c] - np.conj(lam[i]))
+        j = (
+            i + 1
+            if i + 1 in lower and lam[i + 1] == np.conj(lam[i])
+            else min(lower, key=lambda c: abs(lam[c] - np.conj(lam[i])))
         )
         lower.discard(j)
         add_mode((int(i), int(j)), -(abs(lam[i]) ** 2), 2.0 * lam[i].real, vectors[:, i])
@@ -388,8 +390,9 @@ def _pair_eigenvalues(
                     break
                 ia, ib = left[a], left[b]
                 mean = _critical_root(0.5 * (values[ia] + values[ib]))
-                add_mode((int(real_idx[ia]), int(real_idx[ib])), -(mean * mean), 2.0 * mean,
-                         vec[:, ia])
+                add_mode(
+                    (int(real_idx[ia]), int(real_idx[ib])), -(mean * mean), 2.0 * mean, vec[:, ia]
+                )
                 keep = [t for t in range(len(left)) if t not in (a, b)]
                 left = [left[t] for t in keep]
                 cos = cos[np.ix_(keep, keep)]
@@ -404,8 +407,12 @@ def _pair_eigenvalues(
             (t,) = alive
             c = remaining[t]
             for a, b in zip(c[0::2], c[1::2], strict=False):
-                add_mode((int(real_idx[a]), int(real_idx[b])), -values[a] * values[b],
-                         values[a] + values[b], vec[:, a])
+                add_mode(
+                    (int(real_idx[a]), int(real_idx[b])),
+                    -values[a] * values[b],
+                    values[a] + values[b],
+                    vec[:, a],
+                )
             remaining[t] = c[:0]
             continue
         # cluster similarity for choosing partners: the largest |cos| between their basis

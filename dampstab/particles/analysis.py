@@ -137,7 +137,6 @@ References
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
@@ -145,25 +144,29 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
 
 from dampstab._validation import InvalidParameterError, check_choice
 from dampstab.accuracy import max_stable_step
 from dampstab.integrators import METHODS
-from dampstab.particles import _assembly, _whole_system
+from dampstab.particles import _whole_system
+from dampstab.particles._candidates import _sparse_modes
 from dampstab.particles._lanczos import (  # noqa: F401 - the sparse path's tolerances, documented here
     LANCZOS_BASIS_BYTES,
     LANCZOS_LOW_RTOL,
     LANCZOS_RTOL,
     PARALLEL_MIN_ENTRIES,
     RCM_MIN_SIZE,
-    _sparse_modes,
+)
+from dampstab.particles._linearization import (
+    _check_representable,
+    _mass_scaled,
+    _sum_sparse,
+    _time_unit,
+    _times,
 )
 from dampstab.particles._modes import (
-    _SCALE_BLOCK,
     ZERO_RTOL,
-    _abs_max,
     _dense_context,
     _dense_modal_modes,
     _dense_quadratic_modes,
@@ -172,6 +175,7 @@ from dampstab.particles._modes import (
     _unit_scale_exponent,
 )
 from dampstab.particles._whole_system import StepContext
+from dampstab.particles.equilibrium import static_equilibrium
 from dampstab.regimes import Regime, classify, damping_ratio, natural_frequency
 
 if TYPE_CHECKING:
@@ -579,54 +583,6 @@ def scene_stable_step(
 
 
 # --------------------------------------------------------------------------------------------
-# modes
-# --------------------------------------------------------------------------------------------
-
-
-def _check_representable(raw: sp.csr_matrix, scaled: sp.csr_matrix, what: str) -> float:
-    """Refuse mass-scaled rates beyond the float range instead of analyzing inf or 0;
-    returns ``max |scaled|``.
-
-    ``ω² = k/m`` (or ``c/m``) of 1e600 overflows and of 1e-600 underflows to 0,
-    which would read as NaN modes or as "free" ones: a wrong regime. Individual
-    entries negligible next to the largest may underflow harmlessly.
-    """
-    scaled_max = _abs_max(scaled)
-    if not math.isfinite(scaled_max):
-        raise InvalidParameterError(
-            f"the scene's {what} overflows the float range: rescale its units "
-            "(e.g. masses in other units) so that k/m stays below ~1e308"
-        )
-    if scaled_max < np.finfo(float).tiny and _abs_max(raw) > 0:
-        raise InvalidParameterError(
-            f"the scene's {what} underflows the float range (below ~2.2e-308): rescale "
-            "its units so that k/m stays representable"
-        )
-    return scaled_max
-
-
-def _time_unit(
-    stiffness_max: float, damping_max: float, *, prefer_stiffness: bool = False
-) -> float:
-    """A power of two ``τ`` with ``max|K̃|·τ² ≈ 1`` or ``max|C̃|·τ ≈ 1``, whichever rate is
-    larger, from ``max|K̃|`` and ``max|C̃|``.
-
-    With ``prefer_stiffness`` (the sparse estimate), ``max|K̃|·τ² ≈ 1`` whenever ``C̃τ`` then
-    stays below ``2^900``: a stiffness 1e-320 of a time unit fitted to the damping (c = 1e160
-    with k = 1) would be subnormal and lose its digits, while the damping side is scaled to
-    unit size by each eigen-solve anyway.
-    """
-    if prefer_stiffness and stiffness_max > 0.0:
-        tau = math.ldexp(1.0, -math.frexp(math.sqrt(stiffness_max))[1])
-        if damping_max * tau < math.ldexp(1.0, 900):
-            return tau
-    rate = max(math.sqrt(stiffness_max), damping_max)
-    if rate == 0.0:
-        return 1.0
-    return math.ldexp(1.0, -math.frexp(rate)[1])
-
-
-# --------------------------------------------------------------------------------------------
 # stable steps and the limiting force
 # --------------------------------------------------------------------------------------------
 
@@ -784,142 +740,7 @@ def _force_shares(
     }
 
 
-def _sum_sparse(matrices: Any, size: int) -> sp.csr_matrix:
-    terms = list(matrices)
-    if not terms:
-        return sp.csr_matrix((size, size))
-    total = terms[0]
-    for matrix in terms[1:]:
-        total = total + matrix
-    return _assembly.as_csr(total)
-
-
-def _mass_scaled(matrix: sp.csr_matrix, inv_sqrt_mass: FloatArray) -> sp.csr_matrix:
-    """``M^{-1/2} (−A) M^{-1/2}``, scaling the stored entries in place of two sparse products.
-
-    Entry ``(i, j)`` becomes ``−a_ij · (s_i s_j)`` with ``s = 1/√m``: the same factor
-    for ``(i, j)`` and ``(j, i)``, so a symmetric ``A`` stays symmetric bit for bit
-    (the sparse analysis then needs no symmetric part). Should ``s_i s_j`` be able to
-    leave the float range (masses beyond ~1e±300), the entry is ``−(a_ij s_i) s_j``
-    instead. The entries are scaled in blocks of ``_SCALE_BLOCK`` rows' worth, so the
-    temporaries stay in cache (a whole-array expression made five of the size of the
-    matrix, and at 10⁶ springs paid the page faults of each).
-    """
-    scale = np.asarray(inv_sqrt_mass, dtype=float)
-    paired = bool(scale.size) and 2.0**-500 < float(scale.min()) and float(scale.max()) < 2.0**500
-    out = sp.csr_matrix(matrix, copy=True)
-    indptr, indices, data = out.indptr, out.indices, out.data
-    cuts = np.searchsorted(indptr, np.arange(0, out.nnz, _SCALE_BLOCK), side="right") - 1
-    bounds = np.unique(np.concatenate([cuts, [out.shape[0]]]))
-    for lo, hi in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
-        first, last = int(indptr[lo]), int(indptr[hi])
-        segment = data[first:last]
-        row_scale = np.repeat(scale[lo:hi], np.diff(indptr[lo : hi + 1]))
-        column_scale = scale[indices[first:last]]
-        if paired:
-            row_scale *= column_scale
-            segment *= row_scale
-        else:
-            segment *= row_scale
-            segment *= column_scale
-        np.negative(segment, out=segment)
-    return out
-
-
-def _times(matrix: sp.csr_matrix, *factors: float) -> sp.csr_matrix:
-    """``matrix`` with its stored entries multiplied, in place, by each power-of-two factor
-    in turn -- by their product in one pass when that is a normal number (then the same
-    result: power-of-two products are exact)."""
-    product = math.prod(factors)
-    if sys.float_info.min <= product <= sys.float_info.max:
-        factors = (product,)
-    for factor in factors:
-        matrix.data *= factor
-    return matrix
-
-
 def _readonly(arr: NDArray[Any]) -> NDArray[Any]:
     out = np.array(arr, copy=True)
     out.flags.writeable = False
     return out
-
-
-# --------------------------------------------------------------------------------------------
-# static equilibrium
-# --------------------------------------------------------------------------------------------
-
-
-def static_equilibrium(
-    scene: Scene, x: ArrayLike | None = None, *, rtol: float = 1e-10, max_iterations: int = 200
-) -> FloatArray:
-    """Positions where the scene is at rest: ``F(x*, 0) = 0`` on the free coordinates.
-
-    Levenberg-Marquardt iterations ``(K + μ M) δ = F`` with the exact stiffness
-    ``K = −F_x``: Newton's method as ``μ → 0``, and still defined where ``K``
-    is singular or indefinite -- e.g. a straight chain under gravity, whose
-    transverse stiffness is zero until it sags. ``μ`` shrinks tenfold after a
-    step that reduces ``|F|`` and grows tenfold otherwise.
-
-    Parameters
-    ----------
-    scene : Scene
-    x : array_like, shape (n, d), optional
-        Starting positions (the initial ones by default).
-    rtol : float, optional
-        Converged when ``|F| ≤ rtol · Σ_terms |F_term|`` (the forces balance
-        to that fraction of their size), or ``|F| = 0``.
-    max_iterations : int, optional
-
-    Returns
-    -------
-    ndarray, shape (n, d)
-
-    Raises
-    ------
-    InvalidParameterError
-        If no equilibrium is found (e.g. a free body under gravity).
-    """
-    problem = scene.problem()
-    xs, _ = scene._state(x, None)
-    q = problem.to_free(xs)
-    u = np.zeros(problem.size)
-    if problem.size == 0:
-        return xs.copy()
-    mass = sp.diags(problem.mass)
-
-    def residual(q_: FloatArray) -> tuple[FloatArray, float]:
-        full = problem.positions(q_)
-        zero = np.zeros_like(full)
-        parts = [
-            term.evaluate(full, zero, scene.masses).reshape(-1)[problem.free_dofs]
-            for term in scene.force_terms
-        ]
-        total = np.sum(parts, axis=0) if parts else np.zeros(problem.size)
-        return total, float(sum(np.linalg.norm(p) for p in parts))
-
-    force, magnitude = residual(q)
-    norm = float(np.linalg.norm(force))
-    f_x, _ = problem.jacobians(q, u, exact=True)
-    mu = 1e-3 * float(abs(f_x).max() / problem.mass.max()) if f_x.nnz else 1.0
-    mu = mu or 1.0
-    for _ in range(max_iterations):
-        if norm <= rtol * magnitude or norm == 0:
-            return problem.positions(q)
-        try:
-            step = spla.splu(sp.csc_matrix(-f_x + mu * mass)).solve(force)
-        except RuntimeError:
-            mu *= 10.0
-            continue
-        trial = q + step
-        trial_force, trial_magnitude = residual(trial)
-        trial_norm = float(np.linalg.norm(trial_force))
-        if np.isfinite(trial_norm) and trial_norm < norm:
-            q, force, magnitude, norm = trial, trial_force, trial_magnitude, trial_norm
-            f_x, _ = problem.jacobians(q, u, exact=True)
-            mu *= 0.1
-        else:
-            mu *= 10.0
-    raise InvalidParameterError(
-        f"no static equilibrium found in {max_iterations} iterations (|F| = {norm:.3g}): "
-        "the scene may have none, e.g. a free body under gravity"
-    )

@@ -226,8 +226,7 @@ class Springs(Force):
     def _check_indices(self, n: int) -> None:
         if self._max_index >= n:
             raise InvalidParameterError(
-                f"springs {self.name!r} reference particle {self._max_index}, "
-                f"but there are {n}"
+                f"springs {self.name!r} reference particle {self._max_index}, but there are {n}"
             )
 
     def _geometry(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -259,7 +258,13 @@ class Springs(Force):
                 bad = compiled(
                     np.ascontiguousarray(x, dtype=float),
                     np.ascontiguousarray(v, dtype=float),
-                    first, second, self.k, self.rest_length, self.c, self._damped, out,
+                    first,
+                    second,
+                    self.k,
+                    self.rest_length,
+                    self.c,
+                    self._damped,
+                    out,
                 )
                 if bad < 0:
                     return out
