@@ -34,6 +34,7 @@ from dampstab.particles._run import (
     _state_failure,
     step_failure,
 )
+from dampstab.particles.analysis import analyze_scene
 from dampstab.particles.trajectory import SimulationDiverged, Trajectory
 from dampstab.regimes import Regime
 
@@ -121,9 +122,6 @@ class _StabilityControl:
 
     def analyse(self, q: NDArray[np.float64], u: NDArray[np.float64]) -> float:
         """Analyse the scene at ``(q, u)``; returns (and keeps) its stable step."""
-        # the analysis (scipy.linalg's eigen-solvers) loads on first use, as in dampstab.particles
-        from dampstab.particles.analysis import analyze_scene
-
         problem = self._problem
         analysis = analyze_scene(
             self._scene, problem.positions(q), problem.velocities(u), methods=self._method

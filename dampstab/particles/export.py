@@ -59,6 +59,7 @@ from dampstab._io import (
     temp_prefix,
 )
 from dampstab._validation import InvalidParameterError
+from dampstab.particles.forces import Springs
 
 if TYPE_CHECKING:
     from dampstab.particles.scene import Scene
@@ -159,8 +160,6 @@ def _padded(a: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def _cells(scene: Scene | None, n: int) -> list[tuple[str, NDArray[Any]]]:
-    from dampstab.particles.forces import Springs
-
     pairs = []
     if scene is not None:
         pairs = [t.pairs for t in scene.force_terms if isinstance(t, Springs) and t.n_springs]

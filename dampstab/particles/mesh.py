@@ -36,7 +36,7 @@ import stat
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -44,9 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 from dampstab._io import SCENE_MAX_BYTES, _kind, _limit_text, _size_text
 from dampstab._validation import InvalidParameterError, SceneError, as_finite_float
 from dampstab.particles.forces import ConfigTable, Force, Springs
-
-if TYPE_CHECKING:
-    from dampstab.particles.scene import Scene
+from dampstab.particles.scene import Scene  # the cycle's other side, scene -> mesh, is lazy
 
 __all__ = ["MESH_FORMATS", "MeshError", "from_mesh", "mesh_parts", "mesh_parts_from_table"]
 
@@ -479,8 +477,6 @@ def from_mesh(
     Edges are found without a loop over cells: each cell type's local edge table
     gathers all (i, j) at once, rows are sorted and made unique.
     """
-    from dampstab.particles.scene import Scene
-
     if isinstance(path_or_mesh, (str, os.PathLike)):
         label = str(path_or_mesh)
         mesh = read_mesh(path_or_mesh)

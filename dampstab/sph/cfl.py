@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 from numpy.typing import ArrayLike
 
 from .._validation import InvalidParameterError
+from ..particles.analysis import analyze_scene
 from .force import SPHForce
 
 if TYPE_CHECKING:
@@ -158,8 +159,6 @@ def cfl_comparison(
     >>> bool(result.courant_number > 1.0), result.limited_by
     (True, 'sph')
     """
-    from ..particles.analysis import analyze_scene
-
     terms = [t for t in scene.force_terms if isinstance(t, SPHForce)]
     if sph is not None:
         terms = [t for t in terms if t.name == sph]
