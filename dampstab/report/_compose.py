@@ -108,7 +108,7 @@ def compose_report(
         default report), no scene otherwise; ``False``: no scene.
     h : float, optional
         The step of the trajectory figure and of the one-step table (s); default
-        ``0.5/ω``, with ω the primary system's natural frequency (or largest |λ|).
+        ``0.5/ω``, with ω the primary system's natural frequency (or the largest ``|λ|``).
         The primary system is the first under-damped one (else undamped,
         critical, over-damped, else the first).
     fmt : {"png", "svg"}, optional
