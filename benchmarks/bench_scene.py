@@ -197,12 +197,13 @@ def _growth(
                 repeats=3 if probe_s < 20.0 else 1,
             )
             for label, tol in (("", 0.0), (" tol=1e-6", 1e-6))
+            if springs <= 200_000  # (ARPACK on a 10⁶-spring cloth: minutes)
         ]
         timings += [timing, *eigsh_timings]
         for eigsh_timing, (label, target) in zip(
             eigsh_timings,
             ((" (defaults)", 1.0 if springs < 9_000 else None), (" tol=1e-6", None)),
-            strict=True,
+            strict=False,
         ):
             figures.append(
                 Figure(
