@@ -251,8 +251,8 @@ def classify(
     undamped if ``a_v = 0``; over-damped if ``a_x = 0`` (eigenvalues 0 and a_v).
     Otherwise, with the accurate discriminant ``d = a_v² + 4a_x``, critical when
     ``|d| ≤ rtol · (a_v² + 4|a_x|)``, which near ζ = 1 reads ``|ζ − 1| ≲ rtol``
-    (since ``d/(a_v² + 4|a_x|) = (ζ² − 1)/(ζ² + 1)``); else under-damped for ``d < 0`` and over-damped for
-    ``d > 0``. The test is scale-invariant (time rescaling ``a_x → s²a_x``,
+    (since ``d/(a_v² + 4|a_x|) = (ζ² − 1)/(ζ² + 1)``); else under-damped for ``d < 0``
+    and over-damped for ``d > 0``. The test is scale-invariant (time rescaling ``a_x → s²a_x``,
     ``a_v → s a_v`` keeps the regime) and valid over the whole float range.
 
     With numba installed, float64 arrays of 4096 elements or more take one fused
