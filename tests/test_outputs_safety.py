@@ -274,9 +274,26 @@ def _wait_for_staging(directory: Path, proc: subprocess.Popen, deadline: float) 
     return False
 
 
-@pytest.mark.parametrize("foreign", [False, True], ids=["swap", "in-place"])
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["INT", "TERM"])
-@pytest.mark.parametrize("delay_ms", [0, 2, 8, 32])
+#: delay x signal x (swap, in-place): every pair of values once -- each delay with both
+#: signals and both kinds of write, each signal with both kinds -- 8 runs, not the 16 of the
+#: full product (each run is a whole report, ~2 s)
+INTERRUPTIONS = [
+    pytest.param(delay_ms, sig, foreign, id=f"{delay_ms}-{sig.name[3:]}-{kind}")
+    for delay_ms, sig, foreign, kind in [
+        (0, signal.SIGINT, False, "swap"),
+        (0, signal.SIGTERM, True, "in-place"),
+        (2, signal.SIGTERM, False, "swap"),
+        (2, signal.SIGINT, True, "in-place"),
+        (8, signal.SIGINT, False, "swap"),
+        (8, signal.SIGTERM, True, "in-place"),
+        (32, signal.SIGTERM, False, "swap"),
+        (32, signal.SIGINT, True, "in-place"),
+    ]
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("delay_ms", "sig", "foreign"), INTERRUPTIONS)
 def test_interrupted_report_keeps_the_old_one_or_is_the_new_one(
     tmp_path, report_versions, foreign, sig, delay_ms
 ):
