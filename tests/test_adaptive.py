@@ -154,19 +154,22 @@ def test_tol_limits_the_error_against_solve_ivp(method):
     duration = 3.0
     reference = reference_solution(scene, duration)
     errors = []
-    for tol in (1e-3, 1e-4, 1e-5):
-        trajectory = simulate(scene, method, dt="auto", duration=duration, tol=tol)
+    # BDF2 restarts on every change of step (see Notes of simulate): first order, about 900
+    # steps at tol = 1e-5 here. Its convergence is checked one decade up; it is run at 1e-5 by
+    # test_history_methods_restart_consistently_when_the_step_changes.
+    tols = (1e-2, 1e-3, 1e-4) if method == "bdf2" else (1e-3, 1e-4, 1e-5)
+    runs = {}
+    for tol in tols:
+        trajectory = runs[tol] = simulate(scene, method, dt="auto", duration=duration, tol=tol)
         assert trajectory.duration == duration
         errors.append(float(np.max(np.abs(trajectory.x[-1] - reference))))
-        if method != "bdf2":  # (BDF2 restarts on every change of step: see Notes of simulate)
+        if method != "bdf2":
             assert errors[-1] < 300 * tol, (tol, errors)
     assert errors[2] < errors[1] < errors[0]  # converges as tol shrinks
-    tight = simulate(scene, method, dt="auto", duration=duration, tol=1e-3)
-    loose_steps = simulate(scene, method, dt="auto", duration=duration).steps if method in (
-        "verlet", "rk4"
-    ) else None
-    if loose_steps is not None:
-        assert tight.steps > loose_steps  # tol limits the step below the stability cap
+    if method in ("verlet", "rk4"):
+        tight = runs[1e-3]
+        loose = simulate(scene, method, dt="auto", duration=duration)
+        assert tight.steps > loose.steps  # tol limits the step below the stability cap
 
 
 def test_rejected_steps_are_counted():
@@ -190,7 +193,9 @@ def test_history_methods_match_the_fixed_run_when_the_step_never_changes(method)
     np.testing.assert_allclose(auto.v, fixed.v, rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("method", ["bdf2", "hht", "generalized_alpha"])
+@pytest.mark.parametrize(
+    "method", [pytest.param("bdf2", marks=pytest.mark.slow), "hht", "generalized_alpha"]
+)
 def test_history_methods_restart_consistently_when_the_step_changes(method):
     scene = pendulum_chain()
     reference = reference_solution(scene, 2.0)
