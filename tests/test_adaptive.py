@@ -317,8 +317,17 @@ def test_cli_defaults_and_json_fields(tmp_path):
     assert text.returncode == 0 and "defaults" in text.stdout and "auto" in text.stdout
 
     proc = cli(
-        str(path), "--method", "hht", "--dt", "auto", "--duration", "2", "--tol", "1e-4",
-        "--json", cwd=tmp_path,
+        str(path),
+        "--method",
+        "hht",
+        "--dt",
+        "auto",
+        "--duration",
+        "2",
+        "--tol",
+        "1e-4",
+        "--json",
+        cwd=tmp_path,
     )
     record = json.loads(proc.stdout)
     assert proc.returncode == 0 and record["defaults"] is None and record["final_time"] == 2.0
