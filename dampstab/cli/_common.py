@@ -57,7 +57,7 @@ class OneLineArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def parse_number(text: str, name: str) -> float:
+def parse_finite(text: str, name: str) -> float:
     """Parse a finite float, naming ``name`` in the error."""
     try:
         value = float(text)
@@ -76,7 +76,7 @@ def finite_float(name: str):
 
     def convert(text: str) -> float:
         try:
-            return parse_number(text, name)
+            return parse_finite(text, name)
         except InvalidParameterError as exc:
             message = str(exc)
             if "underflows" not in message:
@@ -110,7 +110,7 @@ def parse_numeric_assignments(
 ) -> dict[str, float]:
     """Like :func:`parse_assignments` but each value must be a finite number."""
     return {
-        k: parse_number(v, f"{option} {k}") for k, v in parse_assignments(items, option).items()
+        k: parse_finite(v, f"{option} {k}") for k, v in parse_assignments(items, option).items()
     }
 
 
@@ -158,18 +158,6 @@ def print_text(text: str) -> None:
 
 def print_json(value: Any) -> None:
     print(dumps(value), file=sys.stdout)
-
-
-def format_float(value: Any, digits: int = 6) -> str:
-    """Compact human formatting; NaN prints as 'n/a' (as in the report), inf as 'inf'."""
-    if value is None:
-        return "-"
-    v = float(value)
-    if math.isnan(v):
-        return "n/a"
-    if math.isinf(v):
-        return "inf" if v > 0 else "-inf"
-    return f"{v:.{digits}g}"
 
 
 def format_table(headers: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:

@@ -11,13 +11,13 @@ from typing import Any
 import numpy as np
 
 from dampstab import regimes
+from dampstab._format import format_number
 from dampstab._io import CSV_MAX_BYTES, read_limited, read_limited_stream
 from dampstab.cli._common import (
     CLIError,
     dumps,
     finite_float,
-    format_float,
-    parse_number,
+    parse_finite,
     parse_numeric_assignments,
 )
 from dampstab.regimes import DEFAULT_CRITICAL_RTOL
@@ -73,16 +73,16 @@ def _summary(rec: dict[str, Any]) -> str:
     def cplx(pair: list[float]) -> str:
         re, im = pair
         if im == 0:
-            return format_float(re, 10)
+            return format_number(re, 10)
         sign = "+" if im > 0 else "-"
-        return f"{format_float(re, 10)} {sign} {format_float(abs(im), 10)}i"
+        return f"{format_number(re, 10)} {sign} {format_number(abs(im), 10)}i"
 
     lines = [
         f"regime             {rec['regime']}",
-        f"a_x, a_v           {format_float(rec['a_x'], 10)}, {format_float(rec['a_v'], 10)}",
+        f"a_x, a_v           {format_number(rec['a_x'], 10)}, {format_number(rec['a_v'], 10)}",
         f"eigenvalues        {cplx(rec['eigenvalues'][0])},  {cplx(rec['eigenvalues'][1])}",
-        f"damping ratio ζ    {format_float(rec['damping_ratio'], 10)}",
-        f"natural freq ω_n   {format_float(rec['natural_frequency'], 10)} rad/s",
+        f"damping ratio ζ    {format_number(rec['damping_ratio'], 10)}",
+        f"natural freq ω_n   {format_number(rec['natural_frequency'], 10)} rad/s",
     ]
     return "\n".join(lines)
 
@@ -204,7 +204,7 @@ def _batch(args: argparse.Namespace, rtol: float) -> int:
                 raise CLIError(row)
             if None in row or any(row.get(c) in (None, "") for c in columns):
                 raise CLIError(f"expected {len(fields)} fields with {','.join(columns)} filled in")
-            nums = [parse_number(row[c].strip(), c) for c in columns]
+            nums = [parse_finite(row[c].strip(), c) for c in columns]
             if columns == ("m", "k", "c"):
                 nums = list(regimes.from_mkc(*nums))
         except (ValueError, CLIError) as exc:

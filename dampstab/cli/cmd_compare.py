@@ -13,13 +13,13 @@ from typing import Any
 
 import numpy as np
 
+from dampstab._format import format_number
 from dampstab.accuracy import analyze_step, regime_label
 from dampstab.cli._common import (
     CLIError,
     add_method_options,
     add_system_options,
     finite_float,
-    format_float,
     format_table,
     methods_from_args,
     print_json,
@@ -114,11 +114,11 @@ def run(args: argparse.Namespace) -> int:
             [
                 it.name,
                 "yes" if bool(res.stable) else "NO",
-                format_float(res.spectral_radius, 6),
-                format_float(np.asarray(res.amplitude_error)[0], 3),
-                format_float(np.asarray(res.phase_error)[0], 3),
-                format_float(res.numerical_damping_ratio, 4),
-                format_float(res.period_error, 3),
+                format_number(res.spectral_radius, 6),
+                format_number(np.asarray(res.amplitude_error)[0], 3),
+                format_number(np.asarray(res.phase_error)[0], 3),
+                format_number(res.numerical_damping_ratio, 4),
+                format_number(res.period_error, 3),
                 regime_label(int(res.numerical_regime))
                 + ("" if bool(res.regime_preserved) else " (!)"),
                 it.cost,
@@ -128,8 +128,8 @@ def run(args: argparse.Namespace) -> int:
     if context is not None:
         print(printable(context))
     print(
-        f"a_x = {format_float(a_x)}, a_v = {format_float(a_v)}, "
-        f"h = {format_float(args.h)}; "
+        f"a_x = {format_number(a_x)}, a_v = {format_number(a_v)}, "
+        f"h = {format_number(args.h)}; "
         f"exact regime: {exact}  ((!) = regime not preserved)"
     )
     print(format_table(headers, rows))

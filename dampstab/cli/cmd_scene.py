@@ -6,10 +6,10 @@ import argparse
 import math
 from typing import Any
 
+from dampstab._format import format_number
 from dampstab.cli._common import (
     CLIError,
     dumps,
-    format_float,
     format_table,
     parse_numeric_assignments,
     print_text,
@@ -166,10 +166,10 @@ def _mode_table(analysis: Any) -> str:
     rows = [
         (
             str(i),
-            format_float(a_x),
-            format_float(a_v),
-            format_float(omega),
-            format_float(zeta),
+            format_number(a_x),
+            format_number(a_v),
+            format_number(omega),
+            format_number(zeta),
             Regime(int(regime)).label,
         )
         for i, (a_x, a_v, omega, zeta, regime) in enumerate(
@@ -192,7 +192,7 @@ def _step_text(step: float) -> str:
         return "unconditional"
     if step == 0:
         return "never stable"
-    return format_float(step, 6)
+    return format_number(step, 6)
 
 
 def _text_summary(
@@ -216,10 +216,10 @@ def _text_summary(
         bound = (
             ""
             if analysis.omega_max_bound is None
-            else f", Gershgorin bound {format_float(analysis.omega_max_bound)}"
+            else f", Gershgorin bound {format_number(analysis.omega_max_bound)}"
         )
         lines.append(f"modes        sparse {analysis.method} estimate of the extreme modes{bound}")
-    lines.append(f"omega_max    {format_float(analysis.omega_max)} rad/s")
+    lines.append(f"omega_max    {format_number(analysis.omega_max)} rad/s")
     counts = {label: n for label, n in analysis.regime_counts.items() if n}
     regimes = ", ".join(f"{label} {n}" for label, n in counts.items()) or "none"
     lines.append(
@@ -243,13 +243,13 @@ def _text_summary(
     lines.append("")
     lines.append(format_table(("method", "stable step [s]", "kind", "ref"), rows))
     if selected is not None:
-        assignments = ", ".join(f"{k}={format_float(v)}" for k, v in params.items())
+        assignments = ", ".join(f"{k}={format_number(v)}" for k, v in params.items())
         lines.append(
             f"\n{method} ({assignments}): stable step {_step_text(selected.stable_step[method])}"
         )
     if analysis.limited_by is not None:
         shares = ", ".join(
-            f"{printable(name)} {format_float(share, 3)}"
+            f"{printable(name)} {format_number(share, 3)}"
             for name, share in analysis.force_shares.items()
         )
         lines.append("")

@@ -7,11 +7,11 @@ import inspect
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from dampstab._format import format_number
 from dampstab.cli._common import (
     CLIError,
     dumps,
     finite_float,
-    format_float,
     parse_numeric_assignments,
     print_text,
     progress,
@@ -143,27 +143,27 @@ def _summary_record(trajectory: Trajectory, out: Path | None) -> dict[str, Any]:
 def _summary_text(rec: dict[str, Any]) -> str:
     if rec["adaptive"]:
         dt_line = (
-            f"dt                auto: {format_float(rec['dt_min'], 6)} to "
-            f"{format_float(rec['dt_max'], 6)} ({rec['reanalyses']} analyses, "
+            f"dt                auto: {format_number(rec['dt_min'], 6)} to "
+            f"{format_number(rec['dt_max'], 6)} ({rec['reanalyses']} analyses, "
             f"{rec['rejected_steps']} rejected steps)"
         )
     else:
-        dt_line = f"dt                {format_float(rec['dt'], 10)}"
+        dt_line = f"dt                {format_number(rec['dt'], 10)}"
     lines = []
     if rec["defaults"]:
         chosen = rec["defaults"]
         lines.append(
             f"defaults          no [integrator] table: method {chosen['method']}, dt auto, "
-            f"duration {format_float(chosen['duration'], 6)} (10 periods of the slowest mode)"
+            f"duration {format_number(chosen['duration'], 6)} (10 periods of the slowest mode)"
         )
     lines += [
         f"method            {rec['method']}",
         dt_line,
         f"steps             {rec['steps']}",
-        f"final time        {format_float(rec['final_time'], 10)}",
-        f"initial energy    {format_float(rec['initial_energy'], 10)}",
-        f"final energy      {format_float(rec['final_energy'], 10)}",
-        f"momentum drift    {format_float(rec['momentum_drift'], 3)}",
+        f"final time        {format_number(rec['final_time'], 10)}",
+        f"initial energy    {format_number(rec['initial_energy'], 10)}",
+        f"final energy      {format_number(rec['final_energy'], 10)}",
+        f"momentum drift    {format_number(rec['momentum_drift'], 3)}",
         f"diverged          {'yes' if rec['diverged'] else 'no'}",
     ]
     if rec["message"]:

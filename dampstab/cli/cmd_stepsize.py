@@ -10,12 +10,12 @@ import argparse
 import math
 from typing import Any
 
+from dampstab._format import format_number
 from dampstab.accuracy import max_stable_step
 from dampstab.cli._common import (
     CLIError,
     add_method_options,
     add_system_options,
-    format_float,
     methods_from_args,
     parse_numeric_assignments,
     print_json,
@@ -60,7 +60,7 @@ def _limit_text(name: str, limit: float, kind: str | None = None) -> str:
     if limit == 0.0:
         return f"{name}: never stable (no step h > 0 is stable)"
     suffix = f" ({kind})" if kind else ""
-    return f"{name}: max stable step h = {format_float(limit, 12)}{suffix}"
+    return f"{name}: max stable step h = {format_number(limit, 12)}{suffix}"
 
 
 def run(args: argparse.Namespace) -> int:

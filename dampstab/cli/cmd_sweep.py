@@ -28,7 +28,7 @@ from dampstab.cli._common import (
     dumps,
     finite_float,
     methods_from_args,
-    parse_number,
+    parse_finite,
     print_text,
     printable,
 )
@@ -100,12 +100,12 @@ def parse_values(text: str, option: str) -> list[float]:
             raise CLIError(
                 f"{option}: expected start:stop:count[:log|lin] or a comma list, got {text!r}"
             )
-        return [parse_number(t, option) for t in items]
+        return [parse_finite(t, option) for t in items]
     parts = [t.strip() for t in text.split(":")]
     if len(parts) not in (3, 4):
         raise CLIError(f"{option}: expected start:stop:count[:log|lin], got {text!r}")
-    start = parse_number(parts[0], f"{option} start")
-    stop = parse_number(parts[1], f"{option} stop")
+    start = parse_finite(parts[0], f"{option} start")
+    stop = parse_finite(parts[1], f"{option} stop")
     try:
         count = int(parts[2])
     except ValueError:

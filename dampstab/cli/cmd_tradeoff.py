@@ -5,12 +5,12 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from dampstab._format import format_number
 from dampstab.cli._common import (
     CLIError,
     finite_float,
-    format_float,
     format_table,
-    parse_number,
+    parse_finite,
     print_json,
     print_text,
     progress,
@@ -173,12 +173,12 @@ def _table(result: Any) -> str:
         ran = c.verified and c.status == "ok"
         row = [
             c.method,
-            format_float(c.dt, 4),
+            format_number(c.dt, 4),
             c.steps,
-            format_float(c.predicted_error, 3),
-            format_float(c.measured_error, 3) if ran else "-",
-            format_float(c.work_per_simulated_second, 3),
-            format_float(c.seconds_per_simulated_second, 3) if c.verified else "-",
+            format_number(c.predicted_error, 3),
+            format_number(c.measured_error, 3) if ran else "-",
+            format_number(c.work_per_simulated_second, 3),
+            format_number(c.seconds_per_simulated_second, 3) if c.verified else "-",
             "yes" if c.stable else "NO",
             c.status,
         ]
@@ -191,25 +191,25 @@ def _table(result: Any) -> str:
 def _summary(result: Any) -> str:
     lines = [_table(result), ""]
     if result.kind == "scene":
-        estimate = format_float(result.reference_error, 3)
+        estimate = format_number(result.reference_error, 3)
         lines.append(f"reference: {result.reference} (estimated error {estimate})")
     rec = result.recommended
     if rec is None:
         lines.append(f"recommended: none -- {result.reason}")
     else:
         head = (
-            f"recommended: {rec.method} at dt = {format_float(rec.dt, 6)} "
-            f"({rec.steps} steps over T = {format_float(result.duration, 6)})"
+            f"recommended: {rec.method} at dt = {format_number(rec.dt, 6)} "
+            f"({rec.steps} steps over T = {format_number(result.duration, 6)})"
         )
         lines.append(head)
         detail = (
-            f"  measured error {format_float(rec.measured_error, 3)}, predicted "
-            f"{format_float(rec.predicted_error, 3)}, work "
-            f"{format_float(rec.work_per_simulated_second, 4)} per simulated second "
-            f"(wall time {format_float(rec.seconds_per_simulated_second, 3)} s, reported only)"
+            f"  measured error {format_number(rec.measured_error, 3)}, predicted "
+            f"{format_number(rec.predicted_error, 3)}, work "
+            f"{format_number(rec.work_per_simulated_second, 4)} per simulated second "
+            f"(wall time {format_number(rec.seconds_per_simulated_second, 3)} s, reported only)"
         )
         if result.margin is not None:
-            detail += f", margin {format_float(result.margin, 3)}x below tol"
+            detail += f", margin {format_number(result.margin, 3)}x below tol"
         lines.append(detail)
         lines.append(f"  {result.reason}")
     lines.extend(f"note: {note}" for note in result.notes)
@@ -232,7 +232,7 @@ def run(args: argparse.Namespace) -> int:
     methods = split_list(args.methods) if args.methods is not None else None
     steps = None
     if args.steps is not None:
-        steps = [parse_number(s, "--steps") for s in split_list(args.steps) or ()]
+        steps = [parse_finite(s, "--steps") for s in split_list(args.steps) or ()]
     repeats = DEFAULT_REPEATS if args.repeats is None else args.repeats
     if not 1 <= repeats <= MAX_REPEATS:
         raise CLIError(f"--repeats must be from 1 to {MAX_REPEATS}, got {repeats}")

@@ -47,6 +47,8 @@ Examples
 
 from __future__ import annotations
 
+from dampstab._format import format_number, parse_number
+
 # the private names below are re-exported for the tests (and docs) that read them here
 from dampstab.regimes import Regime as Regime
 from dampstab.regimes import damping_ratio as damping_ratio
@@ -68,9 +70,7 @@ from dampstab.report._model import (
     System,
     Table,
     decay_table,
-    format_number,
     max_stable_step_table,
-    parse_number,
     step_analysis_table,
     systems_from_pairs,
     systems_table,

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from dampstab._format import format_number
 from dampstab._validation import InvalidParameterError, as_finite_float, check_choice
 from dampstab.integrators import METHODS
 from dampstab.regimes import Regime, damping_ratio, eigenvalues, natural_frequency
@@ -24,7 +25,6 @@ from dampstab.report._model import (
     _seconds,
     _Settings,
     decay_table,
-    format_number,
     max_stable_step_table,
     step_analysis_table,
     systems_table,

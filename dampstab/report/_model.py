@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -10,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from dampstab._format import format_number
 from dampstab._validation import InvalidParameterError, as_finite_float
 from dampstab.accuracy import analyze_step, max_stable_step, regime_label
 from dampstab.regimes import Regime, classify, damping_ratio, eigenvalues, natural_frequency
@@ -112,53 +112,6 @@ class Report:
         names = [f.filename for f in self.figures] + ["index.md", "index.html"]
         base = self.directory if self.directory is not None else Path()
         return tuple(base / n for n in names)
-
-
-# --------------------------------------------------------------------------- numbers
-
-
-def format_number(value: Any, digits: int = 6) -> str:
-    """Cell text of a number: ``digits`` significant digits; ``inf``; ``n/a`` for NaN.
-
-    Complex values are written as Python complex literals (``-0.4+1.96j``) so
-    :func:`parse_number` (and ``complex()``) read them back.
-
-    Examples
-    --------
-    >>> format_number(2.0 / 3.0), format_number(float("inf")), format_number(float("nan"))
-    ('0.666667', 'inf', 'n/a')
-    >>> format_number(complex(-0.4, 1.959591794))
-    '-0.4+1.95959j'
-    """
-    if isinstance(value, (bool, np.bool_)):
-        return "yes" if value else "no"
-    if isinstance(value, (complex, np.complexfloating)):
-        # + 0.0 turns -0.0 into 0.0: a sign of zero only confuses a reader
-        return f"{value.real + 0.0:.{digits}g}{value.imag + 0.0:+.{digits}g}j"
-    v = float(value) + 0.0
-    if math.isnan(v):
-        return "n/a"
-    if math.isinf(v):
-        return "inf" if v > 0 else "-inf"
-    return f"{v:.{digits}g}"
-
-
-def parse_number(text: str) -> float | complex | bool:
-    """Inverse of :func:`format_number` (to its precision).
-
-    Examples
-    --------
-    >>> parse_number("n/a"), parse_number("yes"), parse_number("-0.4+1.95959j")
-    (nan, True, (-0.4+1.95959j))
-    """
-    text = text.strip()
-    if text == "n/a":
-        return math.nan
-    if text in ("yes", "no"):
-        return text == "yes"
-    if text.endswith("j"):
-        return complex(text)
-    return float(text)
 
 
 def _first(value: Any) -> Any:

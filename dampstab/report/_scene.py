@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from dampstab._format import format_number
 from dampstab._validation import InvalidParameterError, check_choice
 from dampstab.report._model import (
     DEFAULT_METHODS,
@@ -20,7 +21,6 @@ from dampstab.report._model import (
     _render,
     _seconds,
     _Settings,
-    format_number,
 )
 
 # Inside functions, as the exceptions to imports at the top: ``dampstab.plots``
