@@ -186,7 +186,8 @@ def test_scene_file(tmp_path):
         (["--ax", "-1", "--av", "0", "--max-steps", "0"], ["--max-steps"]),
         (["--ax", "-1", "--av", "0", "--max-runs", "0"], ["--max-runs"]),
         # issue 18 leftovers: sizes are bounded up front, naming the option and the limit
-        (["--ax", "-1e308", "--av", "-1e308", "--tol", "1e-3"], None),
+        # (every method, as by default; --max-steps 2048, not 16384: 1.6 s instead of 6.6 s)
+        (["--ax", "-1e308", "--av", "-1e308", "--tol", "1e-3", "--max-steps", "2048"], None),
         (["--ax", "-1", "--av", "-1e308"], ["duration", "not a finite time"]),
         (["--ax", "-4", "--av", "-0.4", "--steps", "1e-7"], ["--steps", "--max-steps"]),
         (["--ax", "-4", "--av", "-0.4", "--steps", "1e-9"], ["--steps", "--max-steps"]),
