@@ -36,24 +36,48 @@ def assert_one_line_error(proc: subprocess.CompletedProcess[str], *fragments: st
 
 
 def test_json_output_has_the_documented_keys_and_a_recommendation_meeting_tol():
-    proc = run("--ax", "-4", "--av", "-0.4", "--x0", "0.5", "--v0", "1", "--tol", "1e-3",
-               "--methods", "rk4,symplectic_euler", "--json", *QUICK)
+    proc = run(
+        "--ax",
+        "-4",
+        "--av",
+        "-0.4",
+        "--x0",
+        "0.5",
+        "--v0",
+        "1",
+        "--tol",
+        "1e-3",
+        "--methods",
+        "rk4,symplectic_euler",
+        "--json",
+        *QUICK,
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""  # quiet with --json (no progress bar)
     doc = json.loads(proc.stdout)
     assert {"candidates", "recommended", "reason", "tol", "duration"} <= set(doc)
     assert doc["candidates"]
     for cand in doc["candidates"]:
-        assert {"method", "dt", "predicted_error", "measured_error",
-                "seconds_per_simulated_second", "force_evaluations"} <= set(cand)
+        assert {
+            "method",
+            "dt",
+            "predicted_error",
+            "measured_error",
+            "seconds_per_simulated_second",
+            "force_evaluations",
+        } <= set(cand)
         assert cand["method"] in ("rk4", "symplectic_euler")
     # sorted by the model work (counted operations), which is what ranks them
     costs = [c["work_per_simulated_second"] for c in doc["candidates"]]
     assert costs == sorted(costs)
     for cand in doc["candidates"]:  # every candidate of a linear system is run
         assert cand["verified"] and cand["status"] == "ok"
-        assert set(cand["counts"]) == {"force_evaluations", "jacobian_assemblies",
-                                       "factorizations", "solves"}
+        assert set(cand["counts"]) == {
+            "force_evaluations",
+            "jacobian_assemblies",
+            "factorizations",
+            "solves",
+        }
     rec = doc["recommended"]
     assert rec is not None, doc["reason"]
     assert rec["measured_error"] <= 1e-3 and rec["stable"]
@@ -97,8 +121,21 @@ def test_table_sorted_by_cost_then_the_recommendation():
 
 
 def test_no_recommendation_is_null_with_a_reason():
-    proc = run("--ax", "-4", "--av", "-0.4", "--tol", "1e-14", "--methods", "symplectic_euler",
-               "--json", "--repeats", "1", "--max-steps", "64")
+    proc = run(
+        "--ax",
+        "-4",
+        "--av",
+        "-0.4",
+        "--tol",
+        "1e-14",
+        "--methods",
+        "symplectic_euler",
+        "--json",
+        "--repeats",
+        "1",
+        "--max-steps",
+        "64",
+    )
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
     assert doc["recommended"] is None
@@ -116,8 +153,23 @@ def test_without_tol_the_fastest_stable_choice():
 
 def test_explicit_steps_and_an_unstable_one():
     # symplectic Euler on ω = 2 is stable for h < 2/ω = 1
-    proc = run("--ax", "-4", "--av", "0", "--methods", "symplectic_euler", "--steps",
-               "1.2,0.5,0.1", "--duration", "3", "--tol", "1e3", "--json", "--repeats", "1")
+    proc = run(
+        "--ax",
+        "-4",
+        "--av",
+        "0",
+        "--methods",
+        "symplectic_euler",
+        "--steps",
+        "1.2,0.5,0.1",
+        "--duration",
+        "3",
+        "--tol",
+        "1e3",
+        "--json",
+        "--repeats",
+        "1",
+    )
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
     by_dt = {round(c["dt"], 6): c for c in doc["candidates"]}
@@ -149,8 +201,20 @@ SCENE = textwrap.dedent(
 def test_scene_file(tmp_path):
     path = tmp_path / "anchored.toml"
     path.write_text(SCENE)
-    proc = run(str(path), "--tol", "1e-3", "--duration", "6", "--methods", "rk4", "--json",
-               "--repeats", "1", "--max-steps", "256")
+    proc = run(
+        str(path),
+        "--tol",
+        "1e-3",
+        "--duration",
+        "6",
+        "--methods",
+        "rk4",
+        "--json",
+        "--repeats",
+        "1",
+        "--max-steps",
+        "256",
+    )
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
     assert doc["kind"] == "scene"
@@ -158,14 +222,30 @@ def test_scene_file(tmp_path):
     rec = doc["recommended"]
     assert rec is not None and rec["measured_error"] <= 1e-3
     ran = [cand for cand in doc["candidates"] if cand["verified"]]
-    assert ran and all(cand["measured_error"] is None for cand in doc["candidates"]
-                       if not cand["verified"])
+    assert ran and all(
+        cand["measured_error"] is None for cand in doc["candidates"] if not cand["verified"]
+    )
     for cand in ran:
         # linear scene with modal damping: the modal prediction is exact
-        assert math.isclose(cand["predicted_error"], cand["measured_error"], rel_tol=1e-4,
-                            abs_tol=3 * doc["reference_error"] + 1e-12)
-    text = run(str(path), "--tol", "1e-3", "--duration", "6", "--methods", "rk4",
-               "--repeats", "1", "--max-steps", "256")
+        assert math.isclose(
+            cand["predicted_error"],
+            cand["measured_error"],
+            rel_tol=1e-4,
+            abs_tol=3 * doc["reference_error"] + 1e-12,
+        )
+    text = run(
+        str(path),
+        "--tol",
+        "1e-3",
+        "--duration",
+        "6",
+        "--methods",
+        "rk4",
+        "--repeats",
+        "1",
+        "--max-steps",
+        "256",
+    )
     assert text.returncode == 0 and "reference: rk4" in text.stdout
 
 
