@@ -68,7 +68,8 @@ def _private_reexports() -> dict[str, dict[str, list[str]]]:
         if not private(info.name)
     ]
     found: dict[str, dict[str, list[str]]] = {name: {} for name in modules}
-    pages: dict[int, tuple[str, str, str]] = {}  # object -> (page, name, kind)
+    # object -> (its name, kind, home module or None, the public modules exporting it)
+    exported: dict[int, tuple[str, str, str | None, list[str]]] = {}
     for name in modules:
         module = importlib.import_module(name)
         for item in getattr(module, "__all__", ()):
@@ -77,18 +78,17 @@ def _private_reexports() -> dict[str, dict[str, list[str]]]:
                 continue
             home = getattr(obj, "__module__", None) if callable(obj) else None
             if callable(obj) and home is not None and private(home):
-                # on the public module nearest its home (Force: particles.forces, not particles)
-                if not (home + ".").startswith(name + "."):
-                    continue
                 kind = "classes" if inspect.isclass(obj) else "functions"
             elif not callable(obj) and item not in assigned(module):
                 kind = "data"  # a constant imported from a private module
             else:
                 continue
-            page = pages.get(id(obj))
-            if page is None or len(name) > len(page[0]):  # the deepest module exporting it
-                pages[id(obj)] = (name, item, kind)
-    for page, item, kind in pages.values():
+            exported.setdefault(id(obj), (item, kind, home, []))[3].append(name)
+    for item, kind, home, exporters in exported.values():
+        # the public module nearest its home (Force: particles.forces, not particles), else
+        # the deepest module exporting it
+        near = [m for m in exporters if home and (home + ".").startswith(m + ".")]
+        page = max(near or exporters, key=len)
         found[page].setdefault(kind, []).append(item)
     return found
 
