@@ -34,7 +34,7 @@ from dampstab.particles._run import (
     _state_failure,
     step_failure,
 )
-from dampstab.particles.analysis import analyze_scene
+from dampstab.particles.analysis import _proven_step
 from dampstab.particles.trajectory import SimulationDiverged, Trajectory
 from dampstab.regimes import Regime
 
@@ -123,12 +123,18 @@ class _StabilityControl:
     def analyse(self, q: NDArray[np.float64], u: NDArray[np.float64]) -> float:
         """Analyse the scene at ``(q, u)``; returns (and keeps) its stable step."""
         problem = self._problem
-        analysis = analyze_scene(
-            self._scene, problem.positions(q), problem.velocities(u), methods=self._method
+        # Scene.stable_step's answer: one Lanczos run where it proves the step (springs),
+        # else the complete analysis of this method
+        limit, self.kind, analysis = _proven_step(
+            self._scene,
+            self._name,
+            self._method[self._name],
+            problem.positions(q),
+            problem.velocities(u),
+            every_method=False,
         )
         self.analyses += 1
-        self.limit = float(analysis.stable_step[self._name])
-        self.kind = analysis.step_kind[self._name]
+        self.limit = float(limit)
         self.omega_max = float(analysis.omega_max)
         self._k_ref, self._c_ref = self._scaled(q, u)
         self._omega2_ref = self.omega_max**2

@@ -347,9 +347,12 @@ class SceneAnalysis:
         >>> result.step_for("symplectic_euler") == 2 / result.omega_max
         True
         """
-        ((name, params_checked),) = _method_parameters({method: params}).items()
-        per_mode = _method_step(name, params_checked, self.a_x, self.a_v, self.regimes)[0]
-        return _whole_system.scene_step(name, params_checked, per_mode, self.step_context)[0]
+        return self._step_and_kind(method, params)[0]
+
+    def _step_and_kind(self, method: str, params: Mapping[str, Any]) -> tuple[float, str]:
+        ((name, checked),) = _method_parameters({method: params}).items()
+        per_mode = _method_step(name, checked, self.a_x, self.a_v, self.regimes)[0]
+        return _whole_system.scene_step(name, checked, per_mode, self.step_context)
 
     def modes(self) -> list[dict[str, Any]]:
         """The modes as a list of ``{"a_x", "a_v", "regime"}`` (regime as its label)."""
@@ -571,15 +574,32 @@ def scene_stable_step(
     True
     """
     ((name, checked),) = _method_parameters({method: params}).items()
+    return _proven_step(scene, name, checked, x, v)[0]
+
+
+def _proven_step(
+    scene: Scene,
+    name: str,
+    params: Mapping[str, Any],
+    x: ArrayLike | None,
+    v: ArrayLike | None,
+    *,
+    every_method: bool = True,
+) -> tuple[float, str, SceneAnalysis]:
+    """:func:`scene_stable_step`'s step, its kind and the analysis it comes from (the
+    complete one analyzes every method, or with ``every_method=False`` only this one)."""
     quick = scene.analyze(x, v, methods=[], dense_limit=0)
-    per_mode = _method_step(name, checked, quick.a_x, quick.a_v, quick.regimes)[0]
-    step, kind = _whole_system.scene_step(name, checked, per_mode, quick.step_context)
+    per_mode = _method_step(name, params, quick.a_x, quick.a_v, quick.regimes)[0]
+    step, kind = _whole_system.scene_step(name, params, per_mode, quick.step_context)
     tight = kind == _whole_system.LOWER_BOUND and step >= per_mode * (1.0 - QUICK_STEP_RTOL)
     if kind == _whole_system.EXACT or tight or quick.n_free > DENSE_LIMIT:
         # (above DENSE_LIMIT the complete analysis is this same sparse one)
-        return step
-    full = scene.analyze(x, v)
-    return full.stable_step[name] if not checked else full.step_for(name, **checked)
+        return step, kind, quick
+    methods = None if every_method else {name: dict(params)}
+    full = scene.analyze(x, v) if methods is None else scene.analyze(x, v, methods=methods)
+    if name in full.stable_step and not params:
+        return full.stable_step[name], full.step_kind[name], full
+    return (*full._step_and_kind(name, params), full)
 
 
 # --------------------------------------------------------------------------------------------
