@@ -148,7 +148,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from dampstab._validation import InvalidParameterError, check_choice
 from dampstab.accuracy import max_stable_step
-from dampstab.integrators import METHODS
+from dampstab.integrators import method_parameters
 from dampstab.particles import _whole_system
 from dampstab.particles._candidates import _sparse_modes
 from dampstab.particles._lanczos import (  # noqa: F401 - the sparse path's tolerances, documented here
@@ -350,7 +350,7 @@ class SceneAnalysis:
         return self._step_and_kind(method, params)[0]
 
     def _step_and_kind(self, method: str, params: Mapping[str, Any]) -> tuple[float, str]:
-        ((name, checked),) = _method_parameters({method: params}).items()
+        ((name, checked),) = method_parameters({method: params}).items()
         per_mode = _method_step(name, checked, self.a_x, self.a_v, self.regimes)[0]
         return _whole_system.scene_step(name, checked, per_mode, self.step_context)
 
@@ -435,7 +435,7 @@ def analyze_scene(
     for value, name in ((modal_rtol, "modal_rtol"), (zero_rtol, "zero_rtol")):
         if not (isinstance(value, (int, float)) and 0 <= value < 1):
             raise InvalidParameterError(f"{name} must be in [0, 1), got {value!r}")
-    method_params = _method_parameters(methods)
+    method_params = method_parameters(methods)
     xs, vs = scene._state(x, v)
     if about == "rest":
         xs = static_equilibrium(scene, xs)
@@ -573,7 +573,7 @@ def scene_stable_step(
     >>> abs(scene_stable_step(scene, "verlet") * omega_max / 2.0 - 1.0) < 1e-6
     True
     """
-    ((name, checked),) = _method_parameters({method: params}).items()
+    ((name, checked),) = method_parameters({method: params}).items()
     return _proven_step(scene, name, checked, x, v)[0]
 
 
@@ -605,20 +605,6 @@ def _proven_step(
 # --------------------------------------------------------------------------------------------
 # stable steps and the limiting force
 # --------------------------------------------------------------------------------------------
-
-
-def _method_parameters(
-    methods: Mapping[str, Mapping[str, Any]] | list[str] | tuple[str, ...] | None,
-) -> dict[str, dict[str, Any]]:
-    if methods is None:
-        return {name: {} for name in METHODS}
-    if isinstance(methods, Mapping):
-        items = {str(k): dict(v or {}) for k, v in methods.items()}
-    else:
-        items = {str(k): {} for k in methods}
-    for name in items:
-        check_choice(name, "method", METHODS)
-    return items
 
 
 def _finish(

@@ -663,7 +663,7 @@ def scene_from_dict(
 
     mesh_terms: tuple[Force, ...] = ()
     if has_mesh:
-        from dampstab.particles.mesh import mesh_parts_from_table
+        from dampstab.particles.mesh import mesh_parts_from_table  # cycle: mesh imports Scene
 
         if particles_table is not None:
             raise SceneError(f"{source}: give [mesh] or [particles], not both")

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
 from threadpoolctl import threadpool_limits
 
 from dampstab._kernels import set_num_threads
-from dampstab._validation import InvalidParameterError, check_choice
-from dampstab.integrators import METHODS
+from dampstab.integrators import method_parameters
 from dampstab.regimes import Regime
 from dampstab.sweep._grid import _Point, _point_scene
 from dampstab.workprecision import tradeoff
@@ -23,18 +22,8 @@ __all__ = ["result_columns"]
 
 
 def _method_names(methods: Any) -> list[str]:
-    if methods is None:
-        return list(METHODS)
-    if isinstance(methods, str):
-        methods = [methods]
-    names = list(methods.keys() if isinstance(methods, Mapping) else methods)
-    if not names:
-        raise InvalidParameterError("methods must name at least one integrator")
-    for name in names:
-        check_choice(name, "method", METHODS)
-    if len(set(names)) != len(names):
-        raise InvalidParameterError(f"methods name an integrator twice: {names}")
-    return names
+    """The names of a method selection (:func:`dampstab.integrators.method_parameters`)."""
+    return list(method_parameters(methods, at_least_one=True))
 
 
 def _regime_labels() -> list[str]:
