@@ -754,7 +754,13 @@ def test_sigint_while_importing_prints_no_traceback(tmp_path, scene_path, delay)
     time.sleep(delay)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=TIMEOUT)
-    assert "Traceback" not in stderr, stderr
+    # On a loaded machine the signal can land in the interpreter's own start-up (site.py,
+    # before any dampstab code runs), which no program can cover: such a traceback has no
+    # frame in dampstab's files. Any traceback through dampstab's code fails.
+    package = str(Path(dampstab.__file__).resolve().parent) + os.sep
+    assert "Traceback" not in stderr or package not in stderr, stderr
+    if "Traceback" in stderr:
+        return
     if proc.returncode != 0:  # (a fast machine may have finished)
         assert proc.returncode in (130, -signal.SIGINT), (proc.returncode, stderr)
 
