@@ -757,7 +757,7 @@ def test_sigint_while_importing_prints_no_traceback(tmp_path, scene_path, delay)
     # On a loaded machine the signal can land in the interpreter's own start-up (site.py,
     # before any dampstab code runs), which no program can cover: such a traceback has no
     # frame in dampstab's files. Any traceback through dampstab's code fails.
-    package = str(Path(dampstab.__file__).resolve().parent) + os.sep
+    package = str(Path(rep.__file__).resolve().parents[1]) + os.sep  # dampstab/'s directory
     assert "Traceback" not in stderr or package not in stderr, stderr
     if "Traceback" in stderr:
         return
