@@ -2,7 +2,7 @@
 
 The library computes ``h* = τ*(c)/|λ|`` from the first positive root of the ray
 polynomial ``P(τ; c) = (|R(τe^{iθ})|² − 1)/τ`` (Cardano for RK2, a seeded Newton
-step for RK4; see ``dampstab._rk_rays.ray_limit``). Every
+step for RK4; see ``dampstab.integrators._rk_rays.ray_limit``). Every
 check here uses a reference that shares none of that code: nodepy's exact
 stability function turned into ``P`` by sympy and solved by mpmath at 50
 digits; a spectral-radius bisection on the amplification matrix; the
@@ -20,9 +20,8 @@ from typing import ClassVar
 import numpy as np
 import pytest
 
-from dampstab import _rk_rays
 from dampstab.accuracy import analyze_step, max_stable_step
-from dampstab.integrators import ExplicitRungeKutta, amplification_matrix, get
+from dampstab.integrators import ExplicitRungeKutta, _rk_rays, amplification_matrix, get
 
 RK_METHODS = ("heun", "midpoint", "rk4")
 NODEPY_NAMES = {"heun": "Heun22", "midpoint": "Mid22", "rk4": "RK44"}

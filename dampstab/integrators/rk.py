@@ -18,7 +18,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from dampstab import _rk_rays
+from dampstab.integrators import _rk_rays
 from dampstab.integrators._base import Integrator, register
 from dampstab.regimes import eigenvalues
 
@@ -232,7 +232,7 @@ class ExplicitRungeKutta(Integrator):
 
         Heun, explicit midpoint and RK4 (``R = Σ_{k≤s} z^k/k!``, ``s = 2, 4``) take
         ``τ*`` directly: Cardano's formula for ``s = 2``, one Newton step from a
-        table for ``s = 4`` (:func:`dampstab._rk_rays.ray_limit`, about fifty
+        table for ``s = 4`` (:func:`dampstab.integrators._rk_rays.ray_limit`, about fifty
         vectorized operations per system, within 8 ulps of a 50-digit reference).
         Any other tableau scans its ray polynomial (:meth:`_scanned_max_stable_step`).
 
