@@ -1,5 +1,11 @@
 """The benchmark runner: the quick mode runs and writes well-formed JSON (no timing assertions).
 
+.ci/run itself runs the whole quick mode after the tests (every area, exit status 0: no
+area in error). Here the quick mode runs the cheap areas -- between them statuses ok and
+partial, figures with and without targets, met and not met -- for what CI's run does not
+check: the table, the strict and complete JSON, no temporary file. That a run without
+--only is every area, in order, is checked in-process with the areas stubbed.
+
 Also the pieces of the runner that decide what the figures mean: the strict-JSON
 conversion, the power-law fit, the target direction, the generic bisection
 baseline and the pure-numpy fusion (which must return exactly dampstab.classify).
@@ -17,6 +23,8 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
+#: the quick run's areas: about 1 s of benchmarks (the whole quick mode: about 8 s)
+CHEAP_AREAS = ("stable_step", "adaptive", "explicit", "symbolic", "sweep")
 sys.path.insert(0, str(REPO))
 
 from benchmarks import run as runner  # noqa: E402
@@ -33,8 +41,9 @@ def quick_run(
 ) -> tuple[subprocess.CompletedProcess[str], Path]:
     out_dir = tmp_path_factory.mktemp("bench")
     out = out_dir / "smoke.json"
+    only = [arg for name in CHEAP_AREAS for arg in ("--only", name)]
     proc = subprocess.run(
-        [sys.executable, "-m", "benchmarks", "--quick", "--out", str(out)],
+        [sys.executable, "-m", "benchmarks", "--quick", *only, "--out", str(out)],
         cwd=REPO,
         capture_output=True,
         text=True,
@@ -59,7 +68,7 @@ def test_quick_json_is_strict_and_complete(quick_run):
     assert report["mode"] == "quick"
     assert report["duration_s"] > 0
     assert report["machine"]["versions"]["numpy"] == np.__version__
-    assert [a["area"] for a in report["areas"]] == list(runner.AREAS)
+    assert [a["area"] for a in report["areas"]] == [a for a in runner.AREAS if a in CHEAP_AREAS]
     for area in report["areas"]:
         assert area["status"] in ("ok", "partial", "skipped"), area["notes"]
         for timing in area["timings"]:
@@ -86,6 +95,24 @@ def test_quick_json_is_strict_and_complete(quick_run):
 def test_the_output_directory_holds_no_temporary_file(quick_run):
     _, out = quick_run
     assert sorted(p.name for p in out.parent.iterdir()) == [out.name]
+
+
+def test_without_only_every_area_runs_in_order(tmp_path, monkeypatch, capsys):
+    from benchmarks._timing import AreaResult
+
+    ran = []
+
+    def stub(name: str, quick: bool) -> AreaResult:
+        ran.append((name, quick))
+        return AreaResult(name, "ok", figures=(Figure(f"{name} figure", 1.0, target=None),))
+
+    monkeypatch.setattr(runner, "run_area", stub)
+    out = tmp_path / "all.json"
+    assert runner.main(["--quick", "--out", str(out)]) == 0
+    assert ran == [(name, True) for name in runner.AREAS]
+    report = json.loads(out.read_text(encoding="utf-8"), parse_constant=_strict)
+    assert [a["area"] for a in report["areas"]] == list(runner.AREAS)
+    assert capsys.readouterr().out.splitlines()[0].split()[:3] == ["area", "figure", "value"]
 
 
 def test_an_unknown_flag_is_a_usage_error():
