@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import DEFAULT_REPORT_COMMAND
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
@@ -30,10 +31,7 @@ FENCE = re.compile(r"^```(\w+)\n(.*?)^```", re.S | re.M)
 def blocks(kind: str) -> list[str]:
     pages = [README, *(page for page in GUIDE if page.exists())]
     return [
-        body
-        for page in pages
-        for lang, body in FENCE.findall(page.read_text())
-        if lang == kind
+        body for page in pages for lang, body in FENCE.findall(page.read_text()) if lang == kind
     ]
 
 
@@ -48,7 +46,8 @@ def console_commands() -> list[tuple[str, int]]:
                 if m:
                     expected = int(m.group(1))
                     cmd = cmd[: m.start()].rstrip()
-                out.append((cmd, expected))
+                if (cmd, expected) not in out:  # (a command shown twice is run once)
+                    out.append((cmd, expected))
     return out
 
 
@@ -70,6 +69,7 @@ def test_readme_has_the_two_quick_start_commands():
     assert commands[1] in ci.splitlines()  # CI calls the test command verbatim
 
 
+@pytest.mark.slow
 def test_python_examples_run(workdir):
     code = "\n\n".join(blocks("python"))
     assert code.strip(), "the README has python examples"
@@ -77,10 +77,22 @@ def test_python_examples_run(workdir):
     exec(compile(code, "README.md + docs/guide", "exec"), env)  # noqa: S102 - our own docs
 
 
-@pytest.mark.parametrize(("command", "expected"), console_commands())
-def test_console_examples_run(workdir, command, expected):
+def _marked(command: str, expected: int):
+    """A report that is written takes 1 to 7 s: slow."""
+    slow = command.startswith("dampstab report ") and expected == 0
+    return pytest.param(command, expected, marks=[pytest.mark.slow] if slow else [])
+
+
+@pytest.mark.parametrize(
+    ("command", "expected"),
+    [_marked(command, expected) for command, expected in console_commands()],
+)
+def test_console_examples_run(workdir, request, command, expected):
     argv = shlex.split(command, posix=True)
-    if argv[0] == "dampstab":
+    if command == DEFAULT_REPORT_COMMAND:
+        # the quick start, run once for this and test_report.py (with -W error: stricter)
+        proc, _ = request.getfixturevalue("default_report_run")
+    elif argv[0] == "dampstab":
         argv = [sys.executable, "-m", "dampstab", *argv[1:]]
         proc = subprocess.run(argv, capture_output=True, text=True, timeout=600)
     else:  # a pipeline such as printf ... | dampstab ...

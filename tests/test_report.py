@@ -679,13 +679,15 @@ def _files(directory: Path) -> dict[str, bytes]:
 
 
 @pytest.mark.slow
-def test_default_report_is_byte_reproducible_and_committed(tmp_path):
-    """The quick start twice, in two directories: the same bytes, equal to reports/."""
-    runs = []
-    for name in ("a", "b"):
-        (tmp_path / name).mkdir()
-        _run_cli(["--out", "reports"], tmp_path / name, timeout=1200)
-        runs.append(_files(tmp_path / name / "reports"))
+def test_default_report_is_byte_reproducible_and_committed(tmp_path, default_report_run):
+    """The quick start twice, in two directories: the same bytes, equal to reports/.
+
+    The first run is the session's (conftest.py; test_readme.py runs the same command).
+    """
+    first, first_out = default_report_run
+    assert first.returncode == 0, first.stderr
+    _run_cli(["--out", "reports"], tmp_path, timeout=1200)
+    runs = [_files(first_out), _files(tmp_path / "reports")]
     assert runs[0].keys() == runs[1].keys()
     differ = [n for n in runs[0] if runs[0][n] != runs[1][n]]
     assert differ == [], f"not reproducible: {differ}"
