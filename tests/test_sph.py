@@ -767,7 +767,7 @@ def water_column_1d(count: int = 30, viscosity: float = 0.0):
 
 
 def test_sph_scene_from_a_scene_file_table() -> None:
-    from dampstab.particles.scene import scene_from_dict
+    from dampstab.particles import scene_from_dict
 
     data = {
         "dimension": 1,

@@ -29,9 +29,8 @@ from dampstab.particles.scene import (
     IntegratorSettings,
     Scene,
     SceneProblem,
-    load_scene,
-    scene_from_dict,
 )
+from dampstab.particles.scene_file import load_scene, scene_from_dict
 from dampstab.particles.simulate import SimulationDiverged, Trajectory, number_of_steps, simulate
 
 __all__ = [

@@ -44,7 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 from dampstab._io import SCENE_MAX_BYTES, _kind, _limit_text, _size_text
 from dampstab._validation import InvalidParameterError, SceneError, as_finite_float
 from dampstab.particles.forces import ConfigTable, Force, Springs
-from dampstab.particles.scene import Scene  # the cycle's other side, scene -> mesh, is lazy
+from dampstab.particles.scene import Scene
 
 __all__ = ["MESH_FORMATS", "MeshError", "from_mesh", "mesh_parts", "mesh_parts_from_table"]
 
