@@ -1,4 +1,5 @@
-"""``dampstab scene`` through a subprocess: JSON keys, text summary, every bad-input path."""
+"""``dampstab scene``: JSON keys, text summary (in-process, tests/_cli.py), every bad-input
+path (through a subprocess: the exit status and the one line of the real process)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _cli import run_main
 
 from dampstab import integrators
 from dampstab.accuracy import max_stable_step
@@ -33,6 +35,10 @@ k = 8.0
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
+    return run_main("scene", *args)
+
+
+def run_process(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "dampstab", "scene", *args],
         capture_output=True,
@@ -179,4 +185,4 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, args, needles):
     argv = [a.format(**{k: str(v) for k, v in files.items()}) for a in args]
     if argv[0] == "missing.toml":
         argv[0] = str(tmp_path / "missing.toml")
-    assert_one_line_error(run(*argv), *needles)
+    assert_one_line_error(run_process(*argv), *needles)

@@ -1,0 +1,27 @@
+"""The command line in-process: ``dampstab.cli.main(argv)``, what ``python -m dampstab`` runs.
+
+For the tests that read what a command prints (its JSON, its table) rather than how the
+process behaves: a subprocess costs the interpreter's start, the imports and, for every
+command that analyses steps, the symbolic derivation of the methods' stability functions
+(about 1.5 s for all of them), which one test process pays once. Exit statuses of the real
+process, signals, import-time behaviour and what the process itself prints to stderr are
+tested through subprocesses.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import subprocess
+
+from dampstab.cli import main
+
+
+def run_main(*argv: str | os.PathLike[str]) -> subprocess.CompletedProcess[str]:
+    """``dampstab *argv`` in this process, as a :class:`subprocess.CompletedProcess`."""
+    args = [os.fspath(a) for a in argv]
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = main(args)
+    return subprocess.CompletedProcess(["dampstab", *args], status, out.getvalue(), err.getvalue())
