@@ -6,6 +6,10 @@ command that analyses steps, the symbolic derivation of the methods' stability f
 (about 1.5 s for all of them), which one test process pays once. Exit statuses of the real
 process, signals, import-time behaviour and what the process itself prints to stderr are
 tested through subprocesses.
+
+A warning goes to the captured stderr as a fresh interpreter would print it (Python's
+default filters, not the test session's), so ``stderr == ""`` means what it means for the
+real process.
 """
 
 from __future__ import annotations
@@ -14,14 +18,25 @@ import contextlib
 import io
 import os
 import subprocess
+import warnings
 
 from dampstab.cli import main
+
+#: Python's default warning filters (what ``python -m dampstab`` starts with)
+_DEFAULT_IGNORED = (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning)
 
 
 def run_main(*argv: str | os.PathLike[str]) -> subprocess.CompletedProcess[str]:
     """``dampstab *argv`` in this process, as a :class:`subprocess.CompletedProcess`."""
     args = [os.fspath(a) for a in argv]
     out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        status = main(args)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.resetwarnings()
+        warnings.simplefilter("default")
+        for category in _DEFAULT_IGNORED:
+            warnings.filterwarnings("ignore", category=category)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            status = main(args)
+    for w in caught:
+        err.write(warnings.formatwarning(w.message, w.category, w.filename, w.lineno, w.line))
     return subprocess.CompletedProcess(["dampstab", *args], status, out.getvalue(), err.getvalue())

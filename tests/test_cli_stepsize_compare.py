@@ -1,4 +1,6 @@
-"""The ``stepsize`` and ``compare`` sub-commands, run as a user runs them (subprocess)."""
+"""The ``stepsize`` and ``compare`` sub-commands: their tables and JSON in-process
+(tests/_cli.py; test_readme.py runs the same commands as subprocesses), bad input as a user
+runs them (subprocess: the exit status and the one line of the real process)."""
 
 from __future__ import annotations
 
@@ -8,6 +10,7 @@ import subprocess
 import sys
 
 import pytest
+from _cli import run_main
 
 from dampstab.integrators import METHODS
 
@@ -19,10 +22,10 @@ def _run(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def test_stepsize_table_and_json():
-    out = _run("stepsize", "--method", "central_difference", "--ax", "-4", "--av", "0")
+    out = run_main("stepsize", "--method", "central_difference", "--ax", "-4", "--av", "0")
     assert out.returncode == 0 and out.stderr == ""
     assert "max stable step h = 1" in out.stdout
-    out = _run(
+    out = run_main(
         "stepsize",
         "--method",
         "newmark",
@@ -39,26 +42,26 @@ def test_stepsize_table_and_json():
     data = json.loads(out.stdout)
     assert data["method"] == "newmark" and data["unconditionally_stable"] is False
     assert data["max_stable_step"] == pytest.approx(1 / math.sqrt(0.25 - 0.1))
-    out = _run("stepsize", "--method", "trapezoidal", "--ax", "-1", "--av", "-0.1", "--json")
+    out = run_main("stepsize", "--method", "trapezoidal", "--ax", "-1", "--av", "-0.1", "--json")
     data = json.loads(out.stdout)
     assert data["max_stable_step"] is None and data["unconditionally_stable"] is True
     assert (
         "unconditionally stable"
-        in _run("stepsize", "--method", "bdf2", "--ax", "-1", "--av", "0").stdout
+        in run_main("stepsize", "--method", "bdf2", "--ax", "-1", "--av", "0").stdout
     )
     assert (
         "never stable"
-        in _run("stepsize", "--method", "forward_euler", "--ax", "-1", "--av", "0").stdout
+        in run_main("stepsize", "--method", "forward_euler", "--ax", "-1", "--av", "0").stdout
     )
 
 
 def test_compare_table_and_json():
-    out = _run("compare", "--ax", "-1", "--av", "-0.2", "--h", "0.5")
+    out = run_main("compare", "--ax", "-1", "--av", "-0.2", "--h", "0.5")
     assert out.returncode == 0 and out.stderr == ""
     lines = out.stdout.splitlines()
     for name in METHODS:
         assert any(line.startswith(name + " ") for line in lines), name
-    out = _run(
+    out = run_main(
         "compare",
         "--ax",
         "-1",
