@@ -1,4 +1,5 @@
-"""``dampstab tradeoff`` through a subprocess: table, --json, recommendation, bad input."""
+"""``dampstab tradeoff``: table, --json, recommendation (in-process, tests/_cli.py) and bad
+input (through a subprocess: the exit status and the one line of the real process)."""
 
 from __future__ import annotations
 
@@ -11,11 +12,16 @@ import textwrap
 import numpy as np
 import pytest
 import scipy.linalg
+from _cli import run_main
 
 QUICK = ["--repeats", "1", "--max-steps", "512"]
 
 
-def run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+def run(*args: str) -> subprocess.CompletedProcess[str]:
+    return run_main("tradeoff", *args)
+
+
+def run_process(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "dampstab", "tradeoff", *args],
         capture_output=True,
@@ -276,7 +282,7 @@ def test_scene_file(tmp_path):
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, fragments):
-    proc = run(*args, timeout=60)
+    proc = run_process(*args, timeout=60)
     if fragments is None:  # not an error: an answer with the reason, quickly
         assert proc.returncode == 0, proc.stderr
         assert "Traceback" not in proc.stderr and "Warning" not in proc.stderr
@@ -288,12 +294,12 @@ def test_bad_input_is_one_line_and_exit_2(args, fragments):
 def test_bad_scene_files(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("dimension = 1\n[particles]\nmass = -1.0\npositions = [[0.0]]\n")
-    assert_one_line_error(run(str(bad), "--tol", "1e-3"), "bad.toml")
+    assert_one_line_error(run_process(str(bad), "--tol", "1e-3"), "bad.toml")
     broken = tmp_path / "broken.toml"
     broken.write_text("dimension = = 1\n")
-    assert_one_line_error(run(str(broken)), "broken.toml")
-    assert_one_line_error(run(str(tmp_path / "missing.toml")), "missing.toml")
+    assert_one_line_error(run_process(str(broken)), "broken.toml")
+    assert_one_line_error(run_process(str(tmp_path / "missing.toml")), "missing.toml")
     good = tmp_path / "good.toml"
     good.write_text(SCENE)
-    assert_one_line_error(run(str(good), "--ax", "-1", "--av", "0"), "not both")
-    assert_one_line_error(run(str(good), "--x0", "1"), "--x0")
+    assert_one_line_error(run_process(str(good), "--ax", "-1", "--av", "0"), "not both")
+    assert_one_line_error(run_process(str(good), "--x0", "1"), "--x0")
