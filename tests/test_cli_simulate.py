@@ -1,4 +1,5 @@
-"""``dampstab simulate`` through a subprocess: output, exit codes, bad input, interrupts."""
+"""``dampstab simulate``: output (in-process, tests/_cli.py) and, through a subprocess,
+exit codes, bad input and interrupts of the real process."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _cli import run_main
 from _scenes import CHAIN
 
 from dampstab.particles import load_scene, simulate
@@ -48,7 +50,7 @@ def assert_one_line_error(proc: subprocess.CompletedProcess[str], *needles: str)
 def test_json_summary_and_npz_match_the_library(tmp_path):
     path = scene_file(tmp_path)
     out = tmp_path / "traj.npz"
-    proc = run(str(path), "--json", "--out", str(out))
+    proc = run_main("simulate", str(path), "--json", "--out", str(out))
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""  # no progress bar off a terminal
     summary = json.loads(proc.stdout)
@@ -69,7 +71,9 @@ def test_json_summary_and_npz_match_the_library(tmp_path):
 
 def test_options_override_the_integrator_table_and_text_summary(tmp_path):
     path = scene_file(tmp_path)
-    proc = run(str(path), "--dt", "0.01", "--duration", "0.5", "--record-every", "10")
+    proc = run_main(
+        "simulate", str(path), "--dt", "0.01", "--duration", "0.5", "--record-every", "10"
+    )
     assert proc.returncode == 0, proc.stderr
     assert "steps             50" in proc.stdout
     assert "diverged          no" in proc.stdout
@@ -78,7 +82,7 @@ def test_options_override_the_integrator_table_and_text_summary(tmp_path):
 
     method = next((m for m in other if m in METHODS), None)
     if method is not None:
-        proc = run(str(path), "--method", method, "--json")
+        proc = run_main("simulate", str(path), "--method", method, "--json")
         assert proc.returncode == 0, proc.stderr
         assert json.loads(proc.stdout)["method"] == method
 
