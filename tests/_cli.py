@@ -18,6 +18,7 @@ import contextlib
 import io
 import os
 import subprocess
+import sys
 import warnings
 
 from dampstab.cli import main
@@ -26,17 +27,35 @@ from dampstab.cli import main
 _DEFAULT_IGNORED = (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning)
 
 
-def run_main(*argv: str | os.PathLike[str]) -> subprocess.CompletedProcess[str]:
-    """``dampstab *argv`` in this process, as a :class:`subprocess.CompletedProcess`."""
+def run_main(*argv: str | os.PathLike[str], stdin: str = "") -> subprocess.CompletedProcess[str]:
+    """``dampstab *argv`` in this process, as a :class:`subprocess.CompletedProcess`.
+
+    ``stdin`` is what the command reads on its standard input (bytes under ``.buffer``).
+    """
     args = [os.fspath(a) for a in argv]
     out, err = io.StringIO(), io.StringIO()
+    given = io.TextIOWrapper(io.BytesIO(stdin.encode()), encoding="utf-8")
     with warnings.catch_warnings(record=True) as caught:
         warnings.resetwarnings()
         warnings.simplefilter("default")
         for category in _DEFAULT_IGNORED:
             warnings.filterwarnings("ignore", category=category)
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        with (
+            contextlib.redirect_stdout(out),
+            contextlib.redirect_stderr(err),
+            _replaced_stdin(given),
+        ):
             status = main(args)
     for w in caught:
         err.write(warnings.formatwarning(w.message, w.category, w.filename, w.lineno, w.line))
     return subprocess.CompletedProcess(["dampstab", *args], status, out.getvalue(), err.getvalue())
+
+
+@contextlib.contextmanager
+def _replaced_stdin(stream: io.TextIOWrapper):
+    saved = sys.stdin
+    sys.stdin = stream
+    try:
+        yield
+    finally:
+        sys.stdin = saved

@@ -1,4 +1,6 @@
-"""``dampstab classify`` through a subprocess, including every bad-input path."""
+"""``dampstab classify``: single systems, force laws and a valid CSV in-process
+(tests/_cli.py); the CSVs with bad lines and every bad-input path through a subprocess
+(the exit status and the stderr lines of the real process)."""
 
 from __future__ import annotations
 
@@ -8,8 +10,13 @@ import subprocess
 import sys
 
 import pytest
+from _cli import run_main
 
 from dampstab import classify, eigenvalues
+
+
+def inproc(*args: str, stdin: str = "") -> subprocess.CompletedProcess[str]:
+    return run_main("classify", *args, stdin=stdin)
 
 
 def run(*args: str, stdin: str | None = None) -> subprocess.CompletedProcess[str]:
@@ -32,7 +39,7 @@ def assert_one_line_error(proc: subprocess.CompletedProcess[str], *needles: str)
 
 
 def test_ax_av_json():
-    proc = run("--ax", "-4", "--av", "-10", "--json")
+    proc = inproc("--ax", "-4", "--av", "-10", "--json")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     assert out["regime"] == "over-damped"
@@ -45,20 +52,20 @@ def test_ax_av_json():
 def test_mkc_critical_and_human_summary():
     k, m = 3.7, 0.21
     c = 2 * math.sqrt(k * m)
-    proc = run("--m", repr(m), "--k", repr(k), "--c", repr(c))
+    proc = inproc("--m", repr(m), "--k", repr(k), "--c", repr(c))
     assert proc.returncode == 0, proc.stderr
     assert "critically-damped" in proc.stdout
     assert "damping ratio" in proc.stdout
 
 
 def test_json_nulls_where_undefined():
-    out = json.loads(run("--ax", "1", "--av", "0", "--json").stdout)
+    out = json.loads(inproc("--ax", "1", "--av", "0", "--json").stdout)
     assert out["regime"] == "ill-posed"
     assert out["damping_ratio"] is None and out["natural_frequency"] is None
 
 
 def test_force_law_with_params():
-    proc = run(
+    proc = inproc(
         "--force", "-k*sin(x) - c*v", "--mass", "1", "--param", "k=4", "--param", "c=4", "--json"
     )
     assert proc.returncode == 0, proc.stderr
@@ -69,7 +76,7 @@ def test_force_law_with_params():
 
 def test_force_law_about_an_operating_point():
     # pendulum linearized about the inverted position x = π is a saddle
-    proc = run(
+    proc = inproc(
         "--force",
         "-k*sin(x) - c*v",
         "--param",
@@ -108,7 +115,7 @@ def test_csv_from_stdin_mkc_json_lines():
 
 def test_csv_all_valid_exit_zero_and_vectorized_result_matches_library():
     lines = ["ax,av"] + [f"{-i - 1},{-0.5 * i}" for i in range(50)]
-    proc = run("--csv", "-", stdin="\n".join(lines) + "\n")
+    proc = inproc("--csv", "-", stdin="\n".join(lines) + "\n")
     assert proc.returncode == 0, proc.stderr
     got = [r.split(",")[2] for r in proc.stdout.strip().splitlines()[1:]]
     expected = [classify(-i - 1.0, -0.5 * i).label for i in range(50)]
