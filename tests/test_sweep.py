@@ -24,6 +24,8 @@ pd = pytest.importorskip("pandas")
 pytest.importorskip("dask")
 pytest.importorskip("distributed")
 
+from _cli import run_main  # noqa: E402
+
 import dampstab  # noqa: E402
 from dampstab._validation import DampstabError, InvalidParameterError  # noqa: E402
 from dampstab.particles import Scene, Springs, chain, grid  # noqa: E402
@@ -502,6 +504,7 @@ def test_cli_interrupt_writes_the_finished_rows_and_exits_130(tmp_path, monkeypa
     assert len(done) == 2 and done == sorted(done) and set(done) <= {1.0, 2.0, 3.0, 4.0}
 
 
+@pytest.mark.slow
 def test_cli_sigint_exits_130_with_one_line_and_keeps_the_finished_rows(tmp_path):
     file = scene_file(tmp_path, cloth())
     out = tmp_path / "r.csv"
@@ -590,21 +593,19 @@ def test_sweep_map_refuses_unknown_columns_and_a_third_varying_parameter(map_tab
 
 
 def test_report_sweep_adds_the_map(tmp_path):
+    # the sweep and the report in-process (tests/_cli.py); the report of one method (rk4, the
+    # sweep's): the map does not depend on the report's methods, every method's figures cost
+    # 4 s more. The refused --sweep is a subprocess (the exit status of the real process).
     file = scene_file(tmp_path)
     results = tmp_path / "r.parquet"
-    proc = cli(
-        str(file), "--vary", "springs.k=1:100:3:log", "--vary", "particles.mass=0.5,1",
+    proc = run_main(
+        "sweep", str(file), "--vary", "springs.k=1:100:3:log", "--vary", "particles.mass=0.5,1",
         "--methods", "rk4", "--scheduler", "synchronous", "--out", str(results),
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     out = tmp_path / "report"
     args = ["--out", str(out), "--quick", "--no-workprecision", "--no-scene", "--json"]
-    proc = subprocess.run(
-        [sys.executable, "-m", "dampstab", "report", *args, "--sweep", str(results)],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    proc = run_main("report", *args, "--methods", "rk4", "--sweep", str(results))
     assert proc.returncode == 0, proc.stderr
     assert (out / "sweep_map.png").is_file()
     index = (out / "index.md").read_text(encoding="utf-8")
