@@ -284,7 +284,11 @@ def test_an_interrupted_process_pool_keeps_its_rows_and_ends_its_workers():
 
     with pytest.raises(SweepInterrupted) as info:
         sweep(
-            cloth(), CLOTH_VARY, methods=METHODS, num_workers=2, progress=progress,
+            cloth(),
+            CLOTH_VARY,
+            methods=METHODS,
+            num_workers=2,
+            progress=progress,
             scheduler="processes",
         )
     assert len(info.value.results) == 2 and info.value.total == 12
