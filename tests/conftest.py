@@ -7,32 +7,51 @@ does not load it).
 """
 
 import os
+import shlex
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 os.environ["MPLBACKEND"] = "Agg"
 
-#: the README's quick start, the default report (about 7 s)
-DEFAULT_REPORT_COMMAND = "dampstab report --out reports"
+ROOT = Path(__file__).resolve().parent.parent
+
+#: report commands of the docs that other tests check too (each run takes 2 to 7 s)
+DEFAULT_REPORT_COMMAND = "dampstab report --out reports"  # the README's quick start
+SPH_REPORT_COMMAND = (
+    "dampstab report --out sph_report --scene examples/sph_column.toml --quick --no-workprecision"
+)
+SHARED_REPORT_COMMANDS = (DEFAULT_REPORT_COMMAND, SPH_REPORT_COMMAND)
 
 
 @pytest.fixture(scope="session")
-def default_report_run(tmp_path_factory):
-    """``dampstab report --out reports`` once, in a fresh directory, warnings as errors.
+def shared_report(tmp_path_factory):
+    """``shared_report(command)``: one of :data:`SHARED_REPORT_COMMANDS`, run once per session.
 
-    Two tests need exactly this run and only read it: test_readme.py (a console example of
-    the README) and test_report.py (its bytes against a second run and the committed
-    reports/). Returns the finished process and the directory the report went to.
+    Each runs as a subprocess with warnings as errors, in a fresh directory where
+    ``examples/`` points at the repository's (as test_readme.py runs the docs' commands).
+    test_readme.py runs them as console examples; test_report.py reads what they wrote
+    (the quick start's bytes against a second run and the committed reports/, the SPH
+    report's tables). Returns the finished process and the report's directory.
     """
-    cwd = tmp_path_factory.mktemp("default_report")
-    argv = DEFAULT_REPORT_COMMAND.split()[1:]
-    proc = subprocess.run(
-        [sys.executable, "-W", "error", "-m", "dampstab", *argv],
-        capture_output=True,
-        text=True,
-        timeout=1200,
-        cwd=cwd,
-    )
-    return proc, cwd / "reports"
+    runs = {}
+
+    def run(command: str) -> tuple[subprocess.CompletedProcess[str], Path]:
+        assert command in SHARED_REPORT_COMMANDS, command
+        if command not in runs:
+            cwd = tmp_path_factory.mktemp("report")
+            (cwd / "examples").symlink_to(ROOT / "examples")
+            argv = shlex.split(command)[1:]
+            proc = subprocess.run(
+                [sys.executable, "-W", "error", "-m", "dampstab", *argv],
+                capture_output=True,
+                text=True,
+                timeout=1200,
+                cwd=cwd,
+            )
+            runs[command] = (proc, cwd / argv[argv.index("--out") + 1])
+        return runs[command]
+
+    return run

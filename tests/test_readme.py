@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import DEFAULT_REPORT_COMMAND
+from conftest import SHARED_REPORT_COMMANDS
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
@@ -89,9 +89,9 @@ def _marked(command: str, expected: int):
 )
 def test_console_examples_run(workdir, request, command, expected):
     argv = shlex.split(command, posix=True)
-    if command == DEFAULT_REPORT_COMMAND:
-        # the quick start, run once for this and test_report.py (with -W error: stricter)
-        proc, _ = request.getfixturevalue("default_report_run")
+    if command in SHARED_REPORT_COMMANDS:
+        # run once for this and test_report.py (conftest.py; with -W error: stricter)
+        proc, _ = request.getfixturevalue("shared_report")(command)
     elif argv[0] == "dampstab":
         argv = [sys.executable, "-m", "dampstab", *argv[1:]]
         proc = subprocess.run(argv, capture_output=True, text=True, timeout=600)

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _cli import run_main
+from conftest import DEFAULT_REPORT_COMMAND, SPH_REPORT_COMMAND
 
 from dampstab import report as rep
 from dampstab.regimes import classify, damping_ratio, eigenvalues, natural_frequency
@@ -457,7 +459,8 @@ def test_cli_report_for_one_system_and_a_scene_file(tmp_path):
     out = tmp_path / "r"
     scene = tmp_path / "chain.toml"
     scene.write_text(SCENE_TOML)
-    proc = _cli(
+    proc = run_main(  # in-process (tests/_cli.py): what it writes, not how the process exits
+        "report",
         "--out",
         str(out),
         "--m",
@@ -512,34 +515,19 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path, args):
     assert not (tmp_path / "r").exists()
 
 
-def test_cli_report_on_an_sph_scene_compares_with_the_cfl_rule(tmp_path):
+@pytest.mark.slow
+def test_cli_report_on_an_sph_scene_compares_with_the_cfl_rule(shared_report):
     """examples/sph_column.toml: the CFL table in both indexes, every cell recomputed, and
-    the effective Courant number of the scene's own method among the key numbers."""
+    the effective Courant number of the scene's own method among the key numbers.
+
+    The report is the user guide's (conftest.SPH_REPORT_COMMAND, run once for this and
+    test_readme.py), with -W error: any warning (RuntimeWarning or other) would fail the
+    run, not just print."""
     from dampstab.particles import load_scene
     from dampstab.sph import cfl_comparison
 
     scene_file = REPO / "examples" / "sph_column.toml"
-    out = tmp_path / "r"
-    # -W error: any warning (RuntimeWarning or other) would fail the run, not just print
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-W",
-            "error",
-            "-m",
-            "dampstab",
-            "report",
-            "--out",
-            str(out),
-            "--scene",
-            str(scene_file),
-            "--quick",
-            "--no-workprecision",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    proc, out = shared_report(SPH_REPORT_COMMAND)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
     _, tables = check_report_directory(out)
@@ -679,12 +667,12 @@ def _files(directory: Path) -> dict[str, bytes]:
 
 
 @pytest.mark.slow
-def test_default_report_is_byte_reproducible_and_committed(tmp_path, default_report_run):
+def test_default_report_is_byte_reproducible_and_committed(tmp_path, shared_report):
     """The quick start twice, in two directories: the same bytes, equal to reports/.
 
     The first run is the session's (conftest.py; test_readme.py runs the same command).
     """
-    first, first_out = default_report_run
+    first, first_out = shared_report(DEFAULT_REPORT_COMMAND)
     assert first.returncode == 0, first.stderr
     _run_cli(["--out", "reports"], tmp_path, timeout=1200)
     runs = [_files(first_out), _files(tmp_path / "reports")]
