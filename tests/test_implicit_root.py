@@ -12,6 +12,7 @@ numpy matrices, tests exactly the non-linear path that failed.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -269,6 +270,14 @@ CHAINS_2D = [(6, seed) for seed in (0, 1, 3, 5)] + [(20, seed) for seed in (0, 1
 ]
 
 
+@functools.cache
+def _run_2d_chain(name: str, factor: int, seed: int):
+    """``simulate`` of the 2-D chain over STEPS steps of ``factor`` x the explicit limit; the
+    two tests below read it (the trajectory is never modified)."""
+    h = factor * _explicit_limit()
+    return simulate(_chain_2d(seed), name, h, STEPS * h, raise_on_divergence=False)
+
+
 @pytest.mark.parametrize(("factor", "seed"), CHAINS_2D)
 @pytest.mark.parametrize("name", IMPLICIT)
 def test_2d_chain_keeps_its_springs(name, factor, seed):
@@ -281,9 +290,8 @@ def test_2d_chain_keeps_its_springs(name, factor, seed):
     starting state instead. No spring reverses, the lengths stay bounded, the dissipative
     methods do not gain energy and the others only boundedly. The conditionally stable
     newmark_linear (beyond its limit here) may report a divergence, which must say so."""
-    scene = _chain_2d(seed)
     h = factor * _explicit_limit()
-    trajectory = simulate(scene, name, h, STEPS * h, raise_on_divergence=False)
+    trajectory = _run_2d_chain(name, factor, seed)
     orientation, lengths = _orientation_and_lengths(trajectory.x)
     assert orientation.min() > 0
     energy = trajectory.energy
@@ -380,7 +388,8 @@ def test_2d_chain_steps_solve_their_step_equations(name, factor, seed):
         positions.append(problem.positions(integrator.unpack(state)[0]))
     orientation, _ = _orientation_and_lengths(np.array(positions))
     assert orientation.min() > 0
-    trajectory = simulate(scene, name, h, STEPS * h)
+    trajectory = _run_2d_chain(name, factor, seed)
+    assert not trajectory.diverged, trajectory.divergence
     np.testing.assert_allclose(trajectory.x[-1], positions[-1], rtol=0, atol=1e-12)
 
 
