@@ -4,6 +4,7 @@ lists exists, and every number in its tables is recomputed here from the library
 from __future__ import annotations
 
 import base64
+import json
 import math
 import re
 import subprocess
@@ -67,8 +68,23 @@ def close(cell: str, value: complex | float) -> bool:
     return abs(parsed - value) <= RTOL * abs(value) + 1e-300
 
 
+#: the checks of the default systems' and scene's tables already done, by their content: the
+#: quick report's tables are those of the committed one (only its figures are coarser), and
+#: recomputing the same cells twice checks nothing more
+_CHECKED: dict[str, int] = {}
+
+
 def check_tables_against_library(tables: dict[str, list[dict[str, str]]], scene=None) -> int:
     """Recompute every cell; return the number of numeric cells checked."""
+    if scene is not None:
+        return _check_tables_against_library(tables, scene)
+    key = json.dumps(tables, sort_keys=True)
+    if key not in _CHECKED:
+        _CHECKED[key] = _check_tables_against_library(tables)
+    return _CHECKED[key]
+
+
+def _check_tables_against_library(tables: dict[str, list[dict[str, str]]], scene=None) -> int:
     from dampstab.accuracy import analyze_step, max_stable_step
 
     checked = 0
@@ -480,8 +496,6 @@ def test_cli_report_for_one_system_and_a_scene_file(tmp_path):
         "--json",
     )
     assert proc.returncode == 0, proc.stderr
-    import json
-
     info = json.loads(proc.stdout)
     assert all(Path(p).is_file() for p in info["figures"])
     assert all(p.endswith(".svg") for p in info["figures"])
