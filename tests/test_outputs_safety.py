@@ -2,7 +2,10 @@
 
 Every reproduction of the issue is a test here. Each CLI run is a subprocess with an
 address-space limit (``RLIMIT_AS``, 2 GiB) and a timeout, so a regression (reading
-/dev/zero into memory, blocking on a FIFO) fails instead of hanging the suite.
+/dev/zero into memory, blocking on a FIFO) fails instead of hanging the suite -- except
+the few successful reports whose written files are all that is checked (a report at a
+repository root with --force, with ``..`` in --out, over a report without manifest):
+those run in-process (tests/_cli.py), each about 1 s less than its process.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import time
 from pathlib import Path
 
 import pytest
+from _cli import run_main
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -245,6 +249,10 @@ def _report(
     return run_cli("report", "--out", out, *REPORT_ARGS, *system, *extra, cwd=cwd)
 
 
+def _report_in_process(out: str | Path, system: list[str], *extra: str):
+    return run_main("report", "--out", out, *REPORT_ARGS, *system, *extra)
+
+
 @pytest.fixture(scope="module")
 def report_versions(tmp_path_factory) -> tuple[dict[str, bytes], dict[str, bytes]]:
     """The old and the new report, each written whole (the report bytes are deterministic)."""
@@ -415,14 +423,14 @@ def test_report_at_a_repository_root_refuses_a_foreign_index(tmp_path):
     one_error_line(proc, "index.md", "not written by dampstab", "--force")
     assert (repo / "index.md").read_text() == "# my project\n"
     assert sorted(p.name for p in repo.iterdir()) == [".git", "README.md", "index.md"]
-    proc = _report(repo, OLD_SYSTEM, repo, "--force")
+    proc = _report_in_process(repo, OLD_SYSTEM, "--force")
     assert proc.returncode == 0, proc.stderr
     assert "dampstab" in (repo / "index.md").read_text()
     assert (repo / "README.md").read_text() == "readme\n"
     assert (repo / ".git").is_dir()
     no_temporaries(repo)
     # now the report is dampstab's own: rewriting needs no --force
-    assert _report(repo, NEW_SYSTEM, repo).returncode == 0
+    assert _report_in_process(repo, NEW_SYSTEM).returncode == 0
 
 
 def test_write_report_refuses_a_foreign_figure_and_a_directory_in_the_way(tmp_path):
@@ -445,7 +453,7 @@ def test_a_previous_report_without_manifest_is_recognized(tmp_path, report_versi
     for name, data in old.items():
         if name != rep.MANIFEST_NAME:  # as written before the manifest existed
             (out / name).write_bytes(data)
-    proc = _report(out, NEW_SYSTEM, tmp_path)
+    proc = _report_in_process(out, NEW_SYSTEM)
     assert proc.returncode == 0, proc.stderr
 
 
@@ -462,9 +470,10 @@ def test_stale_figures_of_the_old_report_go_foreign_files_stay(tmp_path):
     )
 
 
-def test_report_out_with_dotdot_leaves_no_stray_directory(tmp_path):
+def test_report_out_with_dotdot_leaves_no_stray_directory(tmp_path, monkeypatch):
     (tmp_path / "a").mkdir()
-    proc = _report("a/x/../dotdot", OLD_SYSTEM, tmp_path)
+    monkeypatch.chdir(tmp_path)
+    proc = _report_in_process("a/x/../dotdot", OLD_SYSTEM)
     assert proc.returncode == 0, proc.stderr
     assert sorted(p.name for p in (tmp_path / "a").iterdir()) == ["dotdot"]
     assert (tmp_path / "a" / "dotdot" / "index.md").is_file()
