@@ -59,3 +59,11 @@ def _replaced_stdin(stream: io.TextIOWrapper):
         yield
     finally:
         sys.stdin = saved
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time a running process has used so far (Linux /proc): how far a
+    child got, whatever the machine's load (a wall-clock sleep is not)."""
+    with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")

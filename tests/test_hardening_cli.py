@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _cli import cpu_seconds
 from _scenes import CHAIN
 
 DRIVER = textwrap.dedent(
@@ -338,12 +339,6 @@ def test_diverging_simulation_exits_3_with_its_diagnosis_and_a_finite_partial_fi
     assert not [p for p in os.listdir(tmp_path) if p.endswith(".tmp")]
 
 
-def _cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a running process so far (Linux /proc)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupted_simulate_keeps_a_previous_output_intact(tmp_path, sig):
     scene = tmp_path / "chain.toml"
@@ -378,7 +373,7 @@ def test_interrupted_simulate_keeps_a_previous_output_intact(tmp_path, sig):
     # interrupt: after 1 s of its CPU time, however loaded the machine (a fixed sleep of 3 s
     # was 3 s of stepping)
     deadline = time.monotonic() + 60
-    while proc.poll() is None and time.monotonic() < deadline and _cpu_seconds(proc.pid) < 1.0:
+    while proc.poll() is None and time.monotonic() < deadline and cpu_seconds(proc.pid) < 1.0:
         time.sleep(0.02)
     assert proc.poll() is None, proc.communicate()
     proc.send_signal(sig)

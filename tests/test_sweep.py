@@ -24,7 +24,7 @@ pd = pytest.importorskip("pandas")
 pytest.importorskip("dask")
 pytest.importorskip("distributed")
 
-from _cli import run_main  # noqa: E402
+from _cli import cpu_seconds, run_main  # noqa: E402
 
 import dampstab  # noqa: E402
 from dampstab._validation import DampstabError, InvalidParameterError  # noqa: E402
@@ -532,7 +532,11 @@ def test_cli_sigint_exits_130_with_one_line_and_keeps_the_finished_rows(tmp_path
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(6.0)
+    # after 3 s of its CPU (the imports take about 1 s; about 100 of the 400 points are done
+    # then), however loaded the machine (was: a 6-s sleep, 6 s of sweeping)
+    deadline = time.monotonic() + 60
+    while proc.poll() is None and time.monotonic() < deadline and cpu_seconds(proc.pid) < 3.0:
+        time.sleep(0.02)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
