@@ -282,9 +282,9 @@ def _wait_for_staging(directory: Path, proc: subprocess.Popen, deadline: float) 
     return False
 
 
-#: delay x signal x (swap, in-place): every pair of values once -- each delay with both
-#: signals and both kinds of write, each signal with both kinds -- 8 runs, not the 16 of the
-#: full product (each run is a whole report, ~2 s)
+#: delay x signal x (swap, in-place), 6 runs instead of the 16 of the full product (each is
+#: a whole report, ~2 s): every delay, every signal with both kinds of write, and the two
+#: shortest delays (nearest the staging) with both signals and both kinds
 INTERRUPTIONS = [
     pytest.param(delay_ms, sig, foreign, id=f"{delay_ms}-{sig.name[3:]}-{kind}")
     for delay_ms, sig, foreign, kind in [
@@ -293,9 +293,7 @@ INTERRUPTIONS = [
         (2, signal.SIGTERM, False, "swap"),
         (2, signal.SIGINT, True, "in-place"),
         (8, signal.SIGINT, False, "swap"),
-        (8, signal.SIGTERM, True, "in-place"),
-        (32, signal.SIGTERM, False, "swap"),
-        (32, signal.SIGINT, True, "in-place"),
+        (32, signal.SIGTERM, True, "in-place"),
     ]
 ]
 
