@@ -193,15 +193,16 @@ def test_history_methods_match_the_fixed_run_when_the_step_never_changes(method)
     np.testing.assert_allclose(auto.v, fixed.v, rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize(
-    "method", [pytest.param("bdf2", marks=pytest.mark.slow), "hht", "generalized_alpha"]
-)
+@pytest.mark.parametrize("method", ["bdf2", "hht", "generalized_alpha"])
 def test_history_methods_restart_consistently_when_the_step_changes(method):
     scene = pendulum_chain()
-    reference = reference_solution(scene, 2.0)
+    # BDF2 over 1 s (it steps ~150 times at 1e-5 there, changing the step ~150 times; ~500
+    # over 2 s)
+    duration = 1.0 if method == "bdf2" else 2.0
+    reference = reference_solution(scene, duration)
     errors = []
     for tol in (1e-3, 1e-5):
-        trajectory = simulate(scene, method, dt="auto", duration=2.0, tol=tol)
+        trajectory = simulate(scene, method, dt="auto", duration=duration, tol=tol)
         assert len(set(trajectory.steps_dt.tolist())) > 3  # the step did change
         errors.append(float(np.max(np.abs(trajectory.x[-1] - reference))))
     # BDF2 restarts with backward Euler on every change: first order in the step
