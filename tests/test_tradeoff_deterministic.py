@@ -1,9 +1,10 @@
 """Issue 19: the trade-off is deterministic (no clock decides) and its scene prediction is exact.
 
-* Determinism: the same trade-off runs in three subprocesses, two of them with
-  ``time.perf_counter``, ``time.monotonic`` and ``time.time`` replaced (before dampstab is
-  imported) by clocks that jump at random; the candidates (everything but the wall-time
-  columns) and the recommendation of the ``--json`` documents must be identical.
+* Determinism: the same trade-off runs three times, in-process with the real clocks
+  (tests/_cli.py) and in two subprocesses with ``time.perf_counter``, ``time.monotonic``
+  and ``time.time`` replaced (before dampstab is imported) by clocks that jump at random;
+  the candidates (everything but the wall-time columns) and the recommendation of the
+  ``--json`` documents must be identical.
 * Exactness: on an affine scene with non-modal damping the predicted error equals the
   error of the method's linear recurrence written out here against the exact solution
   from ``scipy.integrate.solve_ivp`` at tight tolerances (both independent of dampstab's
@@ -20,6 +21,7 @@ import textwrap
 import numpy as np
 import pytest
 import scipy.integrate
+from _cli import run_main
 
 from dampstab.particles import AnchorSprings, Gravity, Scene, Springs
 from dampstab.workprecision import tradeoff
@@ -55,9 +57,14 @@ CLOCK_FIELDS = ("seconds_per_simulated_second",)
 
 
 def run_tradeoff(args: list[str], seed: int | None) -> dict:
-    code = (NOISY_CLOCK.format(seed=seed) if seed is not None else "") + RUN
-    proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
-                          timeout=600)
+    """``dampstab tradeoff *args --json``: in-process with the real clocks (``seed`` None),
+    else in a subprocess whose clocks jump at random (seeded) from before the imports."""
+    if seed is None:
+        proc = run_main("tradeoff", *args)
+    else:
+        code = NOISY_CLOCK.format(seed=seed) + RUN
+        proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True,
+                              text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout)
 
