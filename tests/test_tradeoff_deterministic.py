@@ -63,8 +63,9 @@ def run_tradeoff(args: list[str], seed: int | None) -> dict:
         proc = run_main("tradeoff", *args)
     else:
         code = NOISY_CLOCK.format(seed=seed) + RUN
-        proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True,
-                              text=True, timeout=600)
+        proc = subprocess.run(
+            [sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=600
+        )
     assert proc.returncode == 0, proc.stderr
     return json.loads(proc.stdout)
 
@@ -96,11 +97,28 @@ def cloth_file(tmp_path) -> str:
 @pytest.mark.parametrize("kind", ["linear", "scene"])
 def test_the_same_tradeoff_under_noisy_clocks_gives_the_same_answer(tmp_path, kind):
     if kind == "linear":
-        args = ["--ax", "-4", "--av", "-0.4", "--tol", "1e-4", "--methods",
-                "rk4,verlet,trapezoidal,newmark_linear", "--json"]
+        args = [
+            "--ax",
+            "-4",
+            "--av",
+            "-0.4",
+            "--tol",
+            "1e-4",
+            "--methods",
+            "rk4,verlet,trapezoidal,newmark_linear",
+            "--json",
+        ]
     else:
-        args = [cloth_file(tmp_path), "--tol", "1e-3", "--duration", "4", "--methods",
-                "rk4,heun,verlet,trapezoidal", "--json"]
+        args = [
+            cloth_file(tmp_path),
+            "--tol",
+            "1e-3",
+            "--duration",
+            "4",
+            "--methods",
+            "rk4,heun,verlet,trapezoidal",
+            "--json",
+        ]
     docs = [run_tradeoff(args, seed) for seed in (None, 1, 2)]
     plain, *noisy = (without_clock(d) for d in docs)
     assert plain["recommended"] is not None, plain["reason"]
@@ -112,8 +130,9 @@ def test_the_same_tradeoff_under_noisy_clocks_gives_the_same_answer(tmp_path, ki
 
 def test_library_and_cli_agree(tmp_path):
     path = cloth_file(tmp_path)
-    doc = run_tradeoff([path, "--tol", "1e-3", "--duration", "4", "--methods",
-                        "rk4,heun,verlet", "--json"], None)
+    doc = run_tradeoff(
+        [path, "--tol", "1e-3", "--duration", "4", "--methods", "rk4,heun,verlet", "--json"], None
+    )
     result = tradeoff(path, tol=1e-3, duration=4.0, methods=["rk4", "heun", "verlet"])
     rec = result.recommended
     assert (rec.method, rec.steps) == (doc["recommended"]["method"], doc["recommended"]["steps"])
@@ -134,8 +153,9 @@ def affine_non_modal_scene():
     masses = np.array([1.0, 2.0, 1.5])
     springs = Springs([[0, 1], [1, 2]], k=[3.0, 5.0], rest_length=0.0, c=[0.1, 0.0])
     anchors = AnchorSprings([0, 2], [0.0], k=[2.0, 4.0], c=[0.6, 0.0])
-    scene = Scene(positions, masses, [springs, anchors, Gravity(np.array([-1.0]))],
-                  velocities=velocities)
+    scene = Scene(
+        positions, masses, [springs, anchors, Gravity(np.array([-1.0]))], velocities=velocities
+    )
     return scene, positions.ravel(), velocities.ravel(), masses
 
 
@@ -180,10 +200,13 @@ def rk4_positions(a_x, a_v, b, q0, u0, dt, steps):
     return np.array(out)
 
 
-@pytest.mark.parametrize("method, recurrence", [("central_difference", velocity_verlet_positions),
-                                                ("rk4", rk4_positions)])
-def test_non_modal_affine_scene_prediction_equals_the_recurrence_against_solve_ivp(method,
-                                                                                  recurrence):
+@pytest.mark.parametrize(
+    "method, recurrence",
+    [("central_difference", velocity_verlet_positions), ("rk4", rk4_positions)],
+)
+def test_non_modal_affine_scene_prediction_equals_the_recurrence_against_solve_ivp(
+    method, recurrence
+):
     scene, *_ = affine_non_modal_scene()
     duration, dt = 6.0, 6.0 / 48
     result = tradeoff(scene, methods=[method], steps=[dt], duration=duration)
@@ -194,9 +217,16 @@ def test_non_modal_affine_scene_prediction_equals_the_recurrence_against_solve_i
     jac = np.block([[np.zeros((n, n)), np.eye(n)], [a_x, a_v]])
     force = np.concatenate([np.zeros(n), b])
     fine = np.linspace(0.0, duration, 8193)
-    exact = scipy.integrate.solve_ivp(lambda t, z: jac @ z + force, (0.0, duration),
-                                      np.concatenate([q0, u0]), method="DOP853", rtol=1e-13,
-                                      atol=1e-13, t_eval=fine, dense_output=True)
+    exact = scipy.integrate.solve_ivp(
+        lambda t, z: jac @ z + force,
+        (0.0, duration),
+        np.concatenate([q0, u0]),
+        method="DOP853",
+        rtol=1e-13,
+        atol=1e-13,
+        t_eval=fine,
+        dense_output=True,
+    )
     scale = np.max(np.abs(exact.y[:n].T - q0))  # 1-D: |.| per particle
     t = dt * np.arange(cand.steps + 1)
     numeric = recurrence(a_x, a_v, b, q0, u0, dt, cand.steps)
