@@ -10,12 +10,12 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 
 import numpy as np
 import pytest
 import scipy.integrate
 import scipy.linalg
+from _forked import run_forked
 
 from dampstab._validation import InvalidParameterError
 from dampstab.particles import AnchorSprings, Scene, simulate
@@ -290,13 +290,8 @@ k = [1.0, 9.0]
 
 
 def cli(*args: str, cwd) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "dampstab", "simulate", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=120,
-    )
+    """As a process (forked from a started interpreter: tests/_forked.py)."""
+    return run_forked("simulate", *args, cwd=cwd)
 
 
 def test_cli_defaults_and_json_fields(tmp_path):

@@ -1,6 +1,7 @@
 """``dampstab classify``: single systems, force laws and a valid CSV in-process
-(tests/_cli.py); the CSVs with bad lines and every bad-input path through a subprocess
-(the exit status and the stderr lines of the real process)."""
+(tests/_cli.py); the CSVs with bad lines and every bad-input path as processes (the exit
+status and the stderr lines of the real process; forked from a started interpreter,
+tests/_forked.py), python -m against the console script as fresh ones."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import sys
 
 import pytest
 from _cli import run_main
+from _forked import run_forked
 
 from dampstab import classify, eigenvalues
 
@@ -20,13 +22,8 @@ def inproc(*args: str, stdin: str = "") -> subprocess.CompletedProcess[str]:
 
 
 def run(*args: str, stdin: str | None = None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "dampstab", "classify", *args],
-        input=stdin,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    """``dampstab classify`` as a process (forked from a started interpreter: _forked.py)."""
+    return run_forked("classify", *args, stdin=stdin)
 
 
 def assert_one_line_error(proc: subprocess.CompletedProcess[str], *needles: str) -> None:
@@ -173,6 +170,10 @@ def test_python_m_and_console_script_agree():
     a = subprocess.run(
         [exe, "classify", "--ax", "-1", "--av", "-1", "--json"], capture_output=True, text=True
     )
-    b = run("--ax", "-1", "--av", "-1", "--json")
+    b = subprocess.run(  # a fresh `python -m dampstab`, as the console script is
+        [sys.executable, "-m", "dampstab", "classify", "--ax", "-1", "--av", "-1", "--json"],
+        capture_output=True,
+        text=True,
+    )
     assert a.returncode == b.returncode == 0
     assert json.loads(a.stdout) == json.loads(b.stdout)

@@ -1,17 +1,18 @@
 """``dampstab scene``: JSON keys, text summary (in-process, tests/_cli.py), every bad-input
-path (through a subprocess: the exit status and the one line of the real process)."""
+path (as a process, forked from a started interpreter, tests/_forked.py: the exit status and
+the one line of the real process)."""
 
 from __future__ import annotations
 
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from _cli import run_main
+from _forked import run_forked
 
 from dampstab import integrators
 from dampstab.accuracy import max_stable_step
@@ -39,12 +40,8 @@ def run(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def run_process(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "dampstab", "scene", *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    """As a process (forked from a started interpreter: tests/_forked.py)."""
+    return run_forked("scene", *args, timeout=300)
 
 
 def scene_file(tmp_path: Path, text: str = CHAIN, name: str = "scene.toml") -> Path:

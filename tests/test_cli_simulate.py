@@ -1,5 +1,6 @@
-"""``dampstab simulate``: output (in-process, tests/_cli.py) and, through a subprocess,
-exit codes, bad input and interrupts of the real process."""
+"""``dampstab simulate``: output (in-process, tests/_cli.py) and, as processes, exit codes
+and bad input (forked from a started interpreter, tests/_forked.py) and interrupts (fresh
+subprocesses)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _cli import run_main
+from _forked import run_forked
 from _scenes import CHAIN
 
 from dampstab.particles import load_scene, simulate
@@ -28,13 +30,8 @@ def scene_file(tmp_path: Path, text: str = CHAIN, name: str = "scene.toml") -> P
 
 
 def run(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "dampstab", "simulate", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        cwd=cwd,
-    )
+    """As a process (forked from a started interpreter: tests/_forked.py)."""
+    return run_forked("simulate", *args, cwd=cwd)
 
 
 def assert_one_line_error(proc: subprocess.CompletedProcess[str], *needles: str) -> None:

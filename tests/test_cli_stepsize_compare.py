@@ -1,24 +1,24 @@
 """The ``stepsize`` and ``compare`` sub-commands: their tables and JSON in-process
-(tests/_cli.py; test_readme.py runs the same commands as subprocesses), bad input as a user
-runs them (subprocess: the exit status and the one line of the real process)."""
+(tests/_cli.py; test_readme.py runs the same commands as processes), bad input as a user
+runs them (a process forked from a started interpreter, tests/_forked.py: the exit status
+and the one line of the real process)."""
 
 from __future__ import annotations
 
 import json
 import math
 import subprocess
-import sys
 
 import pytest
 from _cli import run_main
+from _forked import run_forked
 
 from dampstab.integrators import METHODS
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "dampstab", *args], capture_output=True, text=True, timeout=120
-    )
+    """As a process (forked from a started interpreter: tests/_forked.py)."""
+    return run_forked(*args)
 
 
 def test_stepsize_table_and_json():

@@ -1,18 +1,19 @@
 """``dampstab tradeoff``: table, --json, recommendation (in-process, tests/_cli.py) and bad
-input (through a subprocess: the exit status and the one line of the real process)."""
+input (as a process, forked from a started interpreter, tests/_forked.py: the exit status
+and the one line of the real process)."""
 
 from __future__ import annotations
 
 import json
 import math
 import subprocess
-import sys
 import textwrap
 
 import numpy as np
 import pytest
 import scipy.linalg
 from _cli import run_main
+from _forked import run_forked
 
 QUICK = ["--repeats", "1", "--max-steps", "512"]
 
@@ -22,12 +23,8 @@ def run(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def run_process(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "dampstab", "tradeoff", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
+    """As a process (forked from a started interpreter: tests/_forked.py)."""
+    return run_forked("tradeoff", *args, timeout=timeout)
 
 
 def assert_one_line_error(proc: subprocess.CompletedProcess[str], *fragments: str) -> None:

@@ -4,6 +4,10 @@ the guide pages' in the order of the guide, one namespace) and every ``$ command
 
 A console line may end with ``# exit N`` to state its expected exit status (default 0).
 Everything runs in a temporary directory where ``examples/`` points at the repository's.
+A ``dampstab`` line runs as ``python -m dampstab`` in a process forked from a started
+interpreter (tests/_forked.py: the process's exit status and stderr, without paying the
+imports each time), a pipeline through the shell, and the report commands that
+test_report.py checks too once per session (conftest.shared_report).
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from _forked import run_forked
 from conftest import SHARED_REPORT_COMMANDS
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -92,9 +97,8 @@ def test_console_examples_run(workdir, request, command, expected):
     if command in SHARED_REPORT_COMMANDS:
         # run once for this and test_report.py (conftest.py; with -W error: stricter)
         proc, _ = request.getfixturevalue("shared_report")(command)
-    elif argv[0] == "dampstab":
-        argv = [sys.executable, "-m", "dampstab", *argv[1:]]
-        proc = subprocess.run(argv, capture_output=True, text=True, timeout=600)
+    elif argv[0] == "dampstab":  # a process forked from a started interpreter (_forked.py)
+        proc = run_forked(*argv[1:], timeout=600)
     else:  # a pipeline such as printf ... | dampstab ...
         shell_cmd = command.replace("dampstab ", f"{shlex.quote(sys.executable)} -m dampstab ")
         proc = subprocess.run(

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _cli import run_main
+from _forked import run_forked
 from conftest import DEFAULT_REPORT_COMMAND, SPH_REPORT_COMMAND
 
 from dampstab import report as rep
@@ -443,13 +444,8 @@ def test_format_number_round_trip(value):
 
 
 def _cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "dampstab", "report", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        timeout=300,
-    )
+    """As a process (forked from a started interpreter: tests/_forked.py)."""
+    return run_forked("report", *args, cwd=cwd, timeout=300)
 
 
 SCENE_TOML = """

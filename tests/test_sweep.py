@@ -25,6 +25,7 @@ pytest.importorskip("dask")
 pytest.importorskip("distributed")
 
 from _cli import cpu_seconds, run_main  # noqa: E402
+from _forked import run_forked  # noqa: E402
 
 import dampstab  # noqa: E402
 from dampstab._validation import DampstabError, InvalidParameterError  # noqa: E402
@@ -389,6 +390,10 @@ def scene_file(tmp_path: Path, scene: Scene | None = None) -> Path:
 
 
 def cli(*args: str, timeout: float = 120, **env: str) -> subprocess.CompletedProcess[str]:
+    """As a process: forked from a started interpreter (tests/_forked.py), or a fresh one when
+    ``env`` sets variables (dask reads its configuration when it is imported)."""
+    if not env:
+        return run_forked("sweep", *args, timeout=timeout)
     return subprocess.run(
         [sys.executable, "-m", "dampstab", "sweep", *args],
         capture_output=True,

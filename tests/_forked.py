@@ -1,0 +1,199 @@
+"""``python -m dampstab ARGS`` as a real process, forked from an interpreter that has imported.
+
+A command-line test that is about the process -- its exit status, what it writes on its
+own stderr, that it ends without a traceback -- needs a process of its own; it does not
+need to pay Python's start and the imports (numpy, scipy, sympy, matplotlib, pandas, the
+symbolic derivation of the methods' stability functions: 0.2 to 2 s a process) every time.
+:func:`run_forked` asks one server process, started once per session, to ``fork()``; the
+child sets its working directory, environment and standard streams (fresh files: stdin
+from a file or /dev/null, stdout and stderr to files), then runs ``dampstab/__main__.py``
+as ``python -m dampstab`` does (``runpy``, ``sys.argv[0]`` the module's file), and ends as
+any interpreter does (``SystemExit``: the exit status; an uncaught exception: its
+traceback on fd 2 and status 1; then the interpreter's shutdown). Its status is the
+``waitpid`` status (negative: killed by that signal), as :mod:`subprocess` reports it.
+
+What the fork does not repeat is the import of modules the server imported: their
+import-time output is checked once (the server's start must print nothing, under Python's
+default warning filters), and an environment variable read at import time is the
+server's. So the tests of import-time behaviour (an interrupt during the imports, which
+modules a command loads, the console script, ``DAMPSTAB_DISABLE_NUMBA``), of signals and of
+resource limits keep ``subprocess`` and a fresh interpreter.
+"""
+
+from __future__ import annotations
+
+import atexit
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import textwrap
+from collections.abc import Sequence
+
+_SERVER = textwrap.dedent(
+    r"""
+    import json, os, runpy, signal, sys, time
+
+    # the server's own start: anything printed here would be what every child skipped
+    request_out = os.fdopen(os.dup(1), "w")
+    log = os.open(sys.argv[1], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    os.dup2(log, 1)
+    os.dup2(log, 2)
+
+    import numpy, scipy.sparse, scipy.linalg
+    import dampstab, dampstab.cli, dampstab.particles, dampstab.accuracy, dampstab.regimes
+    import dampstab.workprecision, dampstab.report
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot
+    import dampstab.plots
+    try:
+        import pandas, dask, dampstab.sweep
+    except ImportError:
+        pass
+    from dampstab.integrators import METHODS
+    for _name in METHODS:  # the symbolic derivations (cached per process)
+        dampstab.accuracy.analyze_step(_name, 0.1, -1.0, -0.1)
+    dampstab.cli.build_parser()
+    sys.stdout.flush()
+    sys.stderr.flush()
+
+    MAIN = os.path.join(os.path.dirname(dampstab.__file__), "__main__.py")
+
+
+    def child(request):
+        fd = os.open(request["stdin"] or os.devnull, os.O_RDONLY)
+        os.dup2(fd, 0)
+        os.close(fd)
+        for number, path in ((1, request["stdout"]), (2, request["stderr"])):
+            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            os.dup2(fd, number)
+            os.close(fd)
+        os.close(log)
+        request_out.close()
+        # sys.stdout and sys.stderr write to fds 1 and 2 as they did (flushed before the fork;
+        # line-buffered stderr, block-buffered stdout, as for files); a fresh stdin reader (the
+        # requests' one stays open on fd 0 and closes it at exit)
+        sys.stdin = open(0, encoding=sys.stdout.encoding, closefd=False)
+        os.chdir(request["cwd"])
+        os.environ.clear()
+        os.environ.update(request["env"])
+        sys.argv = [MAIN, *request["argv"]]
+        runpy.run_module("dampstab", run_name="__main__", alter_sys=True)
+        raise SystemExit(0)
+
+
+    def wait(pid, timeout):
+        deadline = time.monotonic() + timeout
+        while True:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                return os.waitstatus_to_exitcode(status)
+            if time.monotonic() > deadline:
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+                return None
+            time.sleep(0.002)
+
+
+    import gc
+    gc.freeze()  # the children's collections (and their exit) skip the server's objects
+    request_out.write(json.dumps({"ready": True}) + "\n")
+    request_out.flush()
+    for line in sys.stdin:
+        request = json.loads(line)
+        pid = os.fork()
+        if pid == 0:
+            child(request)  # raises SystemExit in the child: its interpreter ends there
+        request_out.write(json.dumps({"status": wait(pid, request["timeout"])}) + "\n")
+        request_out.flush()
+    """
+)
+
+
+class _Server:
+    def __init__(self) -> None:
+        self.dir = tempfile.mkdtemp(prefix="dampstab-forked-")
+        self.log = os.path.join(self.dir, "server.log")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", _SERVER, self.log],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        reply = self.proc.stdout.readline()
+        with open(self.log, encoding="utf-8", errors="replace") as fh:
+            printed = fh.read()
+        assert reply and json.loads(reply) == {"ready": True}, printed
+        # import-time output (a warning of dampstab or of what it imports) that the children
+        # would not repeat: there is none
+        assert printed == "", printed
+        self.count = 0
+
+    def run(
+        self, argv: Sequence[str], cwd: str, env: dict[str, str], stdin: str | None, timeout: float
+    ) -> tuple[int | None, str, str]:
+        self.count += 1
+        base = os.path.join(self.dir, str(self.count))
+        stdin_path = None
+        if stdin is not None:
+            stdin_path = base + ".in"
+            with open(stdin_path, "w", encoding="utf-8") as fh:
+                fh.write(stdin)
+        request = {
+            "argv": list(argv),
+            "cwd": cwd,
+            "env": env,
+            "stdin": stdin_path,
+            "stdout": base + ".out",
+            "stderr": base + ".err",
+            "timeout": timeout,
+        }
+        self.proc.stdin.write(json.dumps(request) + "\n")
+        self.proc.stdin.flush()
+        reply = json.loads(self.proc.stdout.readline())
+        outputs = []
+        for path in (request["stdout"], request["stderr"]):
+            with open(path, encoding="utf-8", errors="replace", newline=None) as fh:
+                outputs.append(fh.read())
+            os.unlink(path)
+        if stdin_path is not None:
+            os.unlink(stdin_path)
+        return reply["status"], outputs[0], outputs[1]
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.stdin.close()
+            self.proc.wait(timeout=30)
+
+
+_server: list[_Server] = []
+
+
+def _the_server() -> _Server:
+    if not _server:
+        _server.append(_Server())
+        atexit.register(_server[0].close)
+    return _server[0]
+
+
+def run_forked(
+    *argv: str | os.PathLike[str],
+    cwd: str | os.PathLike[str] | None = None,
+    stdin: str | None = None,
+    timeout: float = 120,
+) -> subprocess.CompletedProcess[str]:
+    """``python -m dampstab *argv`` in a forked process (see the module's docstring)."""
+    args = [os.fspath(a) for a in argv]
+    status, out, err = _the_server().run(
+        args,
+        os.fspath(cwd) if cwd is not None else os.getcwd(),
+        dict(os.environ),
+        stdin,
+        timeout,
+    )
+    command = [sys.executable, "-m", "dampstab", *args]
+    if status is None:
+        raise subprocess.TimeoutExpired(command, timeout, out, err)
+    return subprocess.CompletedProcess(command, status, out, err)
