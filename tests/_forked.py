@@ -112,6 +112,9 @@ _SERVER = textwrap.dedent(
 )
 
 
+_FONT_CACHE = "Matplotlib is building the font cache"
+
+
 class _Server:
     def __init__(self) -> None:
         self.dir = tempfile.mkdtemp(prefix="dampstab-forked-")
@@ -127,8 +130,10 @@ class _Server:
             printed = fh.read()
         assert reply and json.loads(reply) == {"ready": True}, printed
         # import-time output (a warning of dampstab or of what it imports) that the children
-        # would not repeat: there is none
-        assert printed == "", printed
+        # would not repeat: there is none (but for matplotlib's one-time note on a machine
+        # where it has never run)
+        lines = [line for line in printed.splitlines() if not line.startswith(_FONT_CACHE)]
+        assert lines == [], printed
         self.count = 0
 
     def run(
