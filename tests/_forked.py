@@ -5,19 +5,20 @@ own stderr, that it ends without a traceback -- needs a process of its own; it d
 need to pay Python's start and the imports (numpy, scipy, sympy, matplotlib, pandas, the
 symbolic derivation of the methods' stability functions: 0.2 to 2 s a process) every time.
 :func:`run_forked` asks one server process, started once per session, to ``fork()``; the
-child sets its working directory, environment and standard streams (fresh files: stdin
-from a file or /dev/null, stdout and stderr to files), then runs ``dampstab/__main__.py``
-as ``python -m dampstab`` does (``runpy``, ``sys.argv[0]`` the module's file), and ends as
-any interpreter does (``SystemExit``: the exit status; an uncaught exception: its
-traceback on fd 2 and status 1; then the interpreter's shutdown). Its status is the
-``waitpid`` status (negative: killed by that signal), as :mod:`subprocess` reports it.
+child sets its working directory, environment, limits and standard streams (stdin from a
+file or /dev/null, stdout and stderr pipes, as :func:`subprocess.run` gives them), then
+runs ``dampstab/__main__.py`` as ``python -m dampstab`` does (``runpy``, ``sys.argv[0]``
+the module's file), and ends as any interpreter does (``SystemExit``: the exit status; an
+uncaught exception: its traceback on fd 2 and status 1; then the interpreter's shutdown).
+Its status is the ``waitpid`` status (negative: killed by that signal), as
+:mod:`subprocess` reports it.
 
 What the fork does not repeat is the import of modules the server imported: their
 import-time output is checked once (the server's start must print nothing, under Python's
 default warning filters), and an environment variable read at import time is the
 server's. So the tests of import-time behaviour (an interrupt during the imports, which
-modules a command loads, the console script, ``DAMPSTAB_DISABLE_NUMBA``), of signals and of
-resource limits keep ``subprocess`` and a fresh interpreter.
+modules a command loads, the console script, ``DAMPSTAB_DISABLE_NUMBA``), of signals sent
+to the process and of ``-W`` options keep ``subprocess`` and a fresh interpreter.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from collections.abc import Sequence
 
 _SERVER = textwrap.dedent(
     r"""
-    import json, os, runpy, signal, sys, time
+    import json, os, resource, runpy, select, signal, sys, time
 
     # the server's own start: anything printed here would be what every child skipped
     request_out = os.fdopen(os.dup(1), "w")
@@ -62,20 +63,22 @@ _SERVER = textwrap.dedent(
     MAIN = os.path.join(os.path.dirname(dampstab.__file__), "__main__.py")
 
 
-    def child(request):
+    def child(request, pipes):
         fd = os.open(request["stdin"] or os.devnull, os.O_RDONLY)
         os.dup2(fd, 0)
         os.close(fd)
-        for number, path in ((1, request["stdout"]), (2, request["stderr"])):
-            fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-            os.dup2(fd, number)
-            os.close(fd)
+        for number, (read, write) in zip((1, 2), pipes):
+            os.dup2(write, number)
+            os.close(write)
+            os.close(read)
         os.close(log)
         request_out.close()
         # sys.stdout and sys.stderr write to fds 1 and 2 as they did (flushed before the fork;
-        # line-buffered stderr, block-buffered stdout, as for files); a fresh stdin reader (the
+        # line-buffered stderr, block-buffered stdout, as for pipes); a fresh stdin reader (the
         # requests' one stays open on fd 0 and closes it at exit)
         sys.stdin = open(0, encoding=sys.stdout.encoding, closefd=False)
+        if request["memory"] is not None:
+            resource.setrlimit(resource.RLIMIT_AS, (request["memory"], request["memory"]))
         os.chdir(request["cwd"])
         os.environ.clear()
         os.environ.update(request["env"])
@@ -84,17 +87,30 @@ _SERVER = textwrap.dedent(
         raise SystemExit(0)
 
 
-    def wait(pid, timeout):
-        deadline = time.monotonic() + timeout
-        while True:
-            done, status = os.waitpid(pid, os.WNOHANG)
-            if done:
-                return os.waitstatus_to_exitcode(status)
-            if time.monotonic() > deadline:
+    def collect(pid, pipes, request):
+        # the child's stdout and stderr (pipes) into their files until both close, then its
+        # status; killed at the timeout (status None)
+        deadline = time.monotonic() + request["timeout"]
+        files = {}
+        for (read, write), path in zip(pipes, (request["stdout"], request["stderr"])):
+            os.close(write)
+            files[read] = open(path, "wb")
+        killed = False
+        while files:
+            left = deadline - time.monotonic()
+            if left <= 0 and not killed:
                 os.kill(pid, signal.SIGKILL)
-                os.waitpid(pid, 0)
-                return None
-            time.sleep(0.002)
+                killed = True
+            ready, _, _ = select.select(list(files), [], [], max(left, 0.05))
+            for fd in ready:
+                data = os.read(fd, 1 << 16)
+                if data:
+                    files[fd].write(data)
+                else:
+                    files.pop(fd).close()
+                    os.close(fd)
+        status = os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
+        return None if killed else status
 
 
     import gc
@@ -103,10 +119,11 @@ _SERVER = textwrap.dedent(
     request_out.flush()
     for line in sys.stdin:
         request = json.loads(line)
+        pipes = [os.pipe(), os.pipe()]
         pid = os.fork()
         if pid == 0:
-            child(request)  # raises SystemExit in the child: its interpreter ends there
-        request_out.write(json.dumps({"status": wait(pid, request["timeout"])}) + "\n")
+            child(request, pipes)  # raises SystemExit in the child: its interpreter ends there
+        request_out.write(json.dumps({"status": collect(pid, pipes, request)}) + "\n")
         request_out.flush()
     """
 )
@@ -137,7 +154,14 @@ class _Server:
         self.count = 0
 
     def run(
-        self, argv: Sequence[str], cwd: str, env: dict[str, str], stdin: str | None, timeout: float
+        self,
+        argv: Sequence[str],
+        cwd: str,
+        env: dict[str, str],
+        stdin: str | None,
+        stdin_file: str | None,
+        memory: int | None,
+        timeout: float,
     ) -> tuple[int | None, str, str]:
         self.count += 1
         base = os.path.join(self.dir, str(self.count))
@@ -150,7 +174,8 @@ class _Server:
             "argv": list(argv),
             "cwd": cwd,
             "env": env,
-            "stdin": stdin_path,
+            "stdin": stdin_path or stdin_file,
+            "memory": memory,
             "stdout": base + ".out",
             "stderr": base + ".err",
             "timeout": timeout,
@@ -187,15 +212,25 @@ def run_forked(
     *argv: str | os.PathLike[str],
     cwd: str | os.PathLike[str] | None = None,
     stdin: str | None = None,
+    stdin_file: str | os.PathLike[str] | None = None,
+    env: dict[str, str] | None = None,
+    memory: int | None = None,
     timeout: float = 120,
 ) -> subprocess.CompletedProcess[str]:
-    """``python -m dampstab *argv`` in a forked process (see the module's docstring)."""
+    """``python -m dampstab *argv`` in a forked process (see the module's docstring).
+
+    ``stdin``: the text on its standard input, or ``stdin_file``: the file opened as it
+    (default /dev/null); ``env``: its environment (default this process's); ``memory``: an
+    address-space limit (``RLIMIT_AS``, bytes) set in the child before it runs the command.
+    """
     args = [os.fspath(a) for a in argv]
     status, out, err = _the_server().run(
         args,
         os.fspath(cwd) if cwd is not None else os.getcwd(),
-        dict(os.environ),
+        dict(os.environ if env is None else env),
         stdin,
+        None if stdin_file is None else os.fspath(stdin_file),
+        memory,
         timeout,
     )
     command = [sys.executable, "-m", "dampstab", *args]

@@ -1,9 +1,10 @@
 """Issue 18 ("nothing lost, nothing unbounded"): the report, classify without the JIT, SPH
 with a huge viscosity, and interrupts during the CLI's imports.
 
-Every CLI reproduction runs in a subprocess under an address-space limit (``RLIMIT_AS``,
-2 GiB) and a timeout, so that a regression (a 6 GB trajectory, a hang) fails instead of
-taking the machine down. Most of the report's cases go through its size estimator
+Every CLI reproduction runs in a process under an address-space limit (``RLIMIT_AS``,
+2 GiB) and a timeout (forked from a started interpreter, tests/_forked.py, or a fresh one
+for the imports and the environment), so that a regression (a 6 GB trajectory, a hang)
+fails instead of taking the machine down. Most of the report's cases go through its size estimator
 (:func:`dampstab.report.trajectory_steps`) or one small composition in-process; only a
 few are whole CLI runs.
 """
@@ -24,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _forked import run_forked
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
@@ -51,6 +53,10 @@ def _env(**extra: str) -> dict[str, str]:
 
 
 def run_cli(*args: str | os.PathLike[str], cwd: Path, timeout: float = TIMEOUT, **env: str):
+    """A process under the address-space limit: forked from a started interpreter
+    (tests/_forked.py), or a fresh one when ``env`` sets variables (read at import time)."""
+    if not env:
+        return run_forked(*args, cwd=cwd, env=_env(), memory=MEMORY_LIMIT, timeout=timeout)
     return subprocess.run(
         [sys.executable, "-m", "dampstab", *map(str, args)],
         cwd=cwd,

@@ -1,8 +1,10 @@
 """Issue 18 (part): nothing lost -- safe outputs, bounded reads, no traceback.
 
-Every reproduction of the issue is a test here. Each CLI run is a subprocess with an
+Every reproduction of the issue is a test here. Each CLI run is a process with an
 address-space limit (``RLIMIT_AS``, 2 GiB) and a timeout, so a regression (reading
-/dev/zero into memory, blocking on a FIFO) fails instead of hanging the suite -- except
+/dev/zero into memory, blocking on a FIFO) fails instead of hanging the suite: forked from
+a started interpreter (tests/_forked.py), or a fresh subprocess where signals are sent or
+the imports are timed -- except
 the few successful reports whose written files are all that is checked (a report at a
 repository root with --force, with ``..`` in --out, over a report without manifest):
 those run in-process (tests/_cli.py), each about 1 s less than its process.
@@ -23,6 +25,7 @@ from pathlib import Path
 
 import pytest
 from _cli import run_main
+from _forked import run_forked
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -76,17 +79,12 @@ def _env() -> dict[str, str]:
 
 
 def run_cli(
-    *args: str | os.PathLike[str], cwd: Path, timeout: float = TIMEOUT, stdin=subprocess.DEVNULL
+    *args: str | os.PathLike[str], cwd: Path, timeout: float = TIMEOUT, stdin_file=None
 ) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "dampstab", *map(str, args)],
-        cwd=cwd,
-        stdin=stdin,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        preexec_fn=_limit_memory,
-        env=_env(),
+    """A process under the address-space limit, forked from a started interpreter
+    (tests/_forked.py; stdin /dev/null or ``stdin_file``)."""
+    return run_forked(
+        *args, cwd=cwd, stdin_file=stdin_file, env=_env(), memory=MEMORY_LIMIT, timeout=timeout
     )
 
 
@@ -668,8 +666,7 @@ def test_read_limited_states_the_limit():
 
 
 def test_csv_on_stdin_is_bounded(tmp_path):
-    with open("/dev/zero", "rb") as zero:
-        proc = run_cli("classify", "--csv", "-", cwd=tmp_path, timeout=60, stdin=zero)
+    proc = run_cli("classify", "--csv", "-", cwd=tmp_path, timeout=60, stdin_file="/dev/zero")
     one_error_line(proc, "limit of 256 MiB")
 
 
