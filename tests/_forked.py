@@ -109,8 +109,9 @@ _SERVER = textwrap.dedent(
                 else:
                     files.pop(fd).close()
                     os.close(fd)
-        status = os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
-        return None if killed else status
+        _, status, usage = os.wait4(pid, 0)
+        cpu = usage.ru_utime + usage.ru_stime
+        return (None if killed else os.waitstatus_to_exitcode(status)), cpu
 
 
     import gc
@@ -123,7 +124,8 @@ _SERVER = textwrap.dedent(
         pid = os.fork()
         if pid == 0:
             child(request, pipes)  # raises SystemExit in the child: its interpreter ends there
-        request_out.write(json.dumps({"status": collect(pid, pipes, request)}) + "\n")
+        status, cpu = collect(pid, pipes, request)
+        request_out.write(json.dumps({"status": status, "cpu": cpu}) + "\n")
         request_out.flush()
     """
 )
@@ -152,6 +154,7 @@ class _Server:
         lines = [line for line in printed.splitlines() if not line.startswith(_FONT_CACHE)]
         assert lines == [], printed
         self.count = 0
+        self.cpu = 0.0  # user + system time of the children so far (what a test costs)
 
     def run(
         self,
@@ -190,6 +193,7 @@ class _Server:
             os.unlink(path)
         if stdin_path is not None:
             os.unlink(stdin_path)
+        self.cpu += reply["cpu"]
         return reply["status"], outputs[0], outputs[1]
 
     def close(self) -> None:
