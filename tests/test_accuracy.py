@@ -466,8 +466,11 @@ def _point_by_point_continuation(integrator, p, q, z):
 
 @pytest.mark.parametrize(
     ("name", "params"),
-    [("hht", {"alpha": -0.3}), ("generalized_alpha", {"rho_inf": 0.8}),
-     ("generalized_alpha", {"rho_inf": 0.0})],
+    [
+        ("hht", {"alpha": -0.3}),
+        ("generalized_alpha", {"rho_inf": 0.8}),
+        ("generalized_alpha", {"rho_inf": 0.0}),
+    ],
 )
 def test_vectorized_continuation_equals_point_by_point_reference(name, params):
     """The stacked, sorted continuation gives the roots of the simple per-point loop."""
@@ -511,21 +514,29 @@ def _alpha_family_radius_mp(name, value, omega_h, zeta):
         def poly(z):
             c = (1 - af) * z + af
             stiffness = (1 - gamma + gamma * z) + (z - 1) * (mp.mpf(1) / 2 - beta + beta * z)
-            return (((1 - am) * z + am) * (z - 1) ** 2
-                    - p * c * stiffness
-                    - q * c * (z - 1) * (1 - gamma + gamma * z))
+            return (
+                ((1 - am) * z + am) * (z - 1) ** 2
+                - p * c * stiffness
+                - q * c * (z - 1) * (1 - gamma + gamma * z)
+            )
 
         nodes = [mp.mpf(i) for i in range(4)]
-        coeffs = mp.lu_solve(mp.matrix([[x**k for k in range(3, -1, -1)] for x in nodes]),
-                             mp.matrix([poly(x) for x in nodes]))
+        coeffs = mp.lu_solve(
+            mp.matrix([[x**k for k in range(3, -1, -1)] for x in nodes]),
+            mp.matrix([poly(x) for x in nodes]),
+        )
         roots = mp.polyroots([coeffs[i] for i in range(4)], maxsteps=400, extraprec=400)
         return float(max(abs(r) for r in roots))
 
 
 @pytest.mark.parametrize(
     ("name", "value", "params"),
-    [("generalized_alpha", "0.8", {"rho_inf": 0.8}), ("generalized_alpha", "0.5", {"rho_inf": 0.5}),
-     ("generalized_alpha", "0", {"rho_inf": 0.0}), ("hht", "-0.3", {"alpha": -0.3})],
+    [
+        ("generalized_alpha", "0.8", {"rho_inf": 0.8}),
+        ("generalized_alpha", "0.5", {"rho_inf": 0.5}),
+        ("generalized_alpha", "0", {"rho_inf": 0.0}),
+        ("hht", "-0.3", {"alpha": -0.3}),
+    ],
 )
 @pytest.mark.parametrize("zeta", [0.0, 0.05])
 def test_alpha_family_spectral_radius_at_huge_steps_documented_accuracy(name, value, params, zeta):
@@ -552,8 +563,12 @@ def test_alpha_family_spectral_radius_at_huge_steps_documented_accuracy(name, va
 
 @pytest.mark.parametrize(
     ("name", "params"),
-    [("generalized_alpha", {"rho_inf": 1.0}), ("generalized_alpha", {"rho_inf": 0.0}),
-     ("hht", {"alpha": 0.0}), ("hht", {"alpha": -1.0 / 3.0})],
+    [
+        ("generalized_alpha", {"rho_inf": 1.0}),
+        ("generalized_alpha", {"rho_inf": 0.0}),
+        ("hht", {"alpha": 0.0}),
+        ("hht", {"alpha": -1.0 / 3.0}),
+    ],
 )
 def test_alpha_family_stability_on_the_unit_circle(name, params):
     """k = 3 at the boundary: simple unit-modulus roots are stable, the free system's
@@ -588,8 +603,9 @@ def test_alpha_family_stability_on_the_unit_circle(name, params):
     assert max_stable_step(name, [0.0, 0.0], [0.0, -1.0], **params).tolist() == [0.0, math.inf]
 
 
-@pytest.mark.parametrize(("name", "params"), [("hht", {"alpha": 0.0}),
-                                              ("generalized_alpha", {"rho_inf": 1.0})])
+@pytest.mark.parametrize(
+    ("name", "params"), [("hht", {"alpha": 0.0}), ("generalized_alpha", {"rho_inf": 1.0})]
+)
 def test_alpha_family_without_dissipation_has_the_trapezoidal_principal_roots(name, params):
     """HHT with α = 0 and generalized-α with ρ∞ = 1 have the principal roots
     ``R(λh) = (1 + λh/2)/(1 − λh/2)`` of the trapezoidal rule (their spurious roots 0 and
@@ -634,8 +650,10 @@ def _alpha_family_jury_polynomials(name):
         object.__setattr__(integrator, "rho_inf", s)
     problem = LinearOscillator(-big_p, -big_q)
     one, zero = sp.Integer(1), sp.Integer(0)
-    columns = [integrator.step(problem, tuple(one if i == j else zero for i in range(3)), one)
-               for j in range(3)]
+    columns = [
+        integrator.step(problem, tuple(one if i == j else zero for i in range(3)), one)
+        for j in range(3)
+    ]
     g = sp.Matrix(3, 3, lambda i, j: sp.sympify(columns[j][i]))
     z = sp.Symbol("z")
     numerator, _ = sp.fraction(sp.factor(sp.together(g.charpoly(z).as_expr())))
@@ -677,11 +695,17 @@ def _exact_minimum(sp, polynomial, s, interval):
     return min(poly.eval(c) for c in candidates)
 
 
-@pytest.mark.parametrize(("name", "params"), [
-    ("hht", {"alpha": -0.1}), ("hht", {"alpha": -1.0 / 3.0}), ("hht", {"alpha": 0.0}),
-    ("generalized_alpha", {"rho_inf": 0.8}), ("generalized_alpha", {"rho_inf": 0.0}),
-    ("generalized_alpha", {"rho_inf": 1.0}),
-])
+@pytest.mark.parametrize(
+    ("name", "params"),
+    [
+        ("hht", {"alpha": -0.1}),
+        ("hht", {"alpha": -1.0 / 3.0}),
+        ("hht", {"alpha": 0.0}),
+        ("generalized_alpha", {"rho_inf": 0.8}),
+        ("generalized_alpha", {"rho_inf": 0.0}),
+        ("generalized_alpha", {"rho_inf": 1.0}),
+    ],
+)
 def test_alpha_family_shortcut_agrees_with_the_search_on_random_damped_systems(name, params):
     rng = np.random.default_rng(31)
     n = 60
@@ -702,10 +726,22 @@ def test_alpha_family_shortcut_agrees_with_the_search_on_random_damped_systems(n
 
 
 _EXTREME_SYSTEMS = [
-    (-1.0, -1e160), (-1e300, -1e300), (-1.0, -1e300), (-1e-300, -1e300), (-1e300, -1e-300),
-    (-1e308, 0.0), (-1e308, -1e308), (0.0, -1e308), (0.0, -1e-300), (-1e-300, 0.0),
-    (-1e160, -1e160), (-1e-160, -1e-300), (-1e300, -2e150), (-1e300, -1.9999999999e150),
-    (-1.0, -1e-160), (-1e-308, -1e-300),
+    (-1.0, -1e160),
+    (-1e300, -1e300),
+    (-1.0, -1e300),
+    (-1e-300, -1e300),
+    (-1e300, -1e-300),
+    (-1e308, 0.0),
+    (-1e308, -1e308),
+    (0.0, -1e308),
+    (0.0, -1e-300),
+    (-1e-300, 0.0),
+    (-1e160, -1e160),
+    (-1e-160, -1e-300),
+    (-1e300, -2e150),
+    (-1e300, -1.9999999999e150),
+    (-1.0, -1e-160),
+    (-1e-308, -1e-300),
 ]
 
 
@@ -726,8 +762,11 @@ def _mp_limits(name, a_x, a_v):
             return 4 / (kv + root)
         if name == "symplectic_euler_implicit_damping":
             return (kv + root) / kx if kx > 0 else mpmath.inf
-        beta, gamma = {"central_difference": (0, 0.5), "verlet": (0, 0.5),
-                       "newmark_linear": (mpmath.mpf(1) / 6, 0.5)}[name]
+        beta, gamma = {
+            "central_difference": (0, 0.5),
+            "verlet": (0, 0.5),
+            "newmark_linear": (mpmath.mpf(1) / 6, 0.5),
+        }[name]
         # first positive root of 2 + (1 − 2γ)a_v h + (γ − 2β)a_x h² (γ = ½: no damping term)
         c = (gamma - 2 * beta) * -kx
         return mpmath.sqrt(-2 / c) if c < 0 else mpmath.inf
@@ -735,8 +774,15 @@ def _mp_limits(name, a_x, a_v):
 
 @pytest.mark.parametrize(
     "name",
-    ["forward_euler", "symplectic_euler", "symplectic_euler_x",
-     "symplectic_euler_implicit_damping", "central_difference", "verlet", "newmark_linear"],
+    [
+        "forward_euler",
+        "symplectic_euler",
+        "symplectic_euler_x",
+        "symplectic_euler_implicit_damping",
+        "central_difference",
+        "verlet",
+        "newmark_linear",
+    ],
 )
 def test_closed_forms_at_extreme_scales_match_mpmath(name):
     """Scale-safe closed forms: no overflow of a_v² + 4a_x (forward Euler returned 0 at
@@ -807,8 +853,10 @@ def _mp_step_roots(name, h, a_x, a_v, dps=60, **params):
         hh = mpmath.mpf(h)
         p, q = hh * hh * mpmath.mpf(a_x), hh * mpmath.mpf(a_v)
         problem = LinearOscillator(p, q)
-        columns = [it.step(problem, tuple(one if i == j else zero for i in range(k)), one)
-                   for j in range(k)]
+        columns = [
+            it.step(problem, tuple(one if i == j else zero for i in range(k)), one)
+            for j in range(k)
+        ]
         g = mpmath.matrix(k, k)
         for i in range(k):
             for j in range(k):
@@ -818,8 +866,14 @@ def _mp_step_roots(name, h, a_x, a_v, dps=60, **params):
             return [mpmath.mpc(r) for r in _mp_quadratic(-t, d)]
         else:
             c2 = -(g[0, 0] + g[1, 1] + g[2, 2])
-            c1 = (g[0, 0] * g[1, 1] - g[0, 1] * g[1, 0] + g[0, 0] * g[2, 2] - g[0, 2] * g[2, 0]
-                  + g[1, 1] * g[2, 2] - g[1, 2] * g[2, 1])
+            c1 = (
+                g[0, 0] * g[1, 1]
+                - g[0, 1] * g[1, 0]
+                + g[0, 0] * g[2, 2]
+                - g[0, 2] * g[2, 0]
+                + g[1, 1] * g[2, 2]
+                - g[1, 2] * g[2, 1]
+            )
             c0 = -mpmath.det(g)
             coefficients = [1, c2, c1, c0]
         roots = mpmath.polyroots(coefficients, maxsteps=400, extraprec=2000)
@@ -855,16 +909,30 @@ _K2_AND_R = [n for n in NAMES if n not in ("hht", "generalized_alpha")]
 
 
 @pytest.mark.parametrize("name", _K2_AND_R)
-@pytest.mark.parametrize(("h", "a_x", "a_v"), [(1.0, -1e300, -1e300), (1.0, -1e300, 0.0),
-                                               (1.0, -1.0, -1e300), (1e150, -1.0, -1.0),
-                                               (1.0, -1e-300, -1e-300)])
+@pytest.mark.parametrize(
+    ("h", "a_x", "a_v"),
+    [
+        (1.0, -1e300, -1e300),
+        (1.0, -1e300, 0.0),
+        (1.0, -1.0, -1e300),
+        (1e150, -1.0, -1.0),
+        (1.0, -1e-300, -1e-300),
+    ],
+)
 def test_extreme_scales_give_no_nan_and_match_mpmath(name, h, a_x, a_v):
     """matrix entries of order h²a_x·h a_v overflowed (central difference, Verlet, linear
     acceleration: NaN roots; RK4: R(−1e300) as inf·0 = NaN); now every defined field is
     finite or ±inf and the principal roots match the 60-digit step."""
     r = analyze_step(name, h, a_x, a_v)
-    for field in ("principal", "spectral_radius", "amplitude_error", "phase_error",
-                  "numerical_frequency", "numerical_damping_ratio", "period_error"):
+    for field in (
+        "principal",
+        "spectral_radius",
+        "amplitude_error",
+        "phase_error",
+        "numerical_frequency",
+        "numerical_damping_ratio",
+        "period_error",
+    ):
         assert not np.any(np.isnan(getattr(r, field))), (name, field, getattr(r, field))
     finite = [g for g in r.principal if np.isfinite(g)]
     reference = _mp_step_roots(name, h, a_x, a_v)
@@ -891,8 +959,9 @@ def test_rk4_with_an_overflowing_step_reports_infinite_roots_not_nan():
 
 @pytest.mark.parametrize("name", NAMES)
 @pytest.mark.parametrize("h", [1e-16, 1e-13, 1e-10])
-@pytest.mark.parametrize(("a_x", "a_v"), [(-1.0, -2.0), (-1.0, -10.0), (-1.0, -0.2),
-                                          (-4.0, -4.0 * (1 + 1e-6))])
+@pytest.mark.parametrize(
+    ("a_x", "a_v"), [(-1.0, -2.0), (-1.0, -10.0), (-1.0, -0.2), (-4.0, -4.0 * (1 + 1e-6))]
+)
 def test_tiny_steps_of_damped_systems(name, h, a_x, a_v):
     """g = 1 − O(1e-16) rounded to 1 and read as a defective double root (unstable, "free",
     ζ̄ NaN); from g − 1 the step keeps the exact regime and ζ̄ → ζ."""
@@ -908,9 +977,11 @@ def test_tiny_steps_of_damped_systems(name, h, a_x, a_v):
     if float(np.sqrt(-a_x)) * h <= 1e-15 or int(classify(a_x, a_v)) != Regime.CRITICAL:
         assert int(r.numerical_regime) == int(classify(a_x, a_v)), (name, r.numerical_regime)
     assert float(r.numerical_damping_ratio) == pytest.approx(
-        float(damping_ratio(a_x, a_v)), rel=1e-6)
+        float(damping_ratio(a_x, a_v)), rel=1e-6
+    )
     assert float(r.numerical_frequency) == pytest.approx(
-        float(natural_frequency(a_x, a_v)), rel=1e-6)
+        float(natural_frequency(a_x, a_v)), rel=1e-6
+    )
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -955,14 +1026,17 @@ def _mp_pair_regime(name, h, a_x, a_v, **params):
         return Regime.UNDERDAMPED if disc < 0 else Regime.OVERDAMPED
 
 
-@pytest.mark.parametrize(("name", "params", "omega_h"), [
-    ("hht", {}, np.logspace(-12, -4, 9)),
-    ("generalized_alpha", {}, np.logspace(-12, -4, 9)),
-    ("hht", {"alpha": -1.0 / 3.0}, np.logspace(-12, -2, 6)),
-    ("central_difference", {}, np.logspace(-12, 0, 13)),
-    ("newmark_linear", {}, np.logspace(-12, 0, 7)),
-    ("symplectic_euler", {}, np.logspace(-12, -1, 6)),
-])
+@pytest.mark.parametrize(
+    ("name", "params", "omega_h"),
+    [
+        ("hht", {}, np.logspace(-12, -4, 9)),
+        ("generalized_alpha", {}, np.logspace(-12, -4, 9)),
+        ("hht", {"alpha": -1.0 / 3.0}, np.logspace(-12, -2, 6)),
+        ("central_difference", {}, np.logspace(-12, 0, 13)),
+        ("newmark_linear", {}, np.logspace(-12, 0, 7)),
+        ("symplectic_euler", {}, np.logspace(-12, -1, 6)),
+    ],
+)
 def test_regime_at_critical_damping_matches_the_high_precision_pair(name, params, omega_h):
     """HHT at ζ = 1 read [3 3 5 4 5 3 5 5 5] over ωh = 1e-12 … 1e-4 (LAPACK's near-double
     roots, ~√eps apart); central difference alternated. Now the regime follows the 80-digit

@@ -93,8 +93,9 @@ def test_reproductions_of_unbounded_force_strings_are_refused_quickly():
 
 @st.composite
 def _towers(draw):
-    functions = draw(st.lists(st.sampled_from(["exp", "tanh", "sin", "cosh", "sinh"]),
-                              min_size=7, max_size=12))
+    functions = draw(
+        st.lists(st.sampled_from(["exp", "tanh", "sin", "cosh", "sinh"]), min_size=7, max_size=12)
+    )
     inner = draw(st.sampled_from(["x", "10", "x+v", "1e300*x"]))
     return "-" + "(".join(functions) + "(" + inner + ")" * len(functions) + "*x"
 
@@ -114,8 +115,11 @@ def _big_numbers(draw):
     if kind == "power":
         return f"-{draw(st.integers(2, 99))}**{draw(st.integers(10**4 + 1, 10**12))}*x"
     if kind == "nested":
-        base, e1, e2 = draw(st.integers(2, 9)), draw(st.integers(100, 10**4)), draw(
-            st.integers(100, 10**4))
+        base, e1, e2 = (
+            draw(st.integers(2, 9)),
+            draw(st.integers(100, 10**4)),
+            draw(st.integers(100, 10**4)),
+        )
         return f"-(({base}**{e1})**{e2})**{draw(st.integers(100, 10**4))}*x"
     return f"-(x+{draw(st.integers(1, 9))})**({draw(st.integers(1001, 10**12))})"
 
@@ -156,8 +160,13 @@ def test_ordinary_forces_still_linearize():
 
 @pytest.mark.parametrize(
     ("force", "term"),
-    [("-abs(x)", "sign(x)"), ("min(x, 0)", "Heaviside"), ("-sign(x)", "DiracDelta"),
-     ("-max(v, 0) - x", "Heaviside"), ("-x - abs(v - 2)", "sign")],
+    [
+        ("-abs(x)", "sign(x)"),
+        ("min(x, 0)", "Heaviside"),
+        ("-sign(x)", "DiracDelta"),
+        ("-max(v, 0) - x", "Heaviside"),
+        ("-x - abs(v - 2)", "sign"),
+    ],
 )
 def test_a_derivative_that_does_not_exist_at_the_point_is_refused(force, term):
     from dampstab import symbolic
@@ -181,7 +190,9 @@ def test_kinks_away_from_the_point_are_fine():
 def test_sign_on_the_cli_gives_a_labelled_error():
     done = subprocess.run(
         [sys.executable, "-m", "dampstab", "classify", "--force", "-sign(x)"],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert done.returncode == 2
     assert "Traceback" not in done.stderr and "not differentiable" in done.stderr
@@ -240,8 +251,11 @@ def test_tiny_and_large_representable_values_are_fine():
 
 @settings(max_examples=40, deadline=None)
 @given(
-    st.lists(st.complex_numbers(allow_nan=False, allow_infinity=False, max_magnitude=1e6),
-             min_size=1, max_size=5),
+    st.lists(
+        st.complex_numbers(allow_nan=False, allow_infinity=False, max_magnitude=1e6),
+        min_size=1,
+        max_size=5,
+    ),
     st.sampled_from(["a_x", "a_v"]),
 )
 def test_complex_arrays_are_refused_like_complex_scalars(values, where):
@@ -277,9 +291,12 @@ def test_complex_reproduction_no_warning():
 
 
 @settings(max_examples=20, deadline=None)
-@given(st.floats(1e300, 1.7e308), st.sampled_from(["hht", "generalized_alpha", "newmark",
-                                                    "trapezoidal", "rk4", "bdf2",
-                                                    "central_difference"]))
+@given(
+    st.floats(1e300, 1.7e308),
+    st.sampled_from(
+        ["hht", "generalized_alpha", "newmark", "trapezoidal", "rk4", "bdf2", "central_difference"]
+    ),
+)
 def test_huge_steps_are_computed_without_overflow(h, method):
     r = analyze_step(method, h, -1.0, -0.2)
     assert r.stable.shape == ()
@@ -302,9 +319,10 @@ def test_huge_steps_in_a_subprocess_raise_no_warning():
 
 def test_compare_h_1e308_on_the_cli():
     done = subprocess.run(
-        [sys.executable, "-m", "dampstab", "compare", "--h", "1e308", "--ax", "-1", "--av",
-         "-0.2"],
-        capture_output=True, text=True, timeout=120,
+        [sys.executable, "-m", "dampstab", "compare", "--h", "1e308", "--ax", "-1", "--av", "-0.2"],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert "Traceback" not in done.stderr, done.stderr[-2000:]
     assert "Warning" not in done.stderr
@@ -380,8 +398,9 @@ def _cli(args, timeout=120):
         f"sys.argv = ['dampstab', *{list(args)!r}]\n"
         "runpy.run_module('dampstab', run_name='__main__')\n"
     )
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout
+    )
 
 
 @pytest.mark.parametrize(

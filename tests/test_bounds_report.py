@@ -181,8 +181,9 @@ def test_extreme_systems_draw_without_warnings(a_x, a_v):
 
 
 def test_report_extreme_damping_on_the_cli(tmp_path):
-    proc = run_cli("report", "--out", tmp_path / "out", *SMALL, "--ax", "-1", "--av", "-1e300",
-                   cwd=tmp_path)
+    proc = run_cli(
+        "report", "--out", tmp_path / "out", *SMALL, "--ax", "-1", "--av", "-1e300", cwd=tmp_path
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stderr == ""
     assert (tmp_path / "out" / "index.md").is_file()
@@ -215,8 +216,18 @@ duration = 1.0
 def test_report_scene_with_huge_drag(tmp_path):
     path = tmp_path / "drag.toml"
     path.write_text(_DRAG.format(k="1e308"))
-    proc = run_cli("report", "--out", tmp_path / "a", "--quick", "--no-workprecision",
-                   "--methods", "rk4", "--scene", path, cwd=tmp_path)
+    proc = run_cli(
+        "report",
+        "--out",
+        tmp_path / "a",
+        "--quick",
+        "--no-workprecision",
+        "--methods",
+        "rk4",
+        "--scene",
+        path,
+        cwd=tmp_path,
+    )
     one_error_line(proc, "overflows the float range")
     # 1e300: was an OverflowError in the mode spectrum's symlog threshold; drawn now
     path.write_text(_DRAG.format(k="1e300"))
@@ -287,7 +298,8 @@ def test_sph_huge_viscosity_backward_euler_gives_one_clear_line(tmp_path, viscos
     velocities = ", ".join(repr(float(v)) for v in np.sin(np.arange(20)))
     path = tmp_path / "sph.toml"
     if True:
-        path.write_text(textwrap.dedent(f"""\
+        path.write_text(
+            textwrap.dedent(f"""\
             dimension = 1
             [particles]
             positions = [{positions}]
@@ -303,7 +315,8 @@ def test_sph_huge_viscosity_backward_euler_gives_one_clear_line(tmp_path, viscos
             method = "backward_euler"
             dt = 1e-4
             duration = 0.001
-            """))
+            """)
+        )
         proc = run_cli("simulate", path, cwd=tmp_path)
         assert "Traceback" not in proc.stderr and "Warning" not in proc.stderr, proc.stderr
         assert "exactly singular" not in proc.stderr + proc.stdout  # scipy's own words
@@ -339,10 +352,19 @@ runpy.run_module("dampstab", run_name="__main__", alter_sys=True)
 
 def _count_lookups(tmp_path: Path) -> int:
     code = _AT_IMPORT.replace("os.kill(os.getpid(), signal.SIGINT)", "pass")
-    code = code.replace("runpy.run_module", "import atexit; atexit.register(lambda: "
-                        "print(seen[0], file=sys.stderr)); runpy.run_module")
-    done = subprocess.run([sys.executable, "-c", code, "0"], capture_output=True, text=True,
-                          timeout=TIMEOUT, env=_env(), cwd=tmp_path, preexec_fn=_limit_memory)
+    code = code.replace(
+        "runpy.run_module",
+        "import atexit; atexit.register(lambda: print(seen[0], file=sys.stderr)); runpy.run_module",
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code, "0"],
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT,
+        env=_env(),
+        cwd=tmp_path,
+        preexec_fn=_limit_memory,
+    )
     assert done.returncode == 0, done.stderr
     return int(done.stderr.strip().splitlines()[-1])
 
@@ -352,9 +374,15 @@ def test_sigint_during_the_cli_imports_exits_130_without_traceback(tmp_path):
     assert lookups > 10
     rng = random.Random(18)
     for k in sorted({1, 2, 3, lookups, *rng.sample(range(1, lookups + 1), 8)}):
-        done = subprocess.run([sys.executable, "-c", _AT_IMPORT, str(k)], capture_output=True,
-                              text=True, timeout=TIMEOUT, env=_env(), cwd=tmp_path,
-                              preexec_fn=_limit_memory)
+        done = subprocess.run(
+            [sys.executable, "-c", _AT_IMPORT, str(k)],
+            capture_output=True,
+            text=True,
+            timeout=TIMEOUT,
+            env=_env(),
+            cwd=tmp_path,
+            preexec_fn=_limit_memory,
+        )
         assert "Traceback" not in done.stderr, (k, done.stderr[-3000:])
         assert done.returncode == 130, (k, done.returncode, done.stderr)
         assert done.stderr.strip().splitlines() == ["dampstab: interrupted"], (k, done.stderr)
@@ -370,8 +398,12 @@ def test_sigint_at_random_delays(tmp_path):
     for _ in range(12):
         proc = subprocess.Popen(
             [sys.executable, "-m", "dampstab", "classify", "--ax", "-1", "--av", "-1"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
-            cwd=tmp_path, preexec_fn=_limit_memory,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=_env(),
+            cwd=tmp_path,
+            preexec_fn=_limit_memory,
         )
         time.sleep(rng.uniform(0.0, 0.15))
         proc.send_signal(signal.SIGINT)

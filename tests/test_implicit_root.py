@@ -137,7 +137,7 @@ def _bdf2(A, h, e, v, steps):
     (x₋₁ = x₀ − h v₁ᴮᴱ, v₋₁ = v₀ − h a₁ᴮᴱ from one backward-Euler step) makes the first step
     that backward-Euler step."""
     eye = np.eye(len(e))
-    (e_be, v_be), = _backward_euler(A, h, e, v, 1)
+    ((e_be, v_be),) = _backward_euler(A, h, e, v, 1)
     e_old, v_old = e - h * v_be, v - h * (A @ e_be)
     c = 2 * h / 3
     out = []
@@ -190,7 +190,8 @@ IMPLICIT = sorted(
 
 #: the methods stable at every step on the undamped chain (newmark_linear is not)
 UNCONDITIONAL = sorted(
-    name for name in IMPLICIT
+    name
+    for name in IMPLICIT
     if np.isinf(get(name).closed_form_max_stable_step(np.array(-1.0), np.array(0.0)))
 )
 
@@ -217,8 +218,12 @@ def test_chain_steps_follow_the_linear_recurrence(name, factor):
     # spring force is exactly affine there, and the recurrence is the exact answer) -- for
     # the conditionally stable newmark_linear (ωh < 2√3) only over its first step, after
     # which its unstable recurrence itself reverses springs
-    lengths = np.diff(np.concatenate([np.zeros((STEPS + 1, 1)), e_ref + rest,
-                                      np.full((STEPS + 1, 1), N + 1.0)], axis=1), axis=1)
+    lengths = np.diff(
+        np.concatenate(
+            [np.zeros((STEPS + 1, 1)), e_ref + rest, np.full((STEPS + 1, 1), N + 1.0)], axis=1
+        ),
+        axis=1,
+    )
     steps = STEPS if name in UNCONDITIONAL else 1
     assert lengths[: steps + 1].min() > 0.85
     e_ref, v_ref = e_ref[: steps + 1], v_ref[: steps + 1]
@@ -235,8 +240,9 @@ def test_chain_steps_follow_the_linear_recurrence(name, factor):
 def test_dissipative_steps_do_not_gain_energy_on_the_chain(name, factor):
     # the issue's symptom: 0.0229 -> 14.87 in one backward-Euler step
     e0, v0 = _displacements()
-    trajectory = simulate(_chain_1d(e0, v0), name, factor * _explicit_limit(),
-                          20 * factor * _explicit_limit())
+    trajectory = simulate(
+        _chain_1d(e0, v0), name, factor * _explicit_limit(), 20 * factor * _explicit_limit()
+    )
     energy = trajectory.energy
     assert np.all(np.diff(energy) <= 1e-12 * energy[0]) if name == "backward_euler" else True
     assert energy.max() <= energy[0] * (1 + 1e-9)
@@ -265,9 +271,9 @@ def _orientation_and_lengths(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 #: seeds where, without the continuation, the trapezoidal rule and Newmark stalled at 6x (0)
 #: and the Newton root of backward Euler and BDF2 lay too far from the linearized step at
 #: 20x (1); at 100x some seeds still end in a (reported) rejected root
-CHAINS_2D = [(6, seed) for seed in (0, 1, 3, 5)] + [(20, seed) for seed in (0, 1, 3, 5)] + [
-    (100, 5)
-]
+CHAINS_2D = (
+    [(6, seed) for seed in (0, 1, 3, 5)] + [(20, seed) for seed in (0, 1, 3, 5)] + [(100, 5)]
+)
 
 
 @functools.cache
@@ -354,8 +360,7 @@ def _step_residuals(name, integrator, f, h, before, after) -> list[float]:
         return [
             _relative(q1, -q0, -h * u0, -h * h * (0.5 - beta) * a0, -h * h * beta * a1),
             _relative(u1, -u0, -h * (1 - gamma) * a0, -h * gamma * a1),
-            _relative((1 - am) * a1, am * a0,
-                      -f((1 - af) * q1 + af * q0, (1 - af) * u1 + af * u0)),
+            _relative((1 - am) * a1, am * a0, -f((1 - af) * q1 + af * q0, (1 - af) * u1 + af * u0)),
         ]
     if name == "bdf2":
         (q0, u0, q_old, u_old), (q1, u1, _, _) = before, after
@@ -402,8 +407,7 @@ def _colliding_chain() -> Scene:
     v = np.zeros_like(x)
     v[4, 0], v[5, 0] = 3.0, -3.0
     pairs = [[i, i + 1] for i in range(N + 1)]
-    return Scene(x, MASS, (Springs(pairs, k=K, rest_length=REST),), velocities=v,
-                 fixed=[0, N + 1])
+    return Scene(x, MASS, (Springs(pairs, k=K, rest_length=REST),), velocities=v, fixed=[0, N + 1])
 
 
 @pytest.mark.parametrize("name", ["trapezoidal", "implicit_midpoint", "hht", "generalized_alpha"])
@@ -431,7 +435,7 @@ def test_the_old_start_finds_the_reversed_root_and_the_scene_rejects_it():
     y_old = solve_stage(problem, x_pred, u, h * h, h)
     y_new = solve_stage(problem, x_pred, u, h * h, h, linearize_at=(q, u))
     A = -_stiffness() / MASS
-    (e1, _), = _backward_euler(A, h, e0, v0, 1)
+    ((e1, _),) = _backward_euler(A, h, e0, v0, 1)
     rest = np.arange(1, N + 1, dtype=float)
     np.testing.assert_allclose(x_pred + h * h * y_new - rest, e1, rtol=0, atol=1e-12)
     old_lengths = np.diff(np.concatenate([[0.0], x_pred + h * h * y_old, [N + 1.0]]))
@@ -440,9 +444,12 @@ def test_the_old_start_finds_the_reversed_root_and_the_scene_rejects_it():
         (q, u), (x_pred + h * h * y_new, u + h * y_new), (x_pred + h * h * y_old, u + h * y_old)
     )
     assert reason is not None and "points against its direction" in reason
-    assert problem.stage_rejection(
-        (q, u), (x_pred + h * h * y_new, u + h * y_new), (x_pred + h * h * y_new, u + h * y_new)
-    ) is None
+    assert (
+        problem.stage_rejection(
+            (q, u), (x_pred + h * h * y_new, u + h * y_new), (x_pred + h * h * y_new, u + h * y_new)
+        )
+        is None
+    )
 
 
 class _TwoBranch:
@@ -500,8 +507,15 @@ def test_max_steps_refuses_a_long_run_up_front():
         return steps
 
     with pytest.raises(InvalidParameterError) as caught:
-        simulate(scene, "backward_euler", 1e-3, 1e6, max_steps=1000, progress=progress,
-                 record_every=10**9)  # (a recording that fits: refused for its steps only)
+        simulate(
+            scene,
+            "backward_euler",
+            1e-3,
+            1e6,
+            max_steps=1000,
+            progress=progress,
+            record_every=10**9,
+        )  # (a recording that fits: refused for its steps only)
     message = str(caught.value)
     assert "1000000000 steps" in message and "max_steps = 1000" in message
     assert calls == []  # refused before anything ran

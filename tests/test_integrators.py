@@ -382,7 +382,6 @@ def test_method_parameters_at_least_one():
     assert method_parameters(None, at_least_one=True) == {name: {} for name in METHODS}
 
 
-
 # ------------------------------------------------------------ the generic checks on the registry
 
 
@@ -486,7 +485,6 @@ def test_runge_kutta_tableau_and_stability_polynomial_match_nodepy(name):
         )
 
 
-
 def test_bdf2_principal_root_continues_the_exponential():
     it = get("bdf2")
     z = np.array([-1e-4 + 1e-3j, -0.1, -0.05 + 0.1j])
@@ -495,12 +493,10 @@ def test_bdf2_principal_root_continues_the_exponential():
     assert np.all(np.abs(spurious - 1 / 3) < 0.2)
 
 
-
 def test_newmark_with_gamma_above_half_is_first_order():
     it = get("newmark", beta=0.3025, gamma=0.6)
     e1, e2 = _global_error(it, 0.02, -4.0, -0.6), _global_error(it, 0.01, -4.0, -0.6)
     assert math.log2(e1 / e2) == pytest.approx(1.0, abs=0.15)
-
 
 
 # ---------------------------------------------------------------- symbolic stepping
@@ -529,7 +525,6 @@ def test_step_is_plain_arithmetic_for_sympy():
         np.testing.assert_allclose(
             numeric, amplification_matrix(name, 0.3, -4.0, -0.4, **params), rtol=1e-12, atol=1e-14
         )
-
 
 
 # ---------------------------------------------------------------- non-linear problems
@@ -806,8 +801,9 @@ def _mp_reference_principal_root(it, zz):
     import sympy
 
     h, a_x, a_v = sympy.symbols("h a_x a_v")
-    g = sympy.lambdify((h, a_x, a_v), exact_integrator(it).reference_amplification(h, a_x, a_v),
-                       modules="mpmath")
+    g = sympy.lambdify(
+        (h, a_x, a_v), exact_integrator(it).reference_amplification(h, a_x, a_v), modules="mpmath"
+    )
     with mpmath.workdps(60):
         other = 2 * zz
         matrix = mpmath.matrix(g(1, -zz * other, zz + other))
@@ -819,8 +815,13 @@ def check_increments_and_modulus_excess_match_mpmath_at_tiny_steps(it: Integrato
     """R(z) − 1, |R(z)|² − 1 and a multistep principal root − 1 to full relative accuracy
     where R(z) itself rounds to 1 (z = 1e-17 … 1e-3 on rays from damped to undamped),
     against the class's literature G in mpmath."""
-    z = np.array([r * np.exp(1j * t) for r in (1e-17, 1e-9, 1e-3)
-                  for t in (np.pi / 2, 0.6 * np.pi, 0.9 * np.pi, np.pi)])
+    z = np.array(
+        [
+            r * np.exp(1j * t)
+            for r in (1e-17, 1e-9, 1e-3)
+            for t in (np.pi / 2, 0.6 * np.pi, 0.9 * np.pi, np.pi)
+        ]
+    )
     increment = it.stability_function_increment(z)
     multistep = it.multistep_roots(z) is not None
     if increment is None and not multistep:
@@ -886,8 +887,9 @@ class ThetaMethod(Integrator):
         a0 = problem.acceleration(x, v)
         x_tilde = x + h * v + (h * h * theta * (1 - theta)) * a0
         v_tilde = v + (h * (1 - theta)) * a0
-        y = solve_stage(problem, x_tilde, v_tilde, h * h * theta * theta, h * theta,
-                        linearize_at=(x, v))
+        y = solve_stage(
+            problem, x_tilde, v_tilde, h * h * theta * theta, h * theta, linearize_at=(x, v)
+        )
         return (x_tilde + (h * h * theta * theta) * y, v_tilde + (h * theta) * y)
 
     def reference_amplification(self, h, a_x, a_v):
@@ -939,8 +941,10 @@ def _mp_spectral_radius(it, h, a_x, a_v):
         hh = mpmath.mpf(h)
         problem = LinearOscillator(mpmath.mpf(a_x) * hh * hh, mpmath.mpf(a_v) * hh)
         k = it.state_size
-        columns = [it.step(problem, tuple(mpmath.mpf(int(i == j)) for i in range(k)),
-                           mpmath.mpf(1)) for j in range(k)]
+        columns = [
+            it.step(problem, tuple(mpmath.mpf(int(i == j)) for i in range(k)), mpmath.mpf(1))
+            for j in range(k)
+        ]
         g = mpmath.matrix([[columns[j][i] for j in range(k)] for i in range(k)])
         return max(abs(r) for r in mpmath.eig(g, left=False, right=False))
 
@@ -960,7 +964,8 @@ def test_closed_form_limit_where_the_boundary_search_cannot_reach(name, zeta):
 
 
 CLOSED_FORM_LIMITS = [
-    name for name in NAMES
+    name
+    for name in NAMES
     if not METHODS[name].unconditionally_stable
     and get(name).closed_form_max_stable_step(np.array([-1.0]), np.array([-0.1])) is not None
 ]
@@ -975,7 +980,8 @@ def test_closed_form_limit_is_the_search_at_a_fraction_of_its_cost(name):
     a_x, a_v = -(10 ** rng.uniform(-4, 4, 200)), -(10 ** rng.uniform(-4, 4, 200))
     it = get(name)
     np.testing.assert_allclose(
-        it.closed_form_max_stable_step(a_x, a_v), search_max_stable_step(it, a_x, a_v),
+        it.closed_form_max_stable_step(a_x, a_v),
+        search_max_stable_step(it, a_x, a_v),
         rtol=1e-12,
     )
 
@@ -1004,7 +1010,7 @@ def test_bdf2_root_formulas_where_the_eigenvalues_of_g_lose_the_increment():
     ~√eps of it (four roots of ``I + O(z)``)."""
     it = get("bdf2")
     zz = 1e-9 * np.exp(0.6j * np.pi)
-    a_x, a_v = -abs(zz) ** 2, 2 * zz.real  # the system with eigenvalues z, z̄ (h = 1)
+    a_x, a_v = -(abs(zz) ** 2), 2 * zz.real  # the system with eigenvalues z, z̄ (h = 1)
     with mpmath.workdps(50):
         exact = complex(_mp_reference_principal_root(it, mpmath.mpc(zz.real, zz.imag)) - 1)
     closed = complex(it.multistep_increment(np.array(zz)))

@@ -86,9 +86,7 @@ def _mp_max_stable_step(name: str, a_x: float, a_v: float, unit: float = 1.0):
         scale = mpmath.mpf(unit) if unit > 0 else mpmath.mpf(1)
         scaled = [a * scale**k for k, a in enumerate(coefficients)]
         roots = mpmath.polyroots(scaled[::-1], maxsteps=400, extraprec=400)
-        positive = [
-            mpmath.re(r) for r in roots if abs(mpmath.im(r)) < 1e-30 and mpmath.re(r) > 0
-        ]
+        positive = [mpmath.re(r) for r in roots if abs(mpmath.im(r)) < 1e-30 and mpmath.re(r) > 0]
         return scale * min(positive) / modulus
 
 
@@ -153,8 +151,9 @@ def test_damping_ratio_below_the_float_range_still_gives_its_step(name):
     for x, v, h in zip(a_x, a_v, got, strict=True):
         assert _ulps(h, _mp_max_stable_step(name, x, v, unit=h * math.sqrt(-x))) <= 8
     # RK4: the undamped limit 2√2/ω, to rounding
-    np.testing.assert_allclose(max_stable_step("rk4", a_x, a_v),
-                               max_stable_step("rk4", a_x, 0.0), rtol=2 * EPS)
+    np.testing.assert_allclose(
+        max_stable_step("rk4", a_x, a_v), max_stable_step("rk4", a_x, 0.0), rtol=2 * EPS
+    )
 
 
 def _spectral_radius(name, h, a_x, a_v):
@@ -192,8 +191,12 @@ def test_literature_boundary_values():
         # R(−τ) = 1 ⇔ τ³ − 4τ² + 12τ − 24 = 0 for RK4 (R(−τ) = −1 has no real root)
         real_limit = mpmath.findroot(lambda t: t**3 - 4 * t**2 + 12 * t - 24, 2.8)
     assert str(real_limit)[:12] == "2.7852935634"
-    for a_x, a_v, scale in [(0.0, -1.0, 1.0), (-1.0, -2.0, 1.0), (-4.0, -5.0, 4.0),
-                            (0.0, -2.0**-600, 2.0**-600)]:
+    for a_x, a_v, scale in [
+        (0.0, -1.0, 1.0),
+        (-1.0, -2.0, 1.0),
+        (-4.0, -5.0, 4.0),
+        (0.0, -(2.0**-600), 2.0**-600),
+    ]:
         # real eigenvalues: the largest |λ| reaches the real-axis limit first
         assert max_stable_step("heun", a_x, a_v) == 2.0 / scale
         assert max_stable_step("midpoint", a_x, a_v) == 2.0 / scale
@@ -273,8 +276,13 @@ def test_rk2_ray_polynomial_is_monotone():
 def test_rk4_seed_is_in_the_newton_basin_everywhere():
     """The seed table is good to 1e-8 on a dense grid of c (one Newton step then
     reaches the root to rounding), and the converged root is a root to ~1 ulp."""
-    c = np.concatenate([np.linspace(-1.0, 0.0, 20001), -(10.0 ** -np.arange(1, 300, 7.0)),
-                        -1.0 + 10.0 ** -np.arange(1, 16, 1.0)])
+    c = np.concatenate(
+        [
+            np.linspace(-1.0, 0.0, 20001),
+            -(10.0 ** -np.arange(1, 300, 7.0)),
+            -1.0 + 10.0 ** -np.arange(1, 16, 1.0),
+        ]
+    )
     tau, converged = _rk_rays._rk4_ray_root(c)
     assert np.all(converged)
     # the table's bisection bracket [2, 3.5] holds a sign change for every c

@@ -146,8 +146,16 @@ def test_default_duration_is_five_periods_or_ten_decay_times():
 def test_predicted_and_measured_errors_agree_to_round_off(method, regime):
     a_x, a_v, x0, v0 = REGIMES[regime]
     # explicit steps: the agreement holds outside the stable range too (ωh up to 1.2)
-    result = tradeoff((a_x, a_v), methods=[method], x0=x0, v0=v0, steps=[0.6, 0.2, 0.05],
-                      duration=3.0, tol=1e-3, repeats=1)
+    result = tradeoff(
+        (a_x, a_v),
+        methods=[method],
+        x0=x0,
+        v0=v0,
+        steps=[0.6, 0.2, 0.05],
+        duration=3.0,
+        tol=1e-3,
+        repeats=1,
+    )
     assert len(result.candidates) == 3
     for c in result.candidates:
         assert math.isfinite(c.measured_error)
@@ -161,8 +169,9 @@ def test_measured_error_matches_an_independent_rerun_against_expm(method):
     limit = max_stable_step(method, a_x, a_v)
     base = 0.4 if not math.isfinite(limit) else min(0.4, 0.8 * limit)
     steps = [base, base / 3]
-    result = tradeoff((a_x, a_v), methods=[method], x0=x0, v0=v0, steps=steps,
-                      duration=duration, repeats=1)
+    result = tradeoff(
+        (a_x, a_v), methods=[method], x0=x0, v0=v0, steps=steps, duration=duration, repeats=1
+    )
     scale = fine_scale(a_x, a_v, x0, v0, duration)
     for c in result.candidates:
         assert c.steps == math.ceil(duration / c.dt - 1e-9)
@@ -178,10 +187,13 @@ def test_measured_error_matches_an_independent_rerun_against_expm(method):
         start = integrator.start(problem, np.asarray(x0), np.asarray(v0), c.dt)
         z0 = np.array([float(s) for s in start])
         k = z0.size
-        first = [float(integrator.unpack(tuple(np.asarray(float(i == j)) for i in range(k)))[0])
-                 for j in range(k)]
-        predicted_x = np.array([first @ (np.linalg.matrix_power(g, n) @ z0)
-                                for n in range(c.steps + 1)])
+        first = [
+            float(integrator.unpack(tuple(np.asarray(float(i == j)) for i in range(k)))[0])
+            for j in range(k)
+        ]
+        predicted_x = np.array(
+            [first @ (np.linalg.matrix_power(g, n) @ z0) for n in range(c.steps + 1)]
+        )
         predicted = metric(predicted_x, exact, scale)
         assert c.predicted_error == pytest.approx(predicted, rel=1e-5, abs=1e-12)
 
@@ -194,16 +206,20 @@ def test_measured_error_matches_an_independent_rerun_against_expm(method):
 @pytest.mark.parametrize("regime", ["undamped", "under-damped", "critically-damped", "over-damped"])
 def test_recommendation_meets_its_tolerance_when_rerun_independently(regime, tol):
     a_x, a_v, x0, v0 = REGIMES[regime]
-    result = tradeoff((a_x, a_v), methods=RECOMMENDATION_METHODS, x0=x0, v0=v0, tol=tol,
-                      repeats=1, max_steps=2048)
+    result = tradeoff(
+        (a_x, a_v), methods=RECOMMENDATION_METHODS, x0=x0, v0=v0, tol=tol, repeats=1, max_steps=2048
+    )
     rec = result.recommended
     assert rec is not None, result.reason
     assert rec.measured_error <= tol
     assert result.margin == pytest.approx(tol / rec.measured_error)
     # independent re-run: our own stepping, our own expm
     numeric = rerun_linear(rec.method, rec.params, rec.dt, rec.steps, a_x, a_v, x0, v0)
-    error = metric(numeric, exact_positions(a_x, a_v, x0, v0, rec.dt, rec.steps),
-                   fine_scale(a_x, a_v, x0, v0, result.duration))
+    error = metric(
+        numeric,
+        exact_positions(a_x, a_v, x0, v0, rec.dt, rec.steps),
+        fine_scale(a_x, a_v, x0, v0, result.duration),
+    )
     assert error <= tol * (1 + 1e-5)
     # inside the stable range, by both analyses
     assert rec.stable
@@ -216,8 +232,9 @@ def test_recommendation_meets_its_tolerance_when_rerun_independently(regime, tol
         if c.method not in coarsest or c.steps < coarsest[c.method].steps:
             coarsest[c.method] = c
     assert rec is coarsest[rec.method]
-    assert rec.work_per_simulated_second == min(c.work_per_simulated_second
-                                                for c in coarsest.values())
+    assert rec.work_per_simulated_second == min(
+        c.work_per_simulated_second for c in coarsest.values()
+    )
     # nothing coarser of any method would have met tol
     for c in result.candidates:
         if c.method == rec.method and c.steps < rec.steps:
@@ -231,8 +248,13 @@ def test_errors_are_invariant_under_a_change_of_time_unit_at_extreme_scales(scal
     methods = RECOMMENDATION_METHODS[:3]
     kwargs = dict(methods=methods, steps=[0.5, 0.1], repeats=1)
     base = tradeoff((a_x, a_v), x0=x0, v0=v0, duration=4.0, **kwargs)
-    scaled = tradeoff((a_x * scale**2, a_v * scale), x0=x0, v0=v0 * scale, duration=4.0 / scale,
-                      **{**kwargs, "steps": [0.5 / scale, 0.1 / scale]})
+    scaled = tradeoff(
+        (a_x * scale**2, a_v * scale),
+        x0=x0,
+        v0=v0 * scale,
+        duration=4.0 / scale,
+        **{**kwargs, "steps": [0.5 / scale, 0.1 / scale]},
+    )
     for c, d in zip(base.candidates, scaled.candidates, strict=True):
         assert (c.method, c.steps) == (d.method, d.steps)
         assert d.predicted_error == pytest.approx(c.predicted_error, rel=1e-9, abs=1e-13)
@@ -277,8 +299,9 @@ def test_an_unstable_cheapest_candidate_is_never_recommended(method):
     # a tolerance every candidate meets, the unstable one included
     everyone = 2 * max(c.measured_error for c in loose.candidates)
     for tol in (everyone, None):
-        result = tradeoff((a_x, a_v), methods=[method], steps=steps, duration=duration,
-                          tol=tol, repeats=1)
+        result = tradeoff(
+            (a_x, a_v), methods=[method], steps=steps, duration=duration, tol=tol, repeats=1
+        )
         unstable = [c for c in result.candidates if not c.stable]
         assert len(unstable) == 1 and unstable[0].dt == pytest.approx(1.01 * limit)
         cheapest = min(result.candidates, key=lambda c: c.steps)
@@ -296,16 +319,23 @@ def test_no_stable_candidate_gives_none_with_a_reason():
     method = "symplectic_euler"
     a_x, a_v = -100.0, 0.0
     limit = max_stable_step(method, a_x, a_v)
-    result = tradeoff((a_x, a_v), methods=[method], steps=[2 * limit, 3 * limit], repeats=1,
-                      duration=1.0, tol=1e-3)
+    result = tradeoff(
+        (a_x, a_v),
+        methods=[method],
+        steps=[2 * limit, 3 * limit],
+        repeats=1,
+        duration=1.0,
+        tol=1e-3,
+    )
     assert result.recommended is None and result.margin is None
     assert "no stable candidate" in result.reason
     assert result.pareto == ()
 
 
 def test_unreachable_tolerance_gives_none_with_the_closest():
-    result = tradeoff((-4.0, -0.4), methods=["symplectic_euler"], tol=1e-14, repeats=1,
-                      max_steps=64)
+    result = tradeoff(
+        (-4.0, -0.4), methods=["symplectic_euler"], tol=1e-14, repeats=1, max_steps=64
+    )
     assert result.candidates
     assert result.recommended is None
     assert "no stable candidate reaches tol" in result.reason
@@ -321,8 +351,10 @@ def test_without_tolerance_the_least_work_stable_is_recommended():
     result = tradeoff((-4.0, -0.4), methods=RECOMMENDATION_METHODS, **FAST)
     usable = [c for c in result.candidates if c.stable and math.isfinite(c.measured_error)]
     # in the order of methods: a tie in work goes to the method given first
-    coarsest = [min((c for c in usable if c.method == m), key=lambda c: c.steps)
-                for m in dict.fromkeys(c.method for c in usable)]
+    coarsest = [
+        min((c for c in usable if c.method == m), key=lambda c: c.steps)
+        for m in dict.fromkeys(c.method for c in usable)
+    ]
     assert result.recommended is _least_work(coarsest)
     assert result.tol is None and result.margin is None
 
@@ -340,8 +372,9 @@ def _inject_timings(monkeypatch, seconds_per_simulated_second):
     monkeypatch.setattr(_linear, "march_linear", march)
 
 
-@pytest.mark.parametrize("rates", [{"newmark_linear": 1.0, "rk4": 10.0},
-                                   {"newmark_linear": 10.0, "rk4": 1.0}])
+@pytest.mark.parametrize(
+    "rates", [{"newmark_linear": 1.0, "rk4": 10.0}, {"newmark_linear": 10.0, "rk4": 1.0}]
+)
 def test_wall_times_never_change_the_recommendation(monkeypatch, rates):
     """Replaces the old timing-noise-band tests: the clock is reported, never used."""
     methods = ["newmark_linear", "rk4"]
@@ -349,10 +382,11 @@ def test_wall_times_never_change_the_recommendation(monkeypatch, rates):
     _inject_timings(monkeypatch, rates)
     timed = tradeoff((-4.0, -0.4), methods=methods, tol=1e-4, max_steps=4096)
     assert timed.recommended.method == plain.recommended.method == "rk4"
-    assert [(c.method, c.steps, c.measured_error, c.work_per_simulated_second)
-            for c in timed.candidates] == [
-        (c.method, c.steps, c.measured_error, c.work_per_simulated_second)
-        for c in plain.candidates]
+    assert [
+        (c.method, c.steps, c.measured_error, c.work_per_simulated_second) for c in timed.candidates
+    ] == [
+        (c.method, c.steps, c.measured_error, c.work_per_simulated_second) for c in plain.candidates
+    ]
     fast = min(timed.candidates, key=lambda c: c.seconds_per_simulated_second)
     assert rates[fast.method] == 1.0  # the injected clock is what is reported
 
@@ -365,7 +399,8 @@ def test_work_is_the_model_cost_of_the_counted_operations():
         # one assembly per run, amortized, for an implicit method)
         once = 2.0 / c.steps if cls.linear_solves else 0.0
         assert c.work_per_simulated_second == pytest.approx(
-            (cls.force_evaluations + cls.linear_solves + once) / c.dt)
+            (cls.force_evaluations + cls.linear_solves + once) / c.dt
+        )
         # counted on the run: the 2x2 problem's accelerations and solves
         assert c.verified and c.counts["force_evaluations"] >= cls.force_evaluations * 0.99
         assert c.counts["solves"] == pytest.approx(cls.linear_solves, abs=1.0 / c.steps + 1e-12)
@@ -376,18 +411,28 @@ def test_the_least_work_never_picks_an_unstable_or_failing_candidate():
     from dampstab.workprecision import _recommend
 
     def cand(method, dt, error, *, stable=True, evaluations=1, solves=0, status="ok"):
-        return Candidate(method=method, dt=dt, predicted_error=error, measured_error=error,
-                         seconds_per_simulated_second=1.0, force_evaluations=evaluations,
-                         linear_solves=solves, stable=stable, steps=round(1 / dt),
-                         max_stable_step=math.inf, status=status)
+        return Candidate(
+            method=method,
+            dt=dt,
+            predicted_error=error,
+            measured_error=error,
+            seconds_per_simulated_second=1.0,
+            force_evaluations=evaluations,
+            linear_solves=solves,
+            stable=stable,
+            steps=round(1 / dt),
+            max_stable_step=math.inf,
+            status=status,
+        )
 
     pool = [
-        cand("newmark_linear", 0.01, 5e-5, solves=1),               # 200 per s
-        cand("rk4", 0.1, 2e-5, evaluations=4),                      # 40 per s: chosen
-        cand("forward_euler", 0.5, 1e-6, stable=False),             # least work, unstable
-        cand("heun", 0.5, 3e-4, evaluations=2),                     # misses tol
-        cand("trapezoidal", 0.5, 1e-5, solves=1,
-             status="failed: Newton did not converge at step 3"),   # failed
+        cand("newmark_linear", 0.01, 5e-5, solves=1),  # 200 per s
+        cand("rk4", 0.1, 2e-5, evaluations=4),  # 40 per s: chosen
+        cand("forward_euler", 0.5, 1e-6, stable=False),  # least work, unstable
+        cand("heun", 0.5, 3e-4, evaluations=2),  # misses tol
+        cand(
+            "trapezoidal", 0.5, 1e-5, solves=1, status="failed: Newton did not converge at step 3"
+        ),  # failed
     ]
     best, reason, margin = _recommend(pool, 1e-4)
     assert best is pool[1] and margin == pytest.approx(5.0)
@@ -406,8 +451,11 @@ def test_pareto_front_is_sorted_and_non_dominated():
     for c in result.candidates:
         if c in front or not c.stable:
             continue
-        assert any(f.work_per_simulated_second <= c.work_per_simulated_second
-                   and f.measured_error <= c.measured_error for f in front)
+        assert any(
+            f.work_per_simulated_second <= c.work_per_simulated_second
+            and f.measured_error <= c.measured_error
+            for f in front
+        )
 
 
 # ---------------------------------------------------------------------------
@@ -421,8 +469,9 @@ def test_result_structure_and_metadata():
         progress_calls.append(len(tasks))
         return tasks
 
-    result = tradeoff(LinearSystem(-1.0, -0.1), methods=list(METHODS[:2]), tol=1e-2,
-                      progress=progress, **FAST)
+    result = tradeoff(
+        LinearSystem(-1.0, -0.1), methods=list(METHODS[:2]), tol=1e-2, progress=progress, **FAST
+    )
     assert isinstance(result, TradeoffResult)
     assert progress_calls == [len(result.candidates)]
     assert result.kind == "linear" and result.reference == "exact propagator"
@@ -436,10 +485,18 @@ def test_result_structure_and_metadata():
         assert c.linear_solves == cls.linear_solves
         assert c.seconds_per_simulated_second > 0
         assert c.steps * c.dt == pytest.approx(result.duration)
-        assert set(c.as_dict()) >= {"method", "dt", "predicted_error", "measured_error",
-                                    "seconds_per_simulated_second", "force_evaluations",
-                                    "verified", "work_per_simulated_second", "counts",
-                                    "status"}
+        assert set(c.as_dict()) >= {
+            "method",
+            "dt",
+            "predicted_error",
+            "measured_error",
+            "seconds_per_simulated_second",
+            "force_evaluations",
+            "verified",
+            "work_per_simulated_second",
+            "counts",
+            "status",
+        }
         assert c.verified and c.status == "ok"
     by_method = result.by_method()
     assert list(by_method) == list(METHODS[:2])
@@ -453,8 +510,10 @@ def test_method_parameters_are_passed_to_the_integrator():
     if not with_params:
         pytest.skip("no integrator has parameters")
     name = with_params[0]
-    defaults = {f.name: getattr(integrators.get(name), f.name)
-                for f in dataclasses.fields(integrators.get(name))}
+    defaults = {
+        f.name: getattr(integrators.get(name), f.name)
+        for f in dataclasses.fields(integrators.get(name))
+    }
     result = tradeoff((-1.0, -0.1), methods={name: defaults}, tol=1e-2, **FAST)
     assert all(dict(c.params) == defaults for c in result.candidates)
 
@@ -488,8 +547,13 @@ def anchored_exact(scene, k, c, masses, g, t):
         for d in range(scene.dimension):
             equilibrium = g[d] * masses[i] / k[i]
             out[:, i, d] = equilibrium + exact_positions(
-                -k[i] / masses[i], -c[i] / masses[i], scene.positions[i, d] - equilibrium,
-                scene.velocities[i, d], dt, t.size - 1)
+                -k[i] / masses[i],
+                -c[i] / masses[i],
+                scene.positions[i, d] - equilibrium,
+                scene.velocities[i, d],
+                dt,
+                t.size - 1,
+            )
     return out
 
 
@@ -510,12 +574,14 @@ def test_scene_prediction_measurement_and_recommendation(gravity):
     scene, k, c, masses = anchored_scene(gravity)
     g = np.array([0.0, -1.0]) if gravity else np.zeros(2)
     tol, duration = 1e-3, 8.0
-    result = tradeoff(scene, methods=list(SCENE_METHODS), tol=tol, duration=duration,
-                      repeats=1, max_steps=1024)
+    result = tradeoff(
+        scene, methods=list(SCENE_METHODS), tol=tol, duration=duration, repeats=1, max_steps=1024
+    )
     assert result.kind == "scene" and result.system is None
     assert result.reference_error <= 0.01 * tol
-    np.testing.assert_allclose(np.sort(-result.mode_a_x), np.sort(np.repeat(k / masses, 2)),
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        np.sort(-result.mode_a_x), np.sort(np.repeat(k / masses, 2)), rtol=1e-12
+    )
     # an affine scene with modal damping: the modal prediction is exact, so it matches
     # the measurement up to the reference's own error
     assert result.prediction == "modal"
@@ -526,7 +592,8 @@ def test_scene_prediction_measurement_and_recommendation(gravity):
             assert math.isnan(cand.measured_error) and cand.status.startswith("not run")
             continue
         assert cand.measured_error == pytest.approx(
-            cand.predicted_error, rel=1e-4, abs=3 * result.reference_error + 1e-12)
+            cand.predicted_error, rel=1e-4, abs=3 * result.reference_error + 1e-12
+        )
     rec = result.recommended
     assert rec is not None, result.reason
     assert rec.stable and rec.measured_error <= tol
@@ -545,8 +612,9 @@ def test_nonlinear_scene_reference_is_converged():
     x = np.array(base.positions)
     x[1:-1] += [[0.05, 0.02], [-0.03, 0.04], [0.02, -0.01]]
     scene = base.replace(positions=x)
-    result = tradeoff(scene, methods=[SCENE_METHODS[0]], tol=1e-2,
-                      duration=3.0, repeats=1, max_steps=256)
+    result = tradeoff(
+        scene, methods=[SCENE_METHODS[0]], tol=1e-2, duration=3.0, repeats=1, max_steps=256
+    )
     assert result.reference_error <= 1e-4
     assert result.candidates
     assert any(c.measured_error <= 1e-2 for c in result.candidates)
@@ -611,8 +679,9 @@ def test_free_floating_scene_rigid_modes_do_not_forbid_every_step():
     x = np.array([[0.0], [1.0]])
     springs = Springs.at_rest(x, [[0, 1]], k=4.0, c=0.1)
     scene = Scene(x + [[0.0], [0.1]], 1.0, [springs], velocities=[[0.2], [0.2]])
-    result = tradeoff(scene, methods=[SCENE_METHODS[0]], tol=1e-3, duration=5.0, repeats=1,
-                      max_steps=512)
+    result = tradeoff(
+        scene, methods=[SCENE_METHODS[0]], tol=1e-3, duration=5.0, repeats=1, max_steps=512
+    )
     assert result.candidates
     assert 0 < result.candidates[0].max_stable_step < math.inf
     assert result.recommended is not None, result.reason
@@ -630,8 +699,9 @@ def test_non_modal_damping_is_predicted_by_the_whole_system_and_measured():
     x[1:-1, 0] += [0.05, -0.03, 0.02]
     anchors = AnchorSprings([1], [x[1, 0]], k=0.0, c=0.5, name="dashpot")
     scene = base.replace(positions=x, force_terms=base.force_terms + (anchors,))
-    result = tradeoff(scene, methods=[SCENE_METHODS[0]], tol=1e-2, duration=4.0, repeats=1,
-                      max_steps=256)
+    result = tradeoff(
+        scene, methods=[SCENE_METHODS[0]], tol=1e-2, duration=4.0, repeats=1, max_steps=256
+    )
     # the whole system's G against expm: no classical-damping approximation any more
     assert result.prediction == "whole system"
     assert not any("not modal" in note for note in result.notes)
@@ -650,12 +720,14 @@ def test_nonlinear_scene_measured_error_against_an_independent_fine_run():
     x[1:-1] += [[0.15, 0.1], [-0.1, 0.12], [0.05, -0.1]]  # large: geometrically nonlinear
     scene = base.replace(positions=x)
     duration, method = 3.0, SCENE_METHODS[0]
-    result = tradeoff(scene, methods=[method], steps=[0.1, 0.05], duration=duration,
-                      repeats=1, tol=1e-3)
+    result = tradeoff(
+        scene, methods=[method], steps=[0.1, 0.05], duration=duration, repeats=1, tol=1e-3
+    )
     assert result.reference_error <= 1e-5
     # an independent reference: simulate() with rk4-or-best at 1/64 of the finest step
-    fine = simulate(scene, SCENE_METHODS[0], result.candidates[-1].dt / 64, duration,
-                    record_every=1)
+    fine = simulate(
+        scene, SCENE_METHODS[0], result.candidates[-1].dt / 64, duration, record_every=1
+    )
     # the denominator: the largest displacement over [0, T], here at every fine step
     scale = np.linalg.norm(fine.x - scene.positions, axis=-1).max()
     for c in result.candidates:
@@ -665,8 +737,7 @@ def test_nonlinear_scene_measured_error_against_an_independent_fine_run():
         assert reference.shape == run.x.shape
         independent = np.linalg.norm(run.x - reference, axis=-1).max() / scale
         # the extrapolated reference is within its (conservative) error estimate
-        assert c.measured_error == pytest.approx(independent, rel=1e-4,
-                                                 abs=result.reference_error)
+        assert c.measured_error == pytest.approx(independent, rel=1e-4, abs=result.reference_error)
 
 
 # ---------------------------------------------------------------------------
@@ -684,8 +755,9 @@ def test_nonlinear_scene_measured_error_against_an_independent_fine_run():
 def test_prediction_equals_measurement_for_random_systems(method, omega, zeta, omega_h, v0):
     a_x, a_v = -(omega**2), -2.0 * zeta * omega
     dt = omega_h / omega
-    result = tradeoff((a_x, a_v), methods=[method], steps=[dt], duration=40 * dt, x0=1.0,
-                      v0=v0 * omega, repeats=1)
+    result = tradeoff(
+        (a_x, a_v), methods=[method], steps=[dt], duration=40 * dt, x0=1.0, v0=v0 * omega, repeats=1
+    )
     (c,) = result.candidates
     if math.isfinite(c.measured_error) and c.measured_error < 1e12:
         assert c.measured_error == pytest.approx(c.predicted_error, rel=1e-6, abs=1e-10)
@@ -695,16 +767,16 @@ def test_prediction_equals_measurement_for_random_systems(method, omega, zeta, o
 
 def test_mode_errors_name_the_limiting_mode_and_bound_the_total():
     scene, k, c, masses = anchored_scene(gravity=False)
-    result = tradeoff(scene, methods=[SCENE_METHODS[0]], steps=[0.2, 0.1], duration=6.0,
-                      repeats=1)
+    result = tradeoff(scene, methods=[SCENE_METHODS[0]], steps=[0.2, 0.1], duration=6.0, repeats=1)
     assert result.mode_errors.shape == (len(result.candidates), result.mode_a_x.size)
     for cand, row in zip(result.candidates, result.mode_errors, strict=True):
         assert np.all(row >= 0)
         assert cand.predicted_error <= row.sum() * (1 + 1e-12)
         # independent: the stiffest oscillator's own error dominates an explicit method's
         assert np.argmax(row) in np.flatnonzero(-result.mode_a_x == np.max(-result.mode_a_x))
-    linear = tradeoff((-4.0, -0.4), methods=[SCENE_METHODS[0]], steps=[0.2], duration=3.0,
-                      repeats=1)
+    linear = tradeoff(
+        (-4.0, -0.4), methods=[SCENE_METHODS[0]], steps=[0.2], duration=3.0, repeats=1
+    )
     assert linear.mode_errors[0, 0] == linear.candidates[0].predicted_error
 
 
