@@ -144,6 +144,14 @@ class _Server:
             stdout=subprocess.PIPE,
             text=True,
         )
+        self.ready = False
+        self.count = 0
+        self.cpu = 0.0  # user + system time of the children so far (what a test costs)
+
+    def wait_ready(self) -> None:
+        """Wait for the server's imports (started in the background) and check them."""
+        if self.ready:
+            return
         reply = self.proc.stdout.readline()
         with open(self.log, encoding="utf-8", errors="replace") as fh:
             printed = fh.read()
@@ -153,8 +161,7 @@ class _Server:
         # where it has never run)
         lines = [line for line in printed.splitlines() if not line.startswith(_FONT_CACHE)]
         assert lines == [], printed
-        self.count = 0
-        self.cpu = 0.0  # user + system time of the children so far (what a test costs)
+        self.ready = True
 
     def run(
         self,
@@ -166,6 +173,7 @@ class _Server:
         memory: int | None,
         timeout: float,
     ) -> tuple[int | None, str, str]:
+        self.wait_ready()
         self.count += 1
         base = os.path.join(self.dir, str(self.count))
         stdin_path = None
@@ -205,10 +213,16 @@ class _Server:
 _server: list[_Server] = []
 
 
-def _the_server() -> _Server:
+def start() -> None:
+    """Start the server if it is not running: its imports go on while the caller works
+    (conftest.py starts it once the tests are collected, if a test module imports this)."""
     if not _server:
         _server.append(_Server())
         atexit.register(_server[0].close)
+
+
+def _the_server() -> _Server:
+    start()
     return _server[0]
 
 

@@ -26,6 +26,16 @@ SPH_REPORT_COMMAND = (
 SHARED_REPORT_COMMANDS = (DEFAULT_REPORT_COMMAND, SPH_REPORT_COMMAND)
 
 
+def pytest_collection_finish(session):
+    """Start tests/_forked.py's server now if a selected test's module uses it: its imports
+    and derivations run while the first tests do."""
+    forked = sys.modules.get("_forked")
+    if forked is None or session.config.option.collectonly:
+        return
+    if any(getattr(getattr(item, "module", None), "run_forked", None) for item in session.items):
+        forked.start()
+
+
 @pytest.fixture(scope="session")
 def shared_report(tmp_path_factory):
     """``shared_report(command)``: one of :data:`SHARED_REPORT_COMMANDS`, run once per session.
