@@ -3,7 +3,8 @@
 Each reproduction of the issue is a test; the families of inputs are drawn by
 hypothesis. The risky calls run in a subprocess under a memory limit (2 GiB of
 address space) and a time limit, so that a regression fails instead of
-hanging the suite; several cases share one subprocess (one import of sympy).
+hanging the suite; several cases share one subprocess (one import of sympy); the CLI runs
+are processes forked from a started interpreter (tests/_forked.py), under the same limit.
 The subprocess turns every warning into an error and reports, per case, the
 exception type and message (or "ok"), as JSON.
 """
@@ -17,6 +18,7 @@ import textwrap
 
 import numpy as np
 import pytest
+from _forked import run_forked
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -318,12 +320,7 @@ def test_huge_steps_in_a_subprocess_raise_no_warning():
 
 
 def test_compare_h_1e308_on_the_cli():
-    done = subprocess.run(
-        [sys.executable, "-m", "dampstab", "compare", "--h", "1e308", "--ax", "-1", "--av", "-0.2"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    done = run_forked("compare", "--h", "1e308", "--ax", "-1", "--av", "-0.2")
     assert "Traceback" not in done.stderr, done.stderr[-2000:]
     assert "Warning" not in done.stderr
 
@@ -392,15 +389,9 @@ def _sph_scene(n, *, h=0.026, sound_speed=48.5, mass=20.0, spread=0.01, eos="lin
 
 
 def _cli(args, timeout=120):
-    code = (
-        "import resource, sys, runpy\n"
-        f"resource.setrlimit(resource.RLIMIT_AS, ({_MEMORY}, {_MEMORY}))\n"
-        f"sys.argv = ['dampstab', *{list(args)!r}]\n"
-        "runpy.run_module('dampstab', run_name='__main__')\n"
-    )
-    return subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout
-    )
+    """``python -m dampstab *args`` under the memory limit: a process forked from a started
+    interpreter (tests/_forked.py)."""
+    return run_forked(*args, memory=_MEMORY, timeout=timeout)
 
 
 @pytest.mark.parametrize(
