@@ -14,11 +14,11 @@ Its status is the ``waitpid`` status (negative: killed by that signal), as
 :mod:`subprocess` reports it.
 
 What the fork does not repeat is the import of modules the server imported: their
-import-time output is checked once (the server's start must print nothing, under Python's
-default warning filters), and an environment variable read at import time is the
+import-time output is checked once (the server's start must print nothing and raise no
+warning of any category), and an environment variable read at import time is the
 server's. So the tests of import-time behaviour (an interrupt during the imports, which
 modules a command loads, the console script, ``DAMPSTAB_DISABLE_NUMBA``), of signals sent
-to the process and of ``-W`` options keep ``subprocess`` and a fresh interpreter.
+to the process keep ``subprocess`` and a fresh interpreter.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from collections.abc import Sequence
 
 _SERVER = textwrap.dedent(
     r"""
-    import json, os, resource, runpy, select, signal, sys, time
+    import json, os, resource, runpy, select, signal, sys, time, warnings
 
     # the server's own start: anything printed here would be what every child skipped
     request_out = os.fdopen(os.dup(1), "w")
@@ -42,21 +42,25 @@ _SERVER = textwrap.dedent(
     os.dup2(log, 1)
     os.dup2(log, 2)
 
-    import numpy, scipy.sparse, scipy.linalg
-    import dampstab, dampstab.cli, dampstab.particles, dampstab.accuracy, dampstab.regimes
-    import dampstab.workprecision, dampstab.report
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot
-    import dampstab.plots
-    try:
-        import pandas, dask, dampstab.sweep
-    except ImportError:
-        pass
-    from dampstab.integrators import METHODS
-    for _name in METHODS:  # the symbolic derivations (cached per process)
-        dampstab.accuracy.analyze_step(_name, 0.1, -1.0, -0.1)
-    dampstab.cli.build_parser()
+    with warnings.catch_warnings(record=True) as caught:  # every warning, of any category
+        warnings.simplefilter("always")
+        import numpy, scipy.sparse, scipy.linalg
+        import dampstab, dampstab.cli, dampstab.particles, dampstab.accuracy, dampstab.regimes
+        import dampstab.workprecision, dampstab.report
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot
+        import dampstab.plots
+        try:
+            import pandas, dask, dampstab.sweep
+        except ImportError:
+            pass
+        from dampstab.integrators import METHODS
+        for _name in METHODS:  # the symbolic derivations (cached per process)
+            dampstab.accuracy.analyze_step(_name, 0.1, -1.0, -0.1)
+        dampstab.cli.build_parser()
+    for w in caught:
+        print(warnings.formatwarning(w.message, w.category, w.filename, w.lineno), file=sys.stderr)
     sys.stdout.flush()
     sys.stderr.flush()
 
@@ -82,6 +86,9 @@ _SERVER = textwrap.dedent(
         os.chdir(request["cwd"])
         os.environ.clear()
         os.environ.update(request["env"])
+        for option in request["warnoptions"]:  # python -W OPTION (only "error" here)
+            sys.warnoptions.append(option)
+            warnings.simplefilter(option)
         sys.argv = [MAIN, *request["argv"]]
         runpy.run_module("dampstab", run_name="__main__", alter_sys=True)
         raise SystemExit(0)
@@ -171,6 +178,7 @@ class _Server:
         stdin: str | None,
         stdin_file: str | None,
         memory: int | None,
+        warnoptions: Sequence[str],
         timeout: float,
     ) -> tuple[int | None, str, str]:
         self.wait_ready()
@@ -187,6 +195,7 @@ class _Server:
             "env": env,
             "stdin": stdin_path or stdin_file,
             "memory": memory,
+            "warnoptions": list(warnoptions),
             "stdout": base + ".out",
             "stderr": base + ".err",
             "timeout": timeout,
@@ -233,13 +242,16 @@ def run_forked(
     stdin_file: str | os.PathLike[str] | None = None,
     env: dict[str, str] | None = None,
     memory: int | None = None,
+    warnings_as_errors: bool = False,
     timeout: float = 120,
 ) -> subprocess.CompletedProcess[str]:
     """``python -m dampstab *argv`` in a forked process (see the module's docstring).
 
     ``stdin``: the text on its standard input, or ``stdin_file``: the file opened as it
     (default /dev/null); ``env``: its environment (default this process's); ``memory``: an
-    address-space limit (``RLIMIT_AS``, bytes) set in the child before it runs the command.
+    address-space limit (``RLIMIT_AS``, bytes) set in the child before it runs the command;
+    ``warnings_as_errors``: ``python -W error`` (the server's imports warned of nothing, of
+    any category, so only what the command itself does is concerned).
     """
     args = [os.fspath(a) for a in argv]
     status, out, err = _the_server().run(
@@ -249,9 +261,11 @@ def run_forked(
         stdin,
         None if stdin_file is None else os.fspath(stdin_file),
         memory,
+        ["error"] if warnings_as_errors else [],
         timeout,
     )
-    command = [sys.executable, "-m", "dampstab", *args]
+    command = [sys.executable, *(["-W", "error"] if warnings_as_errors else []), "-m", "dampstab"]
+    command += args
     if status is None:
         raise subprocess.TimeoutExpired(command, timeout, out, err)
     return subprocess.CompletedProcess(command, status, out, err)

@@ -40,11 +40,13 @@ def pytest_collection_finish(session):
 def shared_report(tmp_path_factory):
     """``shared_report(command)``: one of :data:`SHARED_REPORT_COMMANDS`, run once per session.
 
-    Each runs as a subprocess with warnings as errors, in a fresh directory where
-    ``examples/`` points at the repository's (as test_readme.py runs the docs' commands).
-    test_readme.py runs them as console examples; test_report.py reads what they wrote
-    (the quick start's bytes against a second run and the committed reports/, the SPH
-    report's tables). Returns the finished process and the report's directory.
+    Each runs with warnings as errors, in a fresh directory where ``examples/`` points at
+    the repository's (as test_readme.py runs the docs' commands): the quick start in a fresh
+    interpreter (test_report.py compares its bytes with a run in another one), the others
+    as processes forked from a started interpreter (tests/_forked.py). test_readme.py runs
+    them as console examples; test_report.py reads what they wrote (the quick start's bytes
+    against a second run and the committed reports/, the SPH report's tables). Returns the
+    finished process and the report's directory.
     """
     runs = {}
 
@@ -54,13 +56,18 @@ def shared_report(tmp_path_factory):
             cwd = tmp_path_factory.mktemp("report")
             (cwd / "examples").symlink_to(ROOT / "examples")
             argv = shlex.split(command)[1:]
-            proc = subprocess.run(
-                [sys.executable, "-W", "error", "-m", "dampstab", *argv],
-                capture_output=True,
-                text=True,
-                timeout=1200,
-                cwd=cwd,
-            )
+            if command == DEFAULT_REPORT_COMMAND:
+                proc = subprocess.run(
+                    [sys.executable, "-W", "error", "-m", "dampstab", *argv],
+                    capture_output=True,
+                    text=True,
+                    timeout=1200,
+                    cwd=cwd,
+                )
+            else:
+                from _forked import run_forked
+
+                proc = run_forked(*argv, cwd=cwd, warnings_as_errors=True, timeout=1200)
             runs[command] = (proc, cwd / argv[argv.index("--out") + 1])
         return runs[command]
 

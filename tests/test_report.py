@@ -8,7 +8,6 @@ import json
 import math
 import re
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -601,13 +600,9 @@ def test_cli_out_is_a_file(tmp_path):
 
 
 def _run_cli(args, cwd, timeout=600):
-    proc = subprocess.run(
-        [sys.executable, "-W", "error", "-m", "dampstab", "report", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        cwd=cwd,
-    )
+    """``python -W error -m dampstab report *args``: a process forked from a started
+    interpreter (tests/_forked.py), another interpreter than the session's shared runs."""
+    proc = run_forked("report", *args, cwd=cwd, warnings_as_errors=True, timeout=timeout)
     assert proc.returncode == 0, proc.stderr
     return proc
 
