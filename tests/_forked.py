@@ -34,7 +34,7 @@ from collections.abc import Sequence
 
 _SERVER = textwrap.dedent(
     r"""
-    import json, os, resource, runpy, select, signal, sys, time, warnings
+    import json, os, resource, runpy, select, signal, sys, time, types, warnings
 
     # the server's own start: anything printed here would be what every child skipped
     request_out = os.fdopen(os.dup(1), "w")
@@ -89,8 +89,14 @@ _SERVER = textwrap.dedent(
         for option in request["warnoptions"]:  # python -W OPTION (only "error" here)
             sys.warnoptions.append(option)
             warnings.simplefilter(option)
-        sys.argv = [MAIN, *request["argv"]]
-        runpy.run_module("dampstab", run_name="__main__", alter_sys=True)
+        if request["code"] is None:  # python -m dampstab ARGV
+            sys.argv = [MAIN, *request["argv"]]
+            runpy.run_module("dampstab", run_name="__main__", alter_sys=True)
+        else:  # python -c CODE ARGV
+            sys.argv = ["-c", *request["argv"]]
+            main = types.ModuleType("__main__")
+            sys.modules["__main__"] = main
+            exec(compile(request["code"], "<string>", "exec"), main.__dict__)
         raise SystemExit(0)
 
 
@@ -179,6 +185,7 @@ class _Server:
         stdin_file: str | None,
         memory: int | None,
         warnoptions: Sequence[str],
+        code: str | None,
         timeout: float,
     ) -> tuple[int | None, str, str]:
         self.wait_ready()
@@ -196,6 +203,7 @@ class _Server:
             "stdin": stdin_path or stdin_file,
             "memory": memory,
             "warnoptions": list(warnoptions),
+            "code": code,
             "stdout": base + ".out",
             "stderr": base + ".err",
             "timeout": timeout,
@@ -243,6 +251,7 @@ def run_forked(
     env: dict[str, str] | None = None,
     memory: int | None = None,
     warnings_as_errors: bool = False,
+    code: str | None = None,
     timeout: float = 120,
 ) -> subprocess.CompletedProcess[str]:
     """``python -m dampstab *argv`` in a forked process (see the module's docstring).
@@ -251,7 +260,8 @@ def run_forked(
     (default /dev/null); ``env``: its environment (default this process's); ``memory``: an
     address-space limit (``RLIMIT_AS``, bytes) set in the child before it runs the command;
     ``warnings_as_errors``: ``python -W error`` (the server's imports warned of nothing, of
-    any category, so only what the command itself does is concerned).
+    any category, so only what the command itself does is concerned); ``code``: run
+    ``python -c code *argv`` instead.
     """
     args = [os.fspath(a) for a in argv]
     status, out, err = _the_server().run(
@@ -262,10 +272,11 @@ def run_forked(
         None if stdin_file is None else os.fspath(stdin_file),
         memory,
         ["error"] if warnings_as_errors else [],
+        code,
         timeout,
     )
-    command = [sys.executable, *(["-W", "error"] if warnings_as_errors else []), "-m", "dampstab"]
-    command += args
+    command = [sys.executable, *(["-W", "error"] if warnings_as_errors else [])]
+    command += ["-m", "dampstab", *args] if code is None else ["-c", code, *args]
     if status is None:
         raise subprocess.TimeoutExpired(command, timeout, out, err)
     return subprocess.CompletedProcess(command, status, out, err)

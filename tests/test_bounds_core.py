@@ -1,19 +1,17 @@
 """Issue 18: bounded work and clear errors in the numeric and symbolic core.
 
 Each reproduction of the issue is a test; the families of inputs are drawn by
-hypothesis. The risky calls run in a subprocess under a memory limit (2 GiB of
-address space) and a time limit, so that a regression fails instead of
-hanging the suite; several cases share one subprocess (one import of sympy); the CLI runs
-are processes forked from a started interpreter (tests/_forked.py), under the same limit.
-The subprocess turns every warning into an error and reports, per case, the
-exception type and message (or "ok"), as JSON.
+hypothesis. The risky calls run in a separate process under a memory limit (2 GiB of
+address space) and a time limit, so that a regression fails instead of hanging the suite:
+processes forked from an interpreter that has imported dampstab, numpy and sympy
+(tests/_forked.py), several cases sharing one. The process turns every warning into an
+error and reports, per case, the exception type and message (or "ok"), as JSON; the CLI
+runs are such processes too, under the same limit.
 """
 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 import textwrap
 
 import numpy as np
@@ -48,9 +46,7 @@ _RUNNER = textwrap.dedent(
 def _run(body: str, *, timeout: float = 60.0) -> list[tuple[str, str, str]]:
     """Run ``body`` (calls of ``case(label, fn)``) in a bounded subprocess; its results."""
     code = _RUNNER.format(memory=_MEMORY) + textwrap.dedent(body) + "\nprint(json.dumps(out))\n"
-    done = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout
-    )
+    done = run_forked(code=code, timeout=timeout)  # python -c code, forked (tests/_forked.py)
     assert done.returncode == 0, done.stderr[-2000:]
     assert done.stderr == "", done.stderr[-2000:]  # no warning reaches the user
     return [tuple(r) for r in json.loads(done.stdout.strip().splitlines()[-1])]
@@ -190,12 +186,7 @@ def test_kinks_away_from_the_point_are_fine():
 
 
 def test_sign_on_the_cli_gives_a_labelled_error():
-    done = subprocess.run(
-        [sys.executable, "-m", "dampstab", "classify", "--force", "-sign(x)"],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    done = run_forked("classify", "--force", "-sign(x)", timeout=60)
     assert done.returncode == 2
     assert "Traceback" not in done.stderr and "not differentiable" in done.stderr
 
