@@ -2,9 +2,10 @@
 
 Every bad input must give exit status 2 and exactly one line on stderr that names
 the problem, no traceback, no warning and no output file. To keep the file fast,
-the fuzz matrix runs in ONE subprocess (a small driver calling ``dampstab.cli.main``
-per case and capturing its streams); interrupts and the real console entry point
-(``python -m dampstab``) get their own subprocesses.
+the fuzz matrix runs in ONE process (a small driver calling ``dampstab.cli.main``
+per case and capturing its streams; forked from a started interpreter, tests/_forked.py);
+interrupts and the real console entry point (``python -m dampstab``) get their own fresh
+subprocesses.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _cli import cpu_seconds
+from _forked import run_forked
 from _scenes import CHAIN
 
 DRIVER = textwrap.dedent(
@@ -217,16 +219,9 @@ def fuzz_results(tmp_path_factory):
     cases = _cases(root)
     case_file = root / "cases.json"
     case_file.write_text(json.dumps([argv for _, argv, _ in cases]))
-    driver = root / "driver.py"
-    driver.write_text(DRIVER)
     before = set(os.listdir(root))
-    proc = subprocess.run(
-        [sys.executable, str(driver), str(case_file)],
-        capture_output=True,
-        text=True,
-        cwd=root,
-        timeout=600,
-    )
+    # python -c DRIVER cases.json, forked from a started interpreter (tests/_forked.py)
+    proc = run_forked(str(case_file), code=DRIVER, cwd=root, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     results = json.loads(proc.stdout)
     created = set(os.listdir(root)) - before
