@@ -148,7 +148,11 @@ def reference_solution(scene: Scene, duration: float) -> np.ndarray:
     return problem.positions(sol.y[:size, -1])
 
 
-@pytest.mark.parametrize("method", ["verlet", "rk4", "hht", "bdf2"])
+@pytest.mark.parametrize(
+    "method",
+    ["verlet", "rk4", pytest.param("hht", marks=pytest.mark.slow),
+     pytest.param("bdf2", marks=pytest.mark.slow)],
+)  # fmt: skip
 def test_tol_limits_the_error_against_solve_ivp(method):
     scene = pendulum_chain()
     duration = 3.0

@@ -52,6 +52,7 @@ def quick_run(
     return proc, out
 
 
+@pytest.mark.slow  # (the three tests of quick_run share its 3-s run)
 def test_quick_mode_succeeds_and_prints_a_table(quick_run):
     proc, out = quick_run
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -61,6 +62,7 @@ def test_quick_mode_succeeds_and_prints_a_table(quick_run):
     assert out.is_file()
 
 
+@pytest.mark.slow
 def test_quick_json_is_strict_and_complete(quick_run):
     _, out = quick_run
     report = json.loads(out.read_text(encoding="utf-8"), parse_constant=_strict)
@@ -92,6 +94,7 @@ def test_quick_json_is_strict_and_complete(quick_run):
     assert sorted((t["area"], t["name"]) for t in report["targets"]) == sorted(with_target)
 
 
+@pytest.mark.slow
 def test_the_output_directory_holds_no_temporary_file(quick_run):
     _, out = quick_run
     assert sorted(p.name for p in out.parent.iterdir()) == [out.name]

@@ -334,6 +334,7 @@ def test_hht_over_150_decades_is_refused_quickly():
     _assert_refused(results, f"{MAX_CONTINUATION_SOLVES:,}")
 
 
+@pytest.mark.slow
 @_SLOW
 @given(st.integers(10, 300), st.integers(3000, 20000))
 def test_continuation_work_is_refused_above_its_limit(top_decade, n):
@@ -405,7 +406,10 @@ def test_sph_extreme_parameters_give_one_clear_line(tmp_path, options, fragment)
         assert fragment in done.stderr
 
 
-@pytest.mark.parametrize(("n", "refused"), [(2000, ("scene",)), (6000, ("scene", "simulate"))])
+@pytest.mark.parametrize(
+    ("n", "refused"),
+    [pytest.param(2000, ("scene",), marks=pytest.mark.slow), (6000, ("scene", "simulate"))],
+)
 def test_sph_dense_clusters_are_refused_before_allocating(tmp_path, n, refused):
     """2,000 particles in one support: 2·10⁶ pairs (simulated within the limits), but the
     Jacobian's 8·10⁹ couplings are refused; 6,000: 1.8·10⁷ pairs, refused outright."""

@@ -174,6 +174,7 @@ def _system_figures(system: rep.System) -> None:
 @example(a_x=1.7e308, a_v=1.7e308)  # markers beyond the regime map's view
 @example(a_x=0.0, a_v=1e-300)  # (1e-300)²/4 underflows: equal limits
 @example(a_x=-1e-300, a_v=-1.0)  # log-axis autoscaling of errors near 1e308
+@pytest.mark.slow
 def test_extreme_systems_draw_without_warnings(a_x, a_v):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # RuntimeWarning and matplotlib's UserWarnings

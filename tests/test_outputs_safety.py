@@ -410,6 +410,7 @@ def test_concurrent_writers_with_foreign_files_leave_one_whole_report(tmp_path):
     no_temporaries(out)
 
 
+@pytest.mark.slow
 def test_report_at_a_repository_root_refuses_a_foreign_index(tmp_path):
     repo = tmp_path / "repo"
     (repo / ".git").mkdir(parents=True)
@@ -442,6 +443,7 @@ def test_write_report_refuses_a_foreign_figure_and_a_directory_in_the_way(tmp_pa
     assert sorted(p.name for p in tmp_path.iterdir()) == ["index.md"]
 
 
+@pytest.mark.slow  # (with the interrupted reports: report_versions, two reports)
 def test_a_previous_report_without_manifest_is_recognized(tmp_path, report_versions):
     old, _ = report_versions
     out = tmp_path / "legacy"

@@ -83,8 +83,8 @@ def test_python_examples_run(workdir):
 
 
 def _marked(command: str, expected: int):
-    """A report that is written takes 1 to 7 s: slow."""
-    slow = command.startswith("dampstab report ") and expected == 0
+    """A report of systems takes 2 to 7 s: slow (a scene's, under 1 s, is not)."""
+    slow = command.startswith("dampstab report ") and expected == 0 and "--scene" not in command
     return pytest.param(command, expected, marks=[pytest.mark.slow] if slow else [])
 
 

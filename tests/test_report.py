@@ -288,6 +288,7 @@ def quick_report(tmp_path_factory):
     return out, written
 
 
+@pytest.mark.slow  # (the three tests of quick_report share its 3-s report)
 def test_report_generates_and_lists_existing_figures(quick_report):
     out, written = quick_report
     figures, tables = check_report_directory(out)
@@ -309,6 +310,7 @@ def test_report_generates_and_lists_existing_figures(quick_report):
     assert {p.name for p in written.files} <= {p.name for p in out.iterdir()}
 
 
+@pytest.mark.slow
 def test_report_tables_match_the_library(quick_report):
     out, _ = quick_report
     _, tables = parse_markdown((out / "index.md").read_text(encoding="utf-8"))
@@ -319,6 +321,7 @@ def test_report_tables_match_the_library(quick_report):
     assert sorted(row["regime"] for row in tables["Systems"]) == sorted(r.label for r in rep.Regime)
 
 
+@pytest.mark.slow
 def test_report_keeps_foreign_files_and_leaves_no_temporaries(quick_report):
     out, _ = quick_report
     assert (out / "keep.txt").read_text() == "not the report's"
@@ -464,6 +467,7 @@ dt = 0.05
 """
 
 
+@pytest.mark.slow
 def test_cli_report_for_one_system_and_a_scene_file(tmp_path):
     from dampstab.particles import load_scene
 
@@ -524,7 +528,6 @@ def test_cli_bad_input_is_one_line_exit_2(tmp_path, args):
     assert not (tmp_path / "r").exists()
 
 
-@pytest.mark.slow
 def test_cli_report_on_an_sph_scene_compares_with_the_cfl_rule(shared_report):
     """examples/sph_column.toml: the CFL table in both indexes, every cell recomputed, and
     the effective Courant number of the scene's own method among the key numbers.
@@ -607,6 +610,7 @@ def _run_cli(args, cwd, timeout=600):
     return proc
 
 
+@pytest.mark.slow
 def test_scene_report_is_about_the_scene(tmp_path):
     """--scene: the header names the command as run and the file's SHA-256; no demo
     systems; the recommendation is for the scene and within its stable step."""

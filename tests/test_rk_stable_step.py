@@ -112,7 +112,9 @@ def _random_systems(seed: int, n: int) -> tuple[np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------- against the references
 
 
-@pytest.mark.parametrize("name", RK_METHODS)
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n == "rk4" else n for n in RK_METHODS]
+)
 def test_matches_the_50_digit_ray_root(name):
     """Random systems over 300 decades, ζ from 0 to 1e12 and a few ulps from 1, a_x = 0."""
     a_x, a_v = _random_systems(11, 120)

@@ -465,6 +465,7 @@ def test_cli_bad_outputs_are_refused_before_any_work(tmp_path, out):
     assert file.read_bytes() == before
 
 
+@pytest.mark.slow  # (a 2-s connection timeout)
 def test_cli_missing_scene_and_unreachable_cluster_are_exit_2(tmp_path):
     proc = cli(
         str(tmp_path / "none.toml"), "--vary", "springs.k=1", "--out", str(tmp_path / "r.csv")
@@ -605,6 +606,7 @@ def test_sweep_map_refuses_unknown_columns_and_a_third_varying_parameter(map_tab
     plt.close("all")
 
 
+@pytest.mark.slow
 def test_report_sweep_adds_the_map(tmp_path):
     # the sweep and the report in-process (tests/_cli.py); the report of one method (rk4, the
     # sweep's): the map does not depend on the report's methods, every method's figures cost
