@@ -329,6 +329,7 @@ def test_report_keeps_foreign_files_and_leaves_no_temporaries(quick_report):
     assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [rep.MANIFEST_NAME]
 
 
+@pytest.mark.slow  # (2 s of recomputed cells, shared with the quick report's check)
 @pytest.mark.skipif(not (COMMITTED / "index.md").exists(), reason="no committed report")
 def test_committed_report_is_current():
     figures, tables = check_report_directory(COMMITTED)
