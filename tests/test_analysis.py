@@ -452,7 +452,6 @@ def test_stiffness_proportional_damping_is_recognized_and_nothing_else():
 def test_reordered_lanczos_gives_the_same_analysis(monkeypatch):
     from scipy.sparse.csgraph import reverse_cuthill_mckee
 
-
     block = random_block(300, k=4.0, c=0.05, seed=8, mass_spread=0.5, fixed="boundary")
     methods = ["symplectic_euler", "rk4"]
     natural = analyze_scene(block, methods=methods, dense_limit=0)
