@@ -11,9 +11,10 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["as_csr"]
+__all__ = ["as_csr", "same_pattern"]
 
 
 def as_csr(matrix: Any) -> sp.csr_matrix:
@@ -24,3 +25,16 @@ def as_csr(matrix: Any) -> sp.csr_matrix:
     needing it scans the indices again: 10 ms per matrix of a 10⁶-spring network.
     """
     return matrix if type(matrix) is sp.csr_matrix else sp.csr_matrix(matrix)
+
+
+def same_pattern(first: sp.csr_matrix, second: sp.csr_matrix) -> bool:
+    """Whether two CSR matrices store the same entries in the same order, without duplicates
+    (canonical format): then their sums of products can be taken on ``.data`` directly, in
+    place of scipy's pattern merges (the springs' ``F_x`` and ``F_v`` share their pattern)."""
+    return (
+        first.shape == second.shape
+        and first.has_canonical_format
+        and second.has_canonical_format
+        and np.array_equal(first.indptr, second.indptr)
+        and np.array_equal(first.indices, second.indices)
+    )

@@ -14,6 +14,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
+from dampstab.particles import _assembly
 from dampstab.particles._lanczos import (
     _SAFE_EXPONENT,
     LANCZOS_LOW_RTOL,
@@ -145,14 +146,7 @@ def _proportional_factor(
     )
     stiffness = _ldexp_entries(stiffness, k_exponent)
     damping = _ldexp_entries(damping, c_exponent)
-    same_pattern = (
-        damping.shape == stiffness.shape
-        and damping.has_canonical_format
-        and stiffness.has_canonical_format
-        and np.array_equal(damping.indptr, stiffness.indptr)
-        and np.array_equal(damping.indices, stiffness.indices)
-    )
-    if same_pattern:
+    if _assembly.same_pattern(damping, stiffness):
         # (the springs' F_x and F_v share their pattern): the same sums on the stored
         # entries, without the sparse products' pattern merges (3× faster)
         k_data, c_data = stiffness.data, damping.data

@@ -59,6 +59,7 @@ from numpy.typing import NDArray
 
 from dampstab import integrators
 from dampstab.accuracy import max_stable_step
+from dampstab.particles import _assembly
 
 __all__ = [
     "EXACT",
@@ -236,10 +237,12 @@ def enclosure_of(
     # damped scene has K̃τ² ≈ 1e-160 in the time unit τ)
     k_exp = _exponent(k_mat)
     c_exp = _exponent(c_mat)
-    k_rows, k_unit = _unit_off_diagonal(k_mat, -k_exp)
-    c_rows, c_unit = _unit_off_diagonal(c_mat, -c_exp)
+    shared = _assembly.same_pattern(k_mat, c_mat)
+    k_rows = _entry_rows(k_mat)
+    k_unit = _unit_off_diagonal(k_mat, k_rows, -k_exp)
+    c_unit = _unit_off_diagonal(c_mat, k_rows if shared else _entry_rows(c_mat), -c_exp)
     k_norm2 = float(k_unit @ k_unit)
-    if np.array_equal(k_mat.indptr, c_mat.indptr) and np.array_equal(k_mat.indices, c_mat.indices):
+    if shared:
         # one pattern (dashpots on the springs): entry by entry, no sparse merges
         cross = float(k_unit @ c_unit)
         alpha_unit = max(cross / k_norm2, 0.0) if k_norm2 > 0 else 0.0
@@ -271,19 +274,24 @@ def enclosure_of(
 
 
 def _canonical(matrix: Any) -> sp.csr_matrix:
-    """CSR with sorted indices and no duplicates (so two patterns compare as arrays)."""
-    csr = sp.csr_matrix(matrix)
+    """CSR with sorted indices and no duplicates: each stored entry is one matrix entry, so
+    sums of products over ``.data`` are the matrix's."""
+    csr = _assembly.as_csr(matrix)
     if not csr.has_canonical_format:
         csr = csr.copy()
         csr.sum_duplicates()
     return csr
 
 
-def _unit_off_diagonal(matrix: sp.csr_matrix, exponent: int) -> tuple[NDArray[np.intp], FloatArray]:
-    """The row of each stored entry and ``2^exponent`` times its value, 0 on the diagonal
-    (exact, entry by entry: ``2^exponent`` alone may overflow)."""
-    rows = np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))
-    return rows, np.where(rows == matrix.indices, 0.0, np.ldexp(matrix.data, exponent))
+def _entry_rows(matrix: sp.csr_matrix) -> NDArray[np.intp]:
+    """The row of each stored entry."""
+    return np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))
+
+
+def _unit_off_diagonal(matrix: sp.csr_matrix, rows: NDArray[np.intp], exponent: int) -> FloatArray:
+    """``2^exponent`` times each stored entry, 0 on the diagonal (exact, entry by entry:
+    ``2^exponent`` alone may overflow)."""
+    return np.where(rows == matrix.indices, 0.0, np.ldexp(matrix.data, exponent))
 
 
 def _exponent(matrix: sp.csr_matrix) -> int:
