@@ -595,11 +595,13 @@ def _proven_step(
     if kind == _whole_system.EXACT or tight or quick.n_free > DENSE_LIMIT:
         # (above DENSE_LIMIT the complete analysis is this same sparse one)
         return step, kind, quick
-    methods = None if every_method else {name: dict(params)}
-    full = scene.analyze(x, v) if methods is None else scene.analyze(x, v, methods=methods)
-    if name in full.stable_step and not params:
-        return full.stable_step[name], full.step_kind[name], full
-    return (*full._step_and_kind(name, params), full)
+    if not every_method:
+        full = scene.analyze(x, v, methods={name: dict(params)})
+    else:
+        full = scene.analyze(x, v)
+        if params:  # every method, with its defaults: these parameters over its modes
+            return (*full._step_and_kind(name, params), full)
+    return full.stable_step[name], full.step_kind[name], full
 
 
 # --------------------------------------------------------------------------------------------
