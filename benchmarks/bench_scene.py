@@ -28,13 +28,21 @@ three, or one run above 20 s): a process's first analysis at 10^6 springs pays t
 first touch of ~1 GB of memory, 30-50 % of its time, and timing that at the largest
 size only would steepen the growth by a process start-up cost.
 
-Against eigsh: at every size, ``scipy.sparse.linalg.eigsh`` for the largest eigenvalue
-of the same mass-scaled stiffness (assembled beforehand, not timed; ``tol=1e-6``, the
-Lanczos path's certified tolerance) is what a user would call instead. Its time over a
-fresh ``stable_step`` is the figure that keeps the plain Lanczos of
-:mod:`dampstab.particles._lanczos` (≥ 1.5× from 10⁴ springs) and the sparse answer of
-small scenes (≥ 1 at 10³ springs). eigsh's 2/ω_max ignores the damping, and is above
-the damped limit.
+Against eigsh, what a user would call instead: ``scipy.sparse.linalg.eigsh`` for the
+largest eigenvalue of the same mass-scaled stiffness ``K̃``, and the step ``2/ω_max``.
+Two clocks, up to 2·10⁵ springs:
+
+- *the same work* (the figure "vs eigsh, same work", target ≥ 1 at 10³ springs: a small
+  scene's stable step costs no more than eigsh's): from the scene, as ``stable_step``
+  starts -- its Jacobians over the free coordinates (the public
+  ``SceneProblem.jacobians``), ``K̃ = S(−F_x)S`` with ``S = diag(1/√m)``, eigsh with its
+  defaults, ``2/√λ``;
+- *the eigen-solve alone* ("vs eigsh (defaults)", and at ``tol=1e-6``, the Lanczos path's
+  certified tolerance): eigsh on ``K̃`` assembled beforehand, not timed. No target: it
+  leaves out the assembly that ``stable_step`` does; it is the figure that shows where the
+  plain Lanczos of :mod:`dampstab.particles._lanczos` pays (≥ 1.5× from 10⁴ springs).
+
+eigsh's 2/ω_max ignores the damping, and is above the damped limit.
 
 Sparse against dense: the same scene analyzed with ``dense_limit=0`` (Lanczos)
 and with every mode (dense ``eigh``/``eig``), at the largest size where the
@@ -133,6 +141,26 @@ def _with_arpack(call: Callable[[], Any]) -> Callable[[], Any]:
     return run
 
 
+def _eigsh_from_the_scene(scene: Any) -> Callable[[], float]:
+    """What a user would write instead of ``stable_step``, from the same scene: the
+    Jacobians over the free coordinates, ``K̃ = S(−F_x)S`` with ``S = diag(1/√m)``, eigsh
+    (defaults) for its largest eigenvalue, and the undamped limit ``2/ω_max``."""
+    import numpy as np
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    def run() -> float:
+        problem = scene.problem()
+        q, u = problem.initial_state()
+        f_x, _ = problem.jacobians(q, u, exact=True)
+        scale = sp.diags(1.0 / np.sqrt(problem.mass))
+        stiffness = sp.csr_matrix(scale @ (-f_x) @ scale)
+        (largest,), _ = spla.eigsh(stiffness, k=1, which="LA")
+        return 2.0 / math.sqrt(largest)
+
+    return run
+
+
 def _eigsh_on_the_same_matrix(scene: Any, tol: float = 0.0) -> Callable[[], Any]:
     """What a user would call instead: ``eigsh`` for the largest eigenvalue of the
     mass-scaled stiffness ``K̃ = M^{-1/2}(−F_x)M^{-1/2}`` over the free coordinates,
@@ -189,30 +217,36 @@ def _growth(
             repeats=3 if probe_s < 20.0 else 1,
             warmup=False,
         )
-        eigsh_timings = [
-            time_call(
-                f"eigsh{label} (largest eigenvalue of K̃), {family.label}, {springs} springs",
-                _eigsh_on_the_same_matrix(scene, tol),
+        # eigsh from the scene (the same work; a small scene's target), and on K̃ assembled
+        # beforehand, with its defaults and at tol=1e-6 (ARPACK on a 10⁶-spring cloth: minutes)
+        from_scene = "from the scene: Jacobians, K̃ = S(-F_x)S, eigsh, 2/sqrt(λ)"
+        assembled = "on K̃ assembled beforehand"
+        eigsh_calls = (
+            [
+                (", same work", _eigsh_from_the_scene(scene), from_scene, springs < 9_000),
+                (" (defaults)", _eigsh_on_the_same_matrix(scene), assembled, False),
+                (" tol=1e-6", _eigsh_on_the_same_matrix(scene, 1e-6), assembled, False),
+            ]
+            if springs <= 200_000
+            else []
+        )
+        timings.append(timing)
+        for label, call, clock, targeted in eigsh_calls:
+            eigsh_timing = time_call(
+                f"eigsh{label}, {family.label}, {springs} springs",
+                call,
                 items=springs,
                 repeats=3 if probe_s < 20.0 else 1,
             )
-            for label, tol in (("", 0.0), (" tol=1e-6", 1e-6))
-            if springs <= 200_000  # (ARPACK on a 10⁶-spring cloth: minutes)
-        ]
-        timings += [timing, *eigsh_timings]
-        for eigsh_timing, (label, target) in zip(
-            eigsh_timings,
-            ((" (defaults)", 1.0 if springs < 9_000 else None), (" tol=1e-6", None)),
-            strict=False,
-        ):
+            timings.append(eigsh_timing)
             figures.append(
                 Figure(
                     f"{family.key} vs eigsh{label}, {springs} springs",
                     eigsh_timing.median_s / timing.median_s,
-                    target=target,
-                    note=f"{family.label}s: eigsh time (k=1, which='LA', on K̃ assembled "
-                    "beforehand) / a fresh Scene.stable_step (assembly, analysis, step, "
-                    "certified to 1e-6); a small scene must cost no more than eigsh",
+                    target=1.0 if targeted else None,
+                    note=f"{family.label}s: eigsh time (k=1, which='LA', {clock}) / a fresh "
+                    "Scene.stable_step (assembly, analysis, damped step certified to 1e-6)"
+                    + ("; a small scene must cost no more than eigsh" if targeted else ""),
                 )
             )
         if (quick or springs >= 9_000) and springs <= 200_000:

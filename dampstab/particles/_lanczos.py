@@ -18,6 +18,7 @@ import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
+from scipy.linalg.blas import daxpy, ddot, dnrm2
 
 from dampstab.particles._modes import (
     ZERO_RTOL,
@@ -212,8 +213,9 @@ def _abs_row_sum_max(matrix: sp.csr_matrix) -> float:
     """``max_i Σ_j |a_ij|`` (≥ ‖A‖₂, and ≥ every Gershgorin disc's reach)."""
     if matrix.nnz == 0:
         return 0.0
-    absolute = sp.csr_matrix((np.abs(matrix.data), matrix.indices, matrix.indptr), matrix.shape)
-    return float(np.max(absolute.sum(axis=1)))
+    # each non-empty row's entries run from its start to the next non-empty row's start
+    starts = matrix.indptr[:-1][np.diff(matrix.indptr) > 0]
+    return float(np.max(np.add.reduceat(np.abs(matrix.data), starts)))
 
 
 def _unit_exponent(matrix: sp.csr_matrix) -> int:
@@ -475,9 +477,11 @@ class _RowSplit:
         self._matrix = matrix
         rows, nnz = matrix.shape[0], matrix.nnz
         pieces = _split_pieces(nnz)
+        self._blocks: list[tuple[int, int, sp.csr_matrix]] = []
+        if pieces == 1:
+            return  # (the serial product)
         cuts = np.searchsorted(matrix.indptr, nnz * np.arange(1, pieces) // pieces)
         bounds = np.unique(np.concatenate([[0], cuts, [rows]]))
-        self._blocks: list[tuple[int, int, sp.csr_matrix]] = []
         for lo, hi in zip(bounds[:-1].tolist(), bounds[1:].tolist(), strict=True):
             first, last = int(matrix.indptr[lo]), int(matrix.indptr[hi])
             block = sp.csr_matrix(
@@ -509,8 +513,6 @@ class _RowSplit:
         self, current: FloatArray, previous: FloatArray, beta: float
     ) -> tuple[FloatArray, float]:
         """``(u, α)``: ``u = A q − β p`` and ``α = qᵀu`` (BLAS)."""
-        from scipy.linalg.blas import daxpy, ddot
-
         work = self @ current
         if beta:  # (β = 0 only at the first step: a zero β' later ends the run as a breakdown)
             work = daxpy(previous, work, a=-beta)
@@ -519,8 +521,6 @@ class _RowSplit:
     @staticmethod
     def orthogonalize(u: FloatArray, current: FloatArray, alpha: float) -> tuple[FloatArray, float]:
         """``(w, ‖w‖)`` with ``w = u − α q`` (BLAS, in place)."""
-        from scipy.linalg.blas import daxpy, dnrm2
-
         work = daxpy(current, u, a=-alpha)
         return work, float(dnrm2(work))
 
@@ -544,8 +544,6 @@ class _RowSplit:
     ) -> FloatArray:
         """The next Lanczos vector from the stored ``α``, ``β`` (as the first pass forms it,
         bit for bit), and ``ψ += z w`` in place."""
-        from scipy.linalg.blas import daxpy
-
         work = self @ current
         if beta:
             work = daxpy(previous, work, a=-beta)
