@@ -320,8 +320,8 @@ def _lanczos_top(
     the spectrum is clustered: 2461 mat-vecs and 312 s inside ARPACK, against two passes
     of ≈ 1000 mat-vecs and ≈ 20 s here. The benchmark figure "cloth analysis: plain Lanczos
     vs ARPACK" (``benchmarks/bench_scene.py``: a fresh ``Scene.stable_step`` with ARPACK in
-    place of this recurrence, over the same call) reads 1.5× at 10⁴ springs and 3.1× at 10⁵;
-    on random networks, whose stiffest modes are localized, 1.1-1.3×.
+    place of this recurrence, over the same call) reads 1.5-1.6× at 10⁴ springs and
+    3.0-3.1× at 10⁵; on random networks, whose stiffest modes are localized, 1.05-1.3×.
     """
     size = matrix.shape[0]
     steps_cap = max(2000, 20 * math.isqrt(size))
