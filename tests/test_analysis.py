@@ -449,64 +449,6 @@ def test_stiffness_proportional_damping_is_recognized_and_nothing_else():
     assert _proportional_factor(stiffness, 0 * stiffness) is None
 
 
-def test_reordered_lanczos_gives_the_same_analysis(monkeypatch):
-    from scipy.sparse.csgraph import reverse_cuthill_mckee
-
-    block = random_block(300, k=4.0, c=0.05, seed=8, mass_spread=0.5, fixed="boundary")
-    methods = ["symplectic_euler", "rk4"]
-    natural = analyze_scene(block, methods=methods, dense_limit=0)
-    dense = analyze_scene(block, methods=methods)
-    used = []
-
-    def reorder(matrix):
-        used.append(matrix.shape[0])
-        return reverse_cuthill_mckee(scipy.sparse.csr_matrix(matrix), symmetric_mode=True)
-
-    monkeypatch.setattr(_lanczos, "_bandwidth_reducing_order", reorder)
-    reordered = analyze_scene(block, methods=methods, dense_limit=0)
-    assert used  # the reordered path ran
-    assert reordered.omega_max == pytest.approx(natural.omega_max, rel=1e-10)
-    assert reordered.limited_by == natural.limited_by == "springs"
-    np.testing.assert_allclose(
-        np.abs(reordered.limiting_shape), np.abs(natural.limiting_shape), atol=1e-5
-    )
-    for method in methods:
-        assert reordered.stable_step[method] == pytest.approx(natural.stable_step[method], rel=1e-6)
-        assert reordered.stable_step[method] <= dense.stable_step[method] * (1 + 1e-12)
-
-
-def test_only_scattered_large_matrices_are_reordered(monkeypatch):
-
-    monkeypatch.setattr(_lanczos, "RCM_MIN_SIZE", 0)
-    banded = chain(5000, k=1.0).jacobians()[0]  # a chain: tridiagonal
-    assert _lanczos._bandwidth_reducing_order(banded) is None
-    shuffle = np.random.default_rng(2).permutation(banded.shape[0])
-    scattered = scipy.sparse.csr_matrix(banded[shuffle][:, shuffle])
-    order = _lanczos._bandwidth_reducing_order(scattered)
-    assert order is not None and np.array_equal(np.sort(order), np.arange(banded.shape[0]))
-    reordered = scattered[order][:, order].tocoo()
-    assert np.max(np.abs(reordered.row - reordered.col)) <= 2  # the chain's band, recovered
-    monkeypatch.setattr(_lanczos, "RCM_MIN_SIZE", banded.shape[0] + 1)
-    assert _lanczos._bandwidth_reducing_order(scattered) is None  # small: not worth it
-
-
-def test_the_sampled_mean_distance_is_the_mean_over_the_sampled_rows():
-
-    matrix = scipy.sparse.random(3000, 3000, density=0.002, format="csr", random_state=4)
-    rows = np.ones(3000)
-    rows[5:40] = 0.0  # empty rows among the sampled ones
-    matrix = scipy.sparse.csr_matrix(scipy.sparse.diags(rows) @ matrix)
-    matrix.eliminate_zeros()
-    coo = matrix.tocoo()
-    exact = np.mean(np.abs(coo.row.astype(np.int64) - coo.col))
-    assert _lanczos._mean_distance(matrix, 1) == pytest.approx(exact, rel=1e-12)
-    stride = 7
-    kept = coo.row % stride == 0
-    sampled = np.mean(np.abs(coo.row[kept].astype(np.int64) - coo.col[kept]))
-    assert _lanczos._mean_distance(matrix, stride) == pytest.approx(sampled, rel=1e-12)
-    assert math.isnan(_lanczos._mean_distance(scipy.sparse.csr_matrix((50, 50)), 3))
-
-
 def test_step_for_matches_a_fresh_analysis():
     scene = chain(6, k=2.0, c=0.3, mass=0.5)
     analysis = analyze_scene(scene, methods=[])
@@ -940,20 +882,6 @@ def test_mass_scaling_is_exactly_symmetric_and_matches_the_products(monkeypatch,
     if mass_range == (0.1, 10.0):
         np.testing.assert_array_equal(dense, dense.T)  # s_i s_j: one factor for both
     assert scaled.nnz == symmetric.nnz and symmetric.data is not scaled.data  # a copy
-
-
-def test_symmetric_permutation_is_the_fancy_indexed_one():
-    from dampstab.particles._lanczos import _symmetric_permutation
-
-    rng = np.random.default_rng(6)
-    matrix = scipy.sparse.random(80, 80, density=0.08, random_state=rng, format="csr")
-    permutation = rng.permutation(80)
-    permuted = _symmetric_permutation(matrix, permutation)
-    np.testing.assert_array_equal(permuted.toarray(), matrix[permutation][:, permutation].toarray())
-    vector = rng.standard_normal(80)
-    np.testing.assert_allclose(
-        permuted @ vector[permutation], (matrix @ vector)[permutation], rtol=1e-14, atol=1e-14
-    )
 
 
 def test_times_scales_by_the_product_or_in_turn():

@@ -40,7 +40,7 @@ def _symmetric_matrices() -> dict[str, scipy.sparse.csr_matrix]:
     out["empty rows"] = with_empty
     out["diagonal only"] = scipy.sparse.diags(rng.standard_normal(n), format="csr")
     out["1 x 1"] = scipy.sparse.csr_matrix(np.array([[2.5]]))
-    # unsorted column indices within rows, as the RCM-relabelled operator has them
+    # unsorted column indices within rows (a user's force may assemble them so)
     permutation = rng.permutation(n)
     rows = out["scattered"][permutation]
     inverse = np.empty(n, dtype=rows.indices.dtype)

@@ -20,6 +20,7 @@ import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 from scipy.linalg.blas import daxpy, ddot, dnrm2
 
+from dampstab._kernels import _run_pieces, get_num_threads
 from dampstab.particles._modes import (
     ZERO_RTOL,
     _norm,
@@ -37,11 +38,6 @@ FloatArray = NDArray[np.float64]
 #: (Paige's finite-precision bounds for the recurrence without re-orthogonalization are far
 #: below this: ~ steps · eps · ‖A‖.)
 LANCZOS_RTOL: float = 1e-6
-
-
-#: Free coordinates from which the Lanczos runs on a reverse Cuthill-McKee reordering of
-#: the matrix (when its numbering is scattered): the mat-vecs then gather from nearby memory.
-RCM_MIN_SIZE: int = 200_000
 
 
 #: Sparse path: accuracy of the lowest eigenvalue, relative to the largest; negative
@@ -186,10 +182,6 @@ def _extreme_eigenpair(
         shift = abs(top) * (1.0 + 1e-3) or _abs_row_sum_max(matrix) or 1.0
         operator = sp.csr_matrix(shift * sp.identity(size, format="csr") - matrix)
         tol = LANCZOS_LOW_RTOL
-    permutation = _bandwidth_reducing_order(operator)
-    if permutation is not None:
-        operator = _symmetric_permutation(operator, permutation)
-        start = start[permutation]
     # (callers hold _single_blas_thread)
     theta, vector, residual, certified = _lanczos_top(operator, start, tol)
     if not certified:  # not seen on any scene at a representable scale; ARPACK from the best vector
@@ -201,10 +193,6 @@ def _extreme_eigenpair(
         # θ ≤ λ_max(operator) ≤ G: the interval [θ, G] holds it whatever the residual
         gershgorin = _gershgorin(operator)
         residual = math.nextafter(max(gershgorin - theta, 0.0), math.inf)
-    if permutation is not None:
-        unpermuted = np.empty_like(vector)
-        unpermuted[permutation] = vector
-        vector = unpermuted
     value = theta if largest else float(shift - theta)
     return math.ldexp(value, -exponent), vector, math.ldexp(residual, -exponent), certified
 
@@ -300,7 +288,7 @@ def _lanczos_top(
     builds the tridiagonal ``T_k``; its top eigenpair ``(θ, z)`` is the Ritz pair,
     whose residual is ``|β_{k+1} z_k|`` [3]_. No re-orthogonalization is done: in
     floating point the basis loses orthogonality only as a Ritz vector converges,
-    and the Ritz value stays accurate (Paige [6]_) -- the run stops at the first
+    and the Ritz value stays accurate (Paige [5]_) -- the run stops at the first
     convergence. The Ritz vector ``ψ = Σ z_j q_j`` is assembled from the basis
     vectors ``q_j``, which the recurrence stores while they fit
     ``LANCZOS_BASIS_BYTES`` (a random network's 80 steps at 10⁶ springs); for a
@@ -445,8 +433,6 @@ def _split_pieces(nnz: int) -> int:
     """Row blocks for a mat-vec with ``nnz`` entries: one per thread of
     :func:`dampstab.get_num_threads`, each of at least ``PARALLEL_MIN_ENTRIES`` entries,
     and a single block below ``2 · PARALLEL_MIN_ENTRIES``."""
-    from dampstab._kernels import get_num_threads
-
     # (the thread setting is consulted only when a split is possible, as by the kernels)
     if nnz < 2 * PARALLEL_MIN_ENTRIES:
         return 1
@@ -498,8 +484,6 @@ class _RowSplit:
     def __matmul__(self, vector: FloatArray) -> FloatArray:
         if len(self._blocks) <= 1:
             return self._matrix @ vector
-        from dampstab._kernels import _run_pieces
-
         out = np.empty(self.shape[0])
 
         def piece(lo: int, hi: int, block: sp.csr_matrix) -> None:
@@ -586,57 +570,6 @@ def _arpack_top(
     image = matrix @ vector
     theta = float(vector @ image)
     return theta, vector, _norm(image - theta * vector)
-
-
-def _bandwidth_reducing_order(matrix: sp.csr_matrix) -> NDArray[np.intp] | None:
-    """A reverse Cuthill-McKee order of a large, scattered matrix, else None.
-
-    Lanczos's cost is its mat-vecs, which gather ``x[j]`` over each row's
-    columns: with a random particle numbering (a k-d tree network) every
-    gather misses the cache. Reordering by RCM [5]_ (O(nnz)) makes the gathers
-    local: 10.2 s → 8.8 s for the whole analysis of a 10⁶-spring random network.
-    Matrices that are already banded (grids, chains: a mean ``|i − j|`` below
-    1 % of the size or 1024 entries, i.e. 8 KiB of ``x``) are left alone. The mean
-    is taken over the entries of every ``⌈size/4096⌉``-th row (:func:`_mean_distance`):
-    a pass over all the entries cost as much as the reordering itself (0.17 s at 10⁶
-    springs, where RCM takes 0.14 s).
-    """
-    size = matrix.shape[0]
-    if size < RCM_MIN_SIZE:
-        return None
-    distance = _mean_distance(matrix, max(1, -(-size // 4096)))
-    # (NaN when the sampled rows hold no entry -- a matrix that is almost all empty rows,
-    # left alone as an empty one is)
-    if not distance >= max(0.01 * size, 1024.0):
-        return None
-    from scipy.sparse.csgraph import reverse_cuthill_mckee
-
-    return np.asarray(reverse_cuthill_mckee(matrix, symmetric_mode=True), dtype=np.intp)
-
-
-def _mean_distance(matrix: sp.csr_matrix, stride: int) -> float:
-    """The mean ``|i − j|`` over the stored entries of rows ``0, stride, 2·stride, …``
-    (NaN if they hold none)."""
-    rows = np.arange(0, matrix.shape[0], stride)
-    starts = matrix.indptr[rows].astype(np.intp)
-    lengths = matrix.indptr[rows + 1].astype(np.intp) - starts
-    total = int(lengths.sum())
-    if total == 0:
-        return math.nan
-    # the positions of the sampled rows' entries: each row's run start..start+length
-    offsets = np.repeat(starts - (np.cumsum(lengths) - lengths), lengths)
-    columns = matrix.indices[offsets + np.arange(total)]
-    return float(np.mean(np.abs(np.repeat(rows, lengths) - columns)))
-
-
-def _symmetric_permutation(matrix: sp.csr_matrix, permutation: NDArray[np.intp]) -> sp.csr_matrix:
-    """``P A Pᵀ`` (``A[permutation][:, permutation]``) by one row gather and a relabelling
-    of the column indices, which are then unsorted within a row: all the Lanczos needs
-    (mat-vecs), at a third of the cost of the two fancy-indexing passes."""
-    rows = sp.csr_matrix(matrix[permutation])
-    inverse = np.empty(permutation.size, dtype=rows.indices.dtype)
-    inverse[permutation] = np.arange(permutation.size, dtype=rows.indices.dtype)
-    return sp.csr_matrix((rows.data, inverse[rows.indices], rows.indptr), shape=matrix.shape)
 
 
 def _entry_exponent(matrix: sp.csr_matrix) -> int:

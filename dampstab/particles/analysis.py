@@ -83,7 +83,7 @@ operator exactly (a power of two) to a Gershgorin radius of order one, and norms
 computed from scaled vectors. Should neither the recurrence nor its fallback
 (ARPACK) certify a pair to that tolerance, the result is the Gershgorin box below
 (``method == "gershgorin"``, ``omega_max_bound`` set), never an uncertified value.
-The Lanczos is the plain three-term recurrence without re-orthogonalization [6]_; it
+The Lanczos is the plain three-term recurrence without re-orthogonalization [5]_; it
 keeps its basis vectors while they fit ``LANCZOS_BASIS_BYTES`` and assembles ψ from them,
 replaying in a second pass the steps of a longer run beyond them. Its cost is its
 mat-vecs (split over threads for large matrices), about ``c/√gap`` of them for the
@@ -91,10 +91,8 @@ relative gap below the top of the spectrum -- a few dozen for a random network, 
 stiffest modes are localized (40 at 10⁵ springs, 80 at 10⁶, as the top two come closer),
 and growing with n for a regular cloth, whose top is clustered (gap ∝ 1/n; 632 and 1000
 steps at 10⁵ and 10⁶ springs). Coordinates whose row is empty (a flat cloth's
-out-of-plane motion at rest) are exact zero modes and are left out of it. Above ``RCM_MIN_SIZE``
-coordinates a scattered numbering is first reordered by reverse Cuthill-McKee
-[5]_ for cache-local mat-vecs. The stable step is the minimum of
-:func:`max_stable_step` over the candidate modes ``(−ω_max², −ψᵀC̃ψ)`` (the
+out-of-plane motion at rest) are exact zero modes and are left out of it. The stable
+step is the minimum of :func:`max_stable_step` over the candidate modes ``(−ω_max², −ψᵀC̃ψ)`` (the
 stiffest mode ψ with its Rayleigh damping) and ``(−φᵀK̃φ, −c_max)`` (the most
 damped one). With ``bound="gershgorin"`` the Lanczos values are replaced by
 Gershgorin upper bounds (``max_i Σ_j |K̃_ij|``), guaranteed ≥ the true
@@ -128,9 +126,7 @@ References
    Standards 45, 255-282, 1950.
 .. [4] B. N. Parlett, "The Symmetric Eigenvalue Problem", SIAM, 1998
    (Thm 4.5.1: a symmetric matrix has an eigenvalue within ``‖Aψ − θψ‖`` of θ).
-.. [5] E. Cuthill and J. McKee, "Reducing the bandwidth of sparse symmetric
-   matrices", Proc. 24th ACM National Conference, 157-172, 1969.
-.. [6] C. C. Paige, "Accuracy and effectiveness of the Lanczos algorithm for the
+.. [5] C. C. Paige, "Accuracy and effectiveness of the Lanczos algorithm for the
    symmetric eigenproblem", Linear Algebra Appl. 34, 235-258, 1980.
 """
 
@@ -156,7 +152,6 @@ from dampstab.particles._lanczos import (  # noqa: F401 - the sparse path's tole
     LANCZOS_LOW_RTOL,
     LANCZOS_RTOL,
     PARALLEL_MIN_ENTRIES,
-    RCM_MIN_SIZE,
 )
 from dampstab.particles._linearization import (
     _check_representable,
