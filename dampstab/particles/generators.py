@@ -260,7 +260,7 @@ def random_block(
     >>> block.n_particles, block.dimension
     (50, 2)
     """
-    from scipy.spatial import cKDTree
+    from scipy.spatial import cKDTree  # (only random_block needs scipy.spatial)
 
     n = _count(n, "n", 2)
     neighbours = _count(neighbours, "neighbours", 1)

@@ -17,6 +17,9 @@ import numpy as np
 
 from dampstab.workprecision._results import COUNT_KEYS
 
+# scipy is imported inside the scene's work model: ``import dampstab.workprecision`` (and a
+# linear system's trade-off) loads none of it.
+
 #: Per Newton-solved stage of an implicit method on a non-affine scene, the model's
 #: operations: :func:`dampstab.integrators.solve_stage` linearizes the stage at the step's
 #: start (an assembly, a factorization, a solve), then Newton refactorizes once and

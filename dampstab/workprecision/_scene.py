@@ -47,6 +47,10 @@ from dampstab.workprecision._linear import (
 )
 from dampstab.workprecision._results import OK
 
+# Inside functions, as the exceptions to imports at the top: scipy.linalg, which
+# ``import dampstab.workprecision`` (and a linear system's trade-off) does not load, and the
+# particle package (the scene is a Scene only here).
+
 if TYPE_CHECKING:
     from dampstab.particles.scene import Scene
 
