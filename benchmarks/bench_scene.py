@@ -32,15 +32,17 @@ Against eigsh, what a user would call instead: ``scipy.sparse.linalg.eigsh`` for
 largest eigenvalue of the same mass-scaled stiffness ``K̃``, and the step ``2/ω_max``.
 Two clocks, up to 2·10⁵ springs:
 
-- *the same work* (the figure "vs eigsh, same work", target ≥ 1 at 10³ springs: a small
-  scene's stable step costs no more than eigsh's): from the scene, as ``stable_step``
+- *on the same matrices* ("vs eigsh (defaults)", target ≥ 1 at 10³ springs: a small
+  scene's stable step costs no more than eigsh's; and at ``tol=1e-6``, the Lanczos path's
+  certified tolerance): eigsh on ``K̃`` assembled beforehand, not timed, while
+  ``stable_step``'s clock also covers the assembly;
+- *the same work* ("vs eigsh, same work", no target): from the scene, as ``stable_step``
   starts -- its Jacobians over the free coordinates (the public
   ``SceneProblem.jacobians``), ``K̃ = S(−F_x)S`` with ``S = diag(1/√m)``, eigsh with its
-  defaults, ``2/√λ``;
-- *the eigen-solve alone* ("vs eigsh (defaults)", and at ``tol=1e-6``, the Lanczos path's
-  certified tolerance): eigsh on ``K̃`` assembled beforehand, not timed. No target: it
-  leaves out the assembly that ``stable_step`` does; it is the figure that shows where the
-  plain Lanczos of :mod:`dampstab.particles._lanczos` pays (≥ 1.5× from 10⁴ springs).
+  defaults, ``2/√λ``.
+
+From 10⁴ springs these are also where the plain Lanczos of
+:mod:`dampstab.particles._lanczos` shows what it pays.
 
 eigsh's 2/ω_max ignores the damping, and is above the damped limit.
 
@@ -217,14 +219,14 @@ def _growth(
             repeats=3 if probe_s < 20.0 else 1,
             warmup=False,
         )
-        # eigsh from the scene (the same work; a small scene's target), and on K̃ assembled
-        # beforehand, with its defaults and at tol=1e-6 (ARPACK on a 10⁶-spring cloth: minutes)
+        # eigsh on K̃ assembled beforehand (with its defaults: a small scene's target; and at
+        # tol=1e-6), and from the scene (ARPACK on a 10⁶-spring cloth takes minutes)
         from_scene = "from the scene: Jacobians, K̃ = S(-F_x)S, eigsh, 2/sqrt(λ)"
         assembled = "on K̃ assembled beforehand"
         eigsh_calls = (
             [
-                (", same work", _eigsh_from_the_scene(scene), from_scene, springs < 9_000),
-                (" (defaults)", _eigsh_on_the_same_matrix(scene), assembled, False),
+                (", same work", _eigsh_from_the_scene(scene), from_scene, False),
+                (" (defaults)", _eigsh_on_the_same_matrix(scene), assembled, springs < 9_000),
                 (" tol=1e-6", _eigsh_on_the_same_matrix(scene, 1e-6), assembled, False),
             ]
             if springs <= 200_000
