@@ -32,8 +32,7 @@ def interpreter(comparison: str) -> tuple[str | None, str]:
         )
     if not (os.path.isfile(path) and os.access(path, os.X_OK)):
         return None, (
-            f"{PYSPH_PYTHON_VARIABLE}={path!r} is not an executable file: "
-            f"{comparison} was not run"
+            f"{PYSPH_PYTHON_VARIABLE}={path!r} is not an executable file: {comparison} was not run"
         )
     return path, ""
 

@@ -136,9 +136,7 @@ def pysph_column_runner() -> tuple[PySPHColumnRunner | None, str]:
                 return pysph_adaptive.run_pysph(nx, ny, tank, duration)
 
         return in_process, "in-process"
-    interpreter, why = _pysph.interpreter(
-        "the column collapse against PySPH's adaptive step"
-    )
+    interpreter, why = _pysph.interpreter("the column collapse against PySPH's adaptive step")
     if interpreter is None:
         return None, why
 

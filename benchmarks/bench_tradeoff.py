@@ -33,8 +33,9 @@ TOL = "1e-4"
 
 def _timed(argv: list[str]) -> tuple[float, str]:
     start = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "dampstab", *argv], capture_output=True,
-                          text=True, timeout=3600)
+    proc = subprocess.run(
+        [sys.executable, "-m", "dampstab", *argv], capture_output=True, text=True, timeout=3600
+    )
     seconds = time.perf_counter() - start
     if proc.returncode != 0:
         raise RuntimeError(f"dampstab {argv[0]} failed: {proc.stderr.strip()[-500:]}")
@@ -44,8 +45,11 @@ def _timed(argv: list[str]) -> tuple[float, str]:
 def _answer(doc: dict[str, Any]) -> Any:
     """The recommendation without its wall-time column (reported, never used to choose)."""
     rec = doc["recommended"]
-    return None if rec is None else {k: v for k, v in rec.items()
-                                     if k != "seconds_per_simulated_second"}
+    return (
+        None
+        if rec is None
+        else {k: v for k, v in rec.items() if k != "seconds_per_simulated_second"}
+    )
 
 
 def _timing(name: str, samples: list[float]) -> Timing:
@@ -77,8 +81,18 @@ def run(quick: bool) -> AreaResult:
             rec = doc["recommended"]
             if rec is None:
                 raise RuntimeError(f"no recommendation: {doc['reason']}")
-            seconds, _ = _timed(["simulate", str(path), "--method", rec["method"], "--dt",
-                                 repr(rec["dt"]), "--duration", repr(doc["duration"])])
+            seconds, _ = _timed(
+                [
+                    "simulate",
+                    str(path),
+                    "--method",
+                    rec["method"],
+                    "--dt",
+                    repr(rec["dt"]),
+                    "--duration",
+                    repr(doc["duration"]),
+                ]
+            )
             single_s.append(seconds)
     ratios = [a / b for a, b in zip(sweep_s, single_s, strict=True)]
     ordered = sorted(ratios)

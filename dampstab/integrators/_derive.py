@@ -157,8 +157,7 @@ def unit_step_columns(
             new_state = integrator.step(problem, unit, h)
         if len(new_state) != size:
             raise RuntimeError(
-                f"{integrator.name}.step returned {len(new_state)} components, "
-                f"state_size is {size}"
+                f"{integrator.name}.step returned {len(new_state)} components, state_size is {size}"
             )
         columns.append([sympy.cancel(_as_sympy(c)) for c in new_state])
     return sympy.ImmutableMatrix(size, size, lambda i, j: columns[j][i])
@@ -337,8 +336,10 @@ def _analysis(cls: type[Integrator], params: tuple[tuple[str, Any], ...]) -> Ana
 
     function = None
     # R(z) at the values: G̃ = R(Ã) can hold at some parameters only (Newmark at β = ¼, γ = ½)
-    stability = d.stability if not exact or k != 2 else _stability_function(
-        sympy.ImmutableMatrix(k, k, [at(e) for e in d.matrix])
+    stability = (
+        d.stability
+        if not exact or k != 2
+        else _stability_function(sympy.ImmutableMatrix(k, k, [at(e) for e in d.matrix]))
     )
     if stability is not None:
         num, den, ray = stability
@@ -350,12 +351,12 @@ def _analysis(cls: type[Integrator], params: tuple[tuple[str, Any], ...]) -> Ana
         )
     forms = d.increment_forms
     return Analysis(
-        increment_polynomial=None if forms is None else np.array(
-            [[float(at(e)) for e in row] for row in forms.tolist()], dtype=float
-        ),
-        determinant=None if d.determinant is None else sympy.lambdify(
-            (P, Q), at(d.determinant), modules="numpy"
-        ),
+        increment_polynomial=None
+        if forms is None
+        else np.array([[float(at(e)) for e in row] for row in forms.tolist()], dtype=float),
+        determinant=None
+        if d.determinant is None
+        else sympy.lambdify((P, Q), at(d.determinant), modules="numpy"),
         matrix=unit_step_matrix,
         stability=function,
     )

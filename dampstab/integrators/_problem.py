@@ -362,23 +362,44 @@ def solve_stage(
         y = problem.acceleration(x_pred, v_pred) if guess is None else guess
     record: list[float] = []
     try:
-        y_root = _newton(problem, x_pred, v_pred, cx, cv, y, solver, previous, factorize,
-                         rtol, max_iterations, record)
+        y_root = _newton(
+            problem,
+            x_pred,
+            v_pred,
+            cx,
+            cv,
+            y,
+            solver,
+            previous,
+            factorize,
+            rtol,
+            max_iterations,
+            record,
+        )
         if linearize_at is not None:
-            _check_root(problem, linearize_at, x_pred, v_pred, cx, cv, y_linear, y_root,
-                        record[0] if record else math.nan)
+            _check_root(
+                problem,
+                linearize_at,
+                x_pred,
+                v_pred,
+                cx,
+                cv,
+                y_linear,
+                y_root,
+                record[0] if record else math.nan,
+            )
         return y_root
     except NewtonConvergenceError as failure:
         # the globalized iteration stalled, diverged or found a root the step rejects: follow
         # the stage from the starting state instead (a homotopy, see Notes)
         start = linearize_at if linearize_at is not None else (x_pred, v_pred)
-        y_root = _continuation(problem, start, x_pred, v_pred, cx, cv, factorize, rtol,
-                               max_iterations)
+        y_root = _continuation(
+            problem, start, x_pred, v_pred, cx, cv, factorize, rtol, max_iterations
+        )
         if y_root is None:
             raise failure from None
         if linearize_at is not None:
-            _check_root(problem, linearize_at, x_pred, v_pred, cx, cv, y_linear, y_root,
-                        math.nan)
+            _check_root(problem, linearize_at, x_pred, v_pred, cx, cv, y_linear, y_root, math.nan)
         return y_root
 
 
@@ -527,9 +548,18 @@ def _continuation(
         try:
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                 y_next = _newton(
-                    problem, x0 + target * dx, v0 + target * dv, target * cx, target * cv,
-                    guess, None, math.nan, factorize,
-                    rtol if final else max(rtol, _CONTINUATION_RTOL), max_iterations, [],
+                    problem,
+                    x0 + target * dx,
+                    v0 + target * dv,
+                    target * cx,
+                    target * cv,
+                    guess,
+                    None,
+                    math.nan,
+                    factorize,
+                    rtol if final else max(rtol, _CONTINUATION_RTOL),
+                    max_iterations,
+                    [],
                 )
         except (NewtonConvergenceError, ValueError, ArithmeticError):
             y_next = None

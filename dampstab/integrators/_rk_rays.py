@@ -100,8 +100,13 @@ def _rk4_ray_polynomial(
     """
     c2 = c * c
     coefficients = (
-        2.0 * c, 2.0 * c2, (4.0 / 3.0) * (c2 * c), (2.0 / 3.0) * (c2 * c2),
-        c * (c2 / 3.0 - 1.0 / 12.0), c2 / 12.0 - 1.0 / 72.0, c / 72.0,
+        2.0 * c,
+        2.0 * c2,
+        (4.0 / 3.0) * (c2 * c),
+        (2.0 / 3.0) * (c2 * c2),
+        c * (c2 / 3.0 - 1.0 / 12.0),
+        c2 / 12.0 - 1.0 / 72.0,
+        c / 72.0,
     )
     # simultaneous Horner for P and P' (the leading coefficient is 1/576)
     slope = np.full_like(tau, 1.0 / 576.0)
@@ -153,14 +158,20 @@ def _rk4_seed_table() -> NDArray[np.float64]:
     c2 = c * c
     # ∂P/∂c, Horner in τ
     p_c = np.zeros_like(tau)
-    for coefficient in (0.0, 1.0 / 72.0, c / 6.0, c2 - 1.0 / 12.0, (8.0 / 3.0) * c2 * c,
-                        4.0 * c2, 4.0 * c, 2.0):
+    for coefficient in (
+        0.0,
+        1.0 / 72.0,
+        c / 6.0,
+        c2 - 1.0 / 12.0,
+        (8.0 / 3.0) * c2 * c,
+        4.0 * c2,
+        4.0 * c,
+        2.0,
+    ):
         p_c = p_c * tau + coefficient
     slope = -p_c / p_tau / n  # dτ/dt
     t0, t1, m0, m1 = tau[:-1], tau[1:], slope[:-1], slope[1:]
-    return np.stack(
-        [t0, m0, 3.0 * (t1 - t0) - 2.0 * m0 - m1, 2.0 * (t0 - t1) + m0 + m1], axis=-1
-    )
+    return np.stack([t0, m0, 3.0 * (t1 - t0) - 2.0 * m0 - m1, 2.0 * (t0 - t1) + m0 + m1], axis=-1)
 
 
 def _rk4_ray_root(c: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:

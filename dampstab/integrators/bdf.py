@@ -118,4 +118,3 @@ class BDF2(Integrator):
             near = 2 * z * (2 + root) / ((1 + root) * (3 - 2 * z))
             # away from z = 0 there is no cancellation (and the formula's products overflow)
             return np.where(np.abs(z) < 1, near, (2 + root) / (3 - 2 * z) - 1)
-

@@ -263,4 +263,3 @@ class ImplicitMidpoint(Integrator):
 
         a = _reference_system(a_x, a_v)
         return (sympy.eye(2) - h * a / 2).inv() * (sympy.eye(2) + h * a / 2)
-

@@ -71,7 +71,12 @@ def _alpha_core(
         x_tilde = (1 - alpha_f) * (x_hat - (beta * h2 * shift) * a) + alpha_f * x
         v_tilde = (1 - alpha_f) * (v_hat - (gamma * h * shift) * a) + alpha_f * v
         z = solve_stage(
-            problem, x_tilde, v_tilde, kappa * beta * h2, kappa * gamma * h, guess=a,
+            problem,
+            x_tilde,
+            v_tilde,
+            kappa * beta * h2,
+            kappa * gamma * h,
+            guess=a,
             linearize_at=start,
         )
         a1 = (z - alpha_m * a) / (1 - alpha_m)
@@ -149,9 +154,7 @@ class Newmark(Integrator):
     def step(self, problem, state, h):
         x, v = state
         a = problem.acceleration(x, v)
-        x1, v1, _ = _alpha_core(
-            problem, x, v, a, h, self.beta, self.gamma, 0, 0, consistent=True
-        )
+        x1, v1, _ = _alpha_core(problem, x, v, a, h, self.beta, self.gamma, 0, 0, consistent=True)
         return (x1, v1)
 
     def reference_amplification(self, h, a_x, a_v):
@@ -334,10 +337,13 @@ class _AlphaFamily(Integrator):
         equations = [
             x1 - (x0 + h * v0 + h**2 * ((sympy.Rational(1, 2) - beta) * a0 + beta * a1)),
             v1 - (v0 + h * ((1 - gamma) * a0 + gamma * a1)),
-            (1 - alpha_m) * a1 + alpha_m * a0
-            - (1 - alpha_f) * (a_x * x1 + a_v * v1) - alpha_f * (a_x * x0 + a_v * v0),
+            (1 - alpha_m) * a1
+            + alpha_m * a0
+            - (1 - alpha_f) * (a_x * x1 + a_v * v1)
+            - alpha_f * (a_x * x0 + a_v * v0),
         ]
         return _reference_solution([x1, v1, a1], equations, [x0, v0, a0])
+
 
 @register
 @dataclass(frozen=True)

@@ -93,11 +93,14 @@ class StabilityFunction:
 
     def increment(self, z: Any) -> Any:
         """``R(z) − 1 = (N − D)(z)/D(z)``, Horner without the (zero) constant term."""
-        difference = [n - d for n, d in zip(
-            self.numerator + (0.0,) * (self.degree + 1 - len(self.numerator)),
-            self.denominator + (0.0,) * (self.degree + 1 - len(self.denominator)),
-            strict=True,
-        )]
+        difference = [
+            n - d
+            for n, d in zip(
+                self.numerator + (0.0,) * (self.degree + 1 - len(self.numerator)),
+                self.denominator + (0.0,) * (self.degree + 1 - len(self.denominator)),
+                strict=True,
+            )
+        ]
         value = _horner(tuple(difference[1:]), z) * z
         if self.denominator != (1.0,):
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -200,8 +203,11 @@ class ExplicitRungeKutta(Integrator):
         from dampstab.integrators._derive import exact_rational
 
         s = len(self.tableau_b)
-        a = sympy.Matrix(s, s, lambda i, j: exact_rational(self.tableau_a[i][j])
-                         if j < len(self.tableau_a[i]) else 0)
+        a = sympy.Matrix(
+            s,
+            s,
+            lambda i, j: exact_rational(self.tableau_a[i][j]) if j < len(self.tableau_a[i]) else 0,
+        )
         b = sympy.Matrix([[exact_rational(x) for x in self.tableau_b]])
         system = h * sympy.Matrix([[0, 1], [a_x, a_v]])
         g, power, ones = sympy.eye(2), sympy.eye(2), sympy.ones(s, 1)

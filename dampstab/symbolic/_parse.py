@@ -194,9 +194,7 @@ def _check_tree(tree: ast.AST, source: str, error: Callable[[str], Exception]) -
         if isinstance(node, ast.Call):
             calls += 1
             if calls > MAX_CALL_DEPTH:
-                raise error(
-                    f"function calls too deeply nested (more than {MAX_CALL_DEPTH} levels)"
-                )
+                raise error(f"function calls too deeply nested (more than {MAX_CALL_DEPTH} levels)")
             if isinstance(node.func, ast.Name) and node.func.id in _GROWTH_FUNCTIONS:
                 growth += 1
         elif isinstance(node, ast.BinOp) and isinstance(node.op, ast.Pow):

@@ -60,8 +60,13 @@ class WorkModel:
 
     def weights(self) -> dict[str, float]:
         """The weight of each of :data:`COUNT_KEYS`."""
-        return dict(zip(COUNT_KEYS, (self.force_evaluation, self.jacobian_assembly,
-                                     self.factorization, self.solve), strict=True))
+        return dict(
+            zip(
+                COUNT_KEYS,
+                (self.force_evaluation, self.jacobian_assembly, self.factorization, self.solve),
+                strict=True,
+            )
+        )
 
     def per_step(self, counts: Mapping[str, float]) -> float:
         """``Σ counts[op] · weight[op]``: the work of one step."""
@@ -137,12 +142,20 @@ def model_counts(integrator: Any, *, affine: bool, steps: int) -> dict[str, floa
     evaluations = float(type(integrator).force_evaluations)
     solves = float(type(integrator).linear_solves)
     if solves == 0:
-        return {"force_evaluations": evaluations, "jacobian_assemblies": 0.0,
-                "factorizations": 0.0, "solves": 0.0}
+        return {
+            "force_evaluations": evaluations,
+            "jacobian_assemblies": 0.0,
+            "factorizations": 0.0,
+            "solves": 0.0,
+        }
     if affine:
         once = 1.0 / max(1, steps)
-        return {"force_evaluations": evaluations, "jacobian_assemblies": once,
-                "factorizations": once, "solves": solves}
+        return {
+            "force_evaluations": evaluations,
+            "jacobian_assemblies": once,
+            "factorizations": once,
+            "solves": solves,
+        }
     return {
         "force_evaluations": evaluations - 1.0 + solves * NEWTON_STAGE_MODEL["force_evaluations"],
         "jacobian_assemblies": solves * NEWTON_STAGE_MODEL["jacobian_assemblies"],
@@ -177,8 +190,11 @@ class OperationCounter:
         jacobians = problem.jacobians
 
         def counted_jacobians(q: Any, u: Any, *, exact: bool = False) -> Any:
-            cached = (getattr(problem, "linear", False) and not exact
-                      and getattr(problem, "_jacobian_cache", None) is not None)
+            cached = (
+                getattr(problem, "linear", False)
+                and not exact
+                and getattr(problem, "_jacobian_cache", None) is not None
+            )
             if not cached:
                 tally["jacobian_assemblies"] += 1
             return jacobians(q, u, exact=exact)

@@ -159,9 +159,7 @@ def lifted_initial_state(
     return z0, selector
 
 
-def time_runs(
-    run: Callable[[], tuple[float, Any]], repeats: int
-) -> tuple[float, float, Any]:
+def time_runs(run: Callable[[], tuple[float, Any]], repeats: int) -> tuple[float, float, Any]:
     """Median wall time of ``repeats`` runs, their relative spread, and the first run's output.
 
     The output (positions, counts) comes from the first run: it does not depend on
@@ -183,8 +181,9 @@ def march_linear(
     # A diverging run overflows harmlessly; the error turns it into inf.
     with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
         begin = time.perf_counter()
-        state = integrator.start(problem, np.asarray(x0, dtype=float),
-                                 np.asarray(v0, dtype=float), dt)
+        state = integrator.start(
+            problem, np.asarray(x0, dtype=float), np.asarray(v0, dtype=float), dt
+        )
         xs[0] = unpack(state)[0]
         for n in range(1, steps + 1):
             state = step(problem, state, dt)
@@ -246,16 +245,18 @@ class LinearCase:
 
     def max_stable_step(self, method: str, params: Mapping[str, float]) -> float:
         # as 1-element arrays: accuracy.max_stable_step indexes its inputs on some paths
-        limit = accuracy.max_stable_step(method, np.array([self.system.a_x]),
-                                         np.array([self.system.a_v]), **params)
+        limit = accuracy.max_stable_step(
+            method, np.array([self.system.a_x]), np.array([self.system.a_v]), **params
+        )
         return float(np.asarray(limit).reshape(-1)[0])
 
     def stable(
         self, method: str, params: Mapping[str, float], dts: FloatArray
     ) -> NDArray[np.bool_]:
         try:
-            analysis = accuracy.analyze_step(method, dts, self.system.a_x, self.system.a_v,
-                                             **params)
+            analysis = accuracy.analyze_step(
+                method, dts, self.system.a_x, self.system.a_v, **params
+            )
         except ArithmeticError:
             # the step analysis overflows at extreme coefficients (|a_x| near 1e308): the
             # largest stable step alone decides
@@ -270,11 +271,13 @@ class LinearCase:
         """Whether a prediction of ``steps`` steps stays within the stated size limits."""
         return (steps + 1) * int(integrator.state_size) <= PREDICTION_SIZE_LIMIT
 
-    def predict(self, method: str, integrator: Any, params: Mapping[str, float], dt: float,
-                steps: int) -> float:
+    def predict(
+        self, method: str, integrator: Any, params: Mapping[str, float], dt: float, steps: int
+    ) -> float:
         a_x, a_v = self.system.a_x, self.system.a_v
-        g = np.asarray(self._integrators.amplification_matrix(method, dt, a_x, a_v, **params),
-                       float)
+        g = np.asarray(
+            self._integrators.amplification_matrix(method, dt, a_x, a_v, **params), float
+        )
         z0, selector = lifted_initial_state(integrator, self.problem(), self.x0, self.v0, dt)
         z = matrix_powers_applied(g, z0, steps)
         with np.errstate(over="ignore", invalid="ignore"):
@@ -294,5 +297,4 @@ class LinearCase:
 
         seconds, spread, (x_numeric, counts) = time_runs(once, repeats)
         status = OK if np.isfinite(x_numeric).all() else UNSTABLE
-        return Run(self.error(x_numeric, dt, steps), seconds / (steps * dt), spread, counts,
-                   status)
+        return Run(self.error(x_numeric, dt, steps), seconds / (steps * dt), spread, counts, status)

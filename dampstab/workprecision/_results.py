@@ -253,8 +253,7 @@ def step_ladder(min_steps: int, max_steps: int) -> list[int]:
 
 def usable(c: Candidate) -> bool:
     """Stable, not failed, with a finite error (measured if run, else predicted)."""
-    return (c.stable and (c.status == OK or c.status.startswith(NOT_RUN))
-            and math.isfinite(c.error))
+    return c.stable and (c.status == OK or c.status.startswith(NOT_RUN)) and math.isfinite(c.error)
 
 
 def pareto_front(candidates: Iterable[Candidate]) -> tuple[Candidate, ...]:
@@ -273,8 +272,10 @@ def pareto_front(candidates: Iterable[Candidate]) -> tuple[Candidate, ...]:
     -------
     tuple of Candidate
     """
-    pool = sorted((c for c in candidates if usable(c)),
-                  key=lambda c: (c.work_per_simulated_second, c.error, -c.dt, c.method))
+    pool = sorted(
+        (c for c in candidates if usable(c)),
+        key=lambda c: (c.work_per_simulated_second, c.error, -c.dt, c.method),
+    )
     front: list[Candidate] = []
     best = math.inf
     for c in pool:

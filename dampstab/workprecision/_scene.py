@@ -109,8 +109,9 @@ class SceneCase:
         sqrt_mass = np.sqrt(mass)
         stiffness = -(f_x / sqrt_mass[:, None]) / sqrt_mass[None, :]
         damping = -(f_v / sqrt_mass[:, None]) / sqrt_mass[None, :]
-        symmetric = (np.allclose(stiffness, stiffness.T, rtol=0, atol=1e-12 * _norm(stiffness))
-                     and np.allclose(damping, damping.T, rtol=0, atol=1e-12 * _norm(damping)))
+        symmetric = np.allclose(
+            stiffness, stiffness.T, rtol=0, atol=1e-12 * _norm(stiffness)
+        ) and np.allclose(damping, damping.T, rtol=0, atol=1e-12 * _norm(damping))
         stiffness_s = 0.5 * (stiffness + stiffness.T)
         damping_s = 0.5 * (damping + damping.T)
         basis, modal = _modal_basis(stiffness_s, damping_s)
@@ -131,8 +132,11 @@ class SceneCase:
             eta0 = project @ self.u0
             forcing = project @ a0 - self.mode_a_v * eta0
             with np.errstate(divide="ignore", invalid="ignore"):
-                offset = np.where(self.mode_a_x != 0,
-                                  forcing / np.where(self.mode_a_x != 0, self.mode_a_x, 1.0), 0.0)
+                offset = np.where(
+                    self.mode_a_x != 0,
+                    forcing / np.where(self.mode_a_x != 0, self.mode_a_x, 1.0),
+                    0.0,
+                )
             # ζ = ξ − ξ_eq with ξ(0) = 0 (displacements are measured from q0), ξ_eq = −b/a_x
             self._zeta0 = offset
             self._eta0 = eta0
@@ -210,24 +214,28 @@ class SceneCase:
             return steps * float(k * self.state_entries) ** 2 <= WHOLE_SYSTEM_WORK_LIMIT
         return (steps + 1) * self.state_entries * k <= PREDICTION_SIZE_LIMIT
 
-    def predict(self, method: str, integrator: Any, params: Mapping[str, float], dt: float,
-                steps: int) -> float:
+    def predict(
+        self, method: str, integrator: Any, params: Mapping[str, float], dt: float, steps: int
+    ) -> float:
         if self.prediction == "modal":
             return self._predict_modal(method, integrator, params, dt, steps)
         if self.prediction == "whole system":
             return self._predict_whole(integrator, dt, steps)
         return math.nan
 
-    def _predict_modal(self, method: str, integrator: Any, params: Mapping[str, float],
-                       dt: float, steps: int) -> float:
+    def _predict_modal(
+        self, method: str, integrator: Any, params: Mapping[str, float], dt: float, steps: int
+    ) -> float:
         a_x, a_v = self.mode_a_x, self.mode_a_v
         g = np.asarray(integrators.amplification_matrix(method, dt, a_x, a_v, **params), float)
         oscillator = integrators.LinearOscillator(a_x, a_v)
         state = integrator.start(oscillator, self._zeta0.copy(), self._eta0.copy(), dt)
-        z0 = np.stack([np.broadcast_to(np.asarray(s, dtype=float), a_x.shape) for s in state],
-                      axis=-1)
-        _, selector = lifted_initial_state(integrator, integrators.LinearOscillator(-1.0, 0.0),
-                                           1.0, 0.0, dt)
+        z0 = np.stack(
+            [np.broadcast_to(np.asarray(s, dtype=float), a_x.shape) for s in state], axis=-1
+        )
+        _, selector = lifted_initial_state(
+            integrator, integrators.LinearOscillator(-1.0, 0.0), 1.0, 0.0, dt
+        )
         with np.errstate(over="ignore", invalid="ignore", under="ignore"):
             z = matrix_powers_applied(g, z0, steps)  # (N+1, m, k)
             modal_numeric = z @ selector
@@ -242,8 +250,9 @@ class SceneCase:
             self.mode_errors[(method, steps)] = np.full(a_x.shape, math.nan)
             return math.nan
         with np.errstate(over="ignore", invalid="ignore"):
-            self.mode_errors[(method, steps)] = np.where(np.isfinite(per_mode),
-                                                         per_mode / scale, math.inf)
+            self.mode_errors[(method, steps)] = np.where(
+                np.isfinite(per_mode), per_mode / scale, math.inf
+            )
         return relative_error(worst, scale)
 
     def _modal_exact(self, dt: float, steps: int) -> FloatArray:
@@ -280,8 +289,9 @@ class SceneCase:
         n1 = a_x.shape[0]
         size = n1 - 1
         with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
-            state = integrator.start(DenseLinearization(a_x, a_v), self._d0.copy(),
-                                     self._w0.copy(), dt)
+            state = integrator.start(
+                DenseLinearization(a_x, a_v), self._d0.copy(), self._w0.copy(), dt
+            )
             k = len(state)
             z = np.concatenate([np.asarray(s, dtype=float).reshape(n1) for s in state])
             g = amplification_matrix(integrator, a_x, a_v, dt)
@@ -289,8 +299,9 @@ class SceneCase:
             exact_step = self._exact_step(dt)
             worst = 0.0
             done = 0
-            numeric_positions = np.asarray(integrator.unpack(tuple(
-                z[c * n1:(c + 1) * n1] for c in range(k)))[0])[:size]
+            numeric_positions = np.asarray(
+                integrator.unpack(tuple(z[c * n1 : (c + 1) * n1] for c in range(k)))[0]
+            )[:size]
             exact_positions = e[:size]
             worst = float(np.max(self._particle_norms(numeric_positions - exact_positions)))
             while done < steps:
@@ -301,7 +312,7 @@ class SceneCase:
                     z = g @ z
                     e = exact_step @ e
                     zs[j], es[j] = z, e
-                components = tuple(zs[:, c * n1:(c + 1) * n1] for c in range(k))
+                components = tuple(zs[:, c * n1 : (c + 1) * n1] for c in range(k))
                 x_numeric = np.asarray(integrator.unpack(components)[0])[:, :size]
                 difference = self._particle_norms(x_numeric - es[:, :size])
                 if not np.isfinite(difference).all():
@@ -339,8 +350,13 @@ class SceneCase:
 
     # -- the reference run -----------------------------------------------------------------
 
-    def build_reference(self, counts: Sequence[int], params_by_method: Mapping[str, Any],
-                        target: float | None, max_reference_steps: int) -> None:
+    def build_reference(
+        self,
+        counts: Sequence[int],
+        params_by_method: Mapping[str, Any],
+        target: float | None,
+        max_reference_steps: int,
+    ) -> None:
         """The converged fine-step reference on a grid that contains every ``counts``' steps.
 
         The highest-order method stable at the reference step runs at ``2^p`` times the
@@ -371,12 +387,14 @@ class SceneCase:
         integrator = integrators.get(best_method, **best_params)
         wanted = REFERENCE_FRACTION * (DEFAULT_RANGE_TARGET if target is None else target)
         refine = 1
-        while (2 * grid * refine <= max_reference_steps
-               and self.prediction_fits(integrator, grid * refine)):
+        while 2 * grid * refine <= max_reference_steps and self.prediction_fits(
+            integrator, grid * refine
+        ):
             key = (best_method, grid * refine)
             kept = self.mode_errors.get(key)
-            predicted = self.predict(best_method, integrator, best_params,
-                                     self.duration / (grid * refine), grid * refine)
+            predicted = self.predict(
+                best_method, integrator, best_params, self.duration / (grid * refine), grid * refine
+            )
             if kept is None:
                 self.mode_errors.pop(key, None)  # not a candidate's
             else:
@@ -429,8 +447,15 @@ class SceneCase:
 
     def _reference_run(self, integrator: Any, intervals: int, steps: int) -> FloatArray:
         """q at ``intervals + 1`` equally spaced times of a run of ``steps`` steps."""
-        _, q, _ = march_scene(integrator, self.problem, self.q0, self.u0,
-                              self.duration / steps, steps, every=steps // intervals)
+        _, q, _ = march_scene(
+            integrator,
+            self.problem,
+            self.q0,
+            self.u0,
+            self.duration / steps,
+            steps,
+            every=steps // intervals,
+        )
         return q
 
     def _displacement_scale(self, q: FloatArray) -> float:
@@ -468,8 +493,9 @@ class SceneCase:
         def once() -> tuple[float, Any]:
             problem = self.scene.problem()
             counter = OperationCounter(problem)
-            seconds, q, status = march_scene(integrator, counter.problem, self.q0, self.u0,
-                                             dt, steps)
+            seconds, q, status = march_scene(
+                integrator, counter.problem, self.q0, self.u0, dt, steps
+            )
             return seconds, (q, counter.per_step(steps), status)
 
         seconds, spread, (q_numeric, counts, status) = time_runs(once, repeats)
@@ -501,7 +527,12 @@ def _modal_basis(stiffness: FloatArray, damping: FloatArray) -> tuple[FloatArray
 
 
 def march_scene(
-    integrator: Any, problem: Any, q0: FloatArray, u0: FloatArray, dt: float, steps: int,
+    integrator: Any,
+    problem: Any,
+    q0: FloatArray,
+    u0: FloatArray,
+    dt: float,
+    steps: int,
     every: int = 1,
 ) -> tuple[float, FloatArray, str]:
     """Step a scene problem; the wall time, q at every ``every``-th step, and the status.
