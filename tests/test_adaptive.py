@@ -158,17 +158,12 @@ def test_tol_limits_the_error_against_solve_ivp(method):
     duration = 3.0
     reference = reference_solution(scene, duration)
     errors = []
-    # BDF2 restarts on every change of step (see Notes of simulate): first order, about 900
-    # steps at tol = 1e-5 here. Its convergence is checked one decade up; it is run at 1e-5 by
-    # test_history_methods_restart_consistently_when_the_step_changes.
-    tols = (1e-2, 1e-3, 1e-4) if method == "bdf2" else (1e-3, 1e-4, 1e-5)
     runs = {}
-    for tol in tols:
+    for tol in (1e-3, 1e-4, 1e-5):
         trajectory = runs[tol] = simulate(scene, method, dt="auto", duration=duration, tol=tol)
         assert trajectory.duration == duration
         errors.append(float(np.max(np.abs(trajectory.x[-1] - reference))))
-        if method != "bdf2":
-            assert errors[-1] < 300 * tol, (tol, errors)
+        assert errors[-1] < 300 * tol, (tol, errors)
     assert errors[2] < errors[1] < errors[0]  # converges as tol shrinks
     if method in ("verlet", "rk4"):
         tight = runs[1e-3]
@@ -183,7 +178,7 @@ def test_rejected_steps_are_counted():
 
 
 # ---------------------------------------------------------------------------
-# methods with history: restart on a change of step
+# methods with history: re-placed (BDF2) or restarted (the α methods) on a change of step
 
 
 @pytest.mark.parametrize("method", ["bdf2", "hht", "generalized_alpha"])
@@ -198,19 +193,55 @@ def test_history_methods_match_the_fixed_run_when_the_step_never_changes(method)
 
 
 @pytest.mark.parametrize("method", ["bdf2", "hht", "generalized_alpha"])
-def test_history_methods_restart_consistently_when_the_step_changes(method):
+def test_history_methods_converge_when_the_step_changes(method):
     scene = pendulum_chain()
-    # BDF2 over 1 s (it steps ~150 times at 1e-5 there, changing the step ~150 times; ~500
-    # over 2 s)
-    duration = 1.0 if method == "bdf2" else 2.0
+    duration = 2.0
     reference = reference_solution(scene, duration)
     errors = []
     for tol in (1e-3, 1e-5):
         trajectory = simulate(scene, method, dt="auto", duration=duration, tol=tol)
         assert len(set(trajectory.steps_dt.tolist())) > 3  # the step did change
         errors.append(float(np.max(np.abs(trajectory.x[-1] - reference))))
-    # BDF2 restarts with backward Euler on every change: first order in the step
-    assert errors[1] < (0.2 if method == "bdf2" else 0.1) * errors[0]
+    # convergent through the changes (second order under a local error control: a global
+    # error ∝ tol^(2/3), 21x less over two decades; 12x for HHT here)
+    assert errors[1] < 0.1 * errors[0], errors
+
+
+def test_bdf2_with_auto_steps_is_second_order_not_its_starter():
+    # on a damped chain with a changing step: BDF2 keeps its order (its history re-placed,
+    # Integrator.change_step) -- about trapezoidal's steps and error, where a backward-Euler
+    # restart at each change took 3-6x its steps for 10x its error
+    scene = damped_chain()
+    duration = 3.0
+    reference = reference_solution(scene, duration)
+    runs = {
+        method: simulate(scene, method, dt="auto", duration=duration, tol=1e-5)
+        for method in ("bdf2", "trapezoidal", "backward_euler")
+    }
+    error = {m: float(np.max(np.abs(t.x[-1] - reference))) for m, t in runs.items()}
+    assert runs["bdf2"].steps < 2 * runs["trapezoidal"].steps, {m: t.steps for m, t in runs.items()}
+    assert error["bdf2"] < 3 * error["trapezoidal"], error
+    assert error["bdf2"] < 0.3 * error["backward_euler"], error
+
+
+def test_bdf2_change_step_places_the_history_to_third_order():
+    # x'' = −x, exact history x = cos t at t_n − h and t_n: the re-placed point at t_n − h'
+    # (h' = h/2 and 2h) is the exact one to O(h³)
+    from dampstab.integrators import LinearOscillator, get
+
+    bdf2, problem, t = get("bdf2"), LinearOscillator(-1.0, 0.0), 0.7
+    misses = []
+    for h in (0.1, 0.05, 0.025):
+        state = (np.cos(t), -np.sin(t), np.cos(t - h), -np.sin(t - h))
+        for ratio in (0.5, 2.0):
+            _, _, x_ghost, v_ghost = bdf2.change_step(problem, state, h, ratio * h)
+            misses.append(
+                max(abs(x_ghost - np.cos(t - ratio * h)), abs(v_ghost + np.sin(t - ratio * h)))
+            )
+    misses = np.array(misses).reshape(3, 2)
+    assert np.all(misses[0] / misses[1] > 7.0) and np.all(misses[1] / misses[2] > 7.0), misses
+    # the same step: the history itself (the quadratic passes through it)
+    assert bdf2.change_step(problem, state, 0.025, 0.025)[2:] == pytest.approx(state[2:], abs=1e-15)
 
 
 # ---------------------------------------------------------------------------

@@ -139,6 +139,14 @@ class Integrator:
         """The current ``(x, v)`` of a state."""
         return state[0], state[1]
 
+    def change_step(
+        self, problem: SecondOrderProblem, state: State, h_old: Any, h_new: Any
+    ) -> State | None:
+        """A state whose history is for steps of ``h_new``, from one whose history is for
+        ``h_old`` -- or None (the default): a change of step then restarts the method from
+        the state's ``(x, v)`` (:meth:`start`), which one-step methods do exactly."""
+        return None
+
     # ---- the analysis face
     def closed_form_max_stable_step(
         self, a_x: NDArray[np.float64], a_v: NDArray[np.float64]

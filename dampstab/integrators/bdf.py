@@ -37,12 +37,20 @@ class BDF2(Integrator):
     for which the BDF2 formula's first step reproduces that backward-Euler step
     exactly (the equations have it as their solution). So the state returned is
     the state at ``t = 0`` and the first step is L-stable with local error
-    ``O(h²)``, which keeps the global order 2. The step size must then stay fixed.
+    ``O(h²)``, which keeps the global order 2.
+
+    **A change of step** (:meth:`change_step`, as ``simulate(dt="auto")`` does) re-places the
+    history at ``t_n − h'`` on the quadratic through ``y_{n−1}``, ``y_n`` and
+    ``y'_n = (v_n, a(x_n, v_n))``, the interpolation approach to variable steps [2]_:
+    its error ``O(h³)`` is that of one step, so the method stays second order.
 
     References
     ----------
     .. [1] E. Hairer, G. Wanner, *Solving Ordinary Differential Equations II*,
        Springer, 1996, §V.1 (BDF2 is A-stable).
+    .. [2] E. Hairer, S. P. Nørsett, G. Wanner, *Solving Ordinary Differential
+       Equations I*, 2nd ed., Springer, 1993, §III.5 (variable step size multistep
+       methods).
     """
 
     name: ClassVar[str] = "bdf2"
@@ -68,6 +76,19 @@ class BDF2(Integrator):
         x_pred = x_hist + c * v_hist
         y = solve_stage(problem, x_pred, v_hist, c * c, c, linearize_at=(x, v))
         return (x_pred + (c * c) * y, v_hist + c * y, x, v)
+
+    def change_step(self, problem, state, h_old, h_new):
+        """The history at ``t_n − h_new``: with ``r = (h_new/h_old)²``,
+        ``y₋₁ = y_n − h_new y'_n + r (y_{n−1} − y_n + h_old y'_n)`` (Notes)."""
+        x, v, x_old, v_old = state
+        a = problem.acceleration(x, v)
+        r = (h_new / h_old) ** 2
+        return (
+            x,
+            v,
+            x - h_new * v + r * (x_old - x + h_old * v),
+            v - h_new * a + r * (v_old - v + h_old * a),
+        )
 
     def reference_amplification(self, h, a_x, a_v):
         """The companion matrix of ``y₁ = 4/3 y₀ − 1/3 y₋₁ + 2/3 hA y₁`` on

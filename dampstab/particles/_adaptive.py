@@ -54,7 +54,7 @@ _FACMIN = 0.2
 #: The controller's safety factor on ``(tol/err)^(1/(p+1))``.
 _CONTROLLER_SAFETY = 0.9
 #: A method with history (state_size > 2) keeps its step while the allowed step stays
-#: below this multiple of it: each change restarts it (BDF2: a backward-Euler step).
+#: below this multiple of it: each change re-places its history (BDF2) or restarts it.
 _HISTORY_KEEP = 1.25
 #: Remaining time below which (relative to the duration) the run counts as finished.
 _END_RTOL = 1e-12
@@ -322,9 +322,16 @@ def _simulate_auto(
                     elif last:
                         h = remaining
                     if step_state is None or h != state_step:
-                        # a change of step restarts the method from (x, v): BDF2 with its
-                        # starter, the α methods with the consistent acceleration a(x, v)
-                        step_state, state_step = integrator.start(problem, q, u, h), h
+                        # a change of step re-places a method's history where it can (BDF2:
+                        # Integrator.change_step), else restarts it from (x, v): the α methods
+                        # with the consistent acceleration a(x, v)
+                        moved = (
+                            None
+                            if step_state is None
+                            else integrator.change_step(problem, step_state, state_step, h)
+                        )
+                        step_state = integrator.start(problem, q, u, h) if moved is None else moved
+                        state_step = h
                     trial = integrator.step(problem, step_state, h)
                     q_end, u_end = integrator.unpack(trial)
                     if (
@@ -345,7 +352,10 @@ def _simulate_auto(
                         continue
                     if errors is None:
                         break
-                    half = integrator.start(problem, q, u, 0.5 * h)
+                    # the two half steps from the same history, re-placed (or a restart)
+                    half = integrator.change_step(problem, step_state, h, 0.5 * h)
+                    if half is None:
+                        half = integrator.start(problem, q, u, 0.5 * h)
                     half = integrator.step(problem, half, 0.5 * h)
                     half = integrator.step(problem, half, 0.5 * h)
                     q_big, u_big = integrator.unpack(trial)

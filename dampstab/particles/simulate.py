@@ -387,13 +387,14 @@ def simulate(
     (counted in ``rejected_steps``) and retried; the next step is
     ``h·min(5, max(0.2, 0.9·err^(−1/(p+1))))`` (never above the stability cap).
 
-    A change of step restarts the methods with history from ``(x_n, v_n)``: BDF2
-    with its backward-Euler starter, HHT and generalized-α with the consistent
-    acceleration ``a(x_n, v_n)``. They keep their step (no restart) while the
-    allowed step stays within ``[1, 1.25)`` times it. For BDF2 the two half steps
-    start afresh, so its error estimate includes the starter's ``O(h²)`` local
-    error: conservative. ``max_steps`` caps the steps taken (a run that needs more
-    stops as diverged).
+    On a change of step BDF2 re-places its history at the new step (the quadratic
+    through its last two points and the derivative at the last,
+    :meth:`Integrator.change_step <dampstab.integrators.Integrator.change_step>`: it stays
+    second order, and its two half steps start from that history too); HHT and
+    generalized-α restart from ``(x_n, v_n)`` with the consistent acceleration
+    ``a(x_n, v_n)``. The methods with history keep their step while the allowed step
+    stays within ``[1, 1.25)`` times it. ``max_steps`` caps the steps taken (a run
+    that needs more stops as diverged).
 
     Examples
     --------
