@@ -202,26 +202,33 @@ def test_history_methods_converge_when_the_step_changes(method):
         trajectory = simulate(scene, method, dt="auto", duration=duration, tol=tol)
         assert len(set(trajectory.steps_dt.tolist())) > 3  # the step did change
         errors.append(float(np.max(np.abs(trajectory.x[-1] - reference))))
-    # convergent through the changes (second order under a local error control: a global
-    # error ∝ tol^(2/3), 21x less over two decades; 12x for HHT here)
-    assert errors[1] < 0.1 * errors[0], errors
+    # convergent through the changes. A local error control gives a global error ∝ tol^(2/3)
+    # for a second-order method, 21x less over two decades, and ∝ tol^(1/2), 10x, for a first-
+    # order one: BDF2 (its history re-placed) is held to 16x, where its backward-Euler restart
+    # at each change gave 9.4x; the restarted α methods to 10x (HHT: 12x here)
+    assert errors[1] < (1 / 16 if method == "bdf2" else 0.1) * errors[0], errors
 
 
-def test_bdf2_with_auto_steps_is_second_order_not_its_starter():
-    # on a damped chain with a changing step: BDF2 keeps its order (its history re-placed,
-    # Integrator.change_step) -- about trapezoidal's steps and error, where a backward-Euler
-    # restart at each change took 3-6x its steps for 10x its error
+def test_bdf2_with_auto_steps_converges_at_second_order():
+    # on a damped chain with a changing step: the error falls as tol^(2/3) (21x over two
+    # decades; backward Euler, first order, 10x), at about trapezoidal's steps, and the step
+    # never grows by more than max_step_growth
     scene = damped_chain()
     duration = 3.0
     reference = reference_solution(scene, duration)
-    runs = {
-        method: simulate(scene, method, dt="auto", duration=duration, tol=1e-5)
-        for method in ("bdf2", "trapezoidal", "backward_euler")
-    }
-    error = {m: float(np.max(np.abs(t.x[-1] - reference))) for m, t in runs.items()}
-    assert runs["bdf2"].steps < 2 * runs["trapezoidal"].steps, {m: t.steps for m, t in runs.items()}
-    assert error["bdf2"] < 3 * error["trapezoidal"], error
-    assert error["bdf2"] < 0.3 * error["backward_euler"], error
+
+    def run(method, tol):
+        trajectory = simulate(scene, method, dt="auto", duration=duration, tol=tol)
+        return trajectory, float(np.max(np.abs(trajectory.x[-1] - reference)))
+
+    bdf2 = [run("bdf2", tol) for tol in (1e-4, 1e-6)]
+    euler = [run("backward_euler", tol)[1] for tol in (1e-4, 1e-6)]
+    assert bdf2[0][1] / bdf2[1][1] > 15.0, [e for _, e in bdf2]
+    assert euler[0] / euler[1] < 12.0, euler  # (the rate the test tells apart)
+    trapezoidal, _ = run("trapezoidal", 1e-6)
+    assert bdf2[1][0].steps < 2 * trapezoidal.steps, (bdf2[1][0].steps, trapezoidal.steps)
+    ratios = bdf2[1][0].steps_dt[1:-1] / bdf2[1][0].steps_dt[:-2]
+    assert ratios.max() <= 1.5 * (1 + 1e-12)
 
 
 def test_bdf2_change_step_places_the_history_to_third_order():

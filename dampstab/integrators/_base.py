@@ -52,7 +52,9 @@ class Integrator:
     3. Implement ``step(problem, state, h)`` with arithmetic on
        ``problem.acceleration`` and, for implicit stages, :func:`solve_stage`
        (never ``np.asarray`` on the state: symbolic problems are stepped too).
-       Override ``start`` and ``unpack`` if the state is not ``(x, v)``.
+       Override ``start`` and ``unpack`` if the state is not ``(x, v)``, and
+       ``change_step`` (with ``max_step_growth``) if a multistep history can be
+       re-placed at a new step instead of restarting.
     4. Set ``unconditionally_stable = True`` if every step is stable on every
        well-posed system (A-stable and the like; cite the proof). Otherwise, if a
        closed-form stability limit is known, override
@@ -105,6 +107,9 @@ class Integrator:
     unconditionally_stable : bool
         Stable at every step on every well-posed system (``a_x ≤ 0``,
         ``a_v ≤ 0``, not both 0): :meth:`closed_form_max_stable_step` is inf.
+    max_step_growth : float
+        The largest ratio ``h_new/h_old`` of one step to the one before that keeps
+        :meth:`change_step`'s re-placed history zero-stable (inf: no limit).
     collected_unit_step : bool
         :meth:`unit_step_matrix` from the derived, collected ``G̃`` instead of
         stepping the unit states in floating point (which cancels at stiff
@@ -124,6 +129,7 @@ class Integrator:
     linear_solves: ClassVar[int] = 0
     unconditionally_stable: ClassVar[bool] = False
     collected_unit_step: ClassVar[bool] = False
+    max_step_growth: ClassVar[float] = math.inf
     examples: ClassVar[tuple[dict[str, Any], ...]] = ({},)
 
     # ---- the time-stepping face

@@ -42,7 +42,10 @@ class BDF2(Integrator):
     **A change of step** (:meth:`change_step`, as ``simulate(dt="auto")`` does) re-places the
     history at ``t_n − h'`` on the quadratic through ``y_{n−1}``, ``y_n`` and
     ``y'_n = (v_n, a(x_n, v_n))``, the interpolation approach to variable steps [2]_:
-    its error ``O(h³)`` is that of one step, so the method stays second order.
+    its error ``O(h³)`` is that of one step, so the method stays second order. It is
+    zero-stable while the step grows by less than √3 per step: with ``f = 0`` the step
+    after a change ``h → ωh`` is ``y_{n+1} − y_n = (ω²/3)(y_n − y_{n−1})``, so
+    ``max_step_growth = 1.5`` (a factor 0.75).
 
     References
     ----------
@@ -62,6 +65,8 @@ class BDF2(Integrator):
     linear_solves: ClassVar[int] = 1
     #: A-stable (Dahlquist; Hairer & Wanner II, §V.1)
     unconditionally_stable: ClassVar[bool] = True
+    #: ω²/3 = 0.75 < 1 for the re-placed history (Notes)
+    max_step_growth: ClassVar[float] = 1.5
 
     def start(self, problem, x0, v0, h):
         y = solve_stage(problem, x0 + h * v0, v0, h * h, h, linearize_at=(x0, v0))

@@ -296,6 +296,8 @@ def _simulate_auto(
                 allowed = min(control.step(q, u, first=False), guess)
                 if max_dt is not None:
                     allowed = min(allowed, max_dt)
+                if steps_dt:  # a re-placed history stays zero-stable (BDF2: below √3 a step)
+                    allowed = min(allowed, integrator.max_step_growth * state_step)
                 if control.limit == 0.0:
                     failure = f"no step of {method} is stable at this state (stable step 0)"
                     break
@@ -325,10 +327,11 @@ def _simulate_auto(
                         # a change of step re-places a method's history where it can (BDF2:
                         # Integrator.change_step), else restarts it from (x, v): the α methods
                         # with the consistent acceleration a(x, v)
+                        # (until a step is accepted, the history is the starter's: restart)
                         moved = (
-                            None
-                            if step_state is None
-                            else integrator.change_step(problem, step_state, state_step, h)
+                            integrator.change_step(problem, step_state, state_step, h)
+                            if steps_dt
+                            else None
                         )
                         step_state = integrator.start(problem, q, u, h) if moved is None else moved
                         state_step = h
@@ -353,7 +356,11 @@ def _simulate_auto(
                     if errors is None:
                         break
                     # the two half steps from the same history, re-placed (or a restart)
-                    half = integrator.change_step(problem, step_state, h, 0.5 * h)
+                    half = (
+                        integrator.change_step(problem, step_state, state_step, 0.5 * h)
+                        if steps_dt
+                        else None
+                    )
                     if half is None:
                         half = integrator.start(problem, q, u, 0.5 * h)
                     half = integrator.step(problem, half, 0.5 * h)

@@ -390,7 +390,9 @@ def simulate(
     On a change of step BDF2 re-places its history at the new step (the quadratic
     through its last two points and the derivative at the last,
     :meth:`Integrator.change_step <dampstab.integrators.Integrator.change_step>`: it stays
-    second order, and its two half steps start from that history too); HHT and
+    second order, its two half steps start from that history too, and its step grows by
+    at most ``max_step_growth`` = 1.5 per step, which keeps the re-placed history
+    zero-stable; until a first step is accepted it restarts with its starter); HHT and
     generalized-α restart from ``(x_n, v_n)`` with the consistent acceleration
     ``a(x_n, v_n)``. The methods with history keep their step while the allowed step
     stays within ``[1, 1.25)`` times it. ``max_steps`` caps the steps taken (a run
