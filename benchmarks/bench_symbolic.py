@@ -12,10 +12,20 @@ Force law ``F = −k sin x − c v|v| − d v`` with mass ``m``, linearized abou
 * per-system exact path: :func:`dampstab.symbolic.linearize_numeric` (sympy
   with exact rationals, what ``dampstab classify --force`` does) on a subset,
   scaled per system.
+
+And the integrators' own derivations (:mod:`dampstab.integrators._derive`, sympy, ~1.3 s
+for every method), kept on disk (:mod:`dampstab._cache`): ``dampstab compare`` of every
+method in a fresh process, with a warm cache against the cache turned off
+(``DAMPSTAB_CACHE_DIR=``), interleaved -- the figure "compare in a fresh process:
+derivations cached on disk vs not" (target 1.5) that keeps the cache.
 """
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -42,6 +52,34 @@ def _parameter_sets(n: int, seed: int = 0) -> dict[str, np.ndarray]:
 
 def _by_hand(p: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return -p["k"] * np.cos(p["x0"]) / p["m"], -(2.0 * p["c"] * np.abs(p["v0"]) + p["d"]) / p["m"]
+
+
+#: ``dampstab compare`` of every method (the defaults) on one oscillator
+COMPARE = ("compare", "--m", "1", "--k", "4", "--c", "0.4", "--h", "0.1")
+
+
+def _compare_in_a_fresh_process(repeats: int) -> tuple[Timing, Timing, Figure]:
+    """``dampstab compare`` in a fresh interpreter: a warm cache against none."""
+    with tempfile.TemporaryDirectory(prefix="dampstab-bench-cache-") as directory:
+
+        def command(cache: str) -> None:
+            env = {**os.environ, "DAMPSTAB_CACHE_DIR": cache}
+            subprocess.run(
+                [sys.executable, "-m", "dampstab", *COMPARE],
+                env=env,
+                check=True,
+                stdout=subprocess.DEVNULL,
+            )
+
+        return compare(
+            ("dampstab compare, derivations cached on disk", lambda: command(directory), 1),
+            ("dampstab compare, no cache (DAMPSTAB_CACHE_DIR=)", lambda: command(""), 1),
+            repeats=repeats,
+            figure="compare in a fresh process: derivations cached on disk vs not",
+            target=1.5,
+            note="time of a fresh `dampstab compare` of every method without the cache / with "
+            "a warm one (the first, untimed run writes it)",
+        )
 
 
 def run(quick: bool) -> AreaResult:
@@ -144,6 +182,9 @@ def run(quick: bool) -> AreaResult:
         ),
     ]
     timings: list[Timing] = [t_setup, t_sym, t_hand, t_exact]
+    t_cached, t_uncached, fig_cache = _compare_in_a_fresh_process(repeats=1 if quick else 3)
+    figures.append(fig_cache)
+    timings += [t_cached, t_uncached]
     return AreaResult(
         NAME,
         "ok",

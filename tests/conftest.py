@@ -4,17 +4,27 @@ Tests draw figures without a display: select matplotlib's non-interactive Agg
 backend before anything imports it. Only the environment variable is set, so
 matplotlib itself is not imported here (tests may check that ``import dampstab``
 does not load it).
+
+The integrators' derivations are cached on disk (dampstab._cache) in a directory of the
+session's own, unless ``DAMPSTAB_CACHE_DIR`` names one: the suite writes nothing to the
+user's cache, and its processes share what the first derived.
 """
 
+import atexit
 import os
 import shlex
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
 
 os.environ["MPLBACKEND"] = "Agg"
+if "DAMPSTAB_CACHE_DIR" not in os.environ:
+    os.environ["DAMPSTAB_CACHE_DIR"] = tempfile.mkdtemp(prefix="dampstab-test-cache-")
+    atexit.register(shutil.rmtree, os.environ["DAMPSTAB_CACHE_DIR"], ignore_errors=True)
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -46,7 +46,7 @@ array([[ 0.99,  0.1 ],
 import sys
 import types
 
-from dampstab.integrators import _problem
+from dampstab.integrators import _imported, _problem
 from dampstab.integrators._base import (
     METHODS,
     Integrator,
@@ -146,3 +146,6 @@ _FORWARDED = {
     "_CHORD_RATE": (_problem,),
 }
 sys.modules[__name__].__class__ = _Package
+
+# the code as imported, which the derivations cached on disk are keyed by (_imported)
+_imported.take()

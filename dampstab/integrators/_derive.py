@@ -32,6 +32,7 @@ import contextlib
 import dataclasses
 import functools
 import math
+import sys
 import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -42,6 +43,9 @@ import numpy as np
 import sympy
 from numpy.typing import NDArray
 
+import dampstab
+from dampstab import _cache
+from dampstab.integrators import _imported
 from dampstab.integrators._base import Integrator
 from dampstab.integrators._problem import LinearOscillator
 from dampstab.integrators.rk import StabilityFunction
@@ -202,9 +206,48 @@ def _parameter_names(cls: type[Integrator]) -> tuple[str, ...]:
     return tuple(f.name for f in dataclasses.fields(cls) if f.init)
 
 
+def _on_disk(cls: type[Integrator], what: str, compute: Callable[[], Any]) -> Any:
+    """``compute()`` through the cache on disk (:mod:`dampstab._cache`), keyed by the class,
+    ``what`` of it is derived, the versions of dampstab and sympy, and the source of the
+    package that defines the steps and derives them (every module of
+    :mod:`dampstab.integrators`, this one included) -- as long as the running code is the
+    one imported from that source (:func:`dampstab.integrators._imported.unchanged`: no
+    file edited since, nothing patched); otherwise it is derived, and not kept.
+
+    Only dampstab's own classes, defined at the top of their modules, are kept: a class
+    defined elsewhere (a user's, a test's) can depend on more than its source says (two
+    classes made by one factory share a name and a file), and is derived every time.
+    """
+    source = _imported.unchanged()
+    if (
+        source is None
+        or cls.__module__.split(".")[0] != "dampstab"
+        or "<locals>" in cls.__qualname__
+    ):
+        return compute()
+    key = "|".join(
+        (
+            f"{cls.__module__}.{cls.__qualname__}",
+            what,
+            source,
+            dampstab.__version__,
+            sympy.__version__,
+        )
+    )
+    return _cache.cached("derivations", key, compute)
+
+
 @functools.cache
 def _class_derivation(cls: type[Integrator]) -> Derivation | None:
-    """The derivation with the parameters as symbols, or None if the step needs values."""
+    """The derivation with the parameters as symbols, or None if the step needs values.
+
+    Cached on disk (:func:`_on_disk`): ~0.1-0.3 s of sympy per class, 1.3 s of the
+    1.5 s a ``dampstab compare`` of every method took in a fresh process (the benchmark
+    figure "compare in a fresh process: derivations cached on disk vs not")."""
+    return _on_disk(cls, "symbolic parameters", lambda: _symbolic_derivation(cls))
+
+
+def _symbolic_derivation(cls: type[Integrator]) -> Derivation | None:
     names = _parameter_names(cls)
     symbols = tuple(sympy.Symbol(name, real=True) for name in names)
     try:
@@ -218,6 +261,7 @@ def _class_derivation(cls: type[Integrator]) -> Derivation | None:
 
 @functools.lru_cache(maxsize=256)
 def _value_derivation(cls: type[Integrator], params: tuple[tuple[str, Any], ...]) -> Derivation:
+    # (not kept on disk: every registered class derives with symbolic parameters)
     return _derive(exact_integrator(cls(**dict(params))), ())
 
 
@@ -372,3 +416,6 @@ def _ray_coefficients(
 def analysis(integrator: Integrator) -> Analysis:
     """The derived hooks of a (numeric) integrator, cached per class and parameter values."""
     return _analysis(type(integrator), tuple(sorted(integrator.params.items())))
+
+
+_imported.record(sys.modules[__name__])  # (patches of this module's functions count too)
