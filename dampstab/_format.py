@@ -40,15 +40,19 @@ def format_number(value: Any, digits: int = 6) -> str:
     return f"{v:.{digits}g}"
 
 
-def parse_number(text: str) -> float | complex | bool:
-    """Inverse of :func:`format_number` (to its precision).
+def parse_number(text: str) -> float | complex | bool | None:
+    """Inverse of :func:`format_number` (to its precision): ``-`` reads as None.
 
     Examples
     --------
     >>> parse_number("n/a"), parse_number("yes"), parse_number("-0.4+1.95959j")
     (nan, True, (-0.4+1.95959j))
+    >>> parse_number("-") is None
+    True
     """
     text = text.strip()
+    if text == "-":
+        return None
     if text == "n/a":
         return math.nan
     if text in ("yes", "no"):

@@ -430,14 +430,15 @@ def test_build_report_rejects_bad_input(tmp_path):
 
 @pytest.mark.parametrize(
     "value",
-    [0.0, 1.5, -2.25e-7, math.inf, -math.inf, math.nan, complex(-0.4, 1.959591794), True, False],
+    [0.0, 1.5, -2.25e-7, math.inf, -math.inf, math.nan, complex(-0.4, 1.959591794), True, False]
+    + [None, -1.0],
 )
 def test_format_number_round_trip(value):
     text = rep.format_number(value)
     back = rep.parse_number(text)
     if isinstance(value, float) and math.isnan(value):
         assert math.isnan(back)
-    elif isinstance(value, bool):
+    elif isinstance(value, bool) or value is None:
         assert back is value
     else:
         assert back == pytest.approx(value, rel=1e-5)
