@@ -455,6 +455,16 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, args, needle):
     assert not (tmp_path / "r.csv").exists()
 
 
+@pytest.mark.parametrize("module", ["dask", "pandas"])
+def test_cli_without_the_sweep_extra_says_what_to_install(tmp_path, monkeypatch, module):
+    monkeypatch.setitem(sys.modules, module, None)  # (as if not installed)
+    proc = run_main(
+        "sweep", scene_file(tmp_path), "--vary", "springs.k=1", "--out", tmp_path / "r.csv"
+    )
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1
+    assert "pip install 'dampstab[sweep]'" in proc.stderr and repr(module) in proc.stderr
+
+
 @pytest.mark.parametrize("out", ["r.txt", "scene.toml", "missing/r.csv", "."])
 def test_cli_bad_outputs_are_refused_before_any_work(tmp_path, out):
     file = scene_file(tmp_path)

@@ -15,6 +15,7 @@ Ctrl-C writes the rows finished so far (in grid order), then exits with status 1
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import math
 import sys
 from typing import Any
@@ -191,13 +192,13 @@ def _write_partial(exc: Any, out: Any) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        import dask  # noqa: F401
-        import pandas  # noqa: F401
-    except ImportError as exc:
+    # the extra is looked for, not imported (0.8 s): a bad argument is refused at once
+    missing = [name for name in ("dask", "pandas") if importlib.util.find_spec(name) is None]
+    if missing:
         raise CLIError(
-            f"needs the optional sweep extra: pip install 'dampstab[sweep]' ({exc})"
-        ) from None
+            f"needs the optional sweep extra: pip install 'dampstab[sweep]' "
+            f"(no module named {missing[0]!r})"
+        )
     from dampstab.particles import load_scene
     from dampstab.sweep import (
         LOCAL_SCHEDULERS,
