@@ -214,14 +214,15 @@ def _on_disk(cls: type[Integrator], what: str, compute: Callable[[], Any]) -> An
     one imported from that source (:func:`dampstab.integrators._imported.unchanged`: no
     file edited since, nothing patched); otherwise it is derived, and not kept.
 
-    Only dampstab's own classes, defined at the top of their modules, are kept: a class
-    defined elsewhere (a user's, a test's) can depend on more than its source says (two
-    classes made by one factory share a name and a file), and is derived every time.
+    Only the package's own classes, defined at the top of its modules (whose source the key
+    covers), are kept: a class defined elsewhere (a user's, a test's) can depend on more than
+    its source says (two classes made by one factory share a name and a file), and is
+    derived every time.
     """
     source = _imported.unchanged()
     if (
         source is None
-        or cls.__module__.split(".")[0] != "dampstab"
+        or not cls.__module__.startswith(_imported.PACKAGE + ".")
         or "<locals>" in cls.__qualname__
     ):
         return compute()
