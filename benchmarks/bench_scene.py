@@ -143,40 +143,40 @@ def _with_arpack(call: Callable[[], Any]) -> Callable[[], Any]:
     return run
 
 
-def _eigsh_from_the_scene(scene: Any) -> Callable[[], float]:
-    """What a user would write instead of ``stable_step``, from the same scene: the
-    Jacobians over the free coordinates, ``K̃ = S(−F_x)S`` with ``S = diag(1/√m)``, eigsh
-    (defaults) for its largest eigenvalue, and the undamped limit ``2/ω_max``."""
+def _mass_scaled_stiffness(scene: Any) -> Any:
+    """``K̃ = S(−F_x)S`` with ``S = diag(1/√m)`` over the free coordinates, at the scene's
+    initial state, from the public ``SceneProblem.jacobians``: what a user assembles for
+    eigsh."""
     import numpy as np
     import scipy.sparse as sp
+
+    problem = scene.problem()
+    q, u = problem.initial_state()
+    f_x, _ = problem.jacobians(q, u, exact=True)
+    scale = sp.diags(1.0 / np.sqrt(problem.mass))
+    return sp.csr_matrix(scale @ (-f_x) @ scale)
+
+
+def _eigsh_from_the_scene(scene: Any) -> Callable[[], float]:
+    """What a user would write instead of ``stable_step``, from the same scene: ``K̃``
+    (:func:`_mass_scaled_stiffness`), eigsh (defaults) for its largest eigenvalue, and the
+    undamped limit ``2/ω_max`` -- all timed."""
     import scipy.sparse.linalg as spla
 
     def run() -> float:
-        problem = scene.problem()
-        q, u = problem.initial_state()
-        f_x, _ = problem.jacobians(q, u, exact=True)
-        scale = sp.diags(1.0 / np.sqrt(problem.mass))
-        stiffness = sp.csr_matrix(scale @ (-f_x) @ scale)
-        (largest,), _ = spla.eigsh(stiffness, k=1, which="LA")
+        (largest,), _ = spla.eigsh(_mass_scaled_stiffness(scene), k=1, which="LA")
         return 2.0 / math.sqrt(largest)
 
     return run
 
 
 def _eigsh_on_the_same_matrix(scene: Any, tol: float = 0.0) -> Callable[[], Any]:
-    """What a user would call instead: ``eigsh`` for the largest eigenvalue of the
-    mass-scaled stiffness ``K̃ = M^{-1/2}(−F_x)M^{-1/2}`` over the free coordinates,
-    assembled beforehand (not timed), to eigsh's default tolerance (machine precision)
-    or to ``tol``."""
-    import numpy as np
-    import scipy.sparse as sp
+    """What a user would call instead: ``eigsh`` for the largest eigenvalue of ``K̃``
+    (:func:`_mass_scaled_stiffness`), assembled beforehand (not timed), to eigsh's default
+    tolerance (machine precision) or to ``tol``."""
     import scipy.sparse.linalg as spla
 
-    problem = scene.problem()
-    x, v = scene._state(None, None)
-    f_x = sum(problem.restrict(jx) for jx, _ in scene.force_jacobians(x, v).values())
-    scale = sp.diags(1.0 / np.sqrt(problem.mass))
-    stiffness = sp.csr_matrix(scale @ (-f_x) @ scale)
+    stiffness = _mass_scaled_stiffness(scene)
     return lambda: spla.eigsh(stiffness, k=1, which="LA", tol=tol)
 
 
