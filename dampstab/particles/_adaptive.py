@@ -60,6 +60,25 @@ _HISTORY_KEEP = 1.25
 _END_RTOL = 1e-12
 
 
+def _state_for(
+    integrator: Any,
+    problem: Any,
+    state: Any,
+    state_step: float,
+    h: float,
+    q: NDArray[np.float64],
+    u: NDArray[np.float64],
+    accepted: bool,
+) -> Any:
+    """The integrator's state at ``(q, u)`` for steps of ``h``, from ``state`` (for steps of
+    ``state_step``): its history re-placed where the method can (BDF2,
+    ``Integrator.change_step``), else a restart from ``(q, u)`` (the α methods with the
+    consistent acceleration ``a(q, u)``) -- and a restart until a step is ``accepted``, while
+    the history is the starter's."""
+    moved = integrator.change_step(problem, state, state_step, h) if accepted else None
+    return integrator.start(problem, q, u, h) if moved is None else moved
+
+
 def reanalysis_threshold(safety: float) -> float:
     """The Jacobian change ``δ* = (1 − safety)/2`` that triggers a new analysis.
 
@@ -324,16 +343,9 @@ def _simulate_auto(
                     elif last:
                         h = remaining
                     if step_state is None or h != state_step:
-                        # a change of step re-places a method's history where it can (BDF2:
-                        # Integrator.change_step), else restarts it from (x, v): the α methods
-                        # with the consistent acceleration a(x, v)
-                        # (until a step is accepted, the history is the starter's: restart)
-                        moved = (
-                            integrator.change_step(problem, step_state, state_step, h)
-                            if steps_dt
-                            else None
+                        step_state = _state_for(
+                            integrator, problem, step_state, state_step, h, q, u, bool(steps_dt)
                         )
-                        step_state = integrator.start(problem, q, u, h) if moved is None else moved
                         state_step = h
                     trial = integrator.step(problem, step_state, h)
                     q_end, u_end = integrator.unpack(trial)
@@ -355,14 +367,10 @@ def _simulate_auto(
                         continue
                     if errors is None:
                         break
-                    # the two half steps from the same history, re-placed (or a restart)
-                    half = (
-                        integrator.change_step(problem, step_state, state_step, 0.5 * h)
-                        if steps_dt
-                        else None
+                    # the two half steps from the same history
+                    half = _state_for(
+                        integrator, problem, step_state, state_step, 0.5 * h, q, u, bool(steps_dt)
                     )
-                    if half is None:
-                        half = integrator.start(problem, q, u, 0.5 * h)
                     half = integrator.step(problem, half, 0.5 * h)
                     half = integrator.step(problem, half, 0.5 * h)
                     q_big, u_big = integrator.unpack(trial)
