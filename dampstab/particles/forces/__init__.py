@@ -59,6 +59,7 @@ from __future__ import annotations
 from ._base import FORCE_TYPES, Force, ForceExample, force_type, register_force
 from ._config import ConfigTable, SceneInfo, _float_array, _short_repr  # noqa: F401
 from ._pairs import (  # noqa: F401
+    PairBlocks,
     _assemble_on_pattern,
     _pair_pattern,
     _PairPattern,
@@ -75,6 +76,7 @@ __all__ = [
     "ForceExample",
     "Gravity",
     "LinearDrag",
+    "PairBlocks",
     "SceneInfo",
     "Springs",
     "assemble_pair_blocks",
