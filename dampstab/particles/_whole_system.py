@@ -232,15 +232,18 @@ def enclosure_of(
     for symmetric ``E``).
     """
     k_mat, c_mat = _canonical(stiffness), _canonical(damping)
-    k_diag, c_diag = k_mat.diagonal(), c_mat.diagonal()
     # exact power-of-two scalings keep the sums of products from underflowing (a heavily
     # damped scene has K̃τ² ≈ 1e-160 in the time unit τ)
     k_exp = _exponent(k_mat)
     c_exp = _exponent(c_mat)
     shared = _assembly.same_pattern(k_mat, c_mat)
     k_rows = _entry_rows(k_mat)
-    k_unit = _unit_off_diagonal(k_mat, k_rows, -k_exp)
-    c_unit = _unit_off_diagonal(c_mat, k_rows if shared else _entry_rows(c_mat), -c_exp)
+    c_rows = k_rows if shared else _entry_rows(c_mat)
+    k_on = k_rows == k_mat.indices  # the diagonal entries
+    c_on = k_on if shared else c_rows == c_mat.indices
+    k_diag, c_diag = _diagonal(k_mat, k_rows, k_on), _diagonal(c_mat, c_rows, c_on)
+    k_unit = _unit_off_diagonal(k_mat, k_on, -k_exp)
+    c_unit = _unit_off_diagonal(c_mat, c_on, -c_exp)
     k_norm2 = float(k_unit @ k_unit)
     if shared:
         # one pattern (dashpots on the springs): entry by entry, no sparse merges
@@ -288,10 +291,22 @@ def _entry_rows(matrix: sp.csr_matrix) -> NDArray[np.intp]:
     return np.repeat(np.arange(matrix.shape[0]), np.diff(matrix.indptr))
 
 
-def _unit_off_diagonal(matrix: sp.csr_matrix, rows: NDArray[np.intp], exponent: int) -> FloatArray:
+def _diagonal(
+    matrix: sp.csr_matrix, rows: NDArray[np.intp], on_diagonal: NDArray[np.bool_]
+) -> FloatArray:
+    """The diagonal of a canonical CSR matrix, from its entries' rows and which of them are
+    on it (``matrix.diagonal()`` without scipy's own pass)."""
+    diagonal = np.zeros(matrix.shape[0])
+    diagonal[rows[on_diagonal]] = matrix.data[on_diagonal]
+    return diagonal
+
+
+def _unit_off_diagonal(
+    matrix: sp.csr_matrix, on_diagonal: NDArray[np.bool_], exponent: int
+) -> FloatArray:
     """``2^exponent`` times each stored entry, 0 on the diagonal (exact, entry by entry:
     ``2^exponent`` alone may overflow)."""
-    return np.where(rows == matrix.indices, 0.0, np.ldexp(matrix.data, exponent))
+    return np.where(on_diagonal, 0.0, np.ldexp(matrix.data, exponent))
 
 
 def _exponent(matrix: sp.csr_matrix) -> int:
