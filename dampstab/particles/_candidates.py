@@ -36,7 +36,14 @@ def _sparse_modes(
     zero_rtol: float,
     *,
     semidefinite: bool,
+    proportional: tuple[float, float] | None,
 ) -> _Modes:
+    """The candidate modes of ``K̃``, ``C̃`` (each in the analysis's time unit).
+
+    ``semidefinite``: every force term certified ``−F_x`` symmetric positive semidefinite.
+    ``proportional``: ``(α, ‖C̃ − αK̃‖_F)`` when ``C̃ = αK̃`` to round-off
+    (:func:`_proportional_factor` of ``C̃``, ``K̃``), else None (also without damping).
+    """
     # every term certified −F_x symmetric (and PSD): K̃ is its own symmetric part, bit for
     # bit (_mass_scaled), or to a rounding (masses beyond 1e±300) that moves no eigenvalue
     # by more than ~eps·‖K̃‖; else the symmetric part, a transpose and a sum (~0.5 s at 10⁶)
@@ -45,7 +52,6 @@ def _sparse_modes(
     # C̃ = αK̃ implies the same of the symmetric parts (and ‖C̃ − αK̃‖_F bounds their
     # difference): only otherwise is the symmetric part of C̃ formed, a transpose and a sum
     # (~0.5 s at 10^6 springs); quadratic forms ψᵀC̃ψ do not need it
-    proportional = _proportional_factor(damping, stiffness) if has_damping else None
     sym_c = None
     if has_damping and (proportional is None or bound == "gershgorin"):
         sym_c = sp.csr_matrix(0.5 * (damping + damping.T))

@@ -146,7 +146,7 @@ from dampstab._validation import InvalidParameterError, check_choice
 from dampstab.accuracy import max_stable_step
 from dampstab.integrators import method_parameters
 from dampstab.particles import _whole_system
-from dampstab.particles._candidates import _sparse_modes
+from dampstab.particles._candidates import _proportional_factor, _sparse_modes
 from dampstab.particles._lanczos import (  # noqa: F401 - the sparse path's tolerances, documented here
     LANCZOS_BASIS_BYTES,
     LANCZOS_LOW_RTOL,
@@ -495,20 +495,27 @@ def analyze_scene(
         stiffness.eliminate_zeros()
         damping.eliminate_zeros()
         unit_k, unit_c = _times(stiffness, tau, tau), _times(damping, tau)
-        unit_modes = _sparse_modes(unit_k, unit_c, bound, zero_rtol, semidefinite=certified)
+        # C̃ = αK̃ + Δ to round-off (stiffness-proportional damping: springs of one c/k), with
+        # ‖Δ‖_F: the candidates' damping and the enclosure's band both come from this fit
+        proportional = _proportional_factor(unit_c, unit_k) if unit_c.nnz else None
+        unit_modes = _sparse_modes(
+            unit_k, unit_c, bound, zero_rtol, semidefinite=certified, proportional=proportional
+        )
         modes = unit_modes.rescaled(tau)
         # every term certifies −F_x and −F_v symmetric positive semidefinite: the step is a
         # proven lower bound over the enclosure of the virtual oscillators (_whole_system)
         passive = certified and all(
             term.damping_is_semidefinite(xs, vs, scene.masses) for term in scene.force_terms
         )
-        enclosure = (
-            _whole_system.enclosure_of(
-                unit_k, unit_c, unit_modes.stiffness_max, unit_modes.damping_max
+        enclosure = None
+        if passive:
+            k_max, c_max = unit_modes.stiffness_max, unit_modes.damping_max
+            enclosure = (
+                # every xᵀC̃x is αxᵀK̃x + xᵀΔx, and |xᵀΔx| ≤ ‖Δ‖₂ ≤ ‖Δ‖_F: a band about c = αk
+                _whole_system.Enclosure(k_max, c_max, proportional[0], 0.0, 0.0, proportional[1])
+                if proportional is not None
+                else _whole_system.enclosure_of(unit_k, unit_c, k_max, c_max)
             ).scaled(1.0 / tau)
-            if passive
-            else None
-        )
         context = StepContext(decoupled=False, complete=False, enclosure=enclosure)
     assert context is not None
 
