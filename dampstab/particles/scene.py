@@ -360,10 +360,13 @@ class Scene:
         :meth:`force_jacobians` restricted by :meth:`SceneProblem.restrict`.
 
         A term with :meth:`Force.jacobian_blocks` is assembled straight over the free
-        particles, on a pattern kept per scene while the term returns the same pairs' ends
-        (the same arrays), and the same matrices bit for bit: 1.9× (random network) and
-        1.6× (cloth) faster than assembling over every particle and restricting at 10³
-        springs, 1.3-1.7× at 10⁴-10⁵.
+        particles -- the same matrices bit for bit, 1.9× (random network) and 1.6× (cloth)
+        faster than assembling over every particle and restricting at 10³ springs, 1.3-1.7×
+        at 10⁴-10⁵ -- on a pattern kept per scene while the term returns the same pairs'
+        ends (the same arrays). Keeping it is 1.0-1.4× on these Jacobians at 10³-10⁴ springs
+        and 3-9 % of a stable step: what brings a 999-spring network's stable step to
+        eigsh's time on the same matrices (the figure "scene analysis vs eigsh (defaults)" of
+        ``benchmarks/bench_scene.py``, target ≥ 1: 0.95 without it, 1.03 with).
         """
         keep = None if self._free_dofs.size == self.positions.size else ~self.fixed
         result = {}
