@@ -72,38 +72,6 @@ def check_jacobians_match_central_differences(example: ForceExample) -> str | No
     return None
 
 
-def check_jacobian_blocks_match_central_differences(example: ForceExample) -> str | None:
-    """A force's pair blocks (``Force.jacobian_blocks``) assemble to its central-difference
-    Jacobians -- over every particle (``assemble_pair_blocks``) and, in a scene with some
-    particles pinned, over the free ones (what the scene analysis assembles)."""
-    force, x, v, m = example
-    blocks = force.jacobian_blocks(x, v, m)
-    if blocks is None:
-        return f"{type(force).__name__} gives no pair blocks"
-    n, d = x.shape
-    pinned = np.arange(n) % 3 == 0  # particles 0, 3, ...: pairs with one, two and no end free
-    v = np.where(pinned[:, None], 0.0, v)
-    blocks = force.jacobian_blocks(x, v, m)
-    ref_x, ref_v = force_jacobians(force, x, v, m)
-    scale = max(1.0, np.abs(ref_x).max(), np.abs(ref_v).max())
-    assembled = [assemble_pair_blocks(blocks.first, blocks.second, blocks.block_x, n)]
-    assembled.append(
-        assemble_pair_blocks(blocks.first, blocks.second, blocks.block_v, n)
-        if blocks.block_v is not None
-        else sp.csr_matrix(ref_v.shape)
-    )
-    scene = Scene(positions=x, masses=m, force_terms=(force,), velocities=v, fixed=pinned)
-    free = scene.free_dofs
-    over_free = scene._free_jacobians(x, v)[force.name]
-    for whole, on_free, reference in zip(assembled, over_free, (ref_x, ref_v), strict=True):
-        np.testing.assert_allclose(whole.toarray(), reference, rtol=0, atol=1e-7 * scale)
-        assert on_free.shape == (free.size, free.size)
-        np.testing.assert_allclose(
-            on_free.toarray(), reference[np.ix_(free, free)], rtol=0, atol=1e-7 * scale
-        )
-    return None
-
-
 def check_internal_forces_sum_to_zero(example: ForceExample) -> str | None:
     force, x, v, m = example
     if not force.conserves_momentum:
@@ -214,7 +182,6 @@ GENERIC_CHECKS: dict[str, Callable[[ForceExample], str | None]] = {
     check.__name__.removeprefix("check_"): check
     for check in (
         check_jacobians_match_central_differences,
-        check_jacobian_blocks_match_central_differences,
         check_internal_forces_sum_to_zero,
         check_conservative_part_is_minus_the_gradient_of_the_potential,
         check_semidefinite_certificates_never_lie,
@@ -530,9 +497,8 @@ def test_registered_throwaway_forces_get_every_generic_check(registered):
     them (all but the two that do not apply to an external nonlinear well)."""
     well, centroid = registered(QuarticWell), registered(CentroidSpring)
     assert force_type(well) is QuarticWell and force_type(centroid) is CentroidSpring
-    assert _not_applied(centroid) == {"jacobian_blocks_match_central_differences"}
+    assert _not_applied(centroid) == set()
     assert _not_applied(well) == {
-        "jacobian_blocks_match_central_differences",
         "internal_forces_sum_to_zero",
         "linear_forces_have_constant_jacobians",
     }
@@ -574,22 +540,10 @@ class _FalselyLinear(QuarticWell):
         return True
 
 
-@dataclass(frozen=True, eq=False, repr=False)
-class _WrongBlocks(Springs):
-    """Springs whose pair blocks are 1 % off their Jacobians."""
-
-    type_name: ClassVar[str] = "test_wrong_blocks"
-
-    def jacobian_blocks(self, x, v, masses):
-        blocks = super().jacobian_blocks(x, v, masses)
-        return blocks._replace(block_x=0.99 * blocks.block_x)
-
-
 @pytest.mark.parametrize(
     "cls, check",
     [
         (_WrongJacobian, "jacobians_match_central_differences"),
-        (_WrongBlocks, "jacobian_blocks_match_central_differences"),
         (_LyingCertificate, "semidefinite_certificates_never_lie"),
         (_FalselyLinear, "linear_forces_have_constant_jacobians"),
     ],

@@ -19,7 +19,6 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 from scipy.linalg.blas import daxpy, ddot, dnrm2
-from scipy.linalg.lapack import dstebz, dstein
 
 from dampstab._kernels import _run_pieces, get_num_threads
 from dampstab.particles._modes import (
@@ -369,7 +368,13 @@ def _lanczos_first_pass(
         count = step + 1
         breakdown = beta_next <= 1e-14 * norm_t  # an invariant subspace: the Ritz values are exact
         if breakdown or count % _LANCZOS_TEST_EVERY == 0 or count == steps_cap:
-            theta, z = _top_ritz_pair(alphas[:count], betas[: count - 1])
+            if count == 1:
+                values, vectors = np.array([alpha]), np.ones((1, 1))
+            else:
+                values, vectors = la.eigh_tridiagonal(
+                    alphas[:count], betas[: count - 1], select="i", select_range=(step, step)
+                )
+            theta, z = float(values[0]), vectors[:, 0]
             allowed = _LANCZOS_MARGIN * tol * max(abs(theta), ZERO_RTOL * norm_t)
             if breakdown or abs(beta_next * z[-1]) <= allowed:
                 floor = ZERO_RTOL * norm_t
@@ -377,27 +382,6 @@ def _lanczos_first_pass(
         work = matrix.normalize(work, 1.0 / beta_next, basis[count] if count < rows else None)
         previous, current, beta = current, work, beta_next
     return alphas, betas, theta, z, ZERO_RTOL * norm_t, min(steps_cap, rows)
-
-
-def _top_ritz_pair(alphas: FloatArray, betas: FloatArray) -> tuple[float, FloatArray]:
-    """The largest eigenvalue of the symmetric tridiagonal ``T`` (diagonal ``alphas``,
-    off-diagonal ``betas``) and its unit eigenvector.
-
-    LAPACK's bisection and inverse iteration (``dstebz``, ``dstein``), called as
-    :func:`scipy.linalg.eigh_tridiagonal` with ``select="i"`` calls them (the same
-    digits) without its argument checks: a convergence test of the Lanczos recurrence
-    runs in 0.2-0.6 of the time on the ≈ 60-step runs of a small scene (``eigh_tridiagonal``
-    costs 14 µs at 8 steps, 29 µs at 56; this 2.7 and 17), and 7 % of its stable step.
-    """
-    count = alphas.size
-    if count == 1:
-        return float(alphas[0]), np.ones(1)
-    found, values, blocks, splits, info = dstebz(alphas, betas, 3, 0.0, 0.0, count, count, 0.0, "B")
-    if info == 0 and found == 1:
-        vectors, info = dstein(alphas, betas, values[:1], blocks, splits)
-    if info != 0 or found != 1:  # (not seen: LAPACK's own failure, as eigh_tridiagonal raises)
-        raise np.linalg.LinAlgError(f"dstebz/dstein failed on a Lanczos tridiagonal ({info})")
-    return float(values[0]), vectors[:, 0]
 
 
 def _ritz_terms(alphas: FloatArray, betas: FloatArray, z: FloatArray, residual_tol: float) -> int:

@@ -437,7 +437,10 @@ def analyze_scene(
         vs = np.zeros_like(xs)
 
     problem = scene.problem()
-    term_jacobians = scene._free_jacobians(xs, vs)
+    term_jacobians = {
+        name: (problem.restrict(jx), problem.restrict(jv))
+        for name, (jx, jv) in scene.force_jacobians(xs, vs).items()
+    }
     size = problem.size
     f_x = _sum_sparse((jx for jx, _ in term_jacobians.values()), size)
     f_v = _sum_sparse((jv for _, jv in term_jacobians.values()), size)

@@ -68,10 +68,7 @@ from dampstab.particles._scene_file import _compact_masses, _toml_value
 from dampstab.particles.analysis import SceneAnalysis, analyze_scene, scene_stable_step
 from dampstab.particles.forces import (
     Force,
-    _assemble_on_pattern,
     _float_array,
-    _pair_pattern,
-    _PairPattern,
     _short_repr,
 )
 from dampstab.particles.problem import SceneProblem
@@ -167,8 +164,6 @@ class Scene:
     integrator: IntegratorSettings | None = None
     source: str | None = None
     _free_dofs: NDArray[np.intp] = field(init=False, repr=False)
-    # term name -> (its pairs' ends, their pattern over the free particles): _free_jacobians
-    _free_patterns: dict[str, tuple[Any, Any, _PairPattern]] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         x = _float_array(self.positions, "positions")
@@ -223,7 +218,6 @@ class Scene:
         free_particles = ~fixed
         dofs = (np.flatnonzero(free_particles)[:, None] * d + np.arange(d)[None, :]).ravel()
         object.__setattr__(self, "_free_dofs", _readonly(dofs.astype(np.intp)))
-        object.__setattr__(self, "_free_patterns", {})
         # catch indices out of range and dimension mismatches now, not mid-run
         for term in terms:
             term.check_compatible(n, d)
@@ -351,48 +345,6 @@ class Scene:
         for term in self.force_terms:
             f_x, f_v = _term_jacobians(term, xs, vs, self.masses)
             result[term.name] = (_assembly.as_csr(f_x), _assembly.as_csr(f_v))
-        return result
-
-    def _free_jacobians(
-        self, xs: FloatArray, vs: FloatArray
-    ) -> dict[str, tuple[sp.csr_matrix, sp.csr_matrix]]:
-        """Each term's exact ``(F_x, F_v)`` over the free coordinates, at a validated state:
-        :meth:`force_jacobians` restricted by :meth:`SceneProblem.restrict`.
-
-        A term with :meth:`Force.jacobian_blocks` is assembled straight over the free
-        particles -- the same matrices bit for bit, 1.9× (random network) and 1.6× (cloth)
-        faster than assembling over every particle and restricting at 10³ springs, 1.3-1.7×
-        at 10⁴-10⁵ -- on a pattern kept per scene while the term returns the same pairs'
-        ends (the same arrays). Keeping it is 1.0-1.4× on these Jacobians at 10³-10⁴ springs
-        and 3-9 % of a stable step: what brings a 999-spring network's stable step to
-        eigsh's time on the same matrices (the figure "scene analysis vs eigsh (defaults)" of
-        ``benchmarks/bench_scene.py``, target ≥ 1: 0.95 without it, 1.03 with).
-        """
-        keep = None if self._free_dofs.size == self.positions.size else ~self.fixed
-        result = {}
-        for term in self.force_terms:
-            with np.errstate(over="ignore", invalid="ignore"):
-                blocks = term.jacobian_blocks(xs, vs, self.masses)
-            if blocks is None:
-                f_x, f_v = _term_jacobians(term, xs, vs, self.masses)
-                problem = self.problem()
-                result[term.name] = (problem.restrict(f_x), problem.restrict(f_v))
-                continue
-            first, second, pattern = self._free_patterns.get(term.name, (None, None, None))
-            if pattern is None or first is not blocks.first or second is not blocks.second:
-                n, d = xs.shape
-                pattern = _pair_pattern(blocks.first, blocks.second, n, d, keep)
-                self._free_patterns[term.name] = (blocks.first, blocks.second, pattern)
-            with np.errstate(over="ignore", invalid="ignore"):
-                f_x = _assemble_on_pattern(pattern, blocks.block_x, -1.0)
-                f_v = (
-                    _assemble_on_pattern(pattern, blocks.block_v, -1.0)
-                    if blocks.block_v is not None
-                    else sp.csr_matrix(f_x.shape)
-                )
-            for matrix, which in ((f_x, "F_x"), (f_v, "F_v")):
-                _require_finite(matrix.data, f"{which} of force {term.name!r}")
-            result[term.name] = (f_x, f_v)
         return result
 
     # -- energy and momentum ----------------------------------------------------------------

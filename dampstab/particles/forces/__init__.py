@@ -9,11 +9,7 @@ with explicit signatures). Every term is a :class:`Force`:
   ``i·d + k`` is particle ``i``'s ``k``-th component;
 * ``solver_jacobians(x, v, masses)`` returns the matrices an implicit solver
   should use in its Newton matrix -- the exact Jacobians unless the force
-  deliberately approximates them (``Springs(clamp_compression=True)``);
-* ``jacobian_blocks(x, v, masses)``, optional, returns the exact Jacobians as one
-  (d, d) block per pair (:class:`PairBlocks`, as :func:`assemble_pair_blocks`
-  assembles them), which the scene analysis assembles straight over the free
-  particles; None (the default) means it restricts ``jacobians``.
+  deliberately approximates them (``Springs(clamp_compression=True)``).
 
 Nothing is assembled until asked: evaluating forces never builds a Jacobian, and
 the neighbour search of SPH is imported only when a scene uses ``type = "sph"``
@@ -25,9 +21,9 @@ To add a force type:
    house style) and set ``type_name``; implement :meth:`Force.evaluate` and
    :meth:`Force.jacobians`, vectorized (no Python loop per particle or pair);
    override :attr:`Force.linear`, :attr:`Force.conserves_momentum`,
-   :meth:`Force.potential_energy`, the certificates
+   :meth:`Force.potential_energy` and the certificates
    :meth:`Force.stiffness_is_semidefinite` / :meth:`Force.damping_is_semidefinite`
-   and :meth:`Force.jacobian_blocks` where they apply;
+   where they apply;
 2. implement :meth:`Force.from_config`, reading the TOML table through a
    :class:`ConfigTable` so that wrong types, shapes and unknown keys give a
    :class:`~dampstab._validation.SceneError` naming the key and the file, and
@@ -40,7 +36,7 @@ To add a force type:
 
 Nothing else: the generic tests in ``tests/test_forces.py`` iterate
 :data:`FORCE_TYPES` and check every registered force on its own example
-(Jacobians and pair blocks against central differences, momentum, ``F = −∇V`` with its own
+(Jacobians against central differences, momentum, ``F = −∇V`` with its own
 :meth:`Force.potential_energy` as the reference, the certificates against
 eigenvalues, constant Jacobians of ``linear`` forces, the scene-file round trip).
 
@@ -63,7 +59,6 @@ from __future__ import annotations
 from ._base import FORCE_TYPES, Force, ForceExample, force_type, register_force
 from ._config import ConfigTable, SceneInfo, _float_array, _short_repr  # noqa: F401
 from ._pairs import (  # noqa: F401
-    PairBlocks,
     _assemble_on_pattern,
     _pair_pattern,
     _PairPattern,
@@ -80,7 +75,6 @@ __all__ = [
     "ForceExample",
     "Gravity",
     "LinearDrag",
-    "PairBlocks",
     "SceneInfo",
     "Springs",
     "assemble_pair_blocks",

@@ -18,7 +18,6 @@ from numpy.typing import NDArray
 from dampstab._validation import InvalidParameterError, UnknownMethodError
 
 from ._config import SceneInfo
-from ._pairs import PairBlocks
 
 __all__ = ["FORCE_TYPES", "Force", "ForceExample", "force_type", "register_force"]
 
@@ -115,19 +114,6 @@ class Force(abc.ABC):
         them (e.g. clamped springs, which keep the Newton matrix definite).
         """
         return self.jacobians(x, v, masses)
-
-    def jacobian_blocks(
-        self, x: FloatArray, v: FloatArray, masses: FloatArray
-    ) -> PairBlocks | None:
-        """The exact :meth:`jacobians` as one (d, d) block per pair of particles, or None.
-
-        A force acting along pairs (as :func:`~dampstab.particles.forces.assemble_pair_blocks`
-        assembles it) may return its blocks: the scene analysis then assembles them straight
-        over the scene's free particles, with no full matrix to restrict. None (the default)
-        means the analysis restricts :meth:`jacobians`. The generic tests check that the
-        blocks assemble to :meth:`jacobians`.
-        """
-        return None
 
     def check_compatible(self, n: int, dim: int) -> None:
         """Raise :class:`InvalidParameterError` if the force cannot act on n particles in dim-D.

@@ -8,7 +8,6 @@ entry, the pattern (:class:`_PairPattern`) is computed once for ``F_x`` and ``F_
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -16,23 +15,11 @@ from numpy.typing import NDArray
 
 from dampstab._validation import InvalidParameterError
 
-__all__ = ["PairBlocks", "assemble_pair_blocks"]
+__all__ = ["assemble_pair_blocks"]
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 SparseMatrix = sp.csr_matrix
-
-
-class PairBlocks(NamedTuple):
-    """A pair force's exact Jacobians as one (d, d) block per pair (:meth:`Force.jacobian_blocks
-    <dampstab.particles.forces.Force.jacobian_blocks>`): ``F_x`` is
-    ``assemble_pair_blocks(first, second, block_x, n)``, and ``F_v`` the same of ``block_v``
-    (zero when ``block_v`` is None)."""
-
-    first: IntArray
-    second: IntArray
-    block_x: FloatArray
-    block_v: FloatArray | None
 
 
 def assemble_pair_blocks(
@@ -78,17 +65,12 @@ class _PairPattern:
     as whole d × d blocks -- one sort of ``2m + n`` keys, done once for ``F_x`` and
     ``F_v``, in place of a COO → CSR conversion of ``4m·d²`` entries for each (2-4×
     faster at 10⁶ springs) -- and coinciding blocks (repeated pairs, ``i = j``) are summed.
-
-    Over a subset of the particles (``keep`` of :func:`_pair_pattern`: a scene's free
-    ones), the blocks of the others are left out as they are formed: a pair with one
-    end kept adds only to that end's diagonal block.
     """
 
-    n: int  # the particles of the matrix (the kept ones)
+    n: int
     d: int
-    first: NDArray[np.int64]  # each pair's ends among them; n (a spare bin) for one left out
+    first: NDArray[np.int64]
     second: NDArray[np.int64]
-    coupled: NDArray[np.intp] | None  # the pairs with both ends kept (None: every pair)
     paired: NDArray[np.int64]  # particles in some pair: the only ones with a diagonal block
     order: NDArray[np.intp]  # the blocks [(i, j)…, (j, i)…, (p, p)…] sorted by (row, column)
     starts: NDArray[np.intp]  # first of each run of coinciding blocks in that order
@@ -101,15 +83,7 @@ class _PairPattern:
         return self.starts.size == self.order.size
 
 
-def _pair_pattern(
-    first: IntArray,
-    second: IntArray,
-    n: int,
-    d: int,
-    keep: NDArray[np.bool_] | None = None,
-) -> _PairPattern:
-    """The pattern of the pairs' Jacobian over ``n`` particles, or over those where ``keep``
-    (a mask of shape (n,)) is True, numbered in order."""
+def _pair_pattern(first: IntArray, second: IntArray, n: int, d: int) -> _PairPattern:
     first = np.asarray(first, dtype=np.int64)
     second = np.asarray(second, dtype=np.int64)
     if first.shape != second.shape or first.ndim != 1:
@@ -120,21 +94,10 @@ def _pair_pattern(
     for side, name in ((first, "first"), (second, "second")):
         if side.size and (int(side.min()) < 0 or int(side.max()) >= n):
             raise InvalidParameterError(f"pair particles ({name}) must be in [0, {n})")
-    coupled = None
-    if keep is not None:
-        labels = np.full(n, -1, dtype=np.int64)
-        labels[keep] = np.arange(np.count_nonzero(keep))
-        n = int(np.count_nonzero(keep))
-        first, second = labels[first], labels[second]
-        coupled = np.flatnonzero((first >= 0) & (second >= 0))
-        first[first < 0] = n  # (the spare bin of the diagonal sums)
-        second[second < 0] = n
     index_dtype = np.int32 if n * d < 2**31 - 1 else np.int64
-    counts = np.bincount(first, minlength=n + 1) + np.bincount(second, minlength=n + 1)
-    paired = np.flatnonzero(counts[:n])
-    ends = (first, second) if coupled is None else (first[coupled], second[coupled])
-    block_rows = np.concatenate([ends[0], ends[1], paired])
-    block_cols = np.concatenate([ends[1], ends[0], paired])
+    paired = np.flatnonzero(np.bincount(first, minlength=n) + np.bincount(second, minlength=n))
+    block_rows = np.concatenate([first, second, paired])
+    block_cols = np.concatenate([second, first, paired])
     keys = block_rows * n + block_cols
     order = np.argsort(keys, kind="stable")
     keys = keys[order]
@@ -144,7 +107,7 @@ def _pair_pattern(
     indptr = np.zeros(n + 1, dtype=index_dtype)
     np.cumsum(np.bincount(block_rows[order[starts]], minlength=n), out=indptr[1:])
     indices = block_cols[order[starts]].astype(index_dtype)
-    return _PairPattern(n, d, first, second, coupled, paired, order, starts, indices, indptr)
+    return _PairPattern(n, d, first, second, paired, order, starts, indices, indptr)
 
 
 def _assemble_on_pattern(pattern: _PairPattern, blocks: FloatArray, sign: float) -> SparseMatrix:
@@ -161,11 +124,11 @@ def _assemble_on_pattern(pattern: _PairPattern, blocks: FloatArray, sign: float)
     by_entry = np.ascontiguousarray(flat.T)  # contiguous weights for bincount
     diagonal = np.empty((pattern.paired.size, d * d))
     for entry in range(d * d):
-        total = np.bincount(pattern.first, by_entry[entry], minlength=n + 1) + np.bincount(
-            pattern.second, by_entry[entry], minlength=n + 1
+        total = np.bincount(pattern.first, by_entry[entry], minlength=n) + np.bincount(
+            pattern.second, by_entry[entry], minlength=n
         )
         diagonal[:, entry] = total[pattern.paired]
-    off_diagonal = -sign * (flat if pattern.coupled is None else flat[pattern.coupled])
+    off_diagonal = -sign * flat
     values = np.concatenate([off_diagonal, off_diagonal, sign * diagonal])[pattern.order]
     # blocks coincide only for repeated pairs (or i = j): otherwise nothing to sum
     summed = values if pattern.distinct else np.add.reduceat(values, pattern.starts, axis=0)

@@ -35,7 +35,7 @@ from ._config import (
     _per_item,
     _short_repr,
 )
-from ._pairs import PairBlocks, _assemble_on_pattern, _pair_pattern, _scatter_pair_forces
+from ._pairs import _assemble_on_pattern, _pair_pattern, _scatter_pair_forces
 
 __all__ = ["AnchorSprings", "Springs"]
 
@@ -171,9 +171,6 @@ class Springs(Force):
         # facts of the parameters read at every evaluation, computed once
         object.__setattr__(self, "_max_index", int(pairs.max()) if m else -1)
         object.__setattr__(self, "_damped", bool(np.any(self.c > 0)))
-        # each spring's ends, the same arrays at every call (Force.jacobian_blocks)
-        object.__setattr__(self, "_first", _frozen(self.pairs[:, 0].copy()))
-        object.__setattr__(self, "_second", _frozen(self.pairs[:, 1].copy()))
 
     @classmethod
     def at_rest(
@@ -235,7 +232,7 @@ class Springs(Force):
     def _separation(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Each spring's ``d = x_j − x_i`` and length ``ℓ = |d|``."""
         self._check_indices(x.shape[0])
-        d = x[self._second] - x[self._first]
+        d = x[self.pairs[:, 1]] - x[self.pairs[:, 0]]
         return d, np.sqrt(np.einsum("mk,mk->m", d, d))
 
     def _geometry(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -324,10 +321,6 @@ class Springs(Force):
     ) -> tuple[SparseMatrix, SparseMatrix]:
         block_x, block_v = self._blocks(x, v, clamp=False)
         return self._assemble(block_x, block_v, x.shape[0])
-
-    def jacobian_blocks(self, x: FloatArray, v: FloatArray, masses: FloatArray) -> PairBlocks:
-        block_x, block_v = self._blocks(x, v, clamp=False)
-        return PairBlocks(self._first, self._second, block_x, block_v if self._damped else None)
 
     def solver_jacobians(
         self, x: FloatArray, v: FloatArray, masses: FloatArray
