@@ -265,3 +265,24 @@ def test_scene_stable_step_is_proven_and_within_1e6_of_the_limit(name, monkeypat
         assert spectral_radius(integrators.get(method), a_x, a_v, step) <= 1 + TOL, (name, method)
     newmark = scene.stable_step("newmark", beta=0.0, gamma=0.6)
     assert newmark == pytest.approx(exact.step_for("newmark", beta=0.0, gamma=0.6), rel=1e-6)
+
+
+def test_the_proportional_damping_band_holds_every_virtual_oscillator() -> None:
+    # a uniform cloth's C̃ = αK̃ to round-off: the sparse analysis's enclosure is the band
+    # αk ± ‖C̃ − αK̃‖_F; every (xᵀC̃x, xᵀK̃x) of the dense matrices must lie in it
+    scene = small_cloth()
+    enclosure = analyze_scene(scene, dense_limit=0).step_context.enclosure
+    assert enclosure is not None and enclosure.alpha == pytest.approx(0.05 / 100.0, rel=1e-12)
+    free = scene.free_dofs
+    scale = 1.0 / np.sqrt(scene.mass_vector[free])
+    f_x, f_v = (j.toarray()[np.ix_(free, free)] for j in scene.jacobians())
+    stiffness, damping = -scale[:, None] * f_x * scale, -scale[:, None] * f_v * scale
+    rng = np.random.default_rng(3)
+    probes = [*rng.standard_normal((200, free.size)), *np.linalg.eigh(stiffness)[1].T]
+    for x in probes:
+        x = x / np.linalg.norm(x)
+        k, c = float(x @ stiffness @ x), float(x @ damping @ x)
+        assert -1e-9 <= k <= enclosure.stiffness_max * (1 + 1e-12)
+        low, high = enclosure.damping_range(np.array([max(k, 0.0)]))
+        slack = 8 * np.finfo(float).eps * enclosure.damping_max  # the quadratic forms' rounding
+        assert low[0] - slack <= c <= high[0] + slack, (k, c, low, high)

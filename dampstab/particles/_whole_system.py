@@ -177,7 +177,7 @@ def decoupled_by_modes(integrator: integrators.Integrator) -> bool:
 class Enclosure:
     """A region of ``(c, k)`` holding every virtual oscillator ``(xᴴC̃x, xᴴK̃x)``, ``‖x‖ = 1``.
 
-    With ``C̃ = α K̃ + D + E`` (``D`` diagonal, ``E`` the off-diagonal remainder, ``‖E‖₂ ≤ e``)
+    With ``C̃ = α K̃ + D + E`` (``D`` diagonal, ``E`` the remainder, ``‖E‖₂ ≤ e``)
     every ``c = xᴴC̃x`` lies in ``α k + [d_lo − e, d_hi + e]``, and in ``[0, c_max]``; every
     ``k = xᴴK̃x`` in ``[0, k_max]`` (``K̃``, ``C̃`` positive semidefinite). Stiffness-
     proportional damping (a uniform cloth), uniform drag and their sums make the band a
