@@ -16,7 +16,6 @@ from collections.abc import Callable, Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from dampstab import integrators
@@ -25,6 +24,7 @@ from dampstab._validation import (
     as_finite_float,
     check_positive,
 )
+from dampstab.particles._linearization import _mass_scaled
 from dampstab.particles._run import (
     STEP_FAILURES,
     _energy_failure,
@@ -98,10 +98,10 @@ def _spectral_norm_bound(matrix: Any) -> float:
     """An upper bound of ``‖A‖₂``: ``min(‖A‖_F, √(‖A‖₁ ‖A‖_∞))`` (Hölder), O(nnz)."""
     if matrix.nnz == 0:
         return 0.0
-    data = np.abs(matrix.data)
-    frobenius = float(np.sqrt(np.sum(data * data)))
-    rows = float(np.max(np.abs(matrix).sum(axis=1)))
-    cols = float(np.max(np.abs(matrix).sum(axis=0)))
+    absolute = abs(matrix)
+    frobenius = float(np.sqrt(np.sum(absolute.data * absolute.data)))
+    rows = float(np.max(absolute.sum(axis=1)))
+    cols = float(np.max(absolute.sum(axis=0)))
     return min(frobenius, math.sqrt(rows * cols))
 
 
@@ -120,14 +120,13 @@ class _StabilityControl:
     """
 
     def __init__(self, scene: Scene, problem: Any, integrator: Any, safety: float) -> None:
-        self._sp = sp
         self._scene = scene
         self._problem = problem
         self._method = {integrator.name: dict(integrator.params)}
         self._name = integrator.name
         self.safety = safety
         self.threshold = reanalysis_threshold(safety)
-        self._inv_sqrt_mass = sp.diags(1.0 / np.sqrt(problem.mass))
+        self._inv_sqrt_mass = 1.0 / np.sqrt(problem.mass)
         self.analyses = 0
         self.limit = math.inf
         self._checked: tuple[Any, Any] = (None, None)  # the state the limit was checked at
@@ -136,8 +135,8 @@ class _StabilityControl:
 
     def _scaled(self, q: NDArray[np.float64], u: NDArray[np.float64]) -> tuple[Any, Any]:
         f_x, f_v = self._problem.jacobians(q, u, exact=True)
-        d = self._inv_sqrt_mass
-        return (-(d @ f_x @ d)).tocsr(), (-(d @ f_v @ d)).tocsr()
+        # (the analysis's own K̃ and C̃: the stored entries scaled, no sparse products)
+        return _mass_scaled(f_x, self._inv_sqrt_mass), _mass_scaled(f_v, self._inv_sqrt_mass)
 
     def analyse(self, q: NDArray[np.float64], u: NDArray[np.float64]) -> float:
         """Analyse the scene at ``(q, u)``; returns (and keeps) its stable step."""
