@@ -7,6 +7,7 @@ dampstab -- and, for every registry method, the method's own step on the unit st
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -268,11 +269,21 @@ def test_scene_stable_step_is_proven_and_within_1e6_of_the_limit(name, monkeypat
 
 
 def test_the_proportional_damping_band_holds_every_virtual_oscillator() -> None:
-    # a uniform cloth's C̃ = αK̃ to round-off: the sparse analysis's enclosure is the band
-    # αk ± ‖C̃ − αK̃‖_F; every (xᵀC̃x, xᵀK̃x) of the dense matrices must lie in it
-    scene = small_cloth()
+    # a cloth whose dashpots are c/k = 5e-4 to 1e-13 -- C̃ = αK̃ to round-off, as far as the
+    # analysis is concerned -- gets the band αk ± ‖C̃ − αK̃‖_F as its enclosure; every
+    # (xᵀC̃x, xᵀK̃x) of the dense matrices lies in it, though 1e-13 is ~100× the quadratic
+    # forms' rounding: a band of zero width (a line) would fail here
+    cloth = small_cloth()
+    (springs,) = cloth.force_terms
+    rng = np.random.default_rng(5)
+    spread = 1.0 + 1e-13 * rng.uniform(-1.0, 1.0, springs.n_springs)
+    scene = dataclasses.replace(
+        cloth, force_terms=(dataclasses.replace(springs, c=springs.c * spread),)
+    )
     enclosure = analyze_scene(scene, dense_limit=0).step_context.enclosure
     assert enclosure is not None and enclosure.alpha == pytest.approx(0.05 / 100.0, rel=1e-12)
+    assert enclosure.diagonal_low == enclosure.diagonal_high == 0.0  # (the band, not a fit)
+    assert enclosure.remainder > 1e-13 * 0.05 / 100.0 * enclosure.stiffness_max
     free = scene.free_dofs
     scale = 1.0 / np.sqrt(scene.mass_vector[free])
     f_x, f_v = (j.toarray()[np.ix_(free, free)] for j in scene.jacobians())
