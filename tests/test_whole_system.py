@@ -269,10 +269,10 @@ def test_scene_stable_step_is_proven_and_within_1e6_of_the_limit(name, monkeypat
 
 
 def test_the_proportional_damping_band_holds_every_virtual_oscillator() -> None:
-    # a cloth whose dashpots are c/k = 5e-4 to 1e-13 -- C̃ = αK̃ to round-off, as far as the
-    # analysis is concerned -- gets the band αk ± ‖C̃ − αK̃‖_F as its enclosure; every
-    # (xᵀC̃x, xᵀK̃x) of the dense matrices lies in it, though 1e-13 is ~100× the quadratic
-    # forms' rounding: a band of zero width (a line) would fail here
+    # a cloth whose dashpots are c/k = 5e-4·(1 ± 1e-13) -- stiffness-proportional to the
+    # analysis (‖C̃ − αK̃‖_F ≤ 1e-12 α‖K̃‖_F) -- gets the band αk ± δ as its enclosure, with
+    # δ ≥ ‖C̃ − αK̃‖_F ≥ ‖C̃ − αK̃‖₂; every (xᵀC̃x, xᵀK̃x) of the dense matrices lies in it.
+    # The spread is ~100× the quadratic forms' rounding, so a band too narrow fails here
     cloth = small_cloth()
     (springs,) = cloth.force_terms
     rng = np.random.default_rng(5)
@@ -283,17 +283,22 @@ def test_the_proportional_damping_band_holds_every_virtual_oscillator() -> None:
     enclosure = analyze_scene(scene, dense_limit=0).step_context.enclosure
     assert enclosure is not None and enclosure.alpha == pytest.approx(0.05 / 100.0, rel=1e-12)
     assert enclosure.diagonal_low == enclosure.diagonal_high == 0.0  # (the band, not a fit)
-    assert enclosure.remainder > 1e-13 * 0.05 / 100.0 * enclosure.stiffness_max
     free = scene.free_dofs
     scale = 1.0 / np.sqrt(scene.mass_vector[free])
     f_x, f_v = (j.toarray()[np.ix_(free, free)] for j in scene.jacobians())
     stiffness, damping = -scale[:, None] * f_x * scale, -scale[:, None] * f_v * scale
-    rng = np.random.default_rng(3)
-    probes = [*rng.standard_normal((200, free.size)), *np.linalg.eigh(stiffness)[1].T]
+    remainder = damping - enclosure.alpha * stiffness
+    assert enclosure.remainder >= np.linalg.norm(remainder, 2)
+    slack = 8 * np.finfo(float).eps * enclosure.damping_max  # the quadratic forms' rounding
+    # random unit vectors, K̃'s eigenvectors, and the two that reach ±‖C̃ − αK̃‖₂
+    extremes = np.linalg.eigh(0.5 * (remainder + remainder.T))[1][:, [0, -1]].T
+    probes = [*rng.standard_normal((200, free.size)), *np.linalg.eigh(stiffness)[1].T, *extremes]
+    deviations = []
     for x in probes:
         x = x / np.linalg.norm(x)
         k, c = float(x @ stiffness @ x), float(x @ damping @ x)
-        assert -1e-9 <= k <= enclosure.stiffness_max * (1 + 1e-12)
+        assert k <= enclosure.stiffness_max * (1 + 1e-12)
         low, high = enclosure.damping_range(np.array([max(k, 0.0)]))
-        slack = 8 * np.finfo(float).eps * enclosure.damping_max  # the quadratic forms' rounding
         assert low[0] - slack <= c <= high[0] + slack, (k, c, low, high)
+        deviations.append(abs(c - enclosure.alpha * k))
+    assert max(deviations) > 4 * slack  # the band's width is tested, not only its centre

@@ -135,7 +135,7 @@ class _StabilityControl:
 
     def _scaled(self, q: NDArray[np.float64], u: NDArray[np.float64]) -> tuple[Any, Any]:
         f_x, f_v = self._problem.jacobians(q, u, exact=True)
-        # (the analysis's own K̃ and C̃: the stored entries scaled, no sparse products)
+        # (the analysis's mass scaling: the stored entries scaled, no sparse products)
         return _mass_scaled(f_x, self._inv_sqrt_mass), _mass_scaled(f_v, self._inv_sqrt_mass)
 
     def analyse(self, q: NDArray[np.float64], u: NDArray[np.float64]) -> float:

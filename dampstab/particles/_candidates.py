@@ -41,8 +41,9 @@ def _sparse_modes(
     """The candidate modes of ``K̃``, ``C̃`` (each in the analysis's time unit).
 
     ``semidefinite``: every force term certified ``−F_x`` symmetric positive semidefinite.
-    ``proportional``: ``(α, ‖C̃ − αK̃‖_F)`` when ``C̃ = αK̃`` to round-off
-    (:func:`_proportional_factor` of ``C̃``, ``K̃``), else None (also without damping).
+    ``proportional``: :func:`_proportional_factor` of ``C̃``, ``K̃`` -- ``(α, δ ≥ ‖C̃ − αK̃‖_F)``
+    for stiffness-proportional damping --, else None (also without damping), and then the
+    symmetric parts are fitted here when ``C̃`` is not its own.
     """
     # every term certified −F_x symmetric (and PSD): K̃ is its own symmetric part, bit for
     # bit (_mass_scaled), or to a rounding (masses beyond 1e±300) that moves no eigenvalue
@@ -135,12 +136,15 @@ def _sparse_modes(
 def _proportional_factor(
     damping: sp.csr_matrix, stiffness: sp.csr_matrix
 ) -> tuple[float, float] | None:
-    """``(α, ‖C̃ − αK̃‖_F)`` when ``C̃ = αK̃``, ``α > 0``, to round-off (stiffness-
-    proportional damping), else None.
+    """``(α, δ)`` with ``δ ≥ ‖C̃ − αK̃‖_F`` when ``C̃ = αK̃``, ``α > 0``, to
+    ``‖C̃ − αK̃‖_F ≤ 1e-12 α‖K̃‖_F`` (stiffness-proportional damping), else None.
 
-    Springs at rest with one ratio ``c/k`` (a uniform cloth) have exactly this
-    damping; then ``λ_max(C̃) ≤ α λ_max(K̃) + ‖C̃ − αK̃‖₂`` (Weyl), with the same
-    eigenvector, and the second Lanczos run is not needed.
+    Springs at rest with one ratio ``c/k`` (a uniform cloth) have this damping to
+    round-off; then ``λ_max(C̃) ≤ α λ_max(K̃) + ‖C̃ − αK̃‖₂`` (Weyl), with the same
+    eigenvector, and the second Lanczos run is not needed, and every ``xᵀC̃x`` lies within
+    ``δ`` of ``α xᵀK̃x`` (the analysis's enclosure band). ``δ`` is the computed norm
+    rounded up by a bound of its rounding errors: each ``c_i − αk_i`` is formed within
+    ``ε(|c_i| + 2α|k_i|)``, and a sum of ``n`` squares within ``nε`` of its value.
     """
     # α and the norms are sums of products, which underflow at the scales of a heavily
     # damped scene (the squares of K̃τ² ≈ 1e-160 are 0): a matrix whose largest entry is
@@ -163,6 +167,7 @@ def _proportional_factor(
         if not alpha > 0:
             return None
         difference = _difference_norm(c_data, k_data, alpha)
+        c_norm, terms = float(np.linalg.norm(c_data)), c_data.size
     else:
         k_norm = float(spla.norm(stiffness))
         if k_norm == 0:
@@ -171,8 +176,13 @@ def _proportional_factor(
         if not alpha > 0:
             return None
         difference = float(spla.norm(damping - alpha * stiffness))
+        c_norm, terms = float(spla.norm(damping)), damping.nnz + stiffness.nnz
     if not difference <= 1e-12 * alpha * k_norm:
         return None
+    eps = np.finfo(float).eps
+    difference = difference * (1.0 + (terms + 2) * eps) + 2.0 * eps * (
+        c_norm + 2.0 * alpha * k_norm
+    )
     # C̃ = 2^-c_exponent·C_unit and K̃ = 2^-k_exponent·K_unit
     try:
         alpha = math.ldexp(alpha, k_exponent - c_exponent)

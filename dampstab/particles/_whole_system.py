@@ -180,8 +180,9 @@ class Enclosure:
     With ``C̃ = α K̃ + D + E`` (``D`` diagonal, ``E`` the remainder, ``‖E‖₂ ≤ e``)
     every ``c = xᴴC̃x`` lies in ``α k + [d_lo − e, d_hi + e]``, and in ``[0, c_max]``; every
     ``k = xᴴK̃x`` in ``[0, k_max]`` (``K̃``, ``C̃`` positive semidefinite). Stiffness-
-    proportional damping (a uniform cloth), uniform drag and their sums make the band a
-    line; a box remains where nothing better is known (``α = 0``).
+    proportional damping (a uniform cloth), uniform drag and their sums make the band
+    nearly a line (for proportional damping, ``D = 0`` and ``e ≥ ‖C̃ − αK̃‖_F``); a box
+    remains where nothing better is known (``α = 0``).
 
     Attributes
     ----------

@@ -498,8 +498,9 @@ def analyze_scene(
         stiffness.eliminate_zeros()
         damping.eliminate_zeros()
         unit_k, unit_c = _times(stiffness, tau, tau), _times(damping, tau)
-        # C̃ = αK̃ + Δ to round-off (stiffness-proportional damping: springs of one c/k), with
-        # ‖Δ‖_F: the candidates' damping and the enclosure's band both come from this fit
+        # C̃ = αK̃ + Δ with ‖Δ‖_F ≤ 1e-12 α‖K̃‖_F (stiffness-proportional damping: springs of
+        # one c/k), and δ ≥ ‖Δ‖_F: the candidates' damping and the enclosure's band both come
+        # from this fit
         proportional = _proportional_factor(unit_c, unit_k) if unit_c.nnz else None
         unit_modes = _sparse_modes(
             unit_k, unit_c, bound, zero_rtol, semidefinite=certified, proportional=proportional
@@ -514,7 +515,7 @@ def analyze_scene(
         if passive:
             k_max, c_max = unit_modes.stiffness_max, unit_modes.damping_max
             enclosure = (
-                # every xᵀC̃x is αxᵀK̃x + xᵀΔx, and |xᵀΔx| ≤ ‖Δ‖₂ ≤ ‖Δ‖_F: a band about c = αk
+                # every xᵀC̃x is αxᵀK̃x + xᵀΔx, and |xᵀΔx| ≤ ‖Δ‖₂ ≤ ‖Δ‖_F ≤ δ: a band about αk
                 _whole_system.Enclosure(k_max, c_max, proportional[0], 0.0, 0.0, proportional[1])
                 if proportional is not None
                 else _whole_system.enclosure_of(unit_k, unit_c, k_max, c_max)

@@ -229,17 +229,11 @@ class Springs(Force):
                 f"springs {self.name!r} reference particle {self._max_index}, but there are {n}"
             )
 
-    def _separation(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Each spring's ``d = x_j − x_i`` and length ``ℓ = |d|``."""
-        self._check_indices(x.shape[0])
-        d = x[self.pairs[:, 1]] - x[self.pairs[:, 0]]
-        return d, np.sqrt(np.einsum("mk,mk->m", d, d))
-
     def _geometry(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``d``, ``ℓ`` and the direction ``u = d/ℓ``; an error for a spring of zero length
-        that has a rest length or a dashpot (its direction matters and is undefined)."""
-        d, length = self._separation(x)
+        self._check_indices(x.shape[0])
         i, j = self.pairs[:, 0], self.pairs[:, 1]
+        d = x[j] - x[i]
+        length = np.sqrt(np.einsum("mk,mk->m", d, d))
         degenerate = length == 0
         if degenerate.any():
             singular = degenerate & ((self.rest_length > 0) | (self.c > 0))
@@ -350,7 +344,7 @@ class Springs(Force):
         assembly ``[[1, −1], [−1, 1]] ⊗ B``; the damping term (non-symmetric)
         vanishes.
         """
-        _, length = self._separation(x)  # (no direction needed)
+        _, length, _ = self._geometry(x)
         if np.any(length < self.rest_length):
             return False
         damped = self.c > 0
