@@ -1,6 +1,11 @@
 """``python -m dampstab`` runs the command-line interface."""
 
-import signal
+# The interpreter's own C module, loaded at start-up: importing it runs no Python code, where
+# ``import signal`` builds its enums (0.5-1.4 ms in which an interrupt was a traceback)
+try:
+    import _signal as signal
+except ImportError:  # pragma: no cover - an interpreter without it
+    import signal
 
 #: SIGINT/SIGTERM received before :mod:`dampstab.cli` installed its own early handler
 _early: list[int] = []
