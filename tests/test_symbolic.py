@@ -537,6 +537,31 @@ def test_eigenvalues_are_the_numeric_roots_exactly_in_order(pair):
         assert sympy.im(exact[0]).is_positive
 
 
+def test_eigenvalues_of_a_discriminant_sympy_cannot_factor():
+    # a_x = -a_v = p makes the discriminant p(p + 4), on which sympy 1.14's factorint
+    # raised ValueError (sympy issue 28621); the roots are still exact, and in order
+    from sympy.ntheory.factor_ import factor_cache
+
+    p = 8267859992463853.0
+    # (what earlier factorizations cached can hide the failure)
+    factor_cache.cache_clear()
+    sympy.core.cache.clear_cache()
+    exact = eigenvalues(p, -p)
+    reference = sorted(mp.polyroots([1, p, -p], extraprec=200), reverse=True)  # λ² + pλ − p
+    for lam, ref in zip(exact, reference, strict=True):
+        assert abs(complex(sympy.N(lam, 40)) - complex(ref)) <= 1e-14 * abs(complex(ref))
+    assert exact[0].is_real and (exact[0] - exact[1]).is_positive
+    # a negative discriminant of that size: the same root times i, on the positive branch
+    from dampstab.symbolic.regimes import _square_root
+
+    n = sympy.Integer(int(p) * (int(p) + 4))
+    factor_cache.cache_clear()
+    sympy.core.cache.clear_cache()
+    root = _square_root(-n)
+    assert sympy.im(root).is_positive and sympy.re(root) == 0
+    assert abs(complex(sympy.N(root, 40)) - complex(mp.sqrt(-mp.mpf(int(n))))) <= 1e-14 * 1e16
+
+
 @settings(max_examples=150, deadline=None)
 @given(_float_pairs())
 def test_discriminant_is_the_numeric_discriminant_exactly(pair):

@@ -106,8 +106,27 @@ def eigenvalues(
     (-2, -2)
     """
     ax, av = _exact_pair(a_x, a_v)
-    root = sympy.sqrt(discriminant(ax, av))
+    root = _square_root(discriminant(ax, av))
     return av / 2 + root / 2, av / 2 - root / 2
+
+
+def _square_root(value: sympy.Expr) -> sympy.Expr:
+    """``sympy.sqrt(value)``, or the same number unevaluated where sympy fails on it.
+
+    sympy 1.14 takes the square factors out of an exact integer by ``factorint`` with a
+    ``limit``, which can cache a composite as a prime and raise ``ValueError`` (sympy issue
+    28621, fixed after 1.14.0): a discriminant ``p(p + 4)`` with ``p = 8267859992463853``
+    (``a_x = −a_v = p``) did. There the root is left as ``Pow(|d|, 1/2)`` (times ``i`` for
+    ``d < 0``), the same value without its square factors taken out.
+    """
+    try:
+        return sympy.sqrt(value)
+    except ValueError as error:
+        if "is not a prime factor" not in str(error):
+            raise
+        if value.is_negative:
+            return sympy.I * sympy.Pow(-value, sympy.S.Half, evaluate=False)
+        return sympy.Pow(value, sympy.S.Half, evaluate=False)
 
 
 def regime_conditions(
