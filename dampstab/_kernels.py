@@ -151,11 +151,16 @@ def _numba_module(name: str) -> Any:
     """The module ``name`` of jitted code, imported on first use (then from
     ``sys.modules``); ImportError if numba itself could not be imported there (such a
     module imports without numba, with ``numba = None``)."""
+    fresh = name not in sys.modules
     module = importlib.import_module(name)
     if module.numba is None:
         raise ImportError("numba could not be imported")
     if getattr(getattr(module.numba, "config", None), "DISABLE_JIT", False):
-        # set by numba's own configuration file, or at run time after the import
+        # set by numba's own configuration file, or at run time after the import. A module
+        # imported just now is plain Python (its intrinsics cannot run there): it is not
+        # kept, so that a call once the JIT is back imports it compiled
+        if fresh:
+            del sys.modules[name]
         raise ImportError("numba's JIT is disabled (numba.config.DISABLE_JIT)")
     return module
 

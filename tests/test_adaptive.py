@@ -221,11 +221,13 @@ def test_bdf2_with_auto_steps_converges_at_second_order():
         trajectory = simulate(scene, method, dt="auto", duration=duration, tol=tol)
         return trajectory, float(np.max(np.abs(trajectory.x[-1] - reference)))
 
-    bdf2 = [run("bdf2", tol) for tol in (1e-4, 1e-6)]
-    euler = [run("backward_euler", tol)[1] for tol in (1e-4, 1e-6)]
+    # (tol 1e-3 and 1e-5: 20x and 9.5x; 1e-4 and 1e-6 read 22x and 9.8x at three times the
+    # steps, backward Euler's 2272 of them 9 s)
+    bdf2 = [run("bdf2", tol) for tol in (1e-3, 1e-5)]
+    euler = [run("backward_euler", tol)[1] for tol in (1e-3, 1e-5)]
     assert bdf2[0][1] / bdf2[1][1] > 15.0, [e for _, e in bdf2]
     assert euler[0] / euler[1] < 12.0, euler  # (the rate the test tells apart)
-    trapezoidal, _ = run("trapezoidal", 1e-6)
+    trapezoidal, _ = run("trapezoidal", 1e-5)
     assert bdf2[1][0].steps < 2 * trapezoidal.steps, (bdf2[1][0].steps, trapezoidal.steps)
     ratios = bdf2[1][0].steps_dt[1:-1] / bdf2[1][0].steps_dt[:-2]
     assert ratios.max() <= 1.5 * (1 + 1e-12)

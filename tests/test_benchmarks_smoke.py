@@ -23,8 +23,10 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parent.parent
-#: the quick run's areas: about 1 s of benchmarks (the whole quick mode: about 8 s)
-CHEAP_AREAS = ("stable_step", "adaptive", "explicit", "symbolic", "sweep")
+#: the quick run's areas: about 1 s of benchmarks (the whole quick mode: about 20 s). Not
+#: "symbolic": its two fresh `dampstab compare` processes take 7-8 s, and its figures (with and
+#: without a target) are of kinds these areas have
+CHEAP_AREAS = ("stable_step", "adaptive", "explicit", "sweep")
 sys.path.insert(0, str(REPO))
 
 from benchmarks import run as runner  # noqa: E402

@@ -276,9 +276,14 @@ def test_a_runtime_disabled_jit_keeps_the_numpy_path(monkeypatch):
     from dampstab import _kernels
 
     numba = pytest.importorskip("numba")
+    # (as if this were the module's first import: monkeypatch puts the compiled one back)
+    monkeypatch.delitem(sys.modules, "dampstab._kernels_numba", raising=False)
     monkeypatch.setattr(numba.config, "DISABLE_JIT", True)
     with pytest.raises(ImportError, match="DISABLE_JIT"):
         _kernels._numba_module("dampstab._kernels_numba")
+    # the plain-Python module imported there is not kept: once the JIT is back, the next
+    # call imports it compiled (a kept one raised NotImplementedError from its intrinsics)
+    assert "dampstab._kernels_numba" not in sys.modules
     monkeypatch.setenv("NUMBA_DISABLE_JIT", "1")
     assert not _kernels._numba_wanted()
 
