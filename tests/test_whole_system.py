@@ -268,6 +268,44 @@ def test_scene_stable_step_is_proven_and_within_1e6_of_the_limit(name, monkeypat
     assert newmark == pytest.approx(exact.step_for("newmark", beta=0.0, gamma=0.6), rel=1e-6)
 
 
+def test_the_fitted_enclosure_bounds_hold_in_exact_arithmetic() -> None:
+    # enclosure_of (damping not proportional): C̃ = αK̃ + D + E with the range of D and the
+    # Gershgorin bound e of E. For the float matrices, in exact rationals: every diagonal
+    # entry of C̃ − αK̃ lies in [d_lo, d_hi], and each off-diagonal row sum of |C̃ − αK̃| is at
+    # most e -- so every Gershgorin disc of C̃ − αK̃ lies in [d_lo − e, d_hi + e]. Before the
+    # rounding of c − αk and of the row sums was bounded, 333 of these 400 cases failed
+    from fractions import Fraction
+
+    import scipy.sparse as sp
+
+    from dampstab.particles._whole_system import enclosure_of
+
+    rng = np.random.default_rng(1)
+    fitted = 0
+    for trial in range(400):
+        n = int(rng.integers(3, 7))
+        a = rng.standard_normal((n, n))
+        stiffness = a @ a.T + n * np.eye(n)
+        alpha = 10 ** rng.uniform(-3, 1)
+        perturbation = rng.standard_normal((n, n)) * 10 ** rng.uniform(-14, -1)
+        damping = alpha * stiffness + 0.5 * (perturbation + perturbation.T)
+        if trial % 2:  # another pattern than K̃'s (the sparse merges' branch)
+            damping[0, n - 1] = damping[n - 1, 0] = 0.0
+            stiffness[0, 1] = stiffness[1, 0] = 0.0
+        region = enclosure_of(sp.csr_matrix(stiffness), sp.csr_matrix(damping), 1.0, 1.0)
+        fitted += region.alpha > 0
+        fit = Fraction(region.alpha)
+        exact = [
+            [Fraction(damping[i, j]) - fit * Fraction(stiffness[i, j]) for j in range(n)]
+            for i in range(n)
+        ]
+        for i in range(n):
+            assert Fraction(region.diagonal_low) <= exact[i][i] <= Fraction(region.diagonal_high)
+            off = sum(abs(exact[i][j]) for j in range(n) if j != i)
+            assert off <= Fraction(region.remainder), (trial, i)
+    assert fitted > 300  # (mostly a fit α > 0, where c − αk rounds)
+
+
 def test_the_proportional_damping_band_holds_every_virtual_oscillator() -> None:
     # a cloth whose dashpots are c/k = 5e-4·(1 ± 1e-13) -- stiffness-proportional to the
     # analysis (‖C̃ − αK̃‖_F ≤ 1e-12 α‖K̃‖_F) -- gets the band αk ± δ as its enclosure, with

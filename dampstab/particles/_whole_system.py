@@ -231,6 +231,11 @@ def enclosure_of(
     Fits ``α`` to the off-diagonal entries (least squares, ``α ≥ 0``); the remainder is
     bounded by its largest absolute row sum (Gershgorin: ``‖E‖₂ ≤ max_i Σ_j |E_ij|``
     for symmetric ``E``).
+
+    Both bounds hold for the float matrices, their rounding included: each ``c − αk`` is
+    formed within ``ε(|c| + 2α|k|)`` of its exact value, so the range of ``D`` is widened by
+    that much entry by entry, and each row sum of ``|E|`` is taken with those slacks added
+    and rounded up by ``(m + 2)ε`` for rows of ``m`` entries.
     """
     k_mat, c_mat = _canonical(stiffness), _canonical(damping)
     # exact power-of-two scalings keep the sums of products from underflowing (a heavily
@@ -246,33 +251,45 @@ def enclosure_of(
     k_unit = _unit_off_diagonal(k_mat, k_on, -k_exp)
     c_unit = _unit_off_diagonal(c_mat, c_on, -c_exp)
     k_norm2 = float(k_unit @ k_unit)
+    eps = np.finfo(float).eps
     if shared:
         # one pattern (dashpots on the springs): entry by entry, no sparse merges
         cross = float(k_unit @ c_unit)
         alpha_unit = max(cross / k_norm2, 0.0) if k_norm2 > 0 else 0.0
-        remainder_unit = np.abs(c_unit - alpha_unit * k_unit)
+        remainder_unit = np.abs(c_unit - alpha_unit * k_unit) + eps * (
+            np.abs(c_unit) + 2.0 * alpha_unit * np.abs(k_unit)
+        )
         row_sums = np.bincount(k_rows, weights=remainder_unit, minlength=k_mat.shape[0])
+        longest = int(np.diff(k_mat.indptr).max()) if k_mat.shape[0] else 0
     else:
         k_off = sp.csr_matrix((k_unit, k_mat.indices, k_mat.indptr), shape=k_mat.shape)
         c_off = sp.csr_matrix((c_unit, c_mat.indices, c_mat.indptr), shape=c_mat.shape)
         cross = float(k_off.multiply(c_off).sum())
         alpha_unit = max(cross / k_norm2, 0.0) if k_norm2 > 0 else 0.0
-        row_sums = np.asarray(abs(c_off - alpha_unit * k_off).sum(axis=1)).ravel()
+        row_sums = np.asarray(
+            abs(c_off - alpha_unit * k_off).sum(axis=1)
+            + eps * (abs(c_off).sum(axis=1) + 2.0 * alpha_unit * abs(k_off).sum(axis=1))
+        ).ravel()
+        longest = (
+            int((np.diff(k_mat.indptr) + np.diff(c_mat.indptr)).max()) if k_mat.shape[0] else 0
+        )
     try:
-        remainder = math.ldexp(float(row_sums.max()) if row_sums.size else 0.0, c_exp)
+        largest = float(row_sums.max()) * (1.0 + (longest + 2) * eps) if row_sums.size else 0.0
+        remainder = math.ldexp(largest, c_exp)
         alpha = math.ldexp(alpha_unit, c_exp - k_exp)
     except OverflowError:  # C̃/K̃ beyond the float range: the plain box
         return Enclosure(stiffness_max, damping_max)
     with np.errstate(over="ignore", invalid="ignore"):
         diagonal = c_diag - alpha * k_diag
-    if diagonal.size == 0 or not np.isfinite(diagonal).all():
+        slack = eps * (np.abs(c_diag) + 2.0 * alpha * np.abs(k_diag))
+    if diagonal.size == 0 or not (np.isfinite(diagonal).all() and np.isfinite(slack).all()):
         return Enclosure(stiffness_max, damping_max)
     return Enclosure(
         stiffness_max,
         damping_max,
         alpha,
-        float(diagonal.min()),
-        float(diagonal.max()),
+        float((diagonal - slack).min()),
+        float((diagonal + slack).max()),
         remainder,
     )
 
