@@ -71,6 +71,7 @@ of compilation).
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import importlib.util
 import os
 import sys
@@ -151,16 +152,23 @@ def _numba_module(name: str) -> Any:
     """The module ``name`` of jitted code, imported on first use (then from
     ``sys.modules``); ImportError if numba itself could not be imported there (such a
     module imports without numba, with ``numba = None``)."""
-    fresh = name not in sys.modules
     module = importlib.import_module(name)
     if module.numba is None:
         raise ImportError("numba could not be imported")
+    if not module.JIT:
+        # imported while numba's JIT was off (its configuration, or numba.config.DISABLE_JIT
+        # set at run time): plain Python, whose intrinsics cannot run there. It is not kept,
+        # so that an import with the JIT back on compiles it (the springs' pass; the
+        # classifier's kernels, once refused, stay off for the process: _accepts)
+        if sys.modules.get(name) is module:
+            sys.modules.pop(name, None)
+        parent, _, child = name.rpartition(".")
+        if getattr(sys.modules.get(parent), child, None) is module:
+            with contextlib.suppress(AttributeError):
+                delattr(sys.modules[parent], child)
+        raise ImportError("numba's JIT is disabled (numba.config.DISABLE_JIT)")
     if getattr(getattr(module.numba, "config", None), "DISABLE_JIT", False):
-        # set by numba's own configuration file, or at run time after the import. A module
-        # imported just now is plain Python (its intrinsics cannot run there): it is not
-        # kept, so that a call once the JIT is back imports it compiled
-        if fresh:
-            del sys.modules[name]
+        # compiled, then switched off at run time: kept for when it is back
         raise ImportError("numba's JIT is disabled (numba.config.DISABLE_JIT)")
     return module
 

@@ -18,6 +18,11 @@ try:
 except ImportError:  # importable without numba (pytest's doctest collection imports every module)
     numba = None
 
+#: Whether this module was compiled: numba's JIT was on when it was imported (with it off,
+#: ``numba.njit`` returns the plain functions; :func:`dampstab._kernels._numba_module` refuses
+#: such a module and drops it, so that an import with the JIT back on compiles it)
+JIT: bool = numba is not None and not numba.config.DISABLE_JIT
+
 
 # Regime values, as in dampstab.regimes.Regime (int8); literal so that numba sees constants.
 _ILL_POSED, _FREE, _UNDAMPED, _UNDERDAMPED, _CRITICAL, _OVERDAMPED = 0, 1, 2, 3, 4, 5

@@ -273,17 +273,28 @@ def test_classify_csv_with_the_jit_disabled(tmp_path, big_csv):
 
 
 def test_a_runtime_disabled_jit_keeps_the_numpy_path(monkeypatch):
+    import importlib
+
+    import dampstab
     from dampstab import _kernels
 
     numba = pytest.importorskip("numba")
+    name = "dampstab._kernels_numba"
     # (as if this were the module's first import: monkeypatch puts the compiled one back)
-    monkeypatch.delitem(sys.modules, "dampstab._kernels_numba", raising=False)
+    monkeypatch.delitem(sys.modules, name, raising=False)
+    monkeypatch.delattr(dampstab, "_kernels_numba", raising=False)
     monkeypatch.setattr(numba.config, "DISABLE_JIT", True)
     with pytest.raises(ImportError, match="DISABLE_JIT"):
-        _kernels._numba_module("dampstab._kernels_numba")
+        _kernels._numba_module(name)
     # the plain-Python module imported there is not kept: once the JIT is back, the next
-    # call imports it compiled (a kept one raised NotImplementedError from its intrinsics)
-    assert "dampstab._kernels_numba" not in sys.modules
+    # call imports it compiled (a kept one raised NotImplementedError from its intrinsics);
+    # nor is one that another import made while the JIT was off
+    assert name not in sys.modules
+    plain = importlib.import_module(name)
+    assert not plain.JIT
+    with pytest.raises(ImportError, match="DISABLE_JIT"):
+        _kernels._numba_module(name)
+    assert name not in sys.modules and getattr(dampstab, "_kernels_numba", None) is not plain
     monkeypatch.setenv("NUMBA_DISABLE_JIT", "1")
     assert not _kernels._numba_wanted()
 

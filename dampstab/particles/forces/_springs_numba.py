@@ -23,6 +23,11 @@ try:
 except ImportError:  # importable without numba (pytest's doctest collection imports every module)
     numba = None
 
+#: Whether this module was compiled: numba's JIT was on when it was imported (with it off,
+#: ``numba.njit`` returns the plain functions; :func:`dampstab._kernels._numba_module` refuses
+#: such a module and drops it, so that an import with the JIT back on compiles it)
+JIT: bool = numba is not None and not numba.config.DISABLE_JIT
+
 if numba is not None:  # pragma: no branch - everything below needs numba
 
     @numba.njit(cache=True, nogil=True)
