@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -268,12 +269,27 @@ def test_scene_stable_step_is_proven_and_within_1e6_of_the_limit(name, monkeypat
     assert newmark == pytest.approx(exact.step_for("newmark", beta=0.0, gamma=0.6), rel=1e-6)
 
 
+def _csr_with_a_stored_zero(dense: np.ndarray, i: int, j: int) -> Any:
+    """``dense`` (zero at ``(i, j)`` and ``(j, i)``) in CSR, those two zeros stored."""
+    import scipy.sparse as sp
+
+    rows, cols = np.nonzero(dense)
+    rows, cols = np.append(rows, [i, j]), np.append(cols, [j, i])
+    matrix = sp.csr_matrix((dense[rows, cols], (rows, cols)), shape=dense.shape)
+    assert matrix.nnz == np.count_nonzero(dense) + 2
+    return matrix
+
+
 def test_the_fitted_enclosure_bounds_hold_in_exact_arithmetic() -> None:
     # enclosure_of (damping not proportional): C̃ = αK̃ + D + E with the range of D and the
     # Gershgorin bound e of E. For the float matrices, in exact rationals: every diagonal
     # entry of C̃ − αK̃ lies in [d_lo, d_hi], and each off-diagonal row sum of |C̃ − αK̃| is at
-    # most e -- so every Gershgorin disc of C̃ − αK̃ lies in [d_lo − e, d_hi + e]. Before the
-    # rounding of c − αk and of the row sums was bounded, 333 of these 400 cases failed
+    # most e -- so every Gershgorin disc of C̃ − αK̃ lies in [d_lo − e, d_hi + e]. The cases:
+    # one pattern; another pattern for C̃ (stored zeros: the sparse merges' branch, the same
+    # matrices); K̃ ≈ 1e300 with C̃ ≈ 1e-10 (α subnormal); C̃ ≈ 1e-310 (subnormal); entries
+    # from 1e300 to 1e-300 (scaled to unit size, the smallest underflow); and a row whose
+    # entries all underflow there. Before the rounding of c − αk and of the row sums was
+    # bounded, 333 of 400 unit-scale cases failed, by a few ulps
     from fractions import Fraction
 
     import scipy.sparse as sp
@@ -281,18 +297,33 @@ def test_the_fitted_enclosure_bounds_hold_in_exact_arithmetic() -> None:
     from dampstab.particles._whole_system import enclosure_of
 
     rng = np.random.default_rng(1)
-    fitted = 0
+    fitted = boxes = 0
     for trial in range(400):
         n = int(rng.integers(3, 7))
         a = rng.standard_normal((n, n))
         stiffness = a @ a.T + n * np.eye(n)
+        stiffness[0, n - 1] = stiffness[n - 1, 0] = 0.0
         alpha = 10 ** rng.uniform(-3, 1)
         perturbation = rng.standard_normal((n, n)) * 10 ** rng.uniform(-14, -1)
         damping = alpha * stiffness + 0.5 * (perturbation + perturbation.T)
-        if trial % 2:  # another pattern than K̃'s (the sparse merges' branch)
-            damping[0, n - 1] = damping[n - 1, 0] = 0.0
-            stiffness[0, 1] = stiffness[1, 0] = 0.0
-        region = enclosure_of(sp.csr_matrix(stiffness), sp.csr_matrix(damping), 1.0, 1.0)
+        damping[0, n - 1] = damping[n - 1, 0] = 0.0
+        kind = trial % 5
+        if kind == 2:
+            stiffness, damping = stiffness * 1e300, damping * 1e-10
+        elif kind == 4:
+            damping = damping * 1e-310  # (subnormal: so are e and the range of D)
+        elif kind == 3:
+            scale = np.geomspace(1e150, 1e-150, n)
+            stiffness = scale[:, None] * stiffness * scale
+            damping = scale[:, None] * damping * scale
+        k_matrix = sp.csr_matrix(stiffness)
+        c_matrix = (
+            _csr_with_a_stored_zero(damping, 0, n - 1) if kind == 1 else sp.csr_matrix(damping)
+        )
+        region = enclosure_of(k_matrix, c_matrix, 1.0, 1.0)
+        if math.isinf(region.diagonal_high):  # the plain box: no band to check
+            boxes += 1
+            continue
         fitted += region.alpha > 0
         fit = Fraction(region.alpha)
         exact = [
@@ -303,7 +334,45 @@ def test_the_fitted_enclosure_bounds_hold_in_exact_arithmetic() -> None:
             assert Fraction(region.diagonal_low) <= exact[i][i] <= Fraction(region.diagonal_high)
             off = sum(abs(exact[i][j]) for j in range(n) if j != i)
             assert off <= Fraction(region.remainder), (trial, i)
-    assert fitted > 300  # (mostly a fit α > 0, where c − αk rounds)
+    assert boxes == 0 and fitted > 300  # (mostly a fit α > 0, where c − αk rounds)
+    # C̃ = diag(1e300, 1e-300·[[1, 1], [1, 1]]), K̃ = I: the block's entries are 0 in C̃'s
+    # units, yet x = (0, 1, −1)/√2 has xᵀC̃x = 0, below its diagonal 1e-300
+    damping = np.array([[1e300, 0.0, 0.0], [0.0, 1e-300, 1e-300], [0.0, 1e-300, 1e-300]])
+    region = enclosure_of(sp.identity(3, format="csr"), sp.csr_matrix(damping), 1.0, 1.0)
+    assert region.remainder >= 1e-300 and region.diagonal_low - region.remainder <= 0.0
+
+
+def test_the_proportional_band_bounds_its_remainder_in_exact_arithmetic() -> None:
+    # _proportional_factor's (α, δ): δ ≥ ‖C̃ − αK̃‖_F for the α returned, in exact rationals,
+    # with K̃ and C̃ anywhere from 1e-300 to 1e300 (c/k proportional to 1e-14). Where α is
+    # subnormal it is rounded as it is returned, and δ was of the unrounded α: 2 of these
+    # 300 cases failed so
+    from fractions import Fraction
+
+    import scipy.sparse as sp
+
+    from dampstab.particles._candidates import _proportional_factor
+
+    rng = np.random.default_rng(3)
+    n, checked = 4, 0
+    chain = np.diag(np.full(n, 2.0)) - np.diag(np.ones(n - 1), 1) - np.diag(np.ones(n - 1), -1)
+    for _ in range(300):
+        shape = chain * (1 + 1e-14 * rng.standard_normal((n, n)))
+        stiffness = 0.5 * (shape + shape.T) * 10.0 ** rng.uniform(-300, 300)
+        damping = shape * (1 + 1e-14 * rng.standard_normal((n, n)))
+        damping = 0.5 * (damping + damping.T) * 10.0 ** rng.uniform(-300, 300)
+        fit = _proportional_factor(sp.csr_matrix(damping), sp.csr_matrix(stiffness))
+        if fit is None:  # (c/k beyond the float range)
+            continue
+        checked += 1
+        alpha, delta = map(Fraction, fit)
+        square = sum(
+            (Fraction(damping[i, j]) - alpha * Fraction(stiffness[i, j])) ** 2
+            for i in range(n)
+            for j in range(n)
+        )
+        assert square <= delta**2, fit
+    assert checked > 200
 
 
 def test_the_proportional_damping_band_holds_every_virtual_oscillator() -> None:

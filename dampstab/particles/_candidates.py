@@ -25,6 +25,7 @@ from dampstab.particles._lanczos import (
     _single_blas_thread,
 )
 from dampstab.particles._modes import _SCALE_BLOCK, _abs_max, _Modes
+from dampstab.particles._whole_system import _rounded_up_ldexp
 
 FloatArray = NDArray[np.float64]
 
@@ -163,8 +164,8 @@ def _proportional_factor(
         k_norm = float(np.linalg.norm(k_data))
         if k_norm == 0:
             return None
-        alpha = float(k_data @ c_data) / (k_norm * k_norm)
-        if not alpha > 0:
+        alpha = _returned(float(k_data @ c_data) / (k_norm * k_norm), k_exponent, c_exponent)
+        if alpha is None:
             return None
         difference = _difference_norm(c_data, k_data, alpha)
         c_norm, terms = float(np.linalg.norm(c_data)), c_data.size
@@ -172,8 +173,10 @@ def _proportional_factor(
         k_norm = float(spla.norm(stiffness))
         if k_norm == 0:
             return None
-        alpha = float(stiffness.multiply(damping).sum()) / (k_norm * k_norm)
-        if not alpha > 0:
+        alpha = _returned(
+            float(stiffness.multiply(damping).sum()) / (k_norm * k_norm), k_exponent, c_exponent
+        )
+        if alpha is None:
             return None
         difference = float(spla.norm(damping - alpha * stiffness))
         c_norm, terms = float(spla.norm(damping)), damping.nnz + stiffness.nnz
@@ -183,13 +186,26 @@ def _proportional_factor(
     difference = difference * (1.0 + (terms + 2) * eps) + 2.0 * eps * (
         c_norm + 2.0 * alpha * k_norm
     )
-    # C̃ = 2^-c_exponent·C_unit and K̃ = 2^-k_exponent·K_unit
+    # C̃ = 2^-c_exponent·C_unit and K̃ = 2^-k_exponent·K_unit (α already is the one returned)
     try:
-        alpha = math.ldexp(alpha, k_exponent - c_exponent)
-        difference = math.ldexp(difference, -c_exponent)
+        return math.ldexp(alpha, k_exponent - c_exponent), _rounded_up_ldexp(
+            difference, -c_exponent
+        )
+    except OverflowError:  # pragma: no cover - _returned checked α; δ ≤ ‖C̃‖ is finite
+        return None
+
+
+def _returned(alpha_unit: float, k_exponent: int, c_exponent: int) -> float | None:
+    """The fit ``α`` in the units as it is returned (rounded where the returned value is
+    subnormal, so that ``δ`` is of ``C̃ − αK̃`` for that ``α``), or None if not ``> 0``
+    or beyond the float range."""
+    if not alpha_unit > 0:
+        return None
+    try:
+        alpha = math.ldexp(alpha_unit, k_exponent - c_exponent)
     except OverflowError:  # C̃/K̃ beyond the float range: treat the damping on its own
         return None
-    return (alpha, difference) if alpha > 0 else None
+    return math.ldexp(alpha, c_exponent - k_exponent) if alpha > 0 else None
 
 
 def _difference_norm(c_data: FloatArray, k_data: FloatArray, alpha: float) -> float:

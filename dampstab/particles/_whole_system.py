@@ -49,6 +49,7 @@ per-mode value with step kind ``"estimate"``: stated, never presented as a guara
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -105,6 +106,9 @@ RHO_TOL: float = 1e-8
 #: The bisection gives up (and calls the method unconditionally stable on this scene, as an
 #: estimate) when no step up to this multiple of the per-mode step is unstable.
 _SEARCH_RANGE: float = 1e3
+#: The smallest positive float: below the normal range an operation's error is absolute, in
+#: units of it (at most half of one).
+_SMALLEST: float = math.ulp(0.0)
 #: Samples per outer edge of the box, and of the refinement about the smallest one.
 _EDGE_SAMPLES: int = 257
 
@@ -233,9 +237,12 @@ def enclosure_of(
     for symmetric ``E``).
 
     Both bounds hold for the float matrices, their rounding included: each ``c − αk`` is
-    formed within ``ε(|c| + 2α|k|)`` of its exact value, so the range of ``D`` is widened by
-    that much entry by entry, and each row sum of ``|E|`` is taken with those slacks added
-    and rounded up by ``(m + 2)ε`` for rows of ``m`` entries.
+    formed within ``ε(|c| + 2α|k|)`` of its exact value (for the ``α`` returned), so the range
+    of ``D`` is widened by that much entry by entry, and each row sum of ``|E|`` is taken with
+    those slacks added and rounded up by ``(m + 2)ε`` for rows of ``m`` entries. Below the
+    normal range an operation's error is absolute (half the smallest subnormal): a few of
+    those are added per entry, which also covers entries that underflow when scaled to unit
+    size, and a remainder that is itself subnormal is rounded up.
     """
     k_mat, c_mat = _canonical(stiffness), _canonical(damping)
     # exact power-of-two scalings keep the sums of products from underflowing (a heavily
@@ -253,35 +260,46 @@ def enclosure_of(
     k_norm2 = float(k_unit @ k_unit)
     eps = np.finfo(float).eps
     if shared:
-        # one pattern (dashpots on the springs): entry by entry, no sparse merges
         cross = float(k_unit @ c_unit)
-        alpha_unit = max(cross / k_norm2, 0.0) if k_norm2 > 0 else 0.0
-        remainder_unit = np.abs(c_unit - alpha_unit * k_unit) + eps * (
-            np.abs(c_unit) + 2.0 * alpha_unit * np.abs(k_unit)
-        )
-        row_sums = np.bincount(k_rows, weights=remainder_unit, minlength=k_mat.shape[0])
-        longest = int(np.diff(k_mat.indptr).max()) if k_mat.shape[0] else 0
     else:
         k_off = sp.csr_matrix((k_unit, k_mat.indices, k_mat.indptr), shape=k_mat.shape)
         c_off = sp.csr_matrix((c_unit, c_mat.indices, c_mat.indptr), shape=c_mat.shape)
         cross = float(k_off.multiply(c_off).sum())
-        alpha_unit = max(cross / k_norm2, 0.0) if k_norm2 > 0 else 0.0
-        row_sums = np.asarray(
-            abs(c_off - alpha_unit * k_off).sum(axis=1)
-            + eps * (abs(c_off).sum(axis=1) + 2.0 * alpha_unit * abs(k_off).sum(axis=1))
-        ).ravel()
-        longest = (
-            int((np.diff(k_mat.indptr) + np.diff(c_mat.indptr)).max()) if k_mat.shape[0] else 0
-        )
     try:
-        largest = float(row_sums.max()) * (1.0 + (longest + 2) * eps) if row_sums.size else 0.0
-        remainder = math.ldexp(largest, c_exp)
-        alpha = math.ldexp(alpha_unit, c_exp - k_exp)
+        # α as returned (rounded where it is subnormal), and the same number in the units
+        alpha = math.ldexp(max(cross / k_norm2, 0.0) if k_norm2 > 0 else 0.0, c_exp - k_exp)
     except OverflowError:  # C̃/K̃ beyond the float range: the plain box
+        return Enclosure(stiffness_max, damping_max)
+    alpha_unit = math.ldexp(alpha, k_exp - c_exp)
+    # (an entry scaled to the units, a product or a difference can leave the normal range,
+    # where its error is absolute: up to 2^-1075 each, four of them per entry at most)
+    floor = 4.0 * (1.0 + alpha_unit) * _SMALLEST
+    if shared:
+        # one pattern (dashpots on the springs): entry by entry, no sparse merges
+        remainder_unit = np.abs(c_unit - alpha_unit * k_unit) + (
+            eps * (np.abs(c_unit) + 2.0 * alpha_unit * np.abs(k_unit)) + floor
+        )
+        row_sums = np.bincount(k_rows, weights=remainder_unit, minlength=k_mat.shape[0])
+        lengths = np.diff(k_mat.indptr)
+    else:
+        lengths = np.diff(k_mat.indptr) + np.diff(c_mat.indptr)
+        row_sums = (
+            np.asarray(
+                abs(c_off - alpha_unit * k_off).sum(axis=1)
+                + eps * (abs(c_off).sum(axis=1) + 2.0 * alpha_unit * abs(k_off).sum(axis=1))
+            ).ravel()
+            + floor * lengths
+        )
+    longest = int(lengths.max()) if lengths.size else 0
+    largest = float(row_sums.max()) * (1.0 + (longest + 2) * eps) if row_sums.size else 0.0
+    try:
+        # (exact, unless it leaves the normal range: then one ulp up)
+        remainder = _rounded_up_ldexp(largest, c_exp)
+    except OverflowError:
         return Enclosure(stiffness_max, damping_max)
     with np.errstate(over="ignore", invalid="ignore"):
         diagonal = c_diag - alpha * k_diag
-        slack = eps * (np.abs(c_diag) + 2.0 * alpha * np.abs(k_diag))
+        slack = eps * (np.abs(c_diag) + 2.0 * alpha * np.abs(k_diag)) + 8.0 * _SMALLEST
     if diagonal.size == 0 or not (np.isfinite(diagonal).all() and np.isfinite(slack).all()):
         return Enclosure(stiffness_max, damping_max)
     return Enclosure(
@@ -292,6 +310,14 @@ def enclosure_of(
         float((diagonal + slack).max()),
         remainder,
     )
+
+
+def _rounded_up_ldexp(value: float, exponent: int) -> float:
+    """``value · 2^exponent`` rounded up (exact in the normal range)."""
+    scaled = math.ldexp(value, exponent)
+    if 0.0 < value and abs(scaled) < sys.float_info.min:
+        return math.nextafter(scaled, math.inf)
+    return scaled
 
 
 def _canonical(matrix: Any) -> sp.csr_matrix:
