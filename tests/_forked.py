@@ -29,11 +29,13 @@ import atexit
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
 import textwrap
 from collections.abc import Sequence
+from typing import Any
 
 _SERVER = textwrap.dedent(
     r"""
@@ -142,6 +144,8 @@ _SERVER = textwrap.dedent(
         pid = os.fork()
         if pid == 0:
             child(request, pipes)  # raises SystemExit in the child: its interpreter ends there
+        request_out.write(json.dumps({"pid": pid}) + "\n")  # (a caller may signal it)
+        request_out.flush()
         status, cpu = collect(pid, pipes, request)
         request_out.write(json.dumps({"status": status, "cpu": cpu}) + "\n")
         request_out.flush()
@@ -193,6 +197,24 @@ class _Server:
         code: str | None,
         timeout: float,
     ) -> tuple[int | None, str, str]:
+        return self.finish(
+            *self.submit(argv, cwd, env, stdin, stdin_file, memory, warnoptions, code, timeout)
+        )
+
+    def submit(
+        self,
+        argv: Sequence[str],
+        cwd: str,
+        env: dict[str, str],
+        stdin: str | None,
+        stdin_file: str | None,
+        memory: int | None,
+        warnoptions: Sequence[str],
+        code: str | None,
+        timeout: float,
+    ) -> tuple[dict[str, Any], str | None]:
+        """Start the child; returns the request (``request["pid"]``: the child's pid) for
+        :meth:`finish`. No other request may be submitted before that."""
         self.wait_ready()
         self.count += 1
         base = os.path.join(self.dir, str(self.count))
@@ -215,6 +237,14 @@ class _Server:
         }
         self.proc.stdin.write(json.dumps(request) + "\n")
         self.proc.stdin.flush()
+        request["pid"] = json.loads(self.proc.stdout.readline())["pid"]
+        return request, stdin_path
+
+    def finish(
+        self, request: dict[str, Any], stdin_path: str | None
+    ) -> tuple[int | None, str, str]:
+        """Wait for the child of :meth:`submit`: its status (None: killed at the timeout),
+        stdout and stderr."""
         reply = json.loads(self.proc.stdout.readline())
         outputs = []
         for path in (request["stdout"], request["stderr"]):
@@ -290,3 +320,79 @@ def run_forked(
     if status is None:
         raise subprocess.TimeoutExpired(command, timeout, out, err)
     return subprocess.CompletedProcess(command, status, out, err)
+
+
+class ForkedProcess:
+    """A :func:`popen_forked` child: what a test that signals a running command uses of
+    :class:`subprocess.Popen` (``pid``, ``poll``, ``send_signal``, ``kill``, ``communicate``,
+    ``wait``, ``returncode``; text streams read at the end)."""
+
+    def __init__(self, server: _Server, request: dict[str, Any], stdin_path: str | None) -> None:
+        self._server = server
+        self._request = (request, stdin_path)
+        self.pid: int = request["pid"]
+        self.returncode: int | None = None
+        self._outputs = ("", "")
+
+    def _alive(self) -> bool:
+        try:
+            os.kill(self.pid, 0)  # (until the server reaps it, right after its pipes close)
+        except ProcessLookupError:
+            return False
+        return True
+
+    def poll(self) -> int | None:
+        if self.returncode is None and not self._alive():
+            self.wait()
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.returncode is None and self._alive():
+            os.kill(self.pid, sig)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+    def wait(self, timeout: float | None = None) -> int | None:
+        """The exit status, once the child has ended (the server's timeout bounds the wait:
+        ``timeout`` is accepted for :class:`subprocess.Popen`'s signature)."""
+        if self._request is not None:
+            status, out, err = self._server.finish(*self._request)
+            self._request = None
+            self._outputs = (out, err)
+            if status is None:  # killed by the server at the request's timeout
+                self.returncode = -signal.SIGKILL
+                raise subprocess.TimeoutExpired(
+                    ["python", "-m", "dampstab"], timeout or 0, out, err
+                )
+            self.returncode = status
+        return self.returncode
+
+    def communicate(self, timeout: float | None = None) -> tuple[str, str]:
+        self.wait(timeout)
+        return self._outputs
+
+
+def popen_forked(
+    *argv: str | os.PathLike[str],
+    cwd: str | os.PathLike[str],
+    env: dict[str, str] | None = None,
+    memory: int | None = None,
+    timeout: float = 120,
+) -> ForkedProcess:
+    """``python -m dampstab *argv`` forked as :func:`run_forked` does (stdin /dev/null), returned
+    while it runs, for a test that signals it. Until it is waited for, no other forked command
+    may run."""
+    server = _the_server()
+    request, stdin_path = server.submit(
+        [os.fspath(a) for a in argv],
+        os.fspath(cwd),
+        dict(os.environ if env is None else env),
+        None,
+        None,
+        memory,
+        [],
+        None,
+        timeout,
+    )
+    return ForkedProcess(server, request, stdin_path)

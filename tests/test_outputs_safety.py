@@ -3,8 +3,8 @@
 Every reproduction of the issue is a test here. Each CLI run is a process with an
 address-space limit (``RLIMIT_AS``, 2 GiB) and a timeout, so a regression (reading
 /dev/zero into memory, blocking on a FIFO) fails instead of hanging the suite: forked from
-a started interpreter (tests/_forked.py), or a fresh subprocess where signals are sent or
-the imports are timed -- except
+a started interpreter (tests/_forked.py; running, for the tests that signal a command), or a
+fresh subprocess where the signal lands during the imports -- except
 the few successful reports whose written files are all that is checked (a report at a
 repository root with --force, with ``..`` in --out, over a report without manifest):
 those run in-process (tests/_cli.py), each about 1 s less than its process.
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 from _cli import run_main
-from _forked import run_forked
+from _forked import ForkedProcess, popen_forked, run_forked
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -88,7 +88,13 @@ def run_cli(
     )
 
 
+def popen_forked_cli(*args: str | os.PathLike[str], cwd: Path) -> ForkedProcess:
+    """A running forked process under the address-space limit, to signal (tests/_forked.py)."""
+    return popen_forked(*args, cwd=cwd, env=_env(), memory=MEMORY_LIMIT, timeout=TIMEOUT)
+
+
 def popen_cli(*args: str | os.PathLike[str], cwd: Path) -> subprocess.Popen:
+    """A fresh interpreter (the tests of an interrupt during its imports)."""
     return subprocess.Popen(
         [sys.executable, "-m", "dampstab", *map(str, args)],
         cwd=cwd,
@@ -268,7 +274,7 @@ def _own(files: dict[str, bytes]) -> dict[str, bytes]:
     return {k: v for k, v in files.items() if k != "keep.txt"}
 
 
-def _wait_for_staging(directory: Path, proc: subprocess.Popen, deadline: float) -> bool:
+def _wait_for_staging(directory: Path, proc: ForkedProcess, deadline: float) -> bool:
     """Poll until a staging directory (``.ds-*``) appears beside or inside ``directory``."""
     places = (directory.parent, directory)
     while time.monotonic() < deadline and proc.poll() is None:
@@ -308,7 +314,7 @@ def test_interrupted_report_keeps_the_old_one_or_is_the_new_one(
         (out / name).write_bytes(data)
     if foreign:
         (out / "keep.txt").write_text("not the report's")
-    proc = popen_cli("report", "--out", out, *REPORT_ARGS, *NEW_SYSTEM, cwd=tmp_path)
+    proc = popen_forked_cli("report", "--out", out, *REPORT_ARGS, *NEW_SYSTEM, cwd=tmp_path)
     try:
         seen = _wait_for_staging(out, proc, time.monotonic() + TIMEOUT)
         time.sleep(delay_ms / 1000)
@@ -517,7 +523,7 @@ def test_sigterm_then_sigint_during_the_npz_write(tmp_path, delay_ms):
     _big_scene(scene)
     out = tmp_path / "traj.npz"
     out.write_bytes(b"previous result")
-    proc = popen_cli("simulate", scene, "--out", out, "--json", cwd=tmp_path)
+    proc = popen_forked_cli("simulate", scene, "--out", out, "--json", cwd=tmp_path)
     try:
         deadline = time.monotonic() + TIMEOUT
         writing = False
