@@ -19,8 +19,9 @@ its start (a forked quick report then costs 2.1-2.8 s of CPU instead of 3.4-3.9;
 forks about 30): their output is checked once (the server's start must print nothing and
 raise no warning of any category), and an environment variable read at import time is the
 server's. So the tests of import-time behaviour (an interrupt during the imports, which
-modules a command loads, the console script, ``DAMPSTAB_DISABLE_NUMBA``), of signals sent
-to the process keep ``subprocess`` and a fresh interpreter.
+modules a command loads, the console script, ``DAMPSTAB_DISABLE_NUMBA``) keep
+``subprocess`` and a fresh interpreter. A test that signals a command while it runs gets it
+from :func:`popen_forked` (the server tells the child's pid as it forks it).
 """
 
 from __future__ import annotations
