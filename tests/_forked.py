@@ -27,8 +27,10 @@ from :func:`popen_forked` (the server tells the child's pid as it forks it).
 from __future__ import annotations
 
 import atexit
+import contextlib
 import json
 import os
+import select
 import shutil
 import signal
 import subprocess
@@ -168,6 +170,7 @@ class _Server:
             text=True,
         )
         self.ready = False
+        self.pending: ForkedProcess | None = None  # a popen_forked child not waited for yet
         self.count = 0
         self.cpu = 0.0  # user + system time of the children so far (what a test costs)
 
@@ -215,8 +218,13 @@ class _Server:
         timeout: float,
     ) -> tuple[dict[str, Any], str | None]:
         """Start the child; returns the request (``request["pid"]``: the child's pid) for
-        :meth:`finish`. No other request may be submitted before that."""
+        :meth:`finish`. A :func:`popen_forked` child not waited for yet is killed and
+        waited for first, so that the replies stay in step with the requests."""
         self.wait_ready()
+        if self.pending is not None:
+            self.pending.kill()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.pending.wait()
         self.count += 1
         base = os.path.join(self.dir, str(self.count))
         stdin_path = None
@@ -326,19 +334,35 @@ def run_forked(
 class ForkedProcess:
     """A :func:`popen_forked` child: what a test that signals a running command uses of
     :class:`subprocess.Popen` (``pid``, ``poll``, ``send_signal``, ``kill``, ``communicate``,
-    ``wait``, ``returncode``; text streams read at the end)."""
+    ``wait``, ``returncode``; text streams read at the end).
+
+    The child is the server's, not this process's: it is watched and signalled through a
+    pidfd (Linux), so that a signal never reaches another process that reused its pid, and
+    a signal to a child that has just ended is dropped, as :class:`subprocess.Popen` does.
+    """
 
     def __init__(self, server: _Server, request: dict[str, Any], stdin_path: str | None) -> None:
         self._server = server
-        self._request = (request, stdin_path)
+        self._request: tuple[dict[str, Any], str | None] | None = (request, stdin_path)
         self.pid: int = request["pid"]
         self.returncode: int | None = None
         self._outputs = ("", "")
+        try:
+            self._pidfd: int | None = os.pidfd_open(self.pid)
+            self._gone = False
+        except ProcessLookupError:  # ended and reaped already
+            self._pidfd, self._gone = None, True
+        except (AttributeError, OSError):  # no pidfd here: plain kill(2) on the pid
+            self._pidfd, self._gone = None, False
 
     def _alive(self) -> bool:
+        if self._gone:
+            return False
+        if self._pidfd is not None:  # readable once the process has ended
+            return not select.select([self._pidfd], [], [], 0)[0]
         try:
             os.kill(self.pid, 0)  # (until the server reaps it, right after its pipes close)
-        except ProcessLookupError:
+        except (ProcessLookupError, PermissionError):
             return False
         return True
 
@@ -348,8 +372,15 @@ class ForkedProcess:
         return self.returncode
 
     def send_signal(self, sig: int) -> None:
-        if self.returncode is None and self._alive():
-            os.kill(self.pid, sig)
+        if self.returncode is not None or self._gone:
+            return
+        try:
+            if self._pidfd is not None:
+                signal.pidfd_send_signal(self._pidfd, sig)
+            else:
+                os.kill(self.pid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass  # it has ended (Popen.send_signal drops the signal then too)
 
     def kill(self) -> None:
         self.send_signal(signal.SIGKILL)
@@ -357,16 +388,22 @@ class ForkedProcess:
     def wait(self, timeout: float | None = None) -> int | None:
         """The exit status, once the child has ended (the server's timeout bounds the wait:
         ``timeout`` is accepted for :class:`subprocess.Popen`'s signature)."""
-        if self._request is not None:
+        if self._request is None:
+            return self.returncode
+        try:
             status, out, err = self._server.finish(*self._request)
+        finally:
             self._request = None
-            self._outputs = (out, err)
-            if status is None:  # killed by the server at the request's timeout
-                self.returncode = -signal.SIGKILL
-                raise subprocess.TimeoutExpired(
-                    ["python", "-m", "dampstab"], timeout or 0, out, err
-                )
-            self.returncode = status
+            self._server.pending = None
+            if self._pidfd is not None:
+                os.close(self._pidfd)
+                self._pidfd = None
+            self._gone = True
+        self._outputs = (out, err)
+        if status is None:  # killed by the server at the request's timeout
+            self.returncode = -signal.SIGKILL
+            raise subprocess.TimeoutExpired(["python", "-m", "dampstab"], timeout or 0, out, err)
+        self.returncode = status
         return self.returncode
 
     def communicate(self, timeout: float | None = None) -> tuple[str, str]:
@@ -382,8 +419,8 @@ def popen_forked(
     timeout: float = 120,
 ) -> ForkedProcess:
     """``python -m dampstab *argv`` forked as :func:`run_forked` does (stdin /dev/null), returned
-    while it runs, for a test that signals it. Until it is waited for, no other forked command
-    may run."""
+    while it runs, for a test that signals it (the next forked command kills it, if it has
+    not been waited for)."""
     server = _the_server()
     request, stdin_path = server.submit(
         [os.fspath(a) for a in argv],
@@ -396,4 +433,5 @@ def popen_forked(
         None,
         timeout,
     )
-    return ForkedProcess(server, request, stdin_path)
+    server.pending = ForkedProcess(server, request, stdin_path)
+    return server.pending

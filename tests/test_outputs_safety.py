@@ -549,6 +549,20 @@ def test_sigterm_then_sigint_during_the_npz_write(tmp_path, delay_ms):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["big.toml", "traj.npz"]
 
 
+def test_a_forked_command_left_running_does_not_put_the_next_one_out_of_step(tmp_path, scene_path):
+    # (the test harness itself: a signal test that fails before it waits for its process
+    # leaves it running; the next forked command kills and reaps it first, and gets its own
+    # reply; a signal to the ended process is dropped)
+    long_run = ["--dt", "1e-4", "--duration", "1e5", "--max-steps", "10000000000", "--json"]
+    proc = popen_forked_cli("simulate", scene_path, *long_run, cwd=tmp_path)
+    assert proc.poll() is None
+    done = run_cli("classify", "--ax", "-4", "--av", "-0.4", cwd=tmp_path)
+    assert done.returncode == 0 and "under-damped" in done.stdout, done
+    assert proc.returncode == -signal.SIGKILL
+    proc.send_signal(signal.SIGINT)
+    assert proc.poll() == -signal.SIGKILL
+
+
 def test_a_zip_error_after_an_interrupt_is_the_interrupt(tmp_path):
     target = tmp_path / "x.bin"
 

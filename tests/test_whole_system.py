@@ -375,6 +375,30 @@ def test_the_proportional_band_bounds_its_remainder_in_exact_arithmetic() -> Non
     assert checked > 200
 
 
+def test_an_enclosure_rescaled_below_the_normal_range_still_holds() -> None:
+    # Enclosure.scaled(τ): exact for a power of two τ, but a bound that becomes subnormal is
+    # rounded to nearest: each is rounded outwards then, in exact rationals; where α/τ would
+    # round, the region is the plain box; zeros stay zeros
+    from fractions import Fraction
+
+    from dampstab.particles._whole_system import Enclosure
+
+    region = Enclosure(3.0e-300, 7.0e-300, 0.5, -3.3e-300, 1.1e-300, 4.4e-300)
+    for tau in (2.0**-20, 2.0**-30, 2.0**-40):
+        scaled = region.scaled(tau)
+        exact = Fraction(tau)
+        assert Fraction(scaled.stiffness_max) >= Fraction(region.stiffness_max) * exact**2
+        assert Fraction(scaled.damping_max) >= Fraction(region.damping_max) * exact
+        assert Fraction(scaled.alpha) == Fraction(region.alpha) / exact
+        assert Fraction(scaled.diagonal_low) <= Fraction(region.diagonal_low) * exact
+        assert Fraction(scaled.diagonal_high) >= Fraction(region.diagonal_high) * exact
+        assert Fraction(scaled.remainder) >= Fraction(region.remainder) * exact
+    tiny = Enclosure(1.0, 1.0, 3e-300, 0.0, 0.0, 0.0).scaled(2.0**30)  # α/τ subnormal
+    assert tiny.alpha == 0.0 and math.isinf(tiny.diagonal_high)
+    band = Enclosure(1.0, 1.0, 0.5, 0.0, 0.0, 0.0).scaled(2.0**-1000)
+    assert band.diagonal_low == band.diagonal_high == band.remainder == 0.0
+
+
 def test_the_proportional_damping_band_holds_every_virtual_oscillator() -> None:
     # a cloth whose dashpots are c/k = 5e-4·(1 ± 1e-13) -- stiffness-proportional to the
     # analysis (‖C̃ − αK̃‖_F ≤ 1e-12 α‖K̃‖_F) -- gets the band αk ± δ as its enclosure, with

@@ -208,14 +208,25 @@ class Enclosure:
     remainder: float = 0.0
 
     def scaled(self, tau: float) -> Enclosure:
-        """The same region with time measured in units of ``tau``."""
+        """The same region with time measured in units of ``tau`` (a power of two).
+
+        Exact in the normal range; a bound that leaves it is rounded outwards, and where
+        ``α/τ`` would be rounded the region is the plain box (a rounded ``α`` moves the band
+        by ``δα·k``, which nothing here bounds).
+        """
+        # ((K̃·τ)·τ: τ² alone may underflow)
+        stiffness_max = _outward(_outward(self.stiffness_max, tau, math.inf), tau, math.inf)
+        damping_max = _outward(self.damping_max, tau, math.inf)
+        alpha = self.alpha / tau
+        if 0.0 < alpha < sys.float_info.min:
+            return Enclosure(stiffness_max, damping_max)
         return Enclosure(
-            (self.stiffness_max * tau) * tau,
-            self.damping_max * tau,
-            self.alpha / tau,
-            self.diagonal_low * tau,
-            self.diagonal_high * tau,
-            self.remainder * tau,
+            stiffness_max,
+            damping_max,
+            alpha,
+            _outward(self.diagonal_low, tau, -math.inf),
+            _outward(self.diagonal_high, tau, math.inf),
+            _outward(self.remainder, tau, math.inf),
         )
 
     def damping_range(self, stiffness: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -310,6 +321,15 @@ def enclosure_of(
         float((diagonal + slack).max()),
         remainder,
     )
+
+
+def _outward(value: float, scale: float, direction: float) -> float:
+    """``value · scale`` for a power of two ``scale``: exact, but where the product leaves the
+    normal range (rounded to nearest there), then one ulp towards ``direction``."""
+    product = value * scale
+    if value != 0.0 and abs(product) < sys.float_info.min:
+        return math.nextafter(product, direction)
+    return product
 
 
 def _rounded_up_ldexp(value: float, exponent: int) -> float:
