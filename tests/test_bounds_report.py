@@ -295,6 +295,14 @@ def test_a_runtime_disabled_jit_keeps_the_numpy_path(monkeypatch):
     with pytest.raises(ImportError, match="DISABLE_JIT"):
         _kernels._numba_module(name)
     assert name not in sys.modules and getattr(dampstab, "_kernels_numba", None) is not plain
+    # with the JIT back, the next call imports it compiled; switched off again, that is kept
+    monkeypatch.setattr(numba.config, "DISABLE_JIT", False)
+    compiled = _kernels._numba_module(name)
+    assert compiled.JIT and compiled is not plain
+    monkeypatch.setattr(numba.config, "DISABLE_JIT", True)
+    with pytest.raises(ImportError, match="DISABLE_JIT"):
+        _kernels._numba_module(name)
+    assert sys.modules[name] is compiled
     monkeypatch.setenv("NUMBA_DISABLE_JIT", "1")
     assert not _kernels._numba_wanted()
 
