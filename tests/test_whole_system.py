@@ -399,6 +399,42 @@ def test_an_enclosure_rescaled_below_the_normal_range_still_holds() -> None:
     assert band.diagonal_low == band.diagonal_high == band.remainder == 0.0
 
 
+@pytest.mark.parametrize(
+    ("method", "params"),
+    [(name, {}) for name in integrators.METHODS]
+    + [("newmark", {"beta": 0.0, "gamma": 0.6}), ("newmark", {"beta": 1 / 6, "gamma": 0.5})],
+)
+def test_the_sampled_region_minimum_is_not_undercut_by_a_dense_grid(method, params) -> None:
+    # enclosure_lower_bound samples the region (257 × 9 points, refined 33 × 9 about the
+    # smallest): on a stiffness-proportional band, a box and thick bands, a grid of
+    # 2049 × 129 points of the same region finds no smaller 2×2 limit (docs/guide/scenes.md)
+    from dampstab.particles._whole_system import Enclosure, _steps, enclosure_lower_bound
+
+    rng = np.random.default_rng(11)
+    regions = [
+        Enclosure(1.0, 0.3 * (1 + 1e-9), 0.3, 0.0, 0.0, 1e-12),
+        Enclosure(1.0, 2.0),
+        Enclosure(1.0, 0.6, 0.1, -0.02, 0.5, 0.01),
+    ]
+    for _ in range(3):
+        alpha = 10 ** rng.uniform(-3, 0)
+        low, high = sorted(10 ** rng.uniform(-3, 0, 2))
+        regions.append(Enclosure(1.0, alpha + high, alpha, -0.1 * low, high, 0.01))
+    for region in regions:
+        bound = enclosure_lower_bound(method, params, region)
+        k = np.linspace(0.0, region.stiffness_max, 2049)
+        low, high = region.damping_range(k)
+        t = np.linspace(0.0, 1.0, 129)
+        grid = _steps(
+            method,
+            params,
+            np.repeat(k[:, None], t.size, 1),
+            low[:, None] + (high - low)[:, None] * t,
+        )
+        dense = float(grid.min())
+        assert bound <= dense * (1 + 1e-12), (region, bound, dense)
+
+
 def test_the_proportional_damping_band_holds_every_virtual_oscillator() -> None:
     # a cloth whose dashpots are c/k = 5e-4·(1 ± 1e-13) -- stiffness-proportional to the
     # analysis (‖C̃ − αK̃‖_F ≤ 1e-12 α‖K̃‖_F) -- gets the band αk ± δ as its enclosure, with
