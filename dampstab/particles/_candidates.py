@@ -25,7 +25,7 @@ from dampstab.particles._lanczos import (
     _single_blas_thread,
 )
 from dampstab.particles._modes import _SCALE_BLOCK, _abs_max, _Modes
-from dampstab.particles._whole_system import _rounded_up_ldexp
+from dampstab.particles._whole_system import _outward
 
 FloatArray = NDArray[np.float64]
 
@@ -187,12 +187,8 @@ def _proportional_factor(
         c_norm + 2.0 * alpha * k_norm
     )
     # C̃ = 2^-c_exponent·C_unit and K̃ = 2^-k_exponent·K_unit (α already is the one returned)
-    try:
-        return math.ldexp(alpha, k_exponent - c_exponent), _rounded_up_ldexp(
-            difference, -c_exponent
-        )
-    except OverflowError:  # pragma: no cover - _returned checked α; δ ≤ ‖C̃‖ is finite
-        return None
+    # (_returned checked that this α is within the float range)
+    return math.ldexp(alpha, k_exponent - c_exponent), _outward(difference, -c_exponent, math.inf)
 
 
 def _returned(alpha_unit: float, k_exponent: int, c_exponent: int) -> float | None:

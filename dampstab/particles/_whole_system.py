@@ -214,19 +214,25 @@ class Enclosure:
         ``α/τ`` would be rounded the region is the plain box (a rounded ``α`` moves the band
         by ``δα·k``, which nothing here bounds).
         """
-        # ((K̃·τ)·τ: τ² alone may underflow)
-        stiffness_max = _outward(_outward(self.stiffness_max, tau, math.inf), tau, math.inf)
-        damping_max = _outward(self.damping_max, tau, math.inf)
-        alpha = self.alpha / tau
-        if 0.0 < alpha < sys.float_info.min:
-            return Enclosure(stiffness_max, damping_max)
+        mantissa, exponent = math.frexp(tau)
+        if mantissa != 0.5:
+            raise ValueError(f"tau must be a power of two, got {tau!r}")
+        exponent -= 1
+        stiffness_max = _outward(self.stiffness_max, 2 * exponent, math.inf)
+        damping_max = _outward(self.damping_max, exponent, math.inf)
+        try:
+            alpha = math.ldexp(self.alpha, -exponent)
+        except OverflowError:
+            alpha = math.inf
+        if self.alpha != 0.0 and not sys.float_info.min <= alpha < math.inf:
+            return Enclosure(stiffness_max, damping_max)  # α/τ rounded, or beyond the range
         return Enclosure(
             stiffness_max,
             damping_max,
             alpha,
-            _outward(self.diagonal_low, tau, -math.inf),
-            _outward(self.diagonal_high, tau, math.inf),
-            _outward(self.remainder, tau, math.inf),
+            _outward(self.diagonal_low, exponent, -math.inf),
+            _outward(self.diagonal_high, exponent, math.inf),
+            _outward(self.remainder, exponent, math.inf),
         )
 
     def damping_range(self, stiffness: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -303,11 +309,7 @@ def enclosure_of(
         )
     longest = int(lengths.max()) if lengths.size else 0
     largest = float(row_sums.max()) * (1.0 + (longest + 2) * eps) if row_sums.size else 0.0
-    try:
-        # (exact, unless it leaves the normal range: then one ulp up)
-        remainder = _rounded_up_ldexp(largest, c_exp)
-    except OverflowError:
-        return Enclosure(stiffness_max, damping_max)
+    remainder = _outward(largest, c_exp, math.inf)
     with np.errstate(over="ignore", invalid="ignore"):
         diagonal = c_diag - alpha * k_diag
         slack = eps * (np.abs(c_diag) + 2.0 * alpha * np.abs(k_diag)) + 8.0 * _SMALLEST
@@ -323,20 +325,15 @@ def enclosure_of(
     )
 
 
-def _outward(value: float, scale: float, direction: float) -> float:
-    """``value · scale`` for a power of two ``scale``: exact, but where the product leaves the
-    normal range (rounded to nearest there), then one ulp towards ``direction``."""
-    product = value * scale
-    if value != 0.0 and abs(product) < sys.float_info.min:
-        return math.nextafter(product, direction)
-    return product
-
-
-def _rounded_up_ldexp(value: float, exponent: int) -> float:
-    """``value · 2^exponent`` rounded up (exact in the normal range)."""
-    scaled = math.ldexp(value, exponent)
-    if 0.0 < value and abs(scaled) < sys.float_info.min:
-        return math.nextafter(scaled, math.inf)
+def _outward(value: float, exponent: int, direction: float) -> float:
+    """``value · 2^exponent``: exact in the normal range (``±inf`` beyond it); where it falls
+    below, rounded to nearest there, one ulp towards ``direction``."""
+    try:
+        scaled = math.ldexp(value, exponent)
+    except OverflowError:
+        return math.copysign(math.inf, value)
+    if value != 0.0 and abs(scaled) < sys.float_info.min:
+        return math.nextafter(scaled, direction)
     return scaled
 
 
