@@ -189,22 +189,6 @@ class _Server:
         assert lines == [], printed
         self.ready = True
 
-    def run(
-        self,
-        argv: Sequence[str],
-        cwd: str,
-        env: dict[str, str],
-        stdin: str | None,
-        stdin_file: str | None,
-        memory: int | None,
-        warnoptions: Sequence[str],
-        code: str | None,
-        timeout: float,
-    ) -> tuple[int | None, str, str]:
-        return self.finish(
-            *self.submit(argv, cwd, env, stdin, stdin_file, memory, warnoptions, code, timeout)
-        )
-
     def submit(
         self,
         argv: Sequence[str],
@@ -313,16 +297,19 @@ def run_forked(
     ``python -c code *argv`` instead.
     """
     args = [os.fspath(a) for a in argv]
-    status, out, err = _the_server().run(
-        args,
-        os.fspath(cwd) if cwd is not None else os.getcwd(),
-        dict(os.environ if env is None else env),
-        stdin,
-        None if stdin_file is None else os.fspath(stdin_file),
-        memory,
-        ["error"] if warnings_as_errors else [],
-        code,
-        timeout,
+    server = _the_server()
+    status, out, err = server.finish(
+        *server.submit(
+            args,
+            os.fspath(cwd) if cwd is not None else os.getcwd(),
+            dict(os.environ if env is None else env),
+            stdin,
+            None if stdin_file is None else os.fspath(stdin_file),
+            memory,
+            ["error"] if warnings_as_errors else [],
+            code,
+            timeout,
+        )
     )
     command = [sys.executable, *(["-W", "error"] if warnings_as_errors else [])]
     command += ["-m", "dampstab", *args] if code is None else ["-c", code, *args]
