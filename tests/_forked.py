@@ -13,12 +13,13 @@ uncaught exception: its traceback on fd 2 and status 1; then the interpreter's s
 Its status is the ``waitpid`` status (negative: killed by that signal), as
 :mod:`subprocess` reports it.
 
-What the fork does not repeat is the import of modules the server imported, and the
-matplotlib caches (fonts, parsed mathtext) of the one quick report the server composes at
-its start (a forked quick report then costs 2.1-2.8 s of CPU instead of 3.4-3.9; the suite
-forks about 30): their output is checked once (the server's start must print nothing and
-raise no warning of any category), and an environment variable read at import time is the
-server's. So the tests of import-time behaviour (an interrupt during the imports, which
+What the fork does not repeat is the import of modules the server imported (python-control
+among them, which the report's eigenvalue loci import: 0.4-1.3 s of CPU less per forked
+report, of which the suite forks about 30): their import-time output is checked once (the
+server's start must print nothing and raise no warning of any category), and an environment
+variable read at import time is the server's. (Composing one report at the server's start
+as well, to warm matplotlib's caches, gained nothing more and made every other fork ~5 %
+dearer.) So the tests of import-time behaviour (an interrupt during the imports, which
 modules a command loads, the console script, ``DAMPSTAB_DISABLE_NUMBA``) keep
 ``subprocess`` and a fresh interpreter. A test that signals a command while it runs gets it
 from :func:`popen_forked` (the server tells the child's pid as it forks it).
@@ -68,7 +69,6 @@ _SERVER = textwrap.dedent(
         for _name in METHODS:  # the symbolic derivations (cached per process)
             dampstab.accuracy.analyze_step(_name, 0.1, -1.0, -0.1)
         dampstab.cli.build_parser()
-        dampstab.report.compose_report(quick=True, workprecision=False, methods=["rk4"])
     for w in caught:
         print(warnings.formatwarning(w.message, w.category, w.filename, w.lineno), file=sys.stderr)
     sys.stdout.flush()
