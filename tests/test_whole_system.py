@@ -9,15 +9,24 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from dampstab import integrators
 from dampstab.particles import AnchorSprings, LinearDrag, Scene, Springs, load_scene
-from dampstab.particles._whole_system import spectral_radius
+from dampstab.particles._candidates import _proportional_factor
+from dampstab.particles._whole_system import (
+    Enclosure,
+    _steps,
+    enclosure_lower_bound,
+    enclosure_of,
+    spectral_radius,
+)
 from dampstab.particles.analysis import analyze_scene
 from dampstab.regimes import Regime, classify
 
@@ -271,8 +280,6 @@ def test_scene_stable_step_is_proven_and_within_1e6_of_the_limit(name, monkeypat
 
 def _csr_with_a_stored_zero(dense: np.ndarray, i: int, j: int) -> Any:
     """``dense`` (zero at ``(i, j)`` and ``(j, i)``) in CSR, those two zeros stored."""
-    import scipy.sparse as sp
-
     rows, cols = np.nonzero(dense)
     rows, cols = np.append(rows, [i, j]), np.append(cols, [j, i])
     matrix = sp.csr_matrix((dense[rows, cols], (rows, cols)), shape=dense.shape)
@@ -290,12 +297,6 @@ def test_the_fitted_enclosure_bounds_hold_in_exact_arithmetic() -> None:
     # from 1e300 to 1e-300 (scaled to unit size, the smallest underflow); and a row whose
     # entries all underflow there. Before the rounding of c − αk and of the row sums was
     # bounded, 333 of 400 unit-scale cases failed, by a few ulps
-    from fractions import Fraction
-
-    import scipy.sparse as sp
-
-    from dampstab.particles._whole_system import enclosure_of
-
     rng = np.random.default_rng(1)
     fitted = boxes = 0
     for trial in range(400):
@@ -347,12 +348,6 @@ def test_the_proportional_band_bounds_its_remainder_in_exact_arithmetic() -> Non
     # with K̃ and C̃ anywhere from 1e-300 to 1e300 (c/k proportional to 1e-14). Where α is
     # subnormal it is rounded as it is returned, and δ was of the unrounded α: 2 of these
     # 300 cases failed so
-    from fractions import Fraction
-
-    import scipy.sparse as sp
-
-    from dampstab.particles._candidates import _proportional_factor
-
     rng = np.random.default_rng(3)
     n, checked = 4, 0
     chain = np.diag(np.full(n, 2.0)) - np.diag(np.ones(n - 1), 1) - np.diag(np.ones(n - 1), -1)
@@ -379,10 +374,6 @@ def test_an_enclosure_rescaled_below_the_normal_range_still_holds() -> None:
     # Enclosure.scaled(τ): exact for a power of two τ, but a bound that becomes subnormal is
     # rounded to nearest: each is rounded outwards then, in exact rationals; where α/τ would
     # round, the region is the plain box; zeros stay zeros
-    from fractions import Fraction
-
-    from dampstab.particles._whole_system import Enclosure
-
     region = Enclosure(3.0e-300, 7.0e-300, 0.5, -3.3e-300, 1.1e-300, 4.4e-300)
     for tau in (2.0**-20, 2.0**-30, 2.0**-40):
         scaled = region.scaled(tau)
@@ -408,8 +399,6 @@ def test_the_sampled_region_minimum_is_not_undercut_by_a_dense_grid(method, para
     # enclosure_lower_bound samples the region (257 × 9 points, refined 33 × 9 about the
     # smallest): on a stiffness-proportional band, a box and thick bands, a grid of
     # 2049 × 129 points of the same region finds no smaller 2×2 limit (docs/guide/scenes.md)
-    from dampstab.particles._whole_system import Enclosure, _steps, enclosure_lower_bound
-
     rng = np.random.default_rng(11)
     regions = [
         Enclosure(1.0, 0.3 * (1 + 1e-9), 0.3, 0.0, 0.0, 1e-12),
