@@ -17,12 +17,11 @@ What the fork does not repeat is the import of modules the server imported (pyth
 among them, which the report's eigenvalue loci import: 0.4-1.3 s of CPU less per forked
 report, of which the suite forks about 30): their import-time output is checked once (the
 server's start must print nothing and raise no warning of any category), and an environment
-variable read at import time is the server's. (Composing one report at the server's start
-as well, to warm matplotlib's caches, gained nothing more and made every other fork ~5 %
-dearer.) So the tests of import-time behaviour (an interrupt during the imports, which
-modules a command loads, the console script, ``DAMPSTAB_DISABLE_NUMBA``) keep
-``subprocess`` and a fresh interpreter. A test that signals a command while it runs gets it
-from :func:`popen_forked` (the server tells the child's pid as it forks it).
+variable read at import time is the server's. So the tests of import-time behaviour (an
+interrupt during the imports, which modules a command loads, the console script,
+``DAMPSTAB_DISABLE_NUMBA``) keep ``subprocess`` and a fresh interpreter. A test that
+signals a command while it runs gets it from :func:`popen_forked` (the server tells the
+child's pid as it forks it).
 """
 
 from __future__ import annotations
